@@ -1,0 +1,3 @@
+from hexloc.cli import main
+
+main()

@@ -1,0 +1,5 @@
+"""The ``hexloc`` command."""
+
+
+def main() -> None:  # replaced by the typer app
+    pass
