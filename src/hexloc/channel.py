@@ -563,7 +563,12 @@ class EtaTable:
         return row(i) * (1 - w) + row(i + 1) * w
 
 
-@lru_cache(maxsize=4)
 def eta_bar_table(mode: str = "paper") -> EtaTable:
     """The nominal eta_bar table of a mode, built once per process and reused (immutable)."""
+    _check_mode(mode)
+    return _cached_table(mode)
+
+
+@lru_cache(maxsize=len(MODES))
+def _cached_table(mode: str) -> EtaTable:
     return EtaTable(mode)
