@@ -1,0 +1,435 @@
+r"""Measurement parameters, the model base class and registry, and the two bound models.
+
+A measurement model turns a link's energy-to-noise ratio (and, for some models, its
+multipath) into a ranging error. Every model shares one piece of machinery: the time-of-
+arrival Cramer-Rao bound written as a distance variance,
+
+.. math:: \sigma_d^2 = \frac{c^2}{8 \pi^2 \beta_{rms}^2 \gamma \, \mathrm{SINR}},
+
+with :math:`c` the speed of light, :math:`\beta_{rms}` the RMS bandwidth of the reference
+signal, :math:`\gamma` the whitening gain and SINR the model's effective signal-to-
+interference-plus-noise ratio. A model only has to say what its SINR is
+(:meth:`MeasurementModel.effective_sinr`, the one abstract method); it may also override
+the RMS bandwidth, the prediction from an estimated SNR, and how errors are drawn.
+
+The paper prints the Fisher information as :math:`J_T = 2 c^{-1} 4\pi^2\,\mathrm{SINR}\,
+\gamma\beta^2\sin^2\phi` (Eq. ``eq:toacrb`` in [1]_). A *distance* variance needs
+:math:`c^{-2}` there (the delay bound is :math:`1/(8\pi^2\beta^2\,\mathrm{SINR})` [s^2] and
+a distance is :math:`c` times a delay); this module uses :math:`c^{-2}`. The nuisance term
+:math:`\sin^2\phi` is taken as 1 (the paper calls its variation negligible).
+
+References
+----------
+.. [1] Z. Fang, B. Han, W. Chen, H. D. Schotten, "Lightweight Node Selection in Hexagonal
+       Grid Topology for TDoA-Based UAV Localization", Eq. (eq:toacrb) and the text after it.
+.. [2] S. M. Kay, *Fundamentals of Statistical Signal Processing: Estimation Theory*,
+       Prentice Hall, 1993, Sec. 3.11 (range estimation).
+.. [3] K. Witrisal, E. Leitinger, S. Hinteregger, P. Meissner, "Bandwidth scaling and
+       diversity gain for ranging and positioning in dense multipath channels", IEEE
+       Wireless Commun. Lett., vol. 5, no. 4, pp. 396-399, 2016.
+.. [4] E. Leitinger, P. Meissner, C. Rudisser, G. Dumphart, K. Witrisal, "Evaluation of
+       position-related information in multipath components for indoor positioning",
+       IEEE J. Sel. Areas Commun., vol. 33, no. 11, pp. 2313-2328, 2015.
+"""
+
+from __future__ import annotations
+
+import abc
+import math
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from hexloc.constants import SPEED_OF_LIGHT
+
+__all__ = [
+    "DETECTORS",
+    "EXPECTED_RICIAN_K",
+    "MODEL_REGISTRY",
+    "PULSES",
+    "CrbDenseModel",
+    "CrbModel",
+    "MeasurementModel",
+    "MeasurementParams",
+    "crb_range_std",
+    "get_model",
+    "register_model",
+]
+
+DETECTORS = ("peak", "first_path")
+PULSES = ("sinc", "rrc")
+
+#: Mean of the paper's Rician K range U(0.1, 3.0): the K a UAV assumes when it predicts
+#: a ``crb_dense`` std without knowing the link's own K. [-]
+EXPECTED_RICIAN_K = 1.55
+
+#: Registered measurement models, name -> class. Filled by :func:`register_model`.
+MODEL_REGISTRY: dict[str, type[MeasurementModel]] = {}
+
+
+def register_model(name: str):
+    """Class decorator that registers a :class:`MeasurementModel` under ``name``.
+
+    Parameters
+    ----------
+    name : str
+        Registry name, the value of :attr:`MeasurementParams.model` that selects it.
+
+    Returns
+    -------
+    callable
+        The decorator; it sets ``cls.name`` and returns the class unchanged.
+    """
+
+    def decorate(cls: type[MeasurementModel]) -> type[MeasurementModel]:
+        if name in MODEL_REGISTRY:
+            raise ValueError(f"measurement model {name!r} is already registered")
+        cls.name = name
+        MODEL_REGISTRY[name] = cls
+        return cls
+
+    return decorate
+
+
+def _field_error(field: str, requirement: str, value: object) -> ValueError:
+    return ValueError(f"MeasurementParams.{field} must be {requirement}, got {value!r}")
+
+
+def _is_real(value: object) -> bool:
+    return isinstance(value, int | float | np.integer | np.floating) and not isinstance(value, bool)
+
+
+@dataclass(frozen=True)
+class MeasurementParams:
+    """Settings of the TDoA measurement stage.
+
+    Parameters
+    ----------
+    model : str
+        Registry name of the measurement model: ``"crb"`` (the paper's bound, default),
+        ``"crb_dense"`` (the bound with dense-multipath interference) or ``"waveform"``
+        (a simulated correlation receiver). See :data:`MODEL_REGISTRY`.
+    interference_factor : float
+        :math:`R_f`, the paper's constant interference-to-noise factor,
+        SINR = R_f E/N0 (named R in the paper, not the grid spacing). Used by ``crb``
+        only: ``crb_dense`` and ``waveform`` model the multipath interference explicitly,
+        so applying R_f there would count it twice. [-]
+    whitening_gain : float
+        :math:`\\gamma`, the whitening gain of the receiver; it scales the Fisher
+        information of every model (for ``waveform`` the noise power is divided by it). [-]
+    sync_std : float
+        Per-node clock synchronisation error std :math:`\\sigma_t`; each node's pseudo-
+        range gets :math:`c\\,b_n`, :math:`b_n \\sim N(0, \\sigma_t^2)`. The paper's table
+        prints 1 us, which is 300 m of range and would make every TDoA fix useless; the
+        default here is 1 ns (0.3 m), as SPEC section 5 prescribes. [s]
+    oversampling : int
+        ``waveform``: sampling rate of the correlator output in multiples of the
+        bandwidth (>= 2). [-]
+    detector : {"peak", "first_path"}
+        ``waveform``: ``"peak"`` takes the maximum of the correlation magnitude;
+        ``"first_path"`` the earliest sample within the multipath search span before the
+        peak whose power is above ``first_path_threshold_db`` relative to the peak, then
+        the local maximum it belongs to. Both are refined to sub-sample precision
+        (parabolic interpolation followed by Newton steps on the band-limited
+        correlation function).
+    first_path_threshold_db : float
+        ``waveform``, ``"first_path"``: threshold relative to the peak power (< 0). The
+        default -10 dB sits above the -13.3 dB first sidelobe of the sinc pulse. [dB]
+    first_path_noise_margin_db : float
+        ``waveform``, ``"first_path"``: a sample must also exceed the correlator's noise
+        power (known to the receiver) by this margin, so that deep fades do not turn noise
+        into early detections; 10 dB gives a false-alarm probability of exp(-10) per
+        sample. [dB]
+    pulse : {"sinc", "rrc"}
+        ``waveform``: energy spectral density of the reference signal. ``"sinc"`` is flat
+        over the band (RMS bandwidth beta/sqrt(12), the ``crb`` assumption); ``"rrc"`` a
+        root-raised-cosine pulse whose raised-cosine spectrum occupies exactly the band
+        (symbol rate beta / (1 + rolloff)).
+    rolloff : float
+        ``waveform``, ``"rrc"``: roll-off factor in (0, 1]. [-]
+    prior_halfwidth : float
+        ``waveform``: half-width of the receiver's coarse timing prior. The receiver
+        knows the arrival time only to within +- this value (the prior is the true delay
+        plus a uniform offset) and places its search window around the prior, so the FFT
+        length does not depend on the node distance. [s]
+
+    Raises
+    ------
+    ValueError
+        One line naming the field, if a value is outside its domain.
+    """
+
+    model: str = "crb"
+    interference_factor: float = 1.0
+    whitening_gain: float = 1.0
+    sync_std: float = 1e-9
+    oversampling: int = 4
+    detector: str = "peak"
+    first_path_threshold_db: float = -10.0
+    first_path_noise_margin_db: float = 10.0
+    pulse: str = "sinc"
+    rolloff: float = 0.25
+    prior_halfwidth: float = 1e-6
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.model, str) or self.model not in MODEL_REGISTRY:
+            raise _field_error("model", f"one of {sorted(MODEL_REGISTRY)}", self.model)
+        positive = {
+            "interference_factor": self.interference_factor,
+            "whitening_gain": self.whitening_gain,
+        }
+        for field, value in positive.items():
+            if not _is_real(value) or not (math.isfinite(value) and value > 0):
+                raise _field_error(field, "a finite number > 0", value)
+        non_negative = {"sync_std": self.sync_std, "prior_halfwidth": self.prior_halfwidth}
+        for field, value in non_negative.items():
+            if not _is_real(value) or not (math.isfinite(value) and value >= 0):
+                raise _field_error(field, "a finite number >= 0", value)
+        if (
+            not isinstance(self.oversampling, int | np.integer)
+            or isinstance(self.oversampling, bool)
+            or self.oversampling < 2
+        ):
+            raise _field_error("oversampling", "an integer >= 2", self.oversampling)
+        if self.detector not in DETECTORS:
+            raise _field_error("detector", f"one of {list(DETECTORS)}", self.detector)
+        thr = self.first_path_threshold_db
+        if not _is_real(thr) or not (math.isfinite(thr) and thr < 0):
+            raise _field_error("first_path_threshold_db", "a finite number < 0", thr)
+        margin = self.first_path_noise_margin_db
+        if not _is_real(margin) or not math.isfinite(margin):
+            raise _field_error("first_path_noise_margin_db", "a finite number", margin)
+        if self.pulse not in PULSES:
+            raise _field_error("pulse", f"one of {list(PULSES)}", self.pulse)
+        if not _is_real(self.rolloff) or not (0 < self.rolloff <= 1):
+            raise _field_error("rolloff", "a number in (0, 1]", self.rolloff)
+
+
+def _check_positive(name: str, value: float) -> float:
+    if not _is_real(value) or not (math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+    return float(value)
+
+
+def _check_non_negative(name: str, value: float) -> float:
+    if not _is_real(value) or not (math.isfinite(value) and value >= 0):
+        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+    return float(value)
+
+
+def _as_ebno(ebno: ArrayLike, name: str = "ebno") -> NDArray[np.float64]:
+    arr = np.asarray(ebno, dtype=float)
+    if np.any(np.isnan(arr)) or np.any(arr < 0):
+        raise ValueError(f"{name} must be a linear ratio >= 0 (not dB), got negative or NaN")
+    return arr
+
+
+def crb_range_std(
+    sinr: ArrayLike, *, rms_bandwidth: float, whitening_gain: float = 1.0
+) -> NDArray[np.float64]:
+    r"""Distance std of the TOA Cramer-Rao bound.
+
+    .. math:: \sigma_d = \frac{c}{2\pi\beta_{rms}\sqrt{2\gamma\,\mathrm{SINR}}}
+
+    This is Eq. (eq:toacrb) of [1]_ with the :math:`c^{-2}` a distance variance needs
+    (the paper prints :math:`c^{-1}`) and :math:`\sin^2\phi = 1`; for complex baseband
+    with a symmetric spectrum it is the bound of Kay [2]_ for an unknown delay.
+
+    Parameters
+    ----------
+    sinr : array_like, [...]
+        Effective linear SINR (energy over noise-plus-interference density). [-]
+    rms_bandwidth : float
+        RMS bandwidth of the reference signal, :math:`\beta_{rms}`. [Hz]
+    whitening_gain : float
+        :math:`\gamma`. [-]
+
+    Returns
+    -------
+    ndarray, [...]
+        Ranging std; ``inf`` where ``sinr`` is 0. [m]
+    """
+    sinr = np.asarray(sinr, dtype=float)
+    with np.errstate(divide="ignore"):
+        var = SPEED_OF_LIGHT**2 / (8.0 * np.pi**2 * rms_bandwidth**2 * whitening_gain * sinr)
+    return np.sqrt(var)
+
+
+class MeasurementModel(abc.ABC):
+    """Base of the measurement models: the shared TOA-bound machinery.
+
+    A subclass implements :meth:`effective_sinr`; everything else has a default that
+    follows from it. Instances are cheap; :func:`get_model` builds one from
+    :class:`MeasurementParams`.
+
+    Parameters
+    ----------
+    params : MeasurementParams
+        The measurement settings.
+    """
+
+    name: ClassVar[str] = ""
+
+    def __init__(self, params: MeasurementParams) -> None:
+        self.params = params
+
+    @abc.abstractmethod
+    def effective_sinr(
+        self,
+        ebno: NDArray[np.float64],
+        *,
+        bandwidth: float,
+        rician_k: NDArray[np.float64] | None,
+        max_excess_delay: float,
+    ) -> NDArray[np.float64]:
+        """Effective linear SINR entering the bound, broadcast over ``ebno``. [-]"""
+
+    def rms_bandwidth(self, bandwidth: float) -> float:
+        """RMS bandwidth of the reference signal; flat spectrum: ``bandwidth / sqrt(12)``. [Hz]"""
+        return bandwidth / math.sqrt(12.0)
+
+    def range_error_std(
+        self,
+        ebno: NDArray[np.float64],
+        *,
+        bandwidth: float,
+        rician_k: NDArray[np.float64] | None,
+        max_excess_delay: float,
+    ) -> NDArray[np.float64]:
+        """The model's own ranging std, sync error excluded. [m]"""
+        sinr = self.effective_sinr(
+            ebno, bandwidth=bandwidth, rician_k=rician_k, max_excess_delay=max_excess_delay
+        )
+        return crb_range_std(
+            sinr,
+            rms_bandwidth=self.rms_bandwidth(bandwidth),
+            whitening_gain=self.params.whitening_gain,
+        )
+
+    def predicted_range_std(
+        self,
+        ebno_est: NDArray[np.float64],
+        *,
+        bandwidth: float,
+        max_excess_delay: float,
+        expected_k: float,
+    ) -> NDArray[np.float64]:
+        """The std the UAV predicts from its E/N0 estimate, with K set to ``expected_k``. [m]"""
+        k = np.full(np.shape(ebno_est), expected_k)
+        return self.range_error_std(
+            ebno_est, bandwidth=bandwidth, rician_k=k, max_excess_delay=max_excess_delay
+        )
+
+    def range_errors(
+        self,
+        rng: np.random.Generator,
+        true_range: NDArray[np.float64],
+        ebno: NDArray[np.float64],
+        *,
+        bandwidth: float,
+        signal_duration: float,
+        rician_k: NDArray[np.float64] | None,
+        tap_delays: NDArray[np.float64] | None,
+        tap_gains: NDArray[np.complex128] | None,
+        max_excess_delay: float,
+    ) -> NDArray[np.float64]:
+        """Ranging errors, sync excluded: zero-mean Gaussian with the model's std. [m]"""
+        std = self.range_error_std(
+            ebno, bandwidth=bandwidth, rician_k=rician_k, max_excess_delay=max_excess_delay
+        )
+        return std * rng.standard_normal(true_range.shape)
+
+
+@register_model("crb")
+class CrbModel(MeasurementModel):
+    r"""The paper's model: the TOA bound with :math:`\mathrm{SINR} = R_f\,E/N_0`.
+
+    .. math:: \sigma_d^2 = \frac{c^2}{8\pi^2\beta_{rms}^2\gamma R_f\,E/N_0},
+              \qquad \beta_{rms} = \beta/\sqrt{12}
+
+    So :math:`\sigma_d^2 \propto 1/\mathrm{SNR} \propto d^{\eta}`, the premise of the
+    paper's objective. Multipath does not enter (``rician_k`` is ignored).
+    """
+
+    def effective_sinr(self, ebno, *, bandwidth, rician_k, max_excess_delay):
+        return self.params.interference_factor * ebno
+
+
+def dense_multipath_sinr(
+    ebno: ArrayLike, rician_k: ArrayLike, *, bandwidth: float, max_excess_delay: float
+) -> NDArray[np.float64]:
+    r"""SINR of the first path under dense multipath.
+
+    .. math:: \mathrm{SINR} = \frac{K/(K+1)}{(E/N_0)^{-1}
+              + \frac{1}{K+1}\min\left(1, T_p/\tau_{max}\right)}, \qquad T_p = 1/\beta
+
+    The line-of-sight path carries :math:`K/(K+1)` of the energy; the diffuse part,
+    :math:`1/(K+1)` spread uniformly over :math:`\tau_{max}`, interferes with the share
+    that falls into one pulse width (Eq. 5-7 of [3]_, Sec. III of [4]_). As
+    :math:`E/N_0 \to \infty` the SINR saturates at :math:`K/\min(1, T_p/\tau_{max})`,
+    a floor that does not depend on distance; as :math:`K \to \infty` it tends to
+    :math:`E/N_0`.
+
+    Parameters
+    ----------
+    ebno : array_like, [...]
+        Linear E/N0. [-]
+    rician_k : array_like, [...]
+        Linear Rician K factor; broadcasts against ``ebno``. [-]
+    bandwidth : float
+        Signal bandwidth :math:`\beta`. [Hz]
+    max_excess_delay : float
+        :math:`\tau_{max}`; 0 puts all diffuse energy into the first pulse. [s]
+
+    Returns
+    -------
+    ndarray, [...]
+        Linear SINR. [-]
+    """
+    ebno = np.asarray(ebno, dtype=float)
+    k = np.asarray(rician_k, dtype=float)
+    pulse_width = 1.0 / bandwidth
+    overlap = 1.0 if max_excess_delay <= pulse_width else pulse_width / max_excess_delay
+    with np.errstate(divide="ignore"):
+        inv_ebno = 1.0 / ebno
+    return (k / (k + 1.0)) / (inv_ebno + overlap / (k + 1.0))
+
+
+@register_model("crb_dense")
+class CrbDenseModel(MeasurementModel):
+    r"""The TOA bound with dense-multipath interference (Witrisal et al. 2016).
+
+    .. math:: \sigma_d^2 = \frac{c^2}{8\pi^2\beta_{rms}^2\gamma\,\mathrm{SINR}_{dense}}
+
+    with :math:`\mathrm{SINR}_{dense}` from :func:`dense_multipath_sinr`. The whitening
+    gain :math:`\gamma` applies; the paper's constant :math:`R_f` does not, because the
+    interference is modelled explicitly here. Needs the link's ``rician_k``; its
+    prediction uses :data:`EXPECTED_RICIAN_K` unless told otherwise.
+    """
+
+    def effective_sinr(self, ebno, *, bandwidth, rician_k, max_excess_delay):
+        if rician_k is None:
+            raise ValueError("rician_k is required for measurement model 'crb_dense'")
+        return dense_multipath_sinr(
+            ebno, rician_k, bandwidth=bandwidth, max_excess_delay=max_excess_delay
+        )
+
+
+def get_model(params: MeasurementParams) -> MeasurementModel:
+    """Instantiate the registered model that ``params.model`` names.
+
+    Parameters
+    ----------
+    params : MeasurementParams
+        Measurement settings.
+
+    Returns
+    -------
+    MeasurementModel
+        An instance of the registered class.
+    """
+    if not isinstance(params, MeasurementParams):
+        raise TypeError(f"params must be MeasurementParams, got {type(params).__name__}")
+    return MODEL_REGISTRY[params.model](params)
