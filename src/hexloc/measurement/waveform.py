@@ -192,9 +192,10 @@ class WaveformModel(MeasurementModel):
         k = np.arange(-half_bins, half_bins + 1)
         esd = pulse_esd(k * bandwidth / (2 * half_bins), bandwidth, p.pulse, p.rolloff)
         in_band = esd > 0
-        k = k[in_band]
+        k = k[in_band]  # contiguous, -k_max..k_max
+        k_max = int(k[-1])
         s = np.sqrt(esd[in_band] / esd[in_band].sum())
-        omega = 2.0 * np.pi * k / n_fft  # phase per sample of delay [rad / sample]
+        omega_1 = 2.0 * np.pi / n_fft  # phase of bin 1 per sample of delay [rad / sample]
 
         # Coarse prior and window: d = tau - t0 in [guard, guard + 2u].
         offset = rng.uniform(-u, u, size=n_links) if u > 0 else np.zeros(n_links)
@@ -208,22 +209,32 @@ class WaveformModel(MeasurementModel):
         for start in range(0, n_links, block):
             sl = slice(start, min(start + block, n_links))
             nb = sl.stop - sl.start
-            chan = np.zeros((nb, k.size), dtype=complex)
-            for tap in range(delays.shape[1]):
-                arg = omega[None, :] * (d_samples[sl] + tap_samples[sl, tap])[:, None]
-                chan += gains[sl, tap, None] * np.exp(-1j * arg)
+            # H_k = sum_p g_p exp(-j omega_k (d + tau_p)), taps on the second-to-last axis
+            phase = -omega_1 * (d_samples[sl, None] + tap_samples[sl])
+            chan = np.einsum("np,npk->nk", gains[sl], _phasors(phase, k_max))
             noise = rng.standard_normal((nb, k.size, 2)) @ np.array([1.0, 1.0j])
             y = amp[sl, None] * s * chan + noise * math.sqrt(0.5)
             z = y * s  # matched filter: Y S*, S real and >= 0
-            t_hat[sl] = _detect(z, k, omega, n_fft, back, p)
+            t_hat[sl] = _detect(z, k, n_fft, back, p)
         err_samples = t_hat - d_samples
         return (SPEED_OF_LIGHT / fs * err_samples).reshape(shape)
+
+
+def _phasors(phase: NDArray[np.float64], k_max: int) -> NDArray[np.complex128]:
+    """``exp(1j * k * phase)`` for k = -k_max..k_max on a new last axis, by recurrence.
+
+    One complex exponential per element of ``phase`` and a cumulative product instead of
+    2 k_max + 1 exponentials; the rounding error grows like k_max * eps (about 1e-14).
+    """
+    base = np.exp(1j * phase)
+    pos = np.cumprod(np.broadcast_to(base[..., None], (*base.shape, k_max)), axis=-1)
+    ones = np.ones((*base.shape, 1), dtype=complex)
+    return np.concatenate([np.conj(pos[..., ::-1]), ones, pos], axis=-1)
 
 
 def _detect(
     z: NDArray[np.complex128],
     k: NDArray[np.int64],
-    omega: NDArray[np.float64],
     n_fft: int,
     back: int,
     params: MeasurementParams,
@@ -264,9 +275,11 @@ def _detect(
     delta = np.divide(0.5 * (a - c), denom, out=np.zeros(nb), where=ok)
     t = n_peak + np.clip(delta, -0.5, 0.5)
     # Newton steps on g(t) = |r(t)|^2 with r(t) = sum_k z_k exp(j omega_k t).
-    jw = 1j * omega
+    k_max = int(k[-1])
+    omega_1 = 2.0 * np.pi / n_fft
+    jw = 1j * omega_1 * k
     for _ in range(_NEWTON_STEPS):
-        e = z * np.exp(1j * omega[None, :] * t[:, None])
+        e = z * _phasors(omega_1 * t, k_max)
         r0 = e.sum(axis=-1)
         r1 = (e * jw).sum(axis=-1)
         r2 = (e * jw**2).sum(axis=-1)
