@@ -285,8 +285,10 @@ def measure_ranges(
     tap_gains : array_like, [..., P], optional
         Complex tap gains, :math:`\sum_p E|g_p|^2 = 1` (``waveform``). [-]
     max_excess_delay : float
-        :math:`\tau_{max}`: ``crb_dense``'s interference share and ``waveform``'s search
-        span before the peak for the ``first_path`` detector. [s]
+        :math:`\tau_{max}`: ``crb_dense``'s interference share; for ``waveform`` the
+        delay spread the search window and the ``first_path`` look-back (``tau_max +
+        2/beta`` before the peak) allow for, raised to the largest tap delay in the batch
+        if that is longer. [s]
 
     Returns
     -------
