@@ -1,0 +1,296 @@
+"""The runner: plans chunks, runs them on an executor, stores them, summarises the run.
+
+A sweep is split into chunks of ``chunk_size`` trials per sweep point. A chunk is a run of
+whole random blocks (``rng_block`` trials each) whose streams come from
+``SeedSequence(seed, spawn_key=(experiment, point, block))``, so a trial's numbers do not
+depend on the executor, the worker count, the chunk size, the order in which chunks run,
+or on a resumption.
+
+Experiments run in dependency order: one with an ``empirical`` selector runs after its
+source, whose delta_los = 0 fixed-N results give the empirical N per (h_uav, spacing).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.dataset as pads
+
+from hexloc.experiment.config import ConfigError, ExperimentConfig, RunConfig, sweep_points
+from hexloc.experiment.executors import Executor, LocalExecutor
+from hexloc.experiment.rng import BlockGenerator, block_seed
+from hexloc.experiment.scenario import ChunkSpec, simulate
+from hexloc.experiment.store import RunStore, atomic_write_text
+
+__all__ = ["Task", "TaskResult", "empirical_table", "plan", "run", "run_task", "summarize"]
+
+GROUP_COLUMNS = [
+    "experiment",
+    "point",
+    "h_uav",
+    "spacing",
+    "delta_los",
+    "measurement",
+    "selector",
+    "n_fixed",
+    "solver",
+    "weights",
+]
+
+
+@dataclass(frozen=True)
+class Task:
+    """One chunk to compute."""
+
+    key: str
+    exp_index: int
+    chunk: int
+    seed: int
+    rng_block: int
+    spec: ChunkSpec
+
+
+@dataclass(frozen=True)
+class TaskResult:
+    key: str
+    experiment: str
+    point: int
+    chunk: int
+    n_trials: int
+    table: pa.Table
+
+
+def run_task(task: Task) -> TaskResult:
+    """Compute one chunk (in a worker). Pure: the result depends only on the task."""
+    spec = task.spec
+    first = spec.trial_start // task.rng_block
+    blocks, sizes = [], []
+    start, end = spec.trial_start, spec.trial_start + spec.n_trials
+    b = first
+    while start < end:
+        n = min((b + 1) * task.rng_block, end) - start
+        blocks.append(block_seed(task.seed, task.exp_index, spec.point, b))
+        sizes.append(n)
+        start += n
+        b += 1
+    rng = BlockGenerator(blocks, sizes)
+    table = simulate(spec, rng)
+    return TaskResult(task.key, spec.experiment, spec.point, task.chunk, spec.n_trials, table)
+
+
+def plan(
+    run: RunConfig,
+    experiment: ExperimentConfig,
+    empirical: dict[tuple[str, float, float], int] | None = None,
+) -> list[Task]:
+    """All chunks of one experiment."""
+    exp_index = [e.name for e in run.experiments].index(experiment.name)
+    n_total = run.trials_of(experiment)
+    tasks = []
+    for p in sweep_points(run, experiment):
+        emp = None
+        if empirical is not None:
+            m = p.scenario.measurement.model
+            emp = {(h, r): n for (mm, h, r), n in empirical.items() if mm == m}
+        for c, start in enumerate(range(0, n_total, run.chunk_size)):
+            spec = ChunkSpec(
+                experiment=experiment.name,
+                point=p.index,
+                scenario=p.scenario,
+                axes=p.axes,
+                selectors=tuple(experiment.selectors),
+                solvers=tuple(experiment.solvers),
+                trial_start=start,
+                n_trials=min(run.chunk_size, n_total - start),
+                empirical=emp,
+            )
+            key = f"{experiment.name}/{p.index:04d}/{c:05d}"
+            tasks.append(Task(key, exp_index, c, run.seed, run.rng_block, spec))
+    return tasks
+
+
+def empirical_table(
+    store: RunStore, source: str, solver: str, weights: str
+) -> dict[tuple[str, float, float], int]:
+    """The paper's empirical N: per (measurement, h_uav, spacing), the fixed N with the
+    lowest RMSE of error_3d at delta_los = 0 in experiment ``source``."""
+    df = store.read_rows(
+        source,
+        columns=[
+            "measurement",
+            "h_uav",
+            "spacing",
+            "delta_los",
+            "selector",
+            "n_fixed",
+            "solver",
+            "weights",
+            "error_3d",
+        ],
+        filter=(pads.field("selector") == "fixed")
+        & (pads.field("solver") == solver)
+        & (pads.field("weights") == weights),
+    )
+    df = df[np.isclose(df["delta_los"], 0.0)]
+    if df.empty:
+        raise ConfigError(
+            f"empirical source {source!r} has no fixed-N rows at delta_los = 0 for "
+            f"{solver}/{weights}"
+        )
+    rmse = (
+        df.assign(se=df["error_3d"] ** 2)
+        .groupby(["measurement", "h_uav", "spacing", "n_fixed"])["se"]
+        .mean()
+        .reset_index()
+    )
+    best = rmse.loc[rmse.groupby(["measurement", "h_uav", "spacing"])["se"].idxmin()]
+    return {
+        (str(r.measurement), float(r.h_uav), float(r.spacing)): int(r.n_fixed)
+        for r in best.itertuples()
+    }
+
+
+def _order(run: RunConfig) -> list[ExperimentConfig]:
+    done: list[str] = []
+    order: list[ExperimentConfig] = []
+    pending = list(run.experiments)
+    while pending:
+        ready = [
+            e
+            for e in pending
+            if all(s.source in done for s in e.selectors if s.name == "empirical")
+        ]
+        if not ready:
+            raise ConfigError("empirical sources form a cycle")
+        for e in ready:
+            order.append(e)
+            done.append(e.name)
+            pending.remove(e)
+    return order
+
+
+def run(
+    config: RunConfig,
+    out: str | Path,
+    *,
+    executor: Executor | None = None,
+    resume: bool = False,
+    progress: Callable[[int, int], None] | None = None,
+) -> RunStore:
+    """Run every experiment of ``config`` into the directory ``out``.
+
+    Parameters
+    ----------
+    config : RunConfig
+    out : path
+        Run directory; created, or continued with ``resume``.
+    executor : Executor, optional
+        Default: :class:`LocalExecutor` on all cores.
+    resume : bool
+        Continue a run whose directory holds the same config; chunks already stored are
+        skipped.
+    progress : callable(done_trials, total_trials), optional
+        Called after every stored chunk.
+
+    Returns
+    -------
+    RunStore
+    """
+    store = RunStore(out)
+    store.open(config, resume=resume)
+    own = executor is None
+    ex = executor or LocalExecutor()
+    try:
+        order = _order(config)
+        total = sum(config.trials_of(e) * len(sweep_points(config, e)) for e in config.experiments)
+        done_keys = store.done()
+        done_trials = 0
+        for e in order:
+            emp = None
+            for s in e.selectors:
+                if s.name == "empirical":
+                    emp = empirical_table(store, s.source, s.source_solver, s.source_weights)
+            tasks = plan(config, e, emp)
+            todo = [t for t in tasks if t.key not in done_keys]
+            done_trials += sum(t.spec.n_trials for t in tasks if t.key in done_keys)
+            if progress:
+                progress(done_trials, total)
+            for res in ex.map_unordered(run_task, todo):
+                store.write_chunk(res.key, res.experiment, res.point, res.chunk, res.table)
+                done_trials += res.n_trials
+                if progress:
+                    progress(done_trials, total)
+        summary = summarize(store, config)
+        atomic_write_text(store.root / "summary.json", json.dumps(summary, indent=1))
+        store.mark_complete()
+    finally:
+        if own:
+            ex.close()
+    return store
+
+
+def _stats(df: pd.DataFrame) -> pd.DataFrame:
+    def agg(g: pd.DataFrame) -> pd.Series:
+        e = g["error_3d"].to_numpy()
+        ok = np.isfinite(e)
+        ef = e[ok]
+        c = g["crlb_3d"].to_numpy()
+        c = c[np.isfinite(c)]
+        return pd.Series(
+            {
+                "trials": len(e),
+                "failed": int((~ok).sum()),
+                "rmse": float(np.sqrt(np.mean(ef**2))) if ef.size else np.nan,
+                "mean": float(ef.mean()) if ef.size else np.nan,
+                "median": float(np.median(ef)) if ef.size else np.nan,
+                "p90": float(np.percentile(ef, 90)) if ef.size else np.nan,
+                "mean_n_used": float(g["n_used"].mean()),
+                "converged": float(g["converged"].mean()),
+                "crlb_rms": float(np.sqrt(np.mean(c**2))) if c.size else np.nan,
+            }
+        )
+
+    keys = [k for k in GROUP_COLUMNS if k in df.columns]
+    df = df.assign(n_fixed=df["n_fixed"].fillna(-1).astype(int))
+    out = df.groupby(keys, sort=True, dropna=False)[
+        ["error_3d", "crlb_3d", "n_used", "converged"]
+    ].apply(agg)
+    out = out.reset_index()
+    out["n_fixed"] = out["n_fixed"].where(out["n_fixed"] >= 0, None)
+    return out
+
+
+def summarize(store: RunStore, config: RunConfig) -> dict[str, Any]:
+    """Statistics of error_3d per sweep point, selector and solver (one point at a time,
+    so memory is bounded by the rows of one point, not the run)."""
+    cols = [*GROUP_COLUMNS, "error_3d", "crlb_3d", "n_used", "converged"]
+    groups = []
+    for e in config.experiments:
+        for p in sweep_points(config, e):
+            files = [f for f in store.files(e.name) if f.parent.name == f"point={p.index:04d}"]
+            if not files:
+                continue
+            df = (
+                pads.dataset([str(f) for f in files], format="parquet")
+                .to_table(columns=cols)
+                .to_pandas()
+            )
+            stats = _stats(df)
+            for key, value in p.axes.items():
+                name = key.replace(".", "_")
+                if name not in stats.columns:
+                    stats[name] = value
+            groups.append(stats)
+    table = pd.concat(groups, ignore_index=True) if groups else pd.DataFrame()
+    records = json.loads(table.to_json(orient="records"))
+    return {
+        "config": config.name,
+        "groups": records,
+    }

@@ -1,0 +1,328 @@
+"""One batch of trials through the whole pipeline, evaluated with every selector and solver.
+
+deployment -> links -> UAV side information -> RSSI ranging -> candidates -> TDoA
+measurement (once per trial, for all candidates) -> every selector's mask -> every solver
+on the stacked masks -> errors, bounds, and the per-trial rows.
+
+Paired comparison: within a sweep point, every selector and solver sees the same
+deployment, links and measurements of a trial. Measurements are made for all ``C``
+candidates once; a selector only chooses which of them the solver uses. The reference is
+candidate 0, the strongest RSSI, which every selector keeps.
+
+Weights (SPEC section 6) are the per-node range std a solver is given:
+
+``equal``
+    Every selected node gets the same std, the mean of the RSSI-predicted std over the
+    selected nodes of that trial (the paper's analysis: sigma_theta^2 proportional to the
+    squared mean sigma over N). The TDoA solution is then the unweighted one; the common
+    value only balances the TDoA term against the altimeter prior.
+``rssi``
+    The measurement model's prediction from the UAV's RSSI-based SNR estimate.
+``true``
+    The model's own std (an oracle).
+
+The position bound stored with every row (``crlb_3d``) is sqrt(trace CRLB) at the true
+position with the model's own std of the selected nodes and the altimeter prior.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+
+from hexloc import bounds, deployment, link, measurement, selection, solvers
+from hexloc.experiment.config import ScenarioConfig, SelectorConfig, SolverConfig
+
+__all__ = ["ChunkSpec", "link_params", "measurement_params", "simulate"]
+
+
+@dataclass(frozen=True)
+class ChunkSpec:
+    """What a chunk simulates: a scenario, its selectors and solvers, and which trials."""
+
+    experiment: str
+    point: int
+    scenario: ScenarioConfig
+    axes: dict[str, Any]
+    selectors: tuple[SelectorConfig, ...]
+    solvers: tuple[SolverConfig, ...]
+    trial_start: int
+    n_trials: int
+    empirical: dict[tuple[float, float], int] | None = None
+
+
+def link_params(sc: ScenarioConfig) -> link.LinkParams:
+    lc = sc.link
+    return link.LinkParams(
+        fc=lc.fc,
+        tx_power_dbm=lc.tx_power_dbm,
+        noise_floor_dbm=lc.noise_floor_dbm,
+        bandwidth=lc.bandwidth,
+        signal_duration=lc.signal_duration,
+        rician_k_range=(lc.rician_k_min, lc.rician_k_max),
+        n_paths=lc.n_paths,
+        max_excess_delay=lc.max_excess_delay,
+        shadowing=lc.shadowing,
+    )
+
+
+def measurement_params(sc: ScenarioConfig) -> measurement.MeasurementParams:
+    m = sc.measurement
+    return measurement.MeasurementParams(
+        model=m.model,
+        interference_factor=m.interference_factor,
+        whitening_gain=m.whitening_gain,
+        sync_std=m.sync_std,
+        oversampling=m.oversampling,
+        detector=m.detector,
+        first_path_threshold_db=m.first_path_threshold_db,
+    )
+
+
+@lru_cache(maxsize=16)
+def _layout(spacing: float, rings: int | None, layout: str | None, n_max: int) -> np.ndarray:
+    if layout is not None:
+        return deployment.as_layout(layout)
+    k = rings if rings is not None else deployment.default_rings(n_max)
+    return deployment.hex_grid(spacing, k)
+
+
+def _selector_masks(
+    specs: tuple[SelectorConfig, ...],
+    inputs: selection.SelectionInputs,
+    empirical: dict[tuple[float, float], int] | None,
+) -> list[tuple[str, int | None, np.ndarray]]:
+    """(selector label, n_fixed, mask [T, C]) for every non-oracle selector."""
+    out = []
+    for s in specs:
+        if s.name == "oracle":
+            continue
+        if s.name == "fixed":
+            for n in s.fixed_ns:
+                out.append(("fixed", n, selection.get_selector("fixed", n=n).select(inputs)))
+            continue
+        kw: dict[str, Any] = {}
+        if s.name in ("alg1", "objective", "crlb_greedy"):
+            kw = {k: getattr(s, k) for k in ("n_min", "n_cap") if getattr(s, k) is not None}
+        if s.name == "crlb_greedy" and s.min_gain is not None:
+            kw["min_gain"] = s.min_gain
+        if s.name == "empirical":
+            if not empirical:
+                raise ValueError("selector 'empirical' has no table (its source has not run)")
+            kw = {"table": empirical}
+        out.append((s.name, None, selection.get_selector(s.name, **kw).select(inputs)))
+    return out
+
+
+def simulate(spec: ChunkSpec, rng: np.random.Generator) -> pa.Table:
+    """Simulate ``spec.n_trials`` trials and return their per-trial rows.
+
+    Parameters
+    ----------
+    spec : ChunkSpec
+    rng : numpy.random.Generator
+        Usually a :class:`hexloc.experiment.rng.BlockGenerator`; every draw has the trial
+        axis first.
+
+    Returns
+    -------
+    pyarrow.Table
+        One row per trial, selector (fixed N counted separately) and solver.
+    """
+    sc = spec.scenario
+    t = spec.n_trials
+    lp = link_params(sc)
+    mp = measurement_params(sc)
+    mode = sc.channel_mode
+
+    # Deployment and links (all M nodes).
+    layout = _layout(sc.spacing, sc.rings, sc.layout, sc.n_max)
+    if layout.shape[1] == 3:
+        nodes = np.broadcast_to(layout, (t, *layout.shape)).copy()
+    else:
+        nodes = deployment.draw_nodes(
+            rng, layout, t, height_range=(sc.node_height_min, sc.node_height_max)
+        )
+    uav = deployment.draw_uav(rng, t, spacing=sc.spacing, height=sc.h_uav)
+    links = link.draw_links(rng, nodes, uav, lp, delta_los=sc.delta_los, mode=mode)
+    h_meas, x0 = measurement.side_information(
+        rng, uav, altitude_std=sc.altitude_std, gps_std=sc.gps_std
+    )
+    rssi_seen = links.rssi_dbm
+    if sc.rssi_error_std_db > 0:
+        rssi_seen = rssi_seen + sc.rssi_error_std_db * rng.standard_normal(rssi_seen.shape)
+    d_rssi = link.rssi_ranging(rssi_seen, h_meas, lp, mode=mode)
+
+    # Candidates: the C nearest by RSSI distance, strongest first.
+    idx = selection.candidates(d_rssi, sc.n_max)
+
+    def take(a: np.ndarray) -> np.ndarray:
+        return np.take_along_axis(a, idx.reshape(idx.shape + (1,) * (a.ndim - 2)), axis=1)
+
+    pos = take(nodes)
+    d3d = take(links.d3d)
+    ebno = take(links.ebno)
+    k_c = take(links.rician_k)
+    los_c = take(links.los)
+    snr_c = take(links.snr_db)
+    lk = measurement.link_kwargs(lp)
+
+    # One measurement per candidate link, shared by every selector and solver.
+    pseudo = measurement.measure_ranges(
+        rng,
+        mp,
+        d3d,
+        ebno,
+        rician_k=k_c,
+        tap_delays=take(links.tap_delays),
+        tap_gains=take(links.tap_gains),
+        **lk,
+    )
+    range_diff = pseudo[:, 1:] - pseudo[:, :1]
+    std_kw = {"bandwidth": lk["bandwidth"], "max_excess_delay": lk["max_excess_delay"]}
+    true_std = measurement.total_range_std(
+        mp, measurement.range_error_std(mp, ebno, rician_k=k_c, **std_kw)
+    )
+    snr_seen = take(rssi_seen) - lp.noise_floor_dbm
+    ebno_seen = 10.0 ** (snr_seen / 10.0) * lp.bandwidth * lp.duration
+    rssi_std = measurement.total_range_std(
+        mp, measurement.predicted_range_std(mp, ebno_seen, **std_kw)
+    )
+
+    inputs = selection.SelectionInputs(
+        d_rssi=np.take_along_axis(d_rssi, idx, axis=1),
+        h_meas=h_meas,
+        positions=pos,
+        x0=x0,
+        range_std=rssi_std,
+        altitude_std=sc.altitude_std,
+        spacing=sc.spacing,
+        h_true=sc.h_uav,
+        mode=mode,
+    )
+    chosen = _selector_masks(spec.selectors, inputs, spec.empirical)
+    s = len(chosen)
+    masks = np.concatenate([m for _, _, m in chosen], axis=0)  # [S*T, C]
+
+    def tile(a: np.ndarray) -> np.ndarray:
+        return np.broadcast_to(a, (s, *a.shape)).reshape(s * a.shape[0], *a.shape[1:])
+
+    pos_s, rd_s, x0_s, uav_s = tile(pos), tile(range_diff), tile(x0), tile(uav)
+    h_s = tile(h_meas)
+    true_s, rssi_s = tile(true_std), tile(rssi_std)
+
+    crlb = bounds.tdoa_crlb(pos_s, uav_s, true_s, altitude_std=sc.altitude_std, mask=masks)
+    with np.errstate(invalid="ignore"):
+        crlb_3d = np.sqrt(np.trace(crlb, axis1=1, axis2=2))
+
+    n_used = masks.sum(axis=1)
+    n_los = (tile(los_c) & masks).sum(axis=1)
+    snr_s = tile(snr_c)
+    mean_snr = np.where(masks, snr_s, 0.0).sum(axis=1) / n_used
+    delta = np.min(np.hypot(*(nodes[:, :, :2] - uav[:, None, :2]).transpose(2, 0, 1)), axis=1)
+
+    base = {
+        "experiment": spec.experiment,
+        "point": spec.point,
+        "h_uav": sc.h_uav,
+        "spacing": sc.spacing,
+        "delta_los": sc.delta_los,
+        "channel_mode": mode,
+        "measurement": sc.measurement.model,
+    }
+    labels = np.repeat(np.array([lab for lab, _, _ in chosen], dtype=object), t)
+    n_fixed = np.repeat(np.array([n if n is not None else -1 for _, n, _ in chosen]), t)
+    trial = np.tile(np.arange(spec.trial_start, spec.trial_start + t), s)
+
+    cols: dict[str, list[np.ndarray]] = {}
+
+    def add(**kw: np.ndarray) -> None:
+        for k, v in kw.items():
+            cols.setdefault(k, []).append(np.asarray(v))
+
+    for sv in spec.solvers:
+        if sv.weights == "true":
+            w = true_s
+        elif sv.weights == "rssi":
+            w = rssi_s
+        else:
+            mean_pred = np.where(masks, rssi_s, 0.0).sum(axis=1) / n_used
+            w = np.broadcast_to(mean_pred[:, None], masks.shape)
+        sol = solvers.solve(
+            sv.method,
+            pos_s,
+            rd_s,
+            range_std=w,
+            x0=x0_s,
+            altitude=h_s,
+            altitude_std=sc.altitude_std,
+            mask=masks,
+        )
+        err = sol.position - uav_s
+        e3 = np.linalg.norm(err, axis=1)
+        add(
+            selector=labels,
+            n_fixed=n_fixed,
+            solver=np.full(s * t, sv.method, dtype=object),
+            weights=np.full(s * t, sv.weights, dtype=object),
+            trial=trial,
+            n_used=n_used,
+            error_3d=e3,
+            error_h=np.linalg.norm(err[:, :2], axis=1),
+            error_v=np.abs(err[:, 2]),
+            converged=sol.converged,
+            iterations=sol.iterations,
+            cost=sol.cost,
+            crlb_3d=crlb_3d,
+            n_los=n_los,
+            mean_snr_db=mean_snr,
+            ref_snr_db=tile(snr_c[:, 0]),
+            uav_delta=tile(delta),
+        )
+        # The oracle: per trial, the fixed N with the lowest error for this solver.
+        if any(x.name == "oracle" for x in spec.selectors):
+            fixed = [i for i, (lab, _, _) in enumerate(chosen) if lab == "fixed"]
+            e = e3.reshape(s, t)[fixed]
+            best = np.argmin(np.where(np.isfinite(e), e, np.inf), axis=0)
+            rows = np.asarray(fixed)[best] * t + np.arange(t)
+            add(
+                selector=np.full(t, "oracle", dtype=object),
+                n_fixed=np.full(t, -1),
+                solver=np.full(t, sv.method, dtype=object),
+                weights=np.full(t, sv.weights, dtype=object),
+                trial=trial[rows],
+                n_used=n_used[rows],
+                error_3d=e3[rows],
+                error_h=np.linalg.norm(err[rows, :2], axis=1),
+                error_v=np.abs(err[rows, 2]),
+                converged=sol.converged[rows],
+                iterations=sol.iterations[rows],
+                cost=sol.cost[rows],
+                crlb_3d=crlb_3d[rows],
+                n_los=n_los[rows],
+                mean_snr_db=mean_snr[rows],
+                ref_snr_db=tile(snr_c[:, 0])[rows],
+                uav_delta=tile(delta)[rows],
+            )
+
+    data: dict[str, Any] = {k: np.concatenate(v) for k, v in cols.items()}
+    n_rows = len(data["trial"])
+    table_cols: dict[str, Any] = {k: pa.array(np.full(n_rows, v)) for k, v in base.items()}
+    for key, value in spec.axes.items():
+        name = key.replace(".", "_")
+        if name not in table_cols and key not in base:
+            table_cols[name] = pa.array(np.full(n_rows, value))
+    for k, v in data.items():
+        if k == "n_fixed":
+            table_cols[k] = pa.array(v, mask=v < 0, type=pa.int16())
+        elif v.dtype == object:
+            table_cols[k] = pa.array(v.astype(str))
+        elif k in ("n_used", "n_los", "iterations"):
+            table_cols[k] = pa.array(v.astype(np.int32))
+        else:
+            table_cols[k] = pa.array(v)
+    return pa.table(table_cols)
