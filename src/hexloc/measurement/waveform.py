@@ -205,14 +205,17 @@ class WaveformModel(MeasurementModel):
 
         back = math.ceil((spread + 2.0 / bandwidth) * fs)
         block = max(1, _BLOCK_ELEMENTS // n_fft)
+        # All noise is drawn at once, links (trial-major) first, so that a block-wise
+        # generator (hexloc.experiment.rng) gives every trial the same numbers whatever
+        # the batch it is simulated in.
+        noise_all = rng.standard_normal((n_links, k.size, 2))
         t_hat = np.empty(n_links)
         for start in range(0, n_links, block):
             sl = slice(start, min(start + block, n_links))
-            nb = sl.stop - sl.start
             # H_k = sum_p g_p exp(-j omega_k (d + tau_p)), taps on the second-to-last axis
             phase = -omega_1 * (d_samples[sl, None] + tap_samples[sl])
             chan = np.einsum("np,npk->nk", gains[sl], _phasors(phase, k_max))
-            noise = rng.standard_normal((nb, k.size, 2)) @ np.array([1.0, 1.0j])
+            noise = noise_all[sl] @ np.array([1.0, 1.0j])
             y = amp[sl, None] * s * chan + noise * math.sqrt(0.5)
             z = y * s  # matched filter: Y S*, S real and >= 0
             t_hat[sl] = _detect(z, k, n_fft, back, p)
