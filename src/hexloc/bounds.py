@@ -1,0 +1,353 @@
+r"""Cramér-Rao lower bound of TDoA positioning with an altimeter prior.
+
+The measurements are range differences :math:`d_n = r_n - r_0`, :math:`n = 1..N-1`, with
+node 0 the reference and each node's range error independent with std :math:`s_n`. Their
+covariance is correlated through the reference:
+
+.. math:: C = \operatorname{diag}(s_1^2, \dots, s_{N-1}^2) + s_0^2\,\mathbf{1}\mathbf{1}^T
+
+so that, with :math:`D = \operatorname{diag}(s_n^2)` and the Sherman-Morrison formula,
+
+.. math:: C^{-1} = D^{-1} - \gamma\, D^{-1}\mathbf{1}\mathbf{1}^T D^{-1}, \qquad
+          \gamma = \frac{s_0^2}{1 + s_0^2 \sum_n s_n^{-2}}
+
+which costs :math:`O(N)` per trial instead of a Cholesky factorisation. Masked (unused)
+nodes get weight :math:`s_n^{-2} = 0` and zero rows in every residual and Jacobian; this is
+exactly the trial's own covariance with the padded rows and columns replaced by the
+identity, so a padded batch gives the same numbers as each trial on its own.
+
+The helpers in this module (weights, weighted Gram matrices, batched SPD solves and the
+identifiability test) are shared with :mod:`hexloc.solvers`; this module imports nothing
+from the solvers, so node selection may use the bound without depending on them.
+
+References
+----------
+.. [1] S. M. Kay, *Fundamentals of Statistical Signal Processing, Vol. I: Estimation
+   Theory*, Prentice Hall, 1993, Sec. 3.9 (vector parameter CRLB) and Eq. (3.31).
+.. [2] Y. T. Chan and K. C. Ho, "A simple and efficient estimator for hyperbolic location",
+   IEEE Trans. Signal Processing, 42(8), 1905-1915, 1994, Eq. (7) (TDoA covariance).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = ["RCOND_MIN", "fisher_information", "tdoa_crlb"]
+
+#: Smallest accepted eigenvalue of the Jacobi-normalised (unit-diagonal) Fisher information.
+#: A rank-deficient geometry (duplicate or collinear nodes, too few nodes) gives values at
+#: the rounding level (~1e-16); the flattest legitimate geometry of the paper (nodes at 0-5 m,
+#: no altimeter) stays above ~1e-4. The threshold sits between the two.
+RCOND_MIN = 1e-10
+
+
+def _as_batch(name: str, value: ArrayLike, shape: tuple[int, ...]) -> NDArray[np.float64]:
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")
+    return arr
+
+
+def _as_mask(mask: ArrayLike | None, shape: tuple[int, int]) -> NDArray[np.bool_]:
+    if mask is None:
+        return np.ones(shape, dtype=bool)
+    m = np.asarray(mask)
+    if m.shape != shape:
+        raise ValueError(f"mask must have shape {shape}, got {m.shape}")
+    if m.dtype != bool:
+        raise ValueError(f"mask must be boolean, got dtype {m.dtype}")
+    return m
+
+
+def _as_altitude_std(altitude_std: ArrayLike, n_trials: int) -> NDArray[np.float64]:
+    s = np.asarray(altitude_std, dtype=float)
+    if s.ndim == 0:
+        return np.full(n_trials, float(s))
+    if s.shape != (n_trials,):
+        raise ValueError(f"altitude_std must be a float or have shape ({n_trials},), got {s.shape}")
+    return s
+
+
+def sanitize_nodes(
+    anchors: NDArray[np.float64], range_std: NDArray[np.float64], mask: NDArray[np.bool_]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """Replace masked entries by harmless values and flag trials with unusable used entries.
+
+    Masked anchors become copies of the reference node, so their range differences and
+    Jacobian rows are exactly zero; masked stds become 1 (their weight is zeroed anyway).
+
+    Parameters
+    ----------
+    anchors : ndarray, [T, N, 3]
+        [m]
+    range_std : ndarray, [T, N]
+        [m]
+    mask : ndarray of bool, [T, N]
+
+    Returns
+    -------
+    anchors : ndarray, [T, N, 3]
+        Finite everywhere (non-finite used entries of invalid trials are set to 0). [m]
+    range_std : ndarray, [T, N]
+        Finite and positive everywhere. [m]
+    valid : ndarray of bool, [T]
+        Reference used, and every used anchor and std finite (std > 0).
+    """
+    valid = mask[:, 0].copy()
+    valid &= np.all(np.isfinite(anchors) | ~mask[:, :, None], axis=(1, 2))
+    valid &= np.all((np.isfinite(range_std) & (range_std > 0)) | ~mask, axis=1)
+    clean = np.where(mask[:, :, None], anchors, anchors[:, :1])
+    clean = np.where(np.isfinite(clean), clean, 0.0)
+    std = np.where(mask & np.isfinite(range_std) & (range_std > 0), range_std, 1.0)
+    return clean, std, valid
+
+
+def range_difference_weights(
+    range_std: NDArray[np.float64], mask: NDArray[np.bool_]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    r"""Sherman-Morrison factors of the inverse range-difference covariance.
+
+    Parameters
+    ----------
+    range_std : ndarray, [T, N]
+        Per-node range-error std, finite and positive where ``mask``. [m]
+    mask : ndarray of bool, [T, N]
+        Used nodes; node 0 is the reference.
+
+    Returns
+    -------
+    weights : ndarray, [T, N-1]
+        :math:`s_n^{-2}` for used nodes, 0 for masked ones. [m^-2]
+    gamma : ndarray, [T]
+        :math:`s_0^2 / (1 + s_0^2 \sum_n s_n^{-2})`, so that
+        :math:`C^{-1} = W - \gamma\, W\mathbf{1}\mathbf{1}^T W`. [m^2]
+    """
+    with np.errstate(divide="ignore", invalid="ignore"):
+        w = np.where(mask[:, 1:], 1.0 / range_std[:, 1:] ** 2, 0.0)
+        s0sq = range_std[:, 0] ** 2
+        gamma = s0sq / (1.0 + s0sq * w.sum(axis=-1))
+    return w, gamma
+
+
+def weighted_gram(
+    a: NDArray[np.float64],
+    b: NDArray[np.float64],
+    weights: NDArray[np.float64],
+    gamma: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    r""":math:`A^T C^{-1} B` per trial, with :math:`C^{-1}` in Sherman-Morrison form.
+
+    Parameters
+    ----------
+    a : ndarray, [T, N-1, p]
+    b : ndarray, [T, N-1, q]
+    weights, gamma : ndarray, [T, N-1] and [T]
+        From :func:`range_difference_weights`.
+
+    Returns
+    -------
+    ndarray, [T, p, q]
+    """
+    wa = weights[..., None] * a
+    swa = wa.sum(axis=1)
+    swb = (weights[..., None] * b).sum(axis=1)
+    return (
+        np.einsum("tnp,tnq->tpq", wa, b) - gamma[:, None, None] * swa[:, :, None] * swb[:, None, :]
+    )
+
+
+def spd_solve(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Solve small symmetric positive-definite systems, batched, without ever raising.
+
+    Jacobi scaling followed by a Cholesky factorisation written out over the (small) matrix
+    dimension, vectorised over the trial axis. Trials whose matrix is not finite or not
+    numerically positive definite get NaN.
+
+    Parameters
+    ----------
+    a : ndarray, [T, k, k]
+    b : ndarray, [T, k, m]
+
+    Returns
+    -------
+    ndarray, [T, k, m]
+    """
+    k = a.shape[-1]
+    diag = np.diagonal(a, axis1=-2, axis2=-1)
+    ok = np.all(np.isfinite(a), axis=(-2, -1)) & np.all(np.isfinite(b), axis=(-2, -1))
+    ok &= np.all(diag > 0, axis=-1)
+    scale = 1.0 / np.sqrt(np.where(ok[:, None], diag, 1.0))
+    a_s = np.where(ok[:, None, None], a, np.eye(k)) * scale[:, :, None] * scale[:, None, :]
+    b_s = np.where(ok[:, None, None], b, 0.0) * scale[:, :, None]
+    low = np.zeros_like(a_s)
+    for j in range(k):
+        piv = a_s[:, j, j] - np.sum(low[:, j, :j] ** 2, axis=-1)
+        ok &= piv > 0
+        ljj = np.sqrt(np.where(piv > 0, piv, 1.0))
+        low[:, j, j] = ljj
+        for i in range(j + 1, k):
+            low[:, i, j] = (a_s[:, i, j] - np.sum(low[:, i, :j] * low[:, j, :j], axis=-1)) / ljj
+    y = np.empty_like(b_s)
+    for i in range(k):
+        y[:, i] = (b_s[:, i] - np.einsum("tj,tjm->tm", low[:, i, :i], y[:, :i])) / low[
+            :, i, i, None
+        ]
+    x = np.empty_like(b_s)
+    for i in reversed(range(k)):
+        acc = np.einsum("tj,tjm->tm", low[:, i + 1 :, i], x[:, i + 1 :])
+        x[:, i] = (y[:, i] - acc) / low[:, i, i, None]
+    x *= scale[:, :, None]
+    x[~ok] = np.nan
+    return x
+
+
+def identifiable(fim: NDArray[np.float64], rcond_min: float = RCOND_MIN) -> NDArray[np.bool_]:
+    r"""Whether each trial's Fisher information is numerically full rank.
+
+    The matrix is normalised to unit diagonal, :math:`\tilde J = S J S` with
+    :math:`S = \operatorname{diag}(J_{ii}^{-1/2})`, which makes the test independent of units
+    and of the relative size of the TDoA and altimeter terms. Its smallest eigenvalue is
+    estimated in closed form by :math:`\lambda = 1/\operatorname{tr}(\tilde J^{-1}) =
+    \det\tilde J / \sum_i \operatorname{cof}_{ii}\tilde J`; since
+    :math:`\lambda_{max}(\tilde J^{-1}) \le \operatorname{tr}(\tilde J^{-1}) \le
+    3\lambda_{max}(\tilde J^{-1})`, :math:`\lambda_{min}/3 \le \lambda \le \lambda_{min}`.
+    The trial is identifiable when
+    :math:`\lambda \ge` ``rcond_min``.
+
+    Parameters
+    ----------
+    fim : ndarray, [T, 3, 3]
+        Fisher information (or Gauss-Newton normal matrix). [m^-2]
+    rcond_min : float
+        Threshold on the normalised smallest-eigenvalue estimate, default :data:`RCOND_MIN`.
+
+    Returns
+    -------
+    ndarray of bool, [T]
+    """
+    diag = np.diagonal(fim, axis1=-2, axis2=-1)
+    ok = np.all(np.isfinite(fim), axis=(-2, -1)) & np.all(diag > 0, axis=-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = 1.0 / np.sqrt(np.where(ok[:, None], diag, 1.0))
+        a12 = fim[:, 0, 1] * s[:, 0] * s[:, 1]
+        a13 = fim[:, 0, 2] * s[:, 0] * s[:, 2]
+        a23 = fim[:, 1, 2] * s[:, 1] * s[:, 2]
+        det = 1.0 + 2.0 * a12 * a13 * a23 - a12**2 - a13**2 - a23**2
+        cof = 3.0 - a12**2 - a13**2 - a23**2
+        lam = det / cof
+    return ok & np.isfinite(lam) & (lam >= rcond_min)
+
+
+def fisher_information(
+    anchors: NDArray[np.float64],
+    position: NDArray[np.float64],
+    weights: NDArray[np.float64],
+    gamma: NDArray[np.float64],
+    altitude_weight: NDArray[np.float64] | None = None,
+) -> NDArray[np.float64]:
+    r"""TDoA Fisher information on sanitised inputs (masked anchors equal to the reference).
+
+    .. math:: J = H^T C^{-1} H + \mathbf{e}_z\mathbf{e}_z^T \sigma_h^{-2}, \qquad
+              H_n = (\mathbf{u}_n - \mathbf{u}_0)^T, \quad
+              \mathbf{u}_n = (\mathbf{x} - \mathbf{a}_n)/\lVert \mathbf{x} - \mathbf{a}_n \rVert
+
+    Parameters
+    ----------
+    anchors : ndarray, [T, N, 3]
+        Node positions, masked nodes replaced by the reference node. [m]
+    position : ndarray, [T, 3]
+        Where the information is evaluated. [m]
+    weights, gamma : ndarray, [T, N-1] and [T]
+        From :func:`range_difference_weights`.
+    altitude_weight : ndarray, [T], optional
+        :math:`\sigma_h^{-2}`. [m^-2]
+
+    Returns
+    -------
+    ndarray, [T, 3, 3]
+        [m^-2]
+    """
+    diff = position[:, None, :] - anchors
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = diff / np.linalg.norm(diff, axis=-1, keepdims=True)
+    h = u[:, 1:] - u[:, :1]
+    fim = weighted_gram(h, h, weights, gamma)
+    if altitude_weight is not None:
+        fim[:, 2, 2] += altitude_weight
+    return fim
+
+
+def tdoa_crlb(
+    anchors: ArrayLike,
+    position: ArrayLike,
+    range_std: ArrayLike,
+    *,
+    altitude_std: float | ArrayLike | None = None,
+    mask: ArrayLike | None = None,
+) -> NDArray[np.float64]:
+    r"""Position CRLB of TDoA localisation with an optional altimeter prior.
+
+    .. math:: \operatorname{CRLB}(\mathbf{x}) = J^{-1}, \qquad
+              J = H^T C^{-1} H + \frac{\mathbf{e}_z \mathbf{e}_z^T}{\sigma_h^2}
+
+    with :math:`H` the rows :math:`(\mathbf{u}_n - \mathbf{u}_0)^T` of unit vectors from the
+    nodes to the position and :math:`C = \operatorname{diag}(s_1^2..s_{N-1}^2) + s_0^2
+    \mathbf{1}\mathbf{1}^T` the range-difference covariance (Eq. (3.31) in [1]_; the
+    covariance is Eq. (7) in [2]_). The altimeter reading is a Gaussian prior on the height, so
+    strictly this is the Bayesian information of a flat-prior-in-x, y problem; it is the bound
+    every solver in :mod:`hexloc.solvers` is measured against.
+
+    Parameters
+    ----------
+    anchors : array_like, [T, N, 3]
+        Node positions; node 0 is the reference (must be used). [m]
+    position : array_like, [T, 3]
+        True UAV position. [m]
+    range_std : array_like, [T, N]
+        Each node's own, independent range-error std. [m]
+    altitude_std : float or array_like [T], optional
+        Altimeter std :math:`\sigma_h`; ``None`` for no altimeter. [m]
+    mask : array_like of bool, [T, N], optional
+        Used nodes (``None``: all). Masked entries may hold anything, NaN included.
+
+    Returns
+    -------
+    ndarray, [T, 3, 3]
+        Covariance bound. [m^2] Trials whose information matrix is not numerically full rank
+        (too few nodes, duplicate or collinear nodes, non-finite or non-positive inputs in
+        used entries, a masked reference, the position on a node) are NaN.
+
+    Raises
+    ------
+    ValueError
+        If an argument has the wrong shape.
+
+    References
+    ----------
+    .. [1] S. M. Kay, *Fundamentals of Statistical Signal Processing, Vol. I*, 1993.
+    .. [2] Y. T. Chan and K. C. Ho, IEEE Trans. Signal Processing, 42(8), 1994.
+    """
+    anchors = np.asarray(anchors, dtype=float)
+    if anchors.ndim != 3 or anchors.shape[-1] != 3 or anchors.shape[1] < 2:
+        raise ValueError(f"anchors must have shape (T, N, 3) with N >= 2, got {anchors.shape}")
+    n_trials, n_nodes, _ = anchors.shape
+    position = _as_batch("position", position, (n_trials, 3))
+    range_std = _as_batch("range_std", range_std, (n_trials, n_nodes))
+    mask = _as_mask(mask, (n_trials, n_nodes))
+
+    clean_anchors, clean_std, valid = sanitize_nodes(anchors, range_std, mask)
+    valid &= np.all(np.isfinite(position), axis=1)
+    clean_pos = np.where(valid[:, None], position, 1.0)
+    altitude_weight = None
+    if altitude_std is not None:
+        sh = _as_altitude_std(altitude_std, n_trials)
+        valid &= np.isfinite(sh) & (sh > 0)
+        altitude_weight = 1.0 / np.where(valid, sh, 1.0) ** 2
+    weights, gamma = range_difference_weights(clean_std, mask)
+    fim = fisher_information(clean_anchors, clean_pos, weights, gamma, altitude_weight)
+    valid &= identifiable(fim)
+    eye = np.broadcast_to(np.eye(3), fim.shape).copy()
+    crlb = spd_solve(np.where(valid[:, None, None], fim, np.eye(3)), eye)
+    crlb[~valid] = np.nan
+    return 0.5 * (crlb + np.swapaxes(crlb, -1, -2))

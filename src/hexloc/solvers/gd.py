@@ -1,0 +1,132 @@
+r"""The paper's solver: gradient descent on the weighted TDoA cost plus altimeter term.
+
+The paper takes its solver from [GD2025fang] without publishing the step rule. Plain
+steepest descent is badly conditioned here (the height is observed far more weakly than the
+horizontal position, and their curvatures differ by orders of magnitude), so this is a
+*diagonally scaled* gradient method:
+
+.. math:: \mathbf{x}_{k+1} = \mathbf{x}_k - \alpha_k P\,\nabla f(\mathbf{x}_k)/2, \qquad
+          P = \operatorname{diag}(A(\mathbf{x}_0))^{-1}
+
+with :math:`A` the Gauss-Newton matrix (so :math:`P` is a fixed Jacobi preconditioner
+computed once at the GPS guess, and :math:`\alpha = 1` is the step a Newton method with a
+diagonal Hessian would take). Only gradients are used after the first evaluation.
+
+Step length: Barzilai-Borwein in the metric of :math:`P^{-1}`,
+:math:`\alpha_k = \mathbf{s}^T P^{-1} \mathbf{s} / \mathbf{s}^T \mathbf{y}` with
+:math:`\mathbf{s} = \mathbf{x}_k - \mathbf{x}_{k-1}`, :math:`\mathbf{y}` the change of the
+half gradient (:math:`\alpha_0 = 1`; :math:`\alpha = 1` whenever :math:`\mathbf{s}^T\mathbf{y}
+\le 0`; clipped to [1e-3, 1e3]), safeguarded by Armijo backtracking: a trial step is accepted
+iff :math:`f(\mathbf{x}+\alpha\mathbf{d}) \le f(\mathbf{x}) + c_1 \alpha \nabla f^T\mathbf{d}`
+with :math:`c_1 = 10^{-4}` (cost difference computed without cancellation), else
+:math:`\alpha` is halved. Each loop pass costs one cost-and-gradient evaluation, and
+``iterations`` counts passes (accepted and rejected trial steps).
+
+Stopping: converged when the scaled gradient is small,
+:math:`\lVert P\mathbf{g}\rVert \le g_{tol}(1 + \lVert\mathbf{x} - \mathbf{a}_0\rVert/1\,
+\mathrm{m})` (this is the length of the unit step, in metres); unconverged on ``max_iter``
+passes or when backtracking shrinks the step below 1e-14 of the position.
+
+References
+----------
+.. [1] J. Barzilai and J. M. Borwein, "Two-point step size gradient methods", IMA J.
+   Numerical Analysis, 8(1), 141-148, 1988.
+.. [2] J. Nocedal and S. J. Wright, *Numerical Optimization*, 2nd ed., Springer, 2006,
+   Sec. 3.1 (Armijo condition, backtracking).
+.. [3] Z. Fang et al., "Lightweight Node Selection in Hexagonal Grid Topology for TDoA-Based
+   UAV Localization" (the paper reproduced here), solver reference [GD2025fang].
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hexloc.solvers import RawResult, register
+from hexloc.solvers._core import TdoaProblem, cost_change, evaluate, merge
+
+__all__ = ["gradient_descent"]
+
+
+@register("gd")
+def gradient_descent(
+    p: TdoaProblem,
+    *,
+    max_iter: int = 1000,
+    gtol: float = 1e-10,
+    c1: float = 1e-4,
+    alpha_range: tuple[float, float] = (1e-3, 1e3),
+) -> RawResult:
+    """Jacobi-preconditioned Barzilai-Borwein gradient descent with Armijo backtracking.
+
+    Parameters
+    ----------
+    p : TdoaProblem
+    max_iter : int
+        Cost-and-gradient evaluations per trial.
+    gtol : float
+        Relative tolerance on the scaled gradient step, see the module docstring. [-]
+    c1 : float
+        Armijo sufficient-decrease constant.
+    alpha_range : (float, float)
+        Clip range of the Barzilai-Borwein step. [-]
+
+    Returns
+    -------
+    RawResult
+    """
+    n = p.n_trials
+    x = p.x0.copy()
+    converged = np.zeros(n, dtype=bool)
+    iterations = np.zeros(n, dtype=int)
+    idx = np.flatnonzero(p.valid)
+    state = evaluate(p, idx, x[idx])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        precond = 1.0 / state.normal[:, [0, 3, 5]]
+    bad = ~np.all(np.isfinite(precond) & (precond > 0), axis=1)
+    precond = np.where(bad[:, None], 1.0, precond)
+    direction = -precond * state.grad
+    alpha = np.ones(idx.size)
+    # Trials with an unusable preconditioner stop at once (they are degenerate).
+    keep = ~bad
+    conv0 = np.linalg.norm(direction, axis=1) <= gtol * (1.0 + np.linalg.norm(x[idx], axis=1))
+    converged[idx[conv0 & keep]] = True
+    keep &= ~conv0
+    idx, state, precond, direction, alpha = (
+        idx[keep],
+        merge(state, state, keep, keep),
+        precond[keep],
+        direction[keep],
+        alpha[keep],
+    )
+    for _ in range(max_iter):
+        if idx.size == 0:
+            break
+        iterations[idx] += 1
+        xa = x[idx]
+        step = alpha[:, None] * direction
+        x_new = xa + step
+        new = evaluate(p, idx, x_new, step=step, old=state)
+        change = cost_change(p, idx, xa, state, new, x_new)
+        slope = 2.0 * np.sum(state.grad * direction, axis=1)  # directional derivative, < 0
+        accept = (change <= c1 * alpha * slope) & np.isfinite(new.cost)
+
+        # Accepted: Barzilai-Borwein step for the next direction.
+        y = new.grad - state.grad
+        sy = np.sum(step * y, axis=1)
+        s_ps = np.sum(step**2 / precond, axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            bb = np.where(sy > 0, s_ps / sy, 1.0)
+        bb = np.clip(np.where(np.isfinite(bb), bb, 1.0), *alpha_range)
+        alpha = np.where(accept, bb, 0.5 * alpha)
+        x[idx[accept]] = x_new[accept]
+        grad = np.where(accept[:, None], new.grad, state.grad)
+        direction = -precond * grad
+        xnorm = np.linalg.norm(x[idx], axis=1)
+        conv = accept & (np.linalg.norm(direction, axis=1) <= gtol * (1.0 + xnorm))
+        stalled = alpha * np.linalg.norm(direction, axis=1) < 1e-14 * (1.0 + xnorm)
+        stalled |= ~np.all(np.isfinite(direction), axis=1)
+        converged[idx[conv]] = True
+        keep = ~(conv | stalled)
+        state = merge(state, new, accept, keep)
+        idx, precond, direction, alpha = idx[keep], precond[keep], direction[keep], alpha[keep]
+    return RawResult(position=x, converged=converged, iterations=iterations)
