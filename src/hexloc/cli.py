@@ -1,5 +1,262 @@
-"""The ``hexloc`` command."""
+"""The ``hexloc`` command.
+
+    hexloc reproduce [--quick] [--out DIR] [--executor local|dask] [--scheduler ADDR] [--workers N]
+    hexloc run CONFIG.toml --out DIR [--resume] [--executor ...] [--trials N]
+    hexloc plot DIR
+    hexloc figure eta|d2d [--out DIR]
+
+A user's mistake (bad config, bad option, a directory that holds another run) ends with a
+one-line ``hexloc: error: ...`` on stderr and exit code 2; set ``HEXLOC_DEBUG=1`` to see
+the traceback instead.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from enum import Enum
+from importlib import resources
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    ProgressColumn,
+    TextColumn,
+    TimeRemainingColumn,
+)
+from rich.table import Table
+from rich.text import Text
+
+app = typer.Typer(
+    name="hexloc",
+    help="TDoA-based UAV self-localization on a hexagonal grid: reproduce the paper, run sweeps.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+console = Console(stderr=True)
+out_console = Console()
 
 
-def main() -> None:  # replaced by the typer app
-    pass
+class ExecutorKind(str, Enum):
+    local = "local"
+    dask = "dask"
+
+
+class FigureName(str, Enum):
+    eta = "eta"
+    d2d = "d2d"
+
+
+class _Rate(ProgressColumn):
+    def render(self, task) -> Text:  # noqa: ANN001
+        speed = task.finished_speed or task.speed
+        return Text(f"{speed:,.0f} trials/s" if speed else "- trials/s", style="cyan")
+
+
+def packaged_config(name: str) -> Path:
+    """Path of a config shipped with the package (``paper`` or ``quick``)."""
+    return Path(str(resources.files("hexloc.configs").joinpath(f"{name}.toml")))
+
+
+def _executor(kind: ExecutorKind, workers: int | None, scheduler: str | None):
+    from hexloc.experiment.executors import make_executor
+
+    return make_executor(kind.value, workers=workers, scheduler=scheduler)
+
+
+def _run(config, out: Path, *, executor, resume: bool, quiet: bool = False):
+    from hexloc.experiment import runner
+
+    columns = (
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        _Rate(),
+        TextColumn("ETA"),
+        TimeRemainingColumn(),
+    )
+    with Progress(*columns, console=console, disable=quiet, transient=False) as bar:
+        task = bar.add_task(config.name, total=None)
+
+        def progress(done: int, total: int) -> None:
+            bar.update(task, completed=done, total=total)
+
+        t0 = time.perf_counter()
+        store = runner.run(config, out, executor=executor, resume=resume, progress=progress)
+        elapsed = time.perf_counter() - t0
+    return store, elapsed
+
+
+def _summary_table(summary: dict) -> Table:
+    """One screen: per experiment and sweep point, the best fixed N and each other
+    selector, for the first solver listed."""
+    import pandas as pd
+
+    df = pd.DataFrame(summary["groups"])
+    table = Table(title="RMSE of the 3-D error [m] (mean N used)", show_lines=False)
+    if df.empty:
+        return table
+    first = df.groupby("experiment", sort=False)[["solver", "weights"]].first()
+    df = df.merge(first, left_on="experiment", right_index=True, suffixes=("", "_first"))
+    df = df[(df["solver"] == df["solver_first"]) & (df["weights"] == df["weights_first"])]
+    selectors = [s for s in dict.fromkeys(df["selector"]) if s != "fixed"]
+    cols = ["experiment", "h_uav", "spacing", "delta_los", "solver"]
+    for c in cols:
+        table.add_column(c, justify="right" if c not in ("experiment", "solver") else "left")
+    has_fixed = (df["selector"] == "fixed").any()
+    if has_fixed:
+        table.add_column("best fixed N", justify="right")
+    for s in selectors:
+        table.add_column(s, justify="right")
+    rows = 0
+    for key, g in df.groupby(["experiment", "h_uav", "spacing", "delta_los"], sort=False):
+        if rows >= 40:
+            table.add_row("...", *[""] * (len(cols) - 1 + has_fixed + len(selectors)))
+            break
+        cells = [str(key[0]), f"{key[1]:g}", f"{key[2]:g}", f"{key[3]:+.1f}"]
+        cells.append(f"{g['solver'].iloc[0]}/{g['weights'].iloc[0]}")
+        if has_fixed:
+            fx = g[g["selector"] == "fixed"]
+            if len(fx):
+                b = fx.loc[fx["rmse"].idxmin()]
+                cells.append(f"{b['rmse']:.3f} (N={int(b['n_fixed'])})")
+            else:
+                cells.append("")
+        for s in selectors:
+            r = g[g["selector"] == s]
+            cells.append(
+                f"{r['rmse'].iloc[0]:.3f} ({r['mean_n_used'].iloc[0]:.1f})" if len(r) else ""
+            )
+        table.add_row(*cells)
+        rows += 1
+    return table
+
+
+@app.command()
+def run(
+    config: Annotated[Path, typer.Argument(help="Run configuration (TOML).")],
+    out: Annotated[Path, typer.Option("--out", help="Run directory to create.")],
+    resume: Annotated[bool, typer.Option("--resume", help="Continue a killed run.")] = False,
+    executor: Annotated[ExecutorKind, typer.Option(help="Where chunks run.")] = ExecutorKind.local,
+    scheduler: Annotated[
+        str | None, typer.Option(help="Address of a running Dask scheduler (with dask).")
+    ] = None,
+    workers: Annotated[
+        int | None, typer.Option(help="Worker processes (default: all cores).")
+    ] = None,
+    trials: Annotated[int | None, typer.Option(help="Override the trials per sweep point.")] = None,
+    no_figures: Annotated[bool, typer.Option("--no-figures", help="Skip figures.")] = False,
+) -> None:
+    """Run a sweep from CONFIG into --out; per-trial rows, summary.json and figures."""
+    from hexloc.experiment import load_config
+
+    cfg = load_config(config, trials=trials)
+    with _executor(executor, workers, scheduler) as ex:
+        store, elapsed = _run(cfg, out, executor=ex, resume=resume)
+    figs = [] if no_figures else _plot(store.root)
+    _finish(store.root, elapsed, figs)
+
+
+def _plot(root: Path) -> list[Path]:
+    from hexloc import figures
+
+    return figures.plot_run(root)
+
+
+def _finish(root: Path, elapsed: float, figs: list[Path], report: Path | None = None) -> None:
+    import json
+
+    summary = json.loads((root / "summary.json").read_text())
+    out_console.print(_summary_table(summary))
+    out_console.print(f"Run directory: {root}  ({elapsed:.1f} s)")
+    out_console.print(f"  per-trial rows: {root / 'rows'}")
+    out_console.print(f"  summary:        {root / 'summary.json'}")
+    if figs:
+        out_console.print(f"  figures:        {root / 'figures'} ({len(figs)} files)")
+    if report is not None:
+        out_console.print(f"  report:         {report}")
+
+
+@app.command()
+def plot(run_dir: Annotated[Path, typer.Argument(help="A run directory.")]) -> None:
+    """Redraw the figures of a run directory from its stored results."""
+    from hexloc.experiment.store import RunStore
+
+    store = RunStore(run_dir)
+    if not store.exists():
+        raise ValueError(f"{run_dir}: not a hexloc run directory (no manifest.json)")
+    figs = _plot(store.root)
+    if (store.root / "report.md").exists() or store.read_config().name.startswith("paper"):
+        from hexloc import report
+
+        report.write_report(store.root)
+    out_console.print(f"{len(figs)} figure files in {store.root / 'figures'}")
+
+
+@app.command()
+def reproduce(
+    quick: Annotated[
+        bool, typer.Option("--quick", help="Fewer trials (configs/quick.toml).")
+    ] = False,
+    out: Annotated[Path | None, typer.Option("--out", help="Run directory.")] = None,
+    executor: Annotated[ExecutorKind, typer.Option(help="Where chunks run.")] = ExecutorKind.local,
+    scheduler: Annotated[str | None, typer.Option(help="Dask scheduler address.")] = None,
+    workers: Annotated[int | None, typer.Option(help="Worker processes.")] = None,
+    resume: Annotated[bool, typer.Option("--resume", help="Continue a killed run.")] = False,
+) -> None:
+    """Reproduce the paper: its sweeps, figures, and report.md with the claims table."""
+    from hexloc import report
+    from hexloc.experiment import load_config
+
+    cfg = load_config(packaged_config("quick" if quick else "paper"))
+    out = out or Path("results") / ("paper-quick" if quick else "paper")
+    with _executor(executor, workers, scheduler) as ex:
+        store, elapsed = _run(cfg, out, executor=ex, resume=resume)
+    figs = _plot(store.root)
+    rep = report.write_report(store.root)
+    _finish(store.root, elapsed, figs, rep)
+
+
+@app.command()
+def figure(
+    name: Annotated[FigureName, typer.Argument(help="eta: eta surface; d2d: d'_2D, d''_2D.")],
+    out: Annotated[Path, typer.Option("--out", help="Folder for the PNG and PDF.")] = Path(
+        "results/figures"
+    ),
+    spacing: Annotated[float, typer.Option(help="Grid spacing R for d2d [m].")] = 120.0,
+    draws: Annotated[int, typer.Option(help="UAV draws for d2d.")] = 5000,
+    mode: Annotated[str, typer.Option(help="Channel mode for eta.")] = "paper",
+) -> None:
+    """Draw one of the paper's model figures (no simulation run needed)."""
+    from hexloc import figures
+
+    if name is FigureName.eta:
+        paths = figures.plot_eta_surface(out, mode=mode)
+    else:
+        paths = figures.plot_d2d_curves(out, spacing=spacing, n_draws=draws)
+    for p in paths:
+        out_console.print(str(p))
+
+
+def main() -> None:
+    """Console entry point with one-line errors for user mistakes."""
+    from hexloc.experiment.config import ConfigError
+
+    try:
+        app()
+    except (ConfigError, ValueError, FileNotFoundError) as err:
+        if os.environ.get("HEXLOC_DEBUG"):
+            raise
+        msg = " ".join(str(err).split())
+        console.print(f"[red]hexloc: error:[/red] {msg}", highlight=False, soft_wrap=True)
+        sys.exit(2)
+    except KeyboardInterrupt:
+        console.print("hexloc: interrupted; rerun with --resume to continue")
+        sys.exit(130)
