@@ -15,7 +15,7 @@ from __future__ import annotations
 import os
 import sys
 import time
-from enum import Enum
+from enum import StrEnum
 from importlib import resources
 from pathlib import Path
 from typing import Annotated
@@ -44,18 +44,18 @@ console = Console(stderr=True)
 out_console = Console()
 
 
-class ExecutorKind(str, Enum):
+class ExecutorKind(StrEnum):
     local = "local"
     dask = "dask"
 
 
-class FigureName(str, Enum):
+class FigureName(StrEnum):
     eta = "eta"
     d2d = "d2d"
 
 
 class _Rate(ProgressColumn):
-    def render(self, task) -> Text:  # noqa: ANN001
+    def render(self, task) -> Text:
         speed = task.finished_speed or task.speed
         return Text(f"{speed:,.0f} trials/s" if speed else "- trials/s", style="cyan")
 
