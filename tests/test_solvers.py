@@ -1,0 +1,368 @@
+"""Tests of the batched TDoA solvers (hexloc.solvers)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hexloc.bounds import tdoa_crlb
+from hexloc.solvers import Solution, available, solve
+
+METHODS = ["gauss_newton", "gd", "chan"]
+ALL_METHODS = ["gauss_newton", "lm", "gd", "chan", "chan_altitude"]
+
+#: Noiseless recovery tolerance required of every method. [m]
+NOISELESS_TOL = 1e-6
+#: Two runs of the same deterministic solver on equivalent inputs (padding, translation,
+#: rotation) may differ by rounding and by where the stopping rule fires. [m]
+INVARIANCE_TOL = 1e-6
+#: gd must land within this distance of gauss_newton where both converged (issue). [m]
+GD_GN_MAX_DIST = 0.01
+
+
+def hex_scenario(rng, n_trials, n_nodes=12, spacing=90.0, noise=True, std_scale=2.0):
+    """Hex-lattice nodes at 0-5 m, UAV at 20-30 m within R/2 of the centre, nearest nodes.
+
+    Per-node std grows like distance^(eta/2), eta = 2.5, 2 m at 50 m.
+    """
+    q, r = np.meshgrid(np.arange(-4, 5), np.arange(-4, 5))
+    q, r = q.ravel(), r.ravel()
+    keep = np.abs(q + r) <= 4
+    xy = np.stack([spacing * (q + r / 2), spacing * r * np.sqrt(3) / 2], axis=1)[keep]
+    m = xy.shape[0]
+    nodes = np.concatenate(
+        [np.broadcast_to(xy, (n_trials, m, 2)), rng.uniform(0, 5, (n_trials, m, 1))], axis=2
+    )
+    rho = spacing / 2 * np.sqrt(rng.uniform(0, 1, n_trials))
+    phi = rng.uniform(0, 2 * np.pi, n_trials)
+    uav = np.stack([rho * np.cos(phi), rho * np.sin(phi), rng.uniform(20, 30, n_trials)], axis=1)
+    dist = np.linalg.norm(nodes - uav[:, None], axis=2)
+    order = np.argsort(dist, axis=1)[:, :n_nodes]
+    anchors = np.take_along_axis(nodes, order[..., None], axis=1)
+    d = np.take_along_axis(dist, order, axis=1)
+    std = std_scale * (d / 50.0) ** 1.25
+    meas = d + (std * rng.standard_normal(d.shape) if noise else 0.0)
+    kw = dict(
+        anchors=anchors,
+        range_diff=meas[:, 1:] - meas[:, :1],
+        range_std=std,
+        x0=uav + np.sqrt(5.0) * rng.standard_normal((n_trials, 3)),
+        altitude=uav[:, 2] + (rng.standard_normal(n_trials) if noise else 0.0),
+        altitude_std=1.0,
+    )
+    return kw, uav
+
+
+def without_altitude(kw):
+    out = dict(kw)
+    out.pop("altitude")
+    out.pop("altitude_std")
+    return out
+
+
+def subset(kw, idx):
+    return {k: (v[idx] if isinstance(v, np.ndarray) else v) for k, v in kw.items()}
+
+
+def test_registry_names():
+    assert set(ALL_METHODS) <= set(available())
+    with pytest.raises(ValueError, match="method"):
+        solve(
+            "nope",
+            np.zeros((1, 4, 3)),
+            np.zeros((1, 3)),
+            range_std=np.ones((1, 4)),
+            x0=[[0, 0, 1.0]],
+        )
+
+
+def test_solution_shapes_and_frozen():
+    rng = np.random.default_rng(1)
+    kw, _ = hex_scenario(rng, 7)
+    sol = solve("gauss_newton", **kw)
+    assert isinstance(sol, Solution)
+    assert sol.position.shape == (7, 3)
+    assert sol.converged.shape == sol.iterations.shape == sol.cost.shape == (7,)
+    assert sol.converged.dtype == bool
+    with pytest.raises(AttributeError):
+        sol.position = None  # type: ignore[misc]
+
+
+@pytest.mark.parametrize("method", ALL_METHODS)
+@pytest.mark.parametrize("altimeter", [True, False])
+def test_noiseless_recovery(method, altimeter):
+    if method == "chan_altitude" and not altimeter:
+        pytest.skip("chan_altitude needs the altimeter")
+    rng = np.random.default_rng(2)
+    kw, uav = hex_scenario(rng, 200, noise=False)
+    if not altimeter:
+        kw = without_altitude(kw)
+    sol = solve(method, **kw)
+    assert sol.converged.all()
+    np.testing.assert_allclose(sol.position, uav, rtol=0, atol=NOISELESS_TOL)
+    np.testing.assert_allclose(sol.cost, 0.0, atol=1e-12)
+
+
+@pytest.mark.parametrize("method", ["chan", "chan_altitude", "gauss_newton", "gd"])
+def test_noiseless_minimal_node_count(method):
+    """3 nodes + altimeter and 4 nodes without it are the smallest identifiable sets."""
+    rng = np.random.default_rng(3)
+    kw, uav = hex_scenario(rng, 100, n_nodes=3, noise=False)
+    sol = solve(method, **kw)
+    ok = sol.converged
+    # With 3 nodes there can be a second, mirror solution; x0 (5 m GPS error) picks the right
+    # one for nearly every draw.
+    assert ok.mean() > 0.95
+    np.testing.assert_allclose(sol.position[ok], uav[ok], rtol=0, atol=NOISELESS_TOL)
+    if method != "chan_altitude":
+        kw4, uav4 = hex_scenario(rng, 100, n_nodes=4, noise=False)
+        sol4 = solve(method, **without_altitude(kw4))
+        # 3 TDoA equations in 3 unknowns usually have two exact solutions (the cost is 0 at
+        # both); a descent method may end at either, so require the exact fit everywhere and
+        # the true one for most draws.
+        assert sol4.converged.mean() > 0.9
+        np.testing.assert_allclose(sol4.cost[sol4.converged], 0.0, atol=1e-12)
+        hit = np.linalg.norm(sol4.position - uav4, axis=1) <= NOISELESS_TOL
+        assert hit.mean() > 0.9
+
+
+def test_chan_altitude_requires_altimeter():
+    rng = np.random.default_rng(4)
+    kw, _ = hex_scenario(rng, 3)
+    with pytest.raises(ValueError, match="altitude"):
+        solve("chan_altitude", **without_altitude(kw))
+    with pytest.raises(ValueError, match="together"):
+        solve("gauss_newton", **{**without_altitude(kw), "altitude": kw["altitude"]})
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_translation_invariance(method):
+    rng = np.random.default_rng(5)
+    kw, _ = hex_scenario(rng, 200)
+    shift = np.array([1234.5, -987.6, 42.0])
+    moved = dict(kw)
+    moved["anchors"] = kw["anchors"] + shift
+    moved["x0"] = kw["x0"] + shift
+    moved["altitude"] = kw["altitude"] + shift[2]
+    a = solve(method, **kw)
+    b = solve(method, **moved)
+    np.testing.assert_array_equal(a.converged, b.converged)
+    np.testing.assert_allclose(b.position - shift, a.position, rtol=0, atol=INVARIANCE_TOL)
+
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("altimeter", [True, False])
+def test_rotation_invariance(method, altimeter):
+    """Rotation about z with the altimeter, any rotation without it."""
+    rng = np.random.default_rng(6)
+    kw, _ = hex_scenario(rng, 200)
+    if altimeter:
+        t = 0.7
+        rot = np.array([[np.cos(t), -np.sin(t), 0], [np.sin(t), np.cos(t), 0], [0, 0, 1.0]])
+    else:
+        kw = without_altitude(kw)
+        q, _ = np.linalg.qr(rng.standard_normal((3, 3)))
+        rot = q * np.sign(np.linalg.det(q))
+    turned = dict(kw)
+    turned["anchors"] = kw["anchors"] @ rot.T
+    turned["x0"] = kw["x0"] @ rot.T
+    a = solve(method, **kw)
+    b = solve(method, **turned)
+    both = a.converged & b.converged
+    assert both.mean() > 0.9
+    if method == "gd" and not altimeter:
+        # gd's Jacobi preconditioner is tied to the axes, so a general rotation changes its
+        # path; without the altimeter the flat geometry has a mirror local minimum, which a
+        # different path may reach. Same minimum (same cost) must mean the same point.
+        same = both & np.isclose(a.cost, b.cost, rtol=1e-9, atol=1e-9)
+        assert same.mean() > 0.95
+        both = same
+    np.testing.assert_allclose(
+        b.position[both] @ rot, a.position[both], rtol=0, atol=INVARIANCE_TOL
+    )
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_masked_padded_batch_equals_separate(method):
+    rng = np.random.default_rng(7)
+    n_nodes = [12, 5, 8, 4, 10, 3]
+    kw, _ = hex_scenario(rng, len(n_nodes))
+    mask = np.zeros((len(n_nodes), 12), dtype=bool)
+    for t, k in enumerate(n_nodes):
+        # keep the reference and k-1 others, not necessarily the first ones
+        others = np.sort(rng.choice(np.arange(1, 12), size=k - 1, replace=False))
+        mask[t, 0] = True
+        mask[t, others] = True
+    padded = dict(kw)
+    # garbage in the masked entries must not matter
+    padded["anchors"] = np.where(mask[..., None], kw["anchors"], np.nan)
+    padded["range_diff"] = np.where(mask[:, 1:], kw["range_diff"], np.inf)
+    padded["range_std"] = np.where(mask, kw["range_std"], -1.0)
+    batch = solve(method, **padded, mask=mask)
+    for t in range(len(n_nodes)):
+        cols = np.flatnonzero(mask[t])
+        alone = solve(
+            method,
+            anchors=kw["anchors"][t : t + 1, cols],
+            range_diff=kw["range_diff"][t : t + 1, cols[1:] - 1],
+            range_std=kw["range_std"][t : t + 1, cols],
+            x0=kw["x0"][t : t + 1],
+            altitude=kw["altitude"][t : t + 1],
+            altitude_std=1.0,
+        )
+        assert batch.converged[t] == alone.converged[0]
+        np.testing.assert_allclose(batch.position[t], alone.position[0], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(batch.cost[t], alone.cost[0], rtol=1e-9)
+
+
+# --- efficiency against the CRLB -------------------------------------------------------------
+#: Monte-Carlo size for the efficiency tests.
+N_EFFICIENCY = 2000
+#: Sampling tolerance, in standard deviations of the RMSE/CRLB ratio estimate. For Gaussian
+#: errors with covariance P_t, Var(|e_t|^2) = 2 tr(P_t^2), so the ratio's std is about
+#: sqrt(sum_t 2 tr(P_t^2)) / (2 sum_t tr P_t); with T = 2000 that is ~0.016, and 4 sigma is a
+#: false-alarm rate below 1e-4 for a fixed seed.
+N_SIGMA = 4.0
+#: Allowance for estimator bias/excess variance from the nonlinearity at these SNRs (a
+#: few-metre std at 30-150 m range): the ML estimate is efficient to within a few percent.
+NONLINEAR_ALLOWANCE = {"gauss_newton": 0.03, "gd": 0.03, "chan": 0.10}
+#: Fraction of trials allowed beyond 6 sqrt(trace CRLB) (Gaussian: ~1e-7 for 3 dof).
+MAX_OUTLIER_FRACTION = 0.002
+
+
+@pytest.fixture(scope="module")
+def efficiency_data():
+    rng = np.random.default_rng(8)
+    kw, uav = hex_scenario(rng, N_EFFICIENCY)
+    crlb = tdoa_crlb(kw["anchors"], uav, kw["range_std"], altitude_std=1.0)
+    return kw, uav, crlb
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_efficiency_against_crlb(method, efficiency_data):
+    kw, uav, crlb = efficiency_data
+    sol = solve(method, **kw)
+    assert sol.converged.mean() >= 0.999
+    err2 = np.sum((sol.position - uav) ** 2, axis=1)
+    tr = np.trace(crlb, axis1=1, axis2=2)
+    tr2 = np.trace(crlb @ crlb, axis1=1, axis2=2)
+    ratio = np.sqrt(np.mean(err2) / np.mean(tr))
+    sampling_std = np.sqrt(np.sum(2 * tr2)) / (2 * np.sum(tr))
+    lo = 1.0 - N_SIGMA * sampling_std - 0.01
+    hi = 1.0 + N_SIGMA * sampling_std + NONLINEAR_ALLOWANCE[method]
+    assert lo <= ratio <= hi, (ratio, lo, hi)
+    assert np.mean(err2 > 36 * tr) <= MAX_OUTLIER_FRACTION
+
+
+def test_gd_matches_gauss_newton(efficiency_data):
+    kw, _, _ = efficiency_data
+    gn = solve("gauss_newton", **kw)
+    gd = solve("gd", **kw)
+    both = gn.converged & gd.converged
+    assert gd.converged.mean() >= 0.999
+    assert np.max(np.linalg.norm(gd.position[both] - gn.position[both], axis=1)) <= GD_GN_MAX_DIST
+    # the minimiser: gd's cost is not below GN's by more than rounding
+    assert np.all(gd.cost[both] >= gn.cost[both] - 1e-8 * (1 + gn.cost[both]))
+
+
+def test_altimeter_std_as_array_equals_scalar():
+    rng = np.random.default_rng(9)
+    kw, _ = hex_scenario(rng, 20)
+    a = solve("gauss_newton", **kw)
+    b = solve("gauss_newton", **{**kw, "altitude_std": np.ones(20)})
+    np.testing.assert_allclose(a.position, b.position, atol=1e-12)
+
+
+# --- degenerate input ------------------------------------------------------------------------
+
+
+def corrupt(kw, t, **changes):
+    """Copy of kw with trial t's entries changed."""
+    out = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in kw.items()}
+    for key, fn in changes.items():
+        fn(out[key][t])
+    return out
+
+
+def _set_nan(a):
+    a[1] = np.nan
+
+
+def _set_inf(a):
+    a.flat[2] = np.inf
+
+
+def _duplicate_all(a):
+    a[1:] = a[1]
+
+
+def _collinear(a):
+    a[:, 1] = 0.0
+    a[:, 2] = 0.0
+    a[:, 0] = np.arange(a.shape[0]) * 40.0 - 200.0
+
+
+def _zero_std(a):
+    a[3] = 0.0
+
+
+DEGENERATE = {
+    "nan_anchor": (dict(anchors=_set_nan), True),
+    "inf_range_diff": (dict(range_diff=_set_inf), True),
+    "nan_range_std": (dict(range_std=_set_nan), True),
+    "zero_range_std": (dict(range_std=_zero_std), True),
+    "nan_x0": (dict(x0=_set_nan), True),
+    "duplicate_nodes": (dict(anchors=_duplicate_all), True),
+    "duplicate_nodes_no_altimeter": (dict(anchors=_duplicate_all), False),
+    "collinear_no_altimeter": (dict(anchors=_collinear), False),
+}
+
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("case", list(DEGENERATE))
+def test_degenerate_trial_only_that_trial_fails(method, case):
+    rng = np.random.default_rng(10)
+    kw, _ = hex_scenario(rng, 6)
+    changes, altimeter = DEGENERATE[case]
+    if not altimeter:
+        kw = without_altitude(kw)
+    ref = solve(method, **kw)
+    bad = corrupt(kw, 2, **changes)
+    sol = solve(method, **bad)
+    assert not sol.converged[2]
+    assert np.all(np.isnan(sol.position[2]))
+    assert np.isnan(sol.cost[2])
+    others = np.arange(6) != 2
+    np.testing.assert_array_equal(sol.converged[others], ref.converged[others])
+    np.testing.assert_allclose(sol.position[others], ref.position[others], atol=1e-9)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_degenerate_altimeter_and_counts(method):
+    rng = np.random.default_rng(11)
+    kw, _ = hex_scenario(rng, 5)
+    mask = np.ones((5, 12), dtype=bool)
+    mask[1, 2:] = False  # 2 nodes + altimeter: too few
+    mask[4, 0] = False  # reference masked
+    alt = kw["altitude"].copy()
+    alt[3] = np.nan
+    sol = solve(method, **{**kw, "altitude": alt}, mask=mask)
+    assert list(sol.converged) == [True, False, True, False, False]
+    assert np.isnan(sol.position[[1, 3, 4]]).all()
+    # 3 nodes without the altimeter is too few
+    mask2 = np.ones((5, 12), dtype=bool)
+    mask2[0, 3:] = False
+    sol2 = solve(method, **without_altitude(kw), mask=mask2)
+    assert not sol2.converged[0] and sol2.converged[1:].all()
+    assert np.isnan(sol2.position[0]).all()
+
+
+def test_shape_errors_name_the_field():
+    rng = np.random.default_rng(12)
+    kw, _ = hex_scenario(rng, 4)
+    with pytest.raises(ValueError, match="range_diff"):
+        solve("gd", **{**kw, "range_diff": kw["range_diff"][:, :-1]})
+    with pytest.raises(ValueError, match="x0"):
+        solve("gd", **{**kw, "x0": kw["x0"][:2]})
+    with pytest.raises(ValueError, match="mask"):
+        solve("gd", **kw, mask=np.ones((4, 11), dtype=bool))
