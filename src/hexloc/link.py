@@ -1,0 +1,602 @@
+r"""Link budget, shadowing, Rician multipath taps and RSSI ranging (SPEC sections 1-2).
+
+:func:`draw_links` draws, for every UAV-node link of a batch, the LOS state from the
+(modified) LOS probability of TR 36.777 UMi-AV, the path loss of that state, log-normal
+shadowing, the RSSI, SNR and E/N0 of the link budget, and an :math:`N_p`-path Rician
+channel. :func:`rssi_ranging` is the UAV's inversion of the nominal mean path-loss model
+that turns an RSSI into a distance estimate (Algorithm 1's input :math:`d^R_n`).
+
+Shapes: ``T`` trials, ``M`` nodes, ``P`` multipath taps. All draws are batched over
+``(T, M)``; randomness enters only through an explicit ``rng: numpy.random.Generator``.
+
+Height convention: the channel's ``h`` is the UAV height above ground (TR 36.777's
+:math:`h_{UT}`, the paper's :math:`h`), used for the LOS probability, the path-loss slopes
+and the shadow-fading std. The ground nodes' own 0-5 m heights enter only through the
+3-D distance :math:`d_{3D} = \sqrt{d_{2D}^2 + (h - z_n)^2}`.
+
+References
+----------
+.. [1] 3GPP TR 36.777 V15.0.0, Annex B, Tables B-1 to B-3.
+.. [2] Z. Fang, B. Han, W. Chen, H. D. Schotten, "Lightweight Node Selection in Hexagonal
+       Grid Topology for TDoA-Based UAV Localization", Table "Simulation setup 1" and
+       Algorithm 1.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from hexloc import channel
+
+__all__ = [
+    "LinkParams",
+    "Links",
+    "draw_links",
+    "mean_path_loss_model_db",
+    "rssi_ranging",
+]
+
+
+@dataclass(frozen=True)
+class LinkParams:
+    r"""Link-budget and multipath parameters (paper Table "Simulation setup 1").
+
+    Attributes
+    ----------
+    fc : float
+        Carrier frequency, within the channel's [0.5, 100] GHz. [Hz]
+    tx_power_dbm : float
+        Node transmit power :math:`P_t`. [dBm]
+    noise_floor_dbm : float
+        Noise power over the band :math:`N_o`. [dBm]
+    bandwidth : float
+        Signal bandwidth :math:`\beta`. [Hz]
+    signal_duration : float or None
+        Reference-signal duration :math:`T_s`; ``None`` means :math:`1/\beta`, for which
+        E/N0 equals the in-band SNR (the paper's analysis, SPEC section 2). [s]
+    rician_k_range : (float, float)
+        Bounds of the uniform per-link Rician factor, ``0 < lo <= hi``. [-] (linear)
+    n_paths : int
+        Number of multipath taps :math:`N_p`, ``>= 1``.
+    max_excess_delay : float
+        Largest excess delay :math:`\tau_{max}` of the diffuse taps. [s]
+    shadowing : bool
+        Draw log-normal shadowing (``False``: zero shadowing).
+    """
+
+    fc: float = 3.5e9
+    tx_power_dbm: float = 15.0
+    noise_floor_dbm: float = -91.0
+    bandwidth: float = 10e6
+    signal_duration: float | None = None
+    rician_k_range: tuple[float, float] = (0.1, 3.0)
+    n_paths: int = 4
+    max_excess_delay: float = 200e-9
+    shadowing: bool = True
+
+    def __post_init__(self) -> None:
+        def num(name: str) -> float:
+            v = getattr(self, name)
+            if isinstance(v, bool):
+                raise ValueError(f"LinkParams.{name} = {v!r} must be a number")
+            try:
+                f = float(v)
+            except (TypeError, ValueError):
+                raise ValueError(f"LinkParams.{name} = {v!r} must be a number") from None
+            if not math.isfinite(f):
+                raise ValueError(f"LinkParams.{name} = {v!r} must be finite")
+            object.__setattr__(self, name, f)
+            return f
+
+        fc = num("fc")
+        if not (0.5e9 <= fc <= 100e9):
+            raise ValueError(f"LinkParams.fc = {fc:g} Hz must be in [0.5e9, 100e9] Hz")
+        num("tx_power_dbm")
+        num("noise_floor_dbm")
+        if num("bandwidth") <= 0:
+            raise ValueError(f"LinkParams.bandwidth = {self.bandwidth:g} Hz must be positive")
+        if self.signal_duration is not None and num("signal_duration") <= 0:
+            raise ValueError(
+                f"LinkParams.signal_duration = {self.signal_duration:g} s must be positive"
+            )
+        try:
+            lo, hi = (float(v) for v in self.rician_k_range)
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"LinkParams.rician_k_range = {self.rician_k_range!r} must be two numbers"
+            ) from None
+        if not (math.isfinite(hi) and 0 < lo <= hi):
+            raise ValueError(
+                f"LinkParams.rician_k_range = {self.rician_k_range!r} must satisfy 0 < lo <= hi"
+            )
+        object.__setattr__(self, "rician_k_range", (lo, hi))
+        n = self.n_paths
+        if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
+            raise ValueError(f"LinkParams.n_paths = {n!r} must be an integer >= 1")
+        object.__setattr__(self, "n_paths", int(n))
+        if num("max_excess_delay") <= 0:
+            raise ValueError(
+                f"LinkParams.max_excess_delay = {self.max_excess_delay:g} s must be positive"
+            )
+        if not isinstance(self.shadowing, bool | np.bool_):
+            raise ValueError(f"LinkParams.shadowing = {self.shadowing!r} must be True or False")
+        object.__setattr__(self, "shadowing", bool(self.shadowing))
+
+    @property
+    def duration(self) -> float:
+        r"""Effective reference-signal duration :math:`T_s` (``1/bandwidth`` if unset). [s]"""
+        return 1.0 / self.bandwidth if self.signal_duration is None else self.signal_duration
+
+
+@dataclass(frozen=True)
+class Links:
+    r"""One batch of UAV-node links; every array is ``[T, M]`` unless stated.
+
+    Attributes
+    ----------
+    d2d, d3d : ndarray, [T, M]
+        Horizontal and 3-D UAV-node distance. [m]
+    los : ndarray of bool, [T, M]
+        Drawn link state.
+    p_los : ndarray, [T, M]
+        LOS probability the state was drawn from, ``clip(P_LOS + delta_los, 0, 1)``. [-]
+    path_loss_db : ndarray, [T, M]
+        TR 36.777 Table B-2 path loss of the drawn state, without shadowing. [dB]
+    shadowing_db : ndarray, [T, M]
+        Shadowing loss (positive = extra loss); zero if shadowing is off. [dB]
+    rssi_dbm : ndarray, [T, M]
+        :math:`P_t - PL - X_\sigma`, averaged over fast fading. [dBm]
+    snr_db : ndarray, [T, M]
+        In-band SNR, ``rssi_dbm - noise_floor_dbm``. [dB]
+    ebno : ndarray, [T, M]
+        Linear :math:`E/N_0 = SNR \cdot \beta T_s`. [-]
+    rician_k : ndarray, [T, M]
+        Linear Rician factor. [-]
+    tap_delays : ndarray, [T, M, P]
+        Excess delays, tap 0 at 0, the others ascending in :math:`(0, \tau_{max}]`. [s]
+    tap_gains : ndarray of complex, [T, M, P]
+        Tap gains, :math:`E\sum_p |g_p|^2 = 1`, :math:`|g_0|^2 = K/(K+1)` for ``P > 1``.
+    """
+
+    d2d: NDArray[np.float64]
+    d3d: NDArray[np.float64]
+    los: NDArray[np.bool_]
+    p_los: NDArray[np.float64]
+    path_loss_db: NDArray[np.float64]
+    shadowing_db: NDArray[np.float64]
+    rssi_dbm: NDArray[np.float64]
+    snr_db: NDArray[np.float64]
+    ebno: NDArray[np.float64]
+    rician_k: NDArray[np.float64]
+    tap_delays: NDArray[np.float64]
+    tap_gains: NDArray[np.complex128]
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(T, M)``."""
+        return self.d2d.shape
+
+
+def _check_rng(rng: object) -> np.random.Generator:
+    if not isinstance(rng, np.random.Generator):
+        raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+    return rng
+
+
+def _geometry(nodes: ArrayLike, uav: ArrayLike) -> tuple[NDArray, NDArray, NDArray]:
+    """Validated (d2d, d3d, h) with d2d, d3d [T, M] and h [T, 1]."""
+    nodes = np.asarray(nodes, dtype=float)
+    uav = np.asarray(uav, dtype=float)
+    if uav.ndim != 2 or uav.shape[1] != 3:
+        raise ValueError(f"uav must have shape (T, 3), got {uav.shape}")
+    if nodes.ndim == 2:
+        nodes = nodes[None]
+    if nodes.ndim != 3 or nodes.shape[2] != 3:
+        raise ValueError(f"nodes must have shape (T, M, 3) or (M, 3), got {nodes.shape}")
+    if nodes.shape[0] not in (1, uav.shape[0]):
+        raise ValueError(
+            f"nodes has {nodes.shape[0]} trials but uav has {uav.shape[0]}; they must match"
+        )
+    if not (np.all(np.isfinite(nodes)) and np.all(np.isfinite(uav))):
+        raise ValueError("nodes and uav positions must be finite [m]")
+    diff = nodes - uav[:, None, :]
+    d2d = np.hypot(diff[..., 0], diff[..., 1])
+    d3d = np.hypot(d2d, diff[..., 2])
+    if np.any(d3d <= 0):
+        raise ValueError("a node coincides with the UAV (d3d = 0)")
+    return d2d, d3d, uav[:, 2:3]
+
+
+def _draw_taps(rng: np.random.Generator, k: NDArray, params: LinkParams) -> tuple[NDArray, NDArray]:
+    """Rician tap delays and gains, (T, M, P) each."""
+    shape = (*k.shape, params.n_paths)
+    p = params.n_paths
+    delays = np.zeros(shape)
+    gains = np.empty(shape, dtype=np.complex128)
+    theta = rng.uniform(0.0, 2.0 * np.pi, size=k.shape)
+    gains[..., 0] = np.sqrt(k / (k + 1.0)) * np.exp(1j * theta)
+    diffuse = 1.0 / (k + 1.0)  # total diffuse power
+    if p == 1:
+        # Flat Rician fading: the diffuse part joins the single tap, so E|g|^2 = 1 still.
+        w = rng.standard_normal((*k.shape, 2))
+        gains[..., 0] += np.sqrt(diffuse / 2) * (w[..., 0] + 1j * w[..., 1])
+        return delays, gains
+    # (0, tau_max]: 1 - U with U in [0, 1) lies in (0, 1].
+    delays[..., 1:] = np.sort(params.max_excess_delay * (1.0 - rng.random((*k.shape, p - 1))))
+    w = rng.standard_normal((*k.shape, p - 1, 2))
+    scale = np.sqrt(diffuse / (2 * (p - 1)))[..., None]
+    gains[..., 1:] = scale * (w[..., 0] + 1j * w[..., 1])
+    return delays, gains
+
+
+def draw_links(
+    rng: np.random.Generator,
+    nodes: ArrayLike,
+    uav: ArrayLike,
+    params: LinkParams | None = None,
+    *,
+    delta_los: ArrayLike = 0.0,
+    mode: str = "paper",
+) -> Links:
+    r"""Draw every UAV-node link of a batch (SPEC sections 1-2).
+
+    Per link, with :math:`h` the UAV height (see the module docstring):
+
+    .. math::
+        \text{LOS} &\sim \text{Bernoulli}\big(\text{clip}(P_{LOS}(d_{2D}, h)
+                      + \Delta_{LOS}, 0, 1)\big) \\
+        X_\sigma &\sim \mathcal{N}(0, \sigma_{SF}^2(h, \text{state})) \\
+        RSSI &= P_t - PL_{\text{state}}(d_{2D}, d_{3D}, h, f_c) - X_\sigma \quad [dBm] \\
+        SNR &= RSSI - N_o \quad [dB], \qquad E/N_0 = 10^{SNR/10}\,\beta T_s
+
+    (TR 36.777 Tables B-1 to B-3 [1]_; :func:`hexloc.channel.los_probability`,
+    :func:`~hexloc.channel.path_loss_db`, :func:`~hexloc.channel.shadow_fading_std_db`).
+    The RSSI is the mean over fast fading, so the taps do not enter it.
+
+    Fast fading (paper Table "Simulation setup 1" [2]_): :math:`K \sim \mathcal{U}(k_{lo},
+    k_{hi})` (linear) per link; tap 0 is the specular path at excess delay 0 with gain
+    :math:`\sqrt{K/(K+1)}\,e^{j\vartheta}`, :math:`\vartheta \sim \mathcal{U}(0, 2\pi)`;
+    taps :math:`1..P-1` are diffuse, at excess delays i.i.d. uniform in
+    :math:`(0, \tau_{max}]` sorted ascending, with gains
+    :math:`\mathcal{CN}(0, 1/((K+1)(P-1)))`, i.e. the diffuse power :math:`1/(K+1)`
+    split equally, so :math:`E\sum_p |g_p|^2 = 1`. With ``n_paths = 1`` the single tap is
+    flat Rician fading: the specular term plus :math:`\mathcal{CN}(0, 1/(K+1))`.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        Random stream.
+    nodes : array_like, [T, M, 3] or [M, 3]
+        Node positions; a 2-D layout is shared by all trials. [m]
+    uav : array_like, [T, 3]
+        UAV positions; ``z`` is the height :math:`h` the channel uses. [m]
+    params : LinkParams, optional
+        Link parameters (default ``LinkParams()``).
+    delta_los : float or array_like broadcasting to [T, M]
+        LOS-probability modification :math:`\Delta_{LOS}` of the environment. [-]
+    mode : {"paper", "3gpp"}
+        Channel mode, see :mod:`hexloc.channel`.
+
+    Returns
+    -------
+    Links
+
+    Raises
+    ------
+    ValueError
+        For malformed shapes, non-finite positions, a node at the UAV position, and (from
+        the channel) UAV heights outside the mode's validity or ``d2d`` beyond 4000 m.
+
+    Notes
+    -----
+    Draw order (fixes the random stream's use): LOS uniforms, shadowing normals, Rician
+    factors, specular phases, diffuse delays, diffuse gains.
+    """
+    rng = _check_rng(rng)
+    params = LinkParams() if params is None else params
+    if not isinstance(params, LinkParams):
+        raise ValueError(f"params must be a LinkParams, got {type(params).__name__}")
+    d2d, d3d, h = _geometry(nodes, uav)
+    shape = d2d.shape
+
+    p_los = np.broadcast_to(channel.los_probability(d2d, h, delta_los=delta_los, mode=mode), shape)
+    los = rng.random(shape) < p_los
+    pl = channel.path_loss_db(d2d, d3d, h, params.fc, los=los, mode=mode)
+    if params.shadowing:
+        sigma = channel.shadow_fading_std_db(h, los=los, mode=mode)
+        shadow = sigma * rng.standard_normal(shape)
+    else:
+        shadow = np.zeros(shape)
+    rssi = params.tx_power_dbm - pl - shadow
+    snr_db = rssi - params.noise_floor_dbm
+    ebno = 10.0 ** (snr_db / 10.0) * (params.bandwidth * params.duration)
+
+    lo, hi = params.rician_k_range
+    k = rng.uniform(lo, hi, size=shape)
+    delays, gains = _draw_taps(rng, k, params)
+    return Links(
+        d2d=d2d,
+        d3d=d3d,
+        los=los,
+        p_los=np.array(p_los),
+        path_loss_db=pl,
+        shadowing_db=shadow,
+        rssi_dbm=rssi,
+        snr_db=snr_db,
+        ebno=ebno,
+        rician_k=k,
+        tap_delays=delays,
+        tap_gains=gains,
+    )
+
+
+# ----------------------------------------------------------------------------------------
+# RSSI ranging
+# ----------------------------------------------------------------------------------------
+
+_D2D_TABLE_MAX = 4000.0  # the channel's distance validity; the eta table clips there [m]
+RANGING_MAX_DISTANCE = 1e5  # upper end of the ranging search [m]
+_GRID = 33  # bracketing grid points per height row [-]
+_CHUNK = 1 << 23  # elements per chunk of the bracketing compare [-]
+_XTOL = 1e-9  # bracket width on log(d3d) at which the root finder stops [-]
+_FTOL = 1e-8  # path-loss residual at which the root finder stops [dB]
+
+EtaFunction = Callable[[ArrayLike, ArrayLike], NDArray[np.float64]]
+
+
+def mean_path_loss_model_db(
+    d3d: ArrayLike,
+    h: ArrayLike,
+    fc: float = 3.5e9,
+    *,
+    table: EtaFunction | None = None,
+    mode: str = "paper",
+) -> NDArray[np.float64]:
+    r"""The mean path-loss model the UAV inverts in :func:`rssi_ranging`. [dB]
+
+    .. math::
+        \overline{PL}(d_{3D}) = A(d_{2D}, h, f_c) + 10\,\overline{\eta}(d_{2D}, h)
+        \log_{10} d_{3D}, \qquad d_{2D} = \sqrt{\max(d_{3D}^2 - h^2, 0)}
+
+    with :math:`\overline{\eta}` from ``table`` (default
+    :func:`hexloc.channel.eta_bar_table`) and :math:`A` from
+    :func:`hexloc.channel.mean_path_loss_constant_db` (weighted with the nominal
+    :math:`P_{LOS}`). Beyond the channel's validity (:math:`d_{2D} > 4000` m) both
+    :math:`\overline{\eta}` and :math:`A` are held at their 4000 m values, so the model
+    keeps rising with slope :math:`10\overline{\eta}(4000)` per decade. ``h`` is used as
+    given (no clamping; it must be in the mode's range).
+
+    Parameters
+    ----------
+    d3d : array_like, [...]
+        3-D distance, ``> 0``. [m]
+    h : array_like, [...]
+        UAV height, broadcasting against ``d3d``. [m]
+    fc : float
+        Carrier frequency. [Hz]
+    table : callable ``(d2d, h) -> eta``, optional
+        :math:`\overline{\eta}` source.
+    mode : {"paper", "3gpp"}
+
+    Returns
+    -------
+    ndarray, [...]
+        Mean path loss. [dB]
+    """
+    d3d = np.asarray(d3d, dtype=float)
+    h = np.asarray(h, dtype=float)
+    table = channel.eta_bar_table(mode) if table is None else table
+    d2d = np.minimum(np.sqrt(np.maximum(d3d**2 - h**2, 0.0)), _D2D_TABLE_MAX)
+    eta = table(d2d, h)
+    a = channel.mean_path_loss_constant_db(d2d, h, fc, mode=mode)
+    return a + 10.0 * eta * np.log10(d3d)
+
+
+def rssi_ranging(
+    rssi_dbm: ArrayLike,
+    h_meas: ArrayLike,
+    params: LinkParams | None = None,
+    *,
+    table: EtaFunction | None = None,
+    mode: str = "paper",
+    h_tolerance: float = 10.0,
+) -> NDArray[np.float64]:
+    r"""RSSI-based distance estimates :math:`d^R_n` (Algorithm 1's input, SPEC section 2).
+
+    The UAV converts each RSSI to a measured path loss :math:`PL_m = P_t - RSSI` and solves
+
+    .. math::
+        A(d_{2D}, h_m, f_c) + 10\,\overline{\eta}(d_{2D}, h_m)\log_{10} d_{3D} = PL_m,
+        \qquad d_{2D} = \sqrt{\max(d_{3D}^2 - h_m^2, 0)}
+
+    for :math:`d_{3D}` (:func:`mean_path_loss_model_db`). The left side is increasing in
+    :math:`d_{3D}` for :math:`d_{3D} \ge 1` m (:math:`P_{LOS}` falls with distance, so
+    :math:`\overline\eta` and :math:`A` rise, and :math:`\log_{10} d_{3D} \ge 0`), so the
+    root in :math:`[\max(h_m, 1\,\text{m}), 10^5\,\text{m}]` is unique. It is found on
+    :math:`u = \ln d_{3D}`, vectorised over all links: links sharing a height reading (a
+    row, for ``h_meas`` of shape ``(T,)``) share a 33-point grid of the model over
+    :math:`u`, which brackets each root in one grid cell; Chandrupatla's bracketing method
+    (inverse quadratic interpolation, bisection as the fallback) then refines it until the
+    path-loss residual is at most :math:`10^{-8}` dB or the bracket is narrower than
+    :math:`10^{-9}` in :math:`u`. With a model slope of at least
+    :math:`10\,\eta/\ln 10 > 9` dB per unit of :math:`u` that is a relative distance
+    error below :math:`10^{-9}`, far below the error the :math:`\overline\eta` table
+    itself causes (its ~1e-5 error in :math:`\eta` moves the root by ~3e-5 relative).
+
+    Out of range: a path loss below the model's value at :math:`\max(h_m, 1)` m returns
+    that lower bound (the node cannot be closer than the UAV's height); one above its value
+    at :math:`10^5` m returns :math:`10^5` m. Between 4000 m horizontal (the channel's
+    validity) and :math:`10^5` m the model is extrapolated with :math:`\overline\eta` and
+    :math:`A` held at 4000 m (the table clips there). Deep-NLOS links thus range far,
+    which is what the paper relies on.
+
+    The measured height is an altimeter reading and may be slightly out of the mode's
+    height range (:func:`hexloc.channel.height_range`): readings up to ``h_tolerance``
+    outside it are clamped into it before the table is consulted; beyond that they raise.
+
+    Parameters
+    ----------
+    rssi_dbm : array_like, [T, M] (or any [..., M])
+        Measured RSSI. [dBm]
+    h_meas : float or array_like, [T]
+        Measured UAV height. A scalar applies to every link; shape ``(T,)`` is applied per
+        row (broadcast as ``(T, 1)``) when ``rssi_dbm`` has more than one dimension and
+        ``T`` matches its first axis; any other shape must broadcast against ``rssi_dbm``
+        under NumPy's rules. [m]
+    params : LinkParams, optional
+        Provides ``tx_power_dbm`` and ``fc`` (default ``LinkParams()``).
+    table : callable ``(d2d, h) -> eta``, optional
+        :math:`\overline\eta` source; default :func:`hexloc.channel.eta_bar_table` of the
+        mode (what the UAV has on board).
+    mode : {"paper", "3gpp"}
+    h_tolerance : float
+        How far outside the mode's height range a reading may lie and still be clamped. [m]
+
+    Returns
+    -------
+    ndarray, same shape as ``rssi_dbm`` broadcast against ``h_meas``
+        Estimated 3-D distances :math:`d^R`. [m]
+
+    Raises
+    ------
+    ValueError
+        If an RSSI is not finite, or a height reading is not finite or further than
+        ``h_tolerance`` outside the mode's range.
+    """
+    params = LinkParams() if params is None else params
+    if not isinstance(params, LinkParams):
+        raise ValueError(f"params must be a LinkParams, got {type(params).__name__}")
+    rssi = np.asarray(rssi_dbm, dtype=float)
+    if not np.all(np.isfinite(rssi)):
+        raise ValueError("rssi_dbm must be finite [dBm]")
+    h = np.asarray(h_meas, dtype=float)
+    if h.ndim == 1 and rssi.ndim > 1 and h.shape[0] == rssi.shape[0]:
+        h = h.reshape((h.shape[0],) + (1,) * (rssi.ndim - 1))
+    try:
+        shape = np.broadcast_shapes(rssi.shape, h.shape)
+    except ValueError:
+        raise ValueError(
+            f"h_meas of shape {np.shape(h_meas)} does not broadcast against rssi_dbm "
+            f"of shape {rssi.shape}"
+        ) from None
+    if not (isinstance(h_tolerance, int | float) and h_tolerance >= 0):
+        raise ValueError(f"h_tolerance = {h_tolerance!r} must be a non-negative number [m]")
+    lo, hi = channel.height_range(mode)
+    bad = ~((h >= lo - h_tolerance) & (h <= hi + h_tolerance))
+    if np.any(bad):
+        raise ValueError(
+            f"h_meas = {h[bad].flat[0]:g} m is more than {h_tolerance:g} m outside the "
+            f"valid range [{lo:g}, {hi:g}] m of mode {mode!r}"
+        )
+    h = np.clip(h, lo, hi)
+    table = channel.eta_bar_table(mode) if table is None else table
+    pl_meas = np.broadcast_to(params.tx_power_dbm - rssi, shape).ravel()
+
+    def model(u: NDArray, hh: NDArray) -> NDArray:
+        return mean_path_loss_model_db(np.exp(u), hh, params.fc, table=table, mode=mode)
+
+    # Rows of links that share one height: per row, the model is tabulated on a grid of
+    # log-distances between the search bounds; each link's root is bracketed by the grid
+    # cell its path loss falls in (or is clipped to a bound), then refined.
+    if h.size == 1:
+        h_rows = h.reshape(1, 1)
+    elif h.ndim == len(shape) and h.shape == (*shape[:-1], 1):
+        h_rows = h.reshape(-1, 1)
+    else:
+        h_rows = np.broadcast_to(h, shape).reshape(-1, 1)
+    pl_rows = pl_meas.reshape(h_rows.shape[0], -1)
+    n_rows, n_cols = pl_rows.shape
+    n_grid = _GRID if n_rows * _GRID <= pl_rows.size else 2
+    u_lo = np.log(np.maximum(h_rows, 1.0))
+    ug = u_lo + np.linspace(0.0, 1.0, n_grid) * (math.log(RANGING_MAX_DISTANCE) - u_lo)
+    plg = model(ug, np.broadcast_to(h_rows, ug.shape))  # (R, G), increasing along G
+    j = np.empty(pl_rows.shape, dtype=np.intp)  # grid points at or below each path loss
+    step = max(1, _CHUNK // (n_cols * n_grid))
+    for r0 in range(0, n_rows, step):  # chunks of rows, bounding the (rows, M, G) compare
+        sl = slice(r0, r0 + step)
+        j[sl] = np.count_nonzero(plg[sl, None, :] <= pl_rows[sl, :, None], axis=-1)
+    rows = np.broadcast_to(np.arange(n_rows)[:, None], pl_rows.shape)
+    ja = np.clip(j - 1, 0, n_grid - 2)
+    a, b = ug[rows, ja], ug[rows, ja + 1]
+    fa, fb = plg[rows, ja] - pl_rows, plg[rows, ja + 1] - pl_rows
+    u = _solve_increasing(
+        lambda x, hh, pl: model(x, hh) - pl,
+        a.ravel(),
+        b.ravel(),
+        fa.ravel(),
+        fb.ravel(),
+        np.broadcast_to(h_rows, pl_rows.shape).ravel(),
+        pl_rows.ravel(),
+    )
+    return np.exp(u).reshape(shape)
+
+
+def _solve_increasing(
+    f: Callable[..., NDArray],
+    a: NDArray,
+    b: NDArray,
+    fa: NDArray,
+    fb: NDArray,
+    *args: NDArray,
+    xtol: float = _XTOL,
+    ftol: float = _FTOL,
+    max_iter: int = 200,
+) -> NDArray:
+    """Vectorised root of an increasing ``f(u, *args)`` on ``[a, b]``, elementwise (1-D).
+
+    ``fa``, ``fb`` are ``f`` at ``a`` and ``b``. Chandrupatla's bracketing method
+    (inverse quadratic interpolation where it is safe, bisection otherwise;
+    T. R. Chandrupatla, Adv. Eng. Softw. 28, 1997), the first step regula falsi, on the
+    shrinking set of unconverged elements. Where ``f(a) >= 0`` the result is ``a``, where
+    ``f(b) <= 0`` it is ``b``. Otherwise it stops when the bracket is narrower than about
+    ``2 xtol`` or a residual is at most ``ftol``, and returns the bracket end with the
+    smaller residual; the worst case is bisection's.
+    """
+    out = np.empty(a.shape)
+    low = fa >= 0
+    high = ~low & (fb <= 0)
+    out[low] = a[low]
+    out[high] = b[high]
+    idx = np.flatnonzero(~(low | high))
+    x1, x2, f1, f2 = b[idx], a[idx], fb[idx], fa[idx]  # x1 newest point, [x1, x2] brackets
+    x3, f3 = x2, f2
+    args = tuple(x[idx] for x in args)
+    t = np.clip(f1 / (f1 - f2), 0.01, 0.99)  # first step: regula falsi
+    for _ in range(max_iter):
+        if idx.size == 0:
+            break
+        xt = x1 + t * (x2 - x1)
+        ft = f(xt, *args)
+        same = np.sign(ft) == np.sign(f1)
+        x3 = np.where(same, x1, x2)
+        f3 = np.where(same, f1, f2)
+        x2 = np.where(same, x2, x1)
+        f2 = np.where(same, f2, f1)
+        x1, f1 = xt, ft
+        best1 = np.abs(f1) < np.abs(f2)
+        xm = np.where(best1, x1, x2)
+        fm = np.where(best1, f1, f2)
+        tol = 4 * np.finfo(float).eps * np.abs(xm) + xtol
+        with np.errstate(divide="ignore", invalid="ignore"):  # NaN/inf steps are not taken
+            tl = tol / np.abs(x2 - x1)
+            done = (tl > 0.5) | (np.abs(fm) <= ftol)
+            xi = (x1 - x2) / (x3 - x2)
+            phi = (f1 - f2) / (f3 - f2)
+            iqi = (phi**2 < xi) & ((1 - phi) ** 2 < 1 - xi)
+            t_iqi = f1 / (f2 - f1) * f3 / (f2 - f3) + (x3 - x1) / (x2 - x1) * f1 / (
+                f3 - f1
+            ) * f2 / (f3 - f2)
+        t = np.clip(np.where(iqi & np.isfinite(t_iqi), t_iqi, 0.5), tl, 1 - tl)
+        if np.any(done):
+            out[idx[done]] = xm[done]
+            keep = ~done
+            idx, x1, x2, x3, f1, f2, f3, t = (x[keep] for x in (idx, x1, x2, x3, f1, f2, f3, t))
+            args = tuple(x[keep] for x in args)
+    if idx.size:  # pragma: no cover - bisection alone converges well within max_iter
+        raise RuntimeError("rssi_ranging root finder did not converge")
+    return out
