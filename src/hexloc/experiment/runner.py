@@ -289,7 +289,7 @@ def summarize(store: RunStore, config: RunConfig) -> dict[str, Any]:
                     stats[name] = value
             groups.append(stats)
     table = pd.concat(groups, ignore_index=True) if groups else pd.DataFrame()
-    records = json.loads(table.to_json(orient="records"))
+    records = json.loads(table.to_json(orient="records", double_precision=15))
     return {
         "config": config.name,
         "groups": records,

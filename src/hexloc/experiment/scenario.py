@@ -155,13 +155,18 @@ def simulate(spec: ChunkSpec, rng: np.random.Generator) -> pa.Table:
     rssi_seen = links.rssi_dbm
     if sc.rssi_error_std_db > 0:
         rssi_seen = rssi_seen + sc.rssi_error_std_db * rng.standard_normal(rssi_seen.shape)
-    d_rssi = link.rssi_ranging(rssi_seen, h_meas, lp, mode=mode)
-
-    # Candidates: the C nearest by RSSI distance, strongest first.
-    idx = selection.candidates(d_rssi, sc.n_max)
+    # Candidates: the C strongest by RSSI. The mean path-loss model is increasing in
+    # distance, so this is the C nearest by RSSI distance; only they are ranged.
+    c = min(sc.n_max, rssi_seen.shape[1])
+    idx = np.argsort(-rssi_seen, axis=1, kind="stable")[:, :c]
 
     def take(a: np.ndarray) -> np.ndarray:
         return np.take_along_axis(a, idx.reshape(idx.shape + (1,) * (a.ndim - 2)), axis=1)
+
+    d_rssi = link.rssi_ranging(take(rssi_seen), h_meas, lp, mode=mode)
+    # Equal RSSIs map to equal distances up to the root finder's tolerance; keep the
+    # candidate axis non-decreasing exactly.
+    d_rssi = np.maximum.accumulate(d_rssi, axis=1)
 
     pos = take(nodes)
     d3d = take(links.d3d)
@@ -194,7 +199,7 @@ def simulate(spec: ChunkSpec, rng: np.random.Generator) -> pa.Table:
     )
 
     inputs = selection.SelectionInputs(
-        d_rssi=np.take_along_axis(d_rssi, idx, axis=1),
+        d_rssi=d_rssi,
         h_meas=h_meas,
         positions=pos,
         x0=x0,

@@ -90,6 +90,9 @@ class RunStore:
                     f"{self.root} holds a run of a different config ({manifest['config_hash']} "
                     f"!= {h}); refusing to resume into it"
                 )
+            # A kill during a write can leave a temporary file; it was never recorded.
+            for tmp in self.root.rglob(".*.tmp"):
+                tmp.unlink(missing_ok=True)
             return
         if self.root.exists() and any(self.root.iterdir()):
             raise ConfigError(f"{self.root} exists, is not empty and holds no hexloc run")

@@ -1,0 +1,359 @@
+"""Experiment engine: config validation, reproducibility, store, resume, executors."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from hexloc.cli import app
+from hexloc.experiment import ConfigError, RunStore, load_config, parse_config, run
+from hexloc.experiment.config import config_hash, sweep_points
+from hexloc.experiment.executors import DaskExecutor, LocalExecutor
+from hexloc.experiment.rng import BlockGenerator, block_seed
+from hexloc.experiment.runner import plan
+
+TINY = Path(__file__).parent / "data" / "tiny.toml"
+KEYS = ["experiment", "point", "selector", "n_fixed", "solver", "weights", "trial"]
+
+
+def tiny(**overrides) -> dict:
+    data = tomllib.loads(TINY.read_text())
+    data.update(overrides)
+    return data
+
+
+def rows(store: RunStore) -> pd.DataFrame:
+    df = store.read_rows()
+    df["n_fixed"] = df["n_fixed"].fillna(-1).astype(int)
+    return df.sort_values(KEYS).reset_index(drop=True)
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory) -> pd.DataFrame:
+    """The tiny run, in-process, chunks of 20 trials."""
+    out = tmp_path_factory.mktemp("ref") / "run"
+    run(parse_config(tiny()), out, executor=LocalExecutor(1))
+    return rows(RunStore(out))
+
+
+# -- random streams ----------------------------------------------------------------------
+
+
+def test_block_generator_is_chunk_invariant():
+    seeds = [block_seed(3, 0, 1, b) for b in range(4)]
+    whole = BlockGenerator(seeds, [5, 5, 5, 2])
+    a = whole.standard_normal((17, 3))
+    u = whole.uniform(2.0, 4.0, (17 * 6,))  # trial-major flattening of (17, 6)
+    first = BlockGenerator(seeds[:2], [5, 5])
+    second = BlockGenerator(seeds[2:], [5, 2])
+    np.testing.assert_array_equal(
+        a, np.concatenate([first.standard_normal((10, 3)), second.standard_normal((7, 3))])
+    )
+    np.testing.assert_array_equal(
+        u, np.concatenate([first.uniform(2.0, 4.0, (60,)), second.uniform(2.0, 4.0, (42,))])
+    )
+    assert isinstance(whole, np.random.Generator)
+
+
+def test_block_generator_refuses_what_it_cannot_split():
+    g = BlockGenerator([block_seed(0, 0, 0, 0)], [4])
+    with pytest.raises(ValueError, match="trial axis"):
+        g.random((3, 4))
+    with pytest.raises(NotImplementedError, match="choice"):
+        g.choice(3)
+    with pytest.raises(ValueError, match="explicit"):
+        g.random()
+
+
+# -- config validation -------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("seed = [", r"invalid TOML"),
+        ("", r"empty config"),
+        ("# only a comment\n", r"empty config"),
+        (
+            "bogus = 1\n[[experiments]]\nname='a'\nselectors=[{name='alg1'}]\nsolvers=[{}]",
+            r"bogus: unknown key",
+        ),
+        (
+            "[[experiments]]\nname='a'\nselectors=[{name='alg1'}]\nsolvers=[{}]\n"
+            "[scenario]\nh_uav='high'",
+            r"scenario.h_uav: .*number.* \(got 'high'\)",
+        ),
+        (
+            "[[experiments]]\nname='a'\nselectors=[{name='alg1'}]\nsolvers=[{}]\n"
+            "[scenario]\nh_uav=10.0",
+            r"h_uav = 10 m is outside \[20, 300\] m",
+        ),
+        (
+            "[[experiments]]\nname='a'\nselectors=[{name='alg1'}]\nsolvers=[{}]\n"
+            "[scenario.link]\nbandwidth=-1.0",
+            r"scenario.link.bandwidth: .*greater than 0",
+        ),
+        (
+            "[[experiments]]\nname='a'\nselectors=[{name='nearest'}]\nsolvers=[{}]",
+            r"experiments.0.selectors.0.name",
+        ),
+        (
+            "[[experiments]]\nname='a'\nselectors=[{name='fixed', n=[2]}]\nsolvers=[{}]",
+            r"every n must be >= 3",
+        ),
+        (
+            "[[experiments]]\nname='a'\nselectors=[{name='alg1'}]\nsolvers=[{weights='some'}]",
+            r"experiments.0.solvers.0.weights",
+        ),
+        (
+            "[[experiments]]\nname='a'\nsweep={height=[20.0]}\nselectors=[{name='alg1'}]\n"
+            "solvers=[{}]",
+            r"experiments.a.sweep.height: unknown scenario key",
+        ),
+        (
+            "[[experiments]]\nname='a'\nsweep={h_uav=[20.0, 5.0]}\nselectors=[{name='alg1'}]\n"
+            "solvers=[{}]",
+            r"sweep point \{'h_uav': 5.0\}",
+        ),
+        (
+            "trials = 0\n[[experiments]]\nname='a'\nselectors=[{name='alg1'}]\nsolvers=[{}]",
+            r"trials: .*greater than or equal to 1",
+        ),
+        (
+            "chunk_size = 15\nrng_block = 10\n[[experiments]]\nname='a'\n"
+            "selectors=[{name='alg1'}]\nsolvers=[{}]",
+            r"multiple of rng_block",
+        ),
+        (
+            "[[experiments]]\nname='a'\nselectors=[{name='empirical', source='zz'}]\nsolvers=[{}]",
+            r"empirical source 'zz' is not an experiment",
+        ),
+    ],
+)
+def test_malformed_configs_give_one_line_errors(tmp_path, text, match):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=match) as info:
+        load_config(path)
+    assert "\n" not in str(info.value)
+    assert str(path) in str(info.value)
+
+
+def test_missing_config_file(tmp_path):
+    with pytest.raises(ConfigError, match="no such config file"):
+        load_config(tmp_path / "nope.toml")
+
+
+def test_cli_bad_config_leaves_no_results(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(
+        "[[experiments]]\nname='a'\nselectors=[{name='alg1'}]\nsolvers=[{}]\n"
+        "[scenario]\nspacing=-5.0"
+    )
+    out = tmp_path / "out"
+    res = CliRunner().invoke(app, ["run", str(bad), "--out", str(out)], catch_exceptions=True)
+    assert res.exit_code != 0
+    assert isinstance(res.exception, ConfigError)
+    assert "scenario.spacing" in str(res.exception)
+    assert not out.exists()
+
+
+def test_cli_main_prints_one_line_error(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("seed = [")
+    proc = subprocess.run(
+        [sys.executable, "-m", "hexloc", "run", str(bad), "--out", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2
+    lines = [line for line in proc.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("hexloc: error:") and "invalid TOML" in lines[0]
+    assert "Traceback" not in proc.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_sweep_expansion_and_overrides():
+    cfg = parse_config(tiny())
+    pts = sweep_points(cfg, cfg.experiments[0])
+    assert [p.scenario.spacing for p in pts] == [60.0, 120.0]
+    b = sweep_points(cfg, cfg.experiments[1])
+    assert [(p.scenario.spacing, p.scenario.delta_los) for p in b] == [(60.0, -0.3), (60.0, 0.0)]
+    assert cfg.trials_of(cfg.experiments[1]) == 40
+    # Chunks tile each point's trials exactly.
+    tasks = plan(cfg, cfg.experiments[0])
+    assert len(tasks) == 2 * 3
+    assert sorted((t.spec.point, t.spec.trial_start) for t in tasks) == [
+        (p, s) for p in (0, 1) for s in (0, 20, 40)
+    ]
+
+
+# -- results -----------------------------------------------------------------------------
+
+
+def test_rows_complete_and_unique(reference):
+    df = reference
+    assert not df.duplicated(KEYS).any()
+    a = df[df.experiment == "a"]
+    # 2 points x 60 trials x (3 fixed + alg1 + oracle) x 2 solvers
+    assert len(a) == 2 * 60 * 5 * 2
+    b = df[df.experiment == "b"]
+    assert len(b) == 2 * 40 * 2 * 1
+    for col in [
+        "h_uav",
+        "spacing",
+        "delta_los",
+        "measurement",
+        "selector",
+        "n_fixed",
+        "solver",
+        "weights",
+        "trial",
+        "n_used",
+        "error_3d",
+        "error_h",
+        "error_v",
+        "converged",
+        "crlb_3d",
+    ]:
+        assert col in df.columns
+    fixed = df[df.selector == "fixed"]
+    assert (fixed["n_used"] == fixed["n_fixed"]).all()
+    np.testing.assert_allclose(np.hypot(df.error_h, df.error_v), df.error_3d, rtol=1e-12)
+
+
+def test_paired_comparison_and_oracle(reference):
+    a = reference[(reference.experiment == "a") & (reference.solver == "gd")]
+    # The oracle is, per trial, the fixed N with the lowest error.
+    fx = a[a.selector == "fixed"].groupby(["point", "trial"])["error_3d"].min()
+    orc = a[a.selector == "oracle"].set_index(["point", "trial"])["error_3d"]
+    pd.testing.assert_series_equal(orc.sort_index(), fx.sort_index(), check_names=False)
+    # Every selector of a trial sees the same UAV (same nearest-node distance).
+    spread = a.groupby(["point", "trial"])["uav_delta"].agg(lambda s: s.max() - s.min())
+    assert spread.max() == 0.0
+
+
+def test_empirical_uses_best_fixed_n_of_source(reference):
+    a = reference[
+        (reference.experiment == "a")
+        & (reference.solver == "gd")
+        & (reference.selector == "fixed")
+        & (reference.spacing == 60.0)
+    ]
+    best = (a.assign(se=a.error_3d**2).groupby("n_fixed")["se"].mean()).idxmin()
+    b = reference[(reference.experiment == "b") & (reference.selector == "empirical")]
+    assert set(b["n_used"]) == {best}
+
+
+def test_summary_matches_rows(reference, tmp_path):
+    out = tmp_path / "run"
+    run(parse_config(tiny()), out, executor=LocalExecutor(1))
+    summary = json.loads((out / "summary.json").read_text())
+    g = pd.DataFrame(summary["groups"])
+    sel = g[(g.experiment == "a") & (g.point == 1) & (g.selector == "alg1") & (g.solver == "gd")]
+    assert len(sel) == 1
+    r = reference[
+        (reference.experiment == "a")
+        & (reference.point == 1)
+        & (reference.selector == "alg1")
+        & (reference.solver == "gd")
+    ]
+    e = r["error_3d"].to_numpy()
+    e = e[np.isfinite(e)]
+    assert sel["rmse"].iloc[0] == pytest.approx(np.sqrt(np.mean(e**2)), rel=1e-12)
+    assert sel["median"].iloc[0] == pytest.approx(np.median(e), rel=1e-12)
+    assert sel["p90"].iloc[0] == pytest.approx(np.percentile(e, 90), rel=1e-12)
+    assert sel["mean_n_used"].iloc[0] == pytest.approx(r["n_used"].mean())
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["complete"] and manifest["config_hash"] == config_hash(parse_config(tiny()))
+    assert len(manifest["chunks"]) == 2 * 3 + 2 * 2
+
+
+@pytest.mark.parametrize(
+    ("chunk_size", "workers"),
+    [(10, 2), (40, 1), (60, 2)],
+)
+def test_same_results_for_chunk_sizes_and_workers(reference, tmp_path, chunk_size, workers):
+    out = tmp_path / "run"
+    run(parse_config(tiny(chunk_size=chunk_size)), out, executor=LocalExecutor(workers))
+    pd.testing.assert_frame_equal(rows(RunStore(out)), reference)
+
+
+def test_same_results_on_dask_local_cluster(reference, tmp_path):
+    out = tmp_path / "run"
+    with DaskExecutor(workers=2) as ex:
+        assert ex.n_workers == 2
+        run(parse_config(tiny(chunk_size=30)), out, executor=ex)
+    pd.testing.assert_frame_equal(rows(RunStore(out)), reference)
+
+
+def test_refuses_existing_run_and_different_config_on_resume(tmp_path):
+    out = tmp_path / "run"
+    cfg = parse_config(tiny(trials=20))
+    run(cfg, out, executor=LocalExecutor(1))
+    with pytest.raises(ConfigError, match="already holds a run"):
+        run(cfg, out, executor=LocalExecutor(1))
+    with pytest.raises(ConfigError, match="different config"):
+        run(parse_config(tiny(trials=20, seed=8)), out, executor=LocalExecutor(1), resume=True)
+    # Resuming a finished run recomputes nothing and changes nothing.
+    before = rows(RunStore(out))
+    run(cfg, out, executor=LocalExecutor(1), resume=True)
+    pd.testing.assert_frame_equal(rows(RunStore(out)), before)
+
+
+def test_sigkill_then_resume_equals_uninterrupted(reference, tmp_path):
+    cfg_path = tmp_path / "tiny.toml"
+    cfg_path.write_text(TINY.read_text())
+    out = tmp_path / "run"
+    cmd = [
+        sys.executable,
+        "-m",
+        "hexloc",
+        "run",
+        str(cfg_path),
+        "--out",
+        str(out),
+        "--workers",
+        "1",
+        "--no-figures",
+    ]
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    manifest = out / "manifest.json"
+    deadline = time.monotonic() + 120
+    killed_after = None
+    while time.monotonic() < deadline and proc.poll() is None:
+        if manifest.exists():
+            try:
+                n = len(json.loads(manifest.read_text())["chunks"])
+            except json.JSONDecodeError:  # pragma: no cover - the write is atomic
+                n = 0
+            if n >= 2:
+                proc.send_signal(signal.SIGKILL)
+                proc.wait()
+                killed_after = n
+                break
+        time.sleep(0.01)
+    if proc.poll() is None:  # pragma: no cover
+        proc.kill()
+    assert killed_after is not None, "the run finished before it could be killed"
+    done = json.loads(manifest.read_text())
+    assert not done["complete"] and 2 <= len(done["chunks"]) < 10
+    res = subprocess.run([*cmd, "--resume"], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    df = rows(RunStore(out))
+    assert not df.duplicated(KEYS).any()
+    pd.testing.assert_frame_equal(df, reference)
+    assert not list(out.rglob("*.tmp"))
