@@ -168,7 +168,7 @@ def test_uav_height_and_center():
     with pytest.raises(ValueError, match="n_trials"):
         dep.draw_uav(rng, 0, 60.0, 30.0)
     with pytest.raises(ValueError, match="rng"):
-        dep.draw_uav(np.random.RandomState(0), 5, 60.0, 30.0)  # noqa: NPY002
+        dep.draw_uav(np.random.RandomState(0), 5, 60.0, 30.0)
 
 
 def test_draw_uav_keyword_and_positional_calls_agree():
