@@ -166,8 +166,11 @@ def test_rotation_invariance(method, altimeter):
     turned = dict(kw)
     turned["anchors"] = kw["anchors"] @ rot.T
     turned["x0"] = kw["x0"] @ rot.T
-    a = solve(method, **kw)
-    b = solve(method, **turned)
+    # Chan & Ho's squared-coordinate stage 2 (the default without the altimeter) is tied to
+    # the axes by construction; the linearised stage 2 is exactly equivariant.
+    opts = {"stage2": "linear"} if method == "chan" and not altimeter else {}
+    a = solve(method, **kw, **opts)
+    b = solve(method, **turned, **opts)
     both = a.converged & b.converged
     assert both.mean() > 0.9
     if method == "gd" and not altimeter:

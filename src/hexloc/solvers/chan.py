@@ -12,9 +12,10 @@ are linear in :math:`\boldsymbol\theta = (\mathbf{x}, r_0)`:
 applied here in Sherman-Morrison form after scaling each row by :math:`1/r_n`.
 
 **Stage 1** solves the weighted least squares with :math:`B = I`, then recomputes
-:math:`B` from the estimate and solves again (``n_reweight`` times, default 1, as [1]_
-suggests). Its information matrix :math:`F_1 = M^T B^{-1} C^{-1} B^{-1} M` is the inverse
-covariance of :math:`\boldsymbol\theta_1`.
+:math:`B` from the estimate and solves again (``n_reweight`` times, default 3; [1]_ suggests
+repeating, and on the benchmark geometry 3 is ~1.5 % closer to the bound than 1). Its
+information matrix :math:`F_1 = M^T B^{-1} C^{-1} B^{-1} M` is the inverse covariance of
+:math:`\boldsymbol\theta_1`.
 
 **Altitude aid.** Ground nodes at 0-5 m height are nearly coplanar, so the column
 :math:`a_{n,z}` of stage 1 is tiny and plain 3-D Chan is ill-conditioned in height. With an
@@ -28,7 +29,7 @@ form otherwise; ``"chan_altitude"`` requires the reading.
 **Stage 2** imposes the dependence :math:`r_0 = \lVert\mathbf{x}\rVert` by weighted least
 squares with the stage-1 covariance :math:`F_1^{-1}`. Two forms are provided:
 
-``stage2="linear"`` (default)
+``stage2="linear"`` (default with the altimeter)
     :math:`\boldsymbol\theta_1 \approx (\mathbf{x}, \lVert\mathbf{x}\rVert)`, linearised
     about :math:`\mathbf{x}_1`: :math:`\mathbf{x} = \mathbf{x}_1 + (J^T F_1 J)^{-1} J^T F_1
     (0, 0, 0, r_{0,1} - \lVert\mathbf{x}_1\rVert)^T` with :math:`J = [I;\ \mathbf{v}^T]`,
@@ -37,12 +38,19 @@ squares with the stage-1 covariance :math:`F_1^{-1}`. Two forms are provided:
     does not divide by the coordinates, so it has no singularity when a coordinate of
     :math:`\mathbf{x} - \mathbf{a}_0` is near zero (here common: the reference is the nearest
     node, often almost below the UAV), and it is exactly rotation equivariant.
-``stage2="squares"``
+``stage2="squares"`` (default without the altimeter)
     Chan & Ho's own Eq. (19)-(22): unknowns :math:`\mathbf{x}^{\circ 2}`,
     :math:`h' = (\mathbf{x}_1^{\circ 2}, r_{0,1}^2)`, :math:`G' = [I;\ \mathbf{1}^T]`,
     :math:`W_2 = (4 B' F_1^{-1} B')^{-1}`, :math:`B' = \operatorname{diag}(\mathbf{x}_1,
     r_{0,1})`, :math:`\mathbf{x} = \operatorname{sign}(\mathbf{x}_1)\sqrt{|\boldsymbol\phi|}`
     (entries of :math:`B'` are floored at 1e-6 of :math:`\lVert\mathbf{x}_1\rVert`).
+
+The default (``stage2="auto"``) follows the benchmark (``benchmarks/bench_solvers.py``):
+with the altimeter stage 1 is accurate, both forms are within 2 % of the bound, and the
+linear form is preferred for its robustness and exact rotation equivariance; without it the
+stage-1 height error is tens of metres, the linearisation is poor, and the squared form is
+clearly better (about 3.4 versus 4.2 times the bound). The squared form is tied to the
+coordinate axes (it is not rotation equivariant), as in [1]_.
 
 **Minimal case** (exactly three equations: 4 nodes without, 3 with the altimeter): stage 1
 is underdetermined, so, as in Sec. IV of [1]_, :math:`\mathbf{x}` is solved as a linear
@@ -145,8 +153,10 @@ def _minimal(p: TdoaProblem, fim: NDArray[np.float64], rhs: NDArray[np.float64])
 
 
 def _chan(p: TdoaProblem, n_reweight: int, stage2: str, stage2_iter: int) -> RawResult:
-    if stage2 not in ("linear", "squares"):
-        raise ValueError(f"stage2 must be 'linear' or 'squares', got {stage2!r}")
+    if stage2 not in ("auto", "linear", "squares"):
+        raise ValueError(f"stage2 must be 'auto', 'linear' or 'squares', got {stage2!r}")
+    if stage2 == "auto":
+        stage2 = "linear" if p.has_altitude else "squares"
     n_eq = p.mask[:, 1:].sum(axis=1) + (1 if p.has_altitude else 0)
     minimal = n_eq == 3
     ranges = np.ones_like(p.range_diff)
@@ -173,7 +183,7 @@ def _chan(p: TdoaProblem, n_reweight: int, stage2: str, stage2_iter: int) -> Raw
 
 @register("chan")
 def chan(
-    p: TdoaProblem, *, n_reweight: int = 1, stage2: str = "linear", stage2_iter: int = 1
+    p: TdoaProblem, *, n_reweight: int = 3, stage2: str = "auto", stage2_iter: int = 1
 ) -> RawResult:
     """Chan & Ho two-stage estimator; altitude-aided when an altimeter reading is given.
 
@@ -182,8 +192,9 @@ def chan(
     p : TdoaProblem
     n_reweight : int
         Stage-1 re-solves with :math:`B` from the previous estimate.
-    stage2 : {"linear", "squares"}
-        Stage-2 form, see the module docstring.
+    stage2 : {"auto", "linear", "squares"}
+        Stage-2 form, see the module docstring; ``"auto"`` is ``"linear"`` with the
+        altimeter and ``"squares"`` without.
     stage2_iter : int
         Relinearisations of the ``"linear"`` stage 2 (1 is the closed form).
 
@@ -196,7 +207,7 @@ def chan(
 
 @register("chan_altitude")
 def chan_altitude(
-    p: TdoaProblem, *, n_reweight: int = 1, stage2: str = "linear", stage2_iter: int = 1
+    p: TdoaProblem, *, n_reweight: int = 3, stage2: str = "auto", stage2_iter: int = 1
 ) -> RawResult:
     """Altitude-aided Chan & Ho (the altimeter as an extra stage-1 equation).
 
