@@ -1241,32 +1241,35 @@ class ObjectiveSelector(_CountSelector):
 # ----------------------------------------------------------------------------------------
 
 
-def _trace_inv3(j: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Trace of the inverse of symmetric 3x3 matrices ``[..., 3, 3]``; inf if singular."""
-    a, b, c = j[..., 0, 0], j[..., 1, 1], j[..., 2, 2]
-    d, e, f = j[..., 0, 1], j[..., 0, 2], j[..., 1, 2]
-    minors = (b * c - f * f) + (a * c - e * e) + (a * b - d * d)
-    det = a * (b * c - f * f) - d * (d * c - f * e) + e * (d * f - b * e)
-    scale = (a * b * c) + 1e-300
+_SYM = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))  # unique entries of a 3x3
+
+
+def _trace_inv_sym(j: NDArray[np.float64], prior_z: float) -> NDArray[np.float64]:
+    """Trace of the inverse of symmetric 3x3 matrices given as their 6 unique entries.
+
+    ``j`` is ``[6, ...]`` in the order of ``_SYM``; ``prior_z`` is added to entry (2, 2).
+    Singular (or numerically singular) matrices give inf.
+    """
+    a, b, c = j[0], j[1], j[2] + prior_z
+    d, e, f = j[3], j[4], j[5]
+    m_a = b * c - f * f
+    minors = m_a + (a * c - e * e) + (a * b - d * d)
+    det = a * m_a - d * (d * c - f * e) + e * (d * f - b * e)
     with np.errstate(divide="ignore", invalid="ignore"):
-        out = np.where(det > 1e-12 * np.abs(scale), minors / det, np.inf)
-    return out
+        return np.where(det > 1e-12 * np.abs(a * b * c), minors / det, np.inf)
 
 
-def _unit_and_weight(inputs: SelectionInputs) -> tuple[NDArray, NDArray]:
-    diff = inputs.x0[:, None, :] - inputs.positions
-    u = diff / np.linalg.norm(diff, axis=-1, keepdims=True)
-    return u, 1.0 / inputs.range_std**2
-
-
-def _fim_from_stats(
-    s0: NDArray, s1: NDArray, s2: NDArray, prior_z: NDArray | float
-) -> NDArray[np.float64]:
-    """TDoA information from the sums of w, w u and w u u^T over the selected nodes."""
+def _schur_sym(s0: NDArray, s1: NDArray, s2: NDArray) -> NDArray[np.float64]:
+    """TDoA information (6 unique entries) from the sums of w [...], w u [3, ...] and
+    w u u^T [6, ...] over the selected nodes: the common range offset eliminated."""
     with np.errstate(divide="ignore", invalid="ignore"):
-        j = s2 - s1[..., :, None] * s1[..., None, :] / s0[..., None, None]
-    j[..., 2, 2] += prior_z
-    return j
+        inv = 1.0 / s0
+    return np.stack([s2[k] - s1[p] * s1[q] * inv for k, (p, q) in enumerate(_SYM)])
+
+
+def _sym_products(u: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The 6 unique entries of u u^T, ``[6, ...]`` from ``u`` ``[3, ...]``."""
+    return np.stack([u[p] * u[q] for p, q in _SYM])
 
 
 def tdoa_crlb_trace(
@@ -1313,13 +1316,10 @@ def tdoa_crlb_trace(
     pos = np.asarray(positions, dtype=float)
     x = np.asarray(x, dtype=float)
     diff = x[:, None, :] - pos
-    u = diff / np.linalg.norm(diff, axis=-1, keepdims=True)
+    u = np.moveaxis(diff / np.linalg.norm(diff, axis=-1, keepdims=True), -1, 0)  # [3, T, C]
     w = np.where(np.asarray(mask, dtype=bool), 1.0 / np.asarray(range_std, dtype=float) ** 2, 0)
-    s0 = w.sum(axis=1)
-    s1 = np.einsum("tc,tci->ti", w, u)
-    s2 = np.einsum("tc,tci,tcj->tij", w, u, u)
-    prior = 0.0 if altitude_std is None else 1.0 / altitude_std**2
-    return _trace_inv3(_fim_from_stats(s0, s1, s2, prior))
+    j = _schur_sym(w.sum(axis=-1), (w * u).sum(axis=-1), (w * _sym_products(u)).sum(axis=-1))
+    return _trace_inv_sym(j, 0.0 if altitude_std is None else 1.0 / altitude_std**2)
 
 
 @register_selector("crlb_greedy")
@@ -1378,20 +1378,24 @@ class CrlbGreedySelector(Selector):
         n_min = min(n_min, c)
         n_cap = min(self.n_cap, c)
         prior = 1.0 / (alt if alt is not None else WEAK_ALTITUDE_STD) ** 2
-        u, w = _unit_and_weight(inputs)
-        wu = w[..., None] * u  # (T, C, 3)
-        wuu = wu[..., :, None] * u[..., None, :]  # (T, C, 3, 3)
+        diff = inputs.x0[:, None, :] - inputs.positions
+        u = np.moveaxis(diff / np.linalg.norm(diff, axis=-1, keepdims=True), -1, 0)
+        w = 1.0 / inputs.range_std**2  # [T, C]
+        wu = w * u  # [3, T, C]
+        wuu = w * _sym_products(u)  # [6, T, C]
         rows = np.arange(t)
 
-        # Step 1: reference + best pair.
+        # Step 1: reference + best pair (loop over the first partner i, all j > i at once).
         best_tr = np.full(t, np.inf)
         best_i = np.ones(t, dtype=np.intp)
         best_j = np.full(t, 2, dtype=np.intp)
         for i in range(1, c - 1):
-            s0 = w[:, :1] + w[:, i : i + 1] + w[:, i + 1 :]
-            s1 = wu[:, :1] + wu[:, i : i + 1] + wu[:, i + 1 :]
-            s2 = wuu[:, :1] + wuu[:, i : i + 1] + wuu[:, i + 1 :]
-            tr = _trace_inv3(_fim_from_stats(s0, s1, s2, prior))  # (T, C-1-i)
+            j = _schur_sym(
+                w[:, :1] + w[:, i : i + 1] + w[:, i + 1 :],
+                wu[..., :1] + wu[..., i : i + 1] + wu[..., i + 1 :],
+                wuu[..., :1] + wuu[..., i : i + 1] + wuu[..., i + 1 :],
+            )
+            tr = _trace_inv_sym(j, prior)  # [T, C-1-i]
             k = np.argmin(tr, axis=1)
             val = tr[rows, k]
             better = val < best_tr
@@ -1403,42 +1407,44 @@ class CrlbGreedySelector(Selector):
         mask[rows, best_i] = True
         mask[rows, best_j] = True
         s0 = w[:, 0] + w[rows, best_i] + w[rows, best_j]
-        s1 = wu[:, 0] + wu[rows, best_i] + wu[rows, best_j]
-        s2 = wuu[:, 0] + wuu[rows, best_i] + wuu[rows, best_j]
+        s1 = wu[:, :, 0] + wu[:, rows, best_i] + wu[:, rows, best_j]
+        s2 = wuu[:, :, 0] + wuu[:, rows, best_i] + wuu[:, rows, best_j]
         cur = best_tr
         count = np.full(t, 3)
-        active = count < n_cap
 
-        # Steps 2-3: greedy additions.
-        while np.any(active):
-            s0n = s0[:, None] + w
-            s1n = s1[:, None] + wu
-            s2n = s2[:, None] + wuu
-            tr = _trace_inv3(_fim_from_stats(s0n, s1n, s2n, prior))
-            tr = np.where(mask, np.inf, tr)
+        # Steps 2-3: greedy additions, on the trials still growing only.
+        act = rows[count < n_cap]
+        while act.size:
+            tr = _trace_inv_sym(
+                _schur_sym(
+                    s0[act, None] + w[act],
+                    s1[:, act, None] + wu[:, act],
+                    s2[:, act, None] + wuu[:, act],
+                ),
+                prior,
+            )
+            tr[mask[act]] = np.inf
             k = np.argmin(tr, axis=1)
-            val = tr[rows, k]
+            val = tr[np.arange(act.size), k]
+            prev = cur[act]
             with np.errstate(invalid="ignore", divide="ignore"):
-                gain = np.where(np.isfinite(cur), (cur - val) / cur, 1.0)
-            take = active & np.isfinite(val) & ((count < n_min) | (gain >= self.min_gain))
-            mask[rows[take], k[take]] = True
-            s0 = np.where(take, s0 + w[rows, k], s0)
-            s1 = np.where(take[:, None], s1 + wu[rows, k], s1)
-            s2 = np.where(take[:, None, None], s2 + wuu[rows, k], s2)
-            cur = np.where(take, val, cur)
-            count = count + take
-            active = take & (count < n_cap)
+                gain = np.where(np.isfinite(prev), (prev - val) / prev, 1.0)
+            take = np.isfinite(val) & ((count[act] < n_min) | (gain >= self.min_gain))
+            a, k = act[take], k[take]
+            mask[a, k] = True
+            s0[a] += w[a, k]
+            s1[:, a] += wu[:, a, k]
+            s2[:, a] += wuu[:, a, k]
+            cur[a] = val[take]
+            count[a] += 1
+            act = a[count[a] < n_cap]
 
         # Step 4: never worse than the nearest-N set of the same size.
         near = prefix_mask(count, c)
-        sn = np.where(near, w, 0.0)
-        tr_near = _trace_inv3(
-            _fim_from_stats(
-                sn.sum(axis=1),
-                np.einsum("tc,tci->ti", sn, u),
-                np.einsum("tc,tci,tcj->tij", sn, u, u),
-                prior,
-            )
+        wn = np.where(near, w, 0.0)
+        tr_near = _trace_inv_sym(
+            _schur_sym(wn.sum(axis=-1), (wn * u).sum(axis=-1), (wn * _sym_products(u)).sum(-1)),
+            prior,
         )
         use_near = tr_near < cur
         return np.where(use_near[:, None], near, mask)
