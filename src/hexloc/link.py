@@ -224,13 +224,13 @@ def _draw_taps(rng: np.random.Generator, k: NDArray, params: LinkParams) -> tupl
     if p == 1:
         # Flat Rician fading: the diffuse part joins the single tap, so E|g|^2 = 1 still.
         w = rng.standard_normal((*k.shape, 2))
-        gains[..., 0] += np.sqrt(diffuse / 2) * (w[..., 0] + 1j * w[..., 1])
+        gains[..., 0] += np.sqrt(diffuse / 2) * w.view(np.complex128)[..., 0]
         return delays, gains
     # (0, tau_max]: 1 - U with U in [0, 1) lies in (0, 1].
     delays[..., 1:] = np.sort(params.max_excess_delay * (1.0 - rng.random((*k.shape, p - 1))))
     w = rng.standard_normal((*k.shape, p - 1, 2))
     scale = np.sqrt(diffuse / (2 * (p - 1)))[..., None]
-    gains[..., 1:] = scale * (w[..., 0] + 1j * w[..., 1])
+    gains[..., 1:] = scale * w.view(np.complex128)[..., 0]  # (re, im) pairs
     return delays, gains
 
 
