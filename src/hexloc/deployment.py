@@ -510,7 +510,12 @@ def sorted_horizontal_distances(nodes: ArrayLike, uav: ArrayLike) -> NDArray[np.
     r""":math:`d_{2D}(N)`, the horizontal distance to the :math:`N`-th nearest node.
 
     Column ``N - 1`` holds :math:`d_{2D}(N)`, ``N = 1..M``, ascending; column 0 is
-    :math:`\Delta` (Eq. ``eq:Dnaps`` in [1]_).
+    :math:`\Delta` (Eq. ``eq:Dnaps`` in [1]_). For a UAV in the :math:`R/2` disc around the
+    centre node of a hex grid, :math:`\Delta` is the distance to the centre node and
+    :math:`d_{2D}(N) \in [R - \Delta, R + \Delta]` for :math:`1 < N \le 7`, as the paper
+    states. Its interval :math:`[kR - \Delta, kR + \Delta]` for ring :math:`k \ge 2` is
+    only approximate: the nodes along a ring's sides are as close as
+    :math:`kR\sqrt{3}/2` to the centre node, so rings also interleave in :math:`N`.
 
     Parameters
     ----------
