@@ -37,6 +37,7 @@ __all__ = [
     "LinkParams",
     "Links",
     "draw_links",
+    "draw_taps",
     "mean_path_loss_model_db",
     "rssi_ranging",
 ]
@@ -157,9 +158,10 @@ class Links:
         Linear :math:`E/N_0 = SNR \cdot \beta T_s`. [-]
     rician_k : ndarray, [T, M]
         Linear Rician factor. [-]
-    tap_delays : ndarray, [T, M, P]
-        Excess delays, tap 0 at 0, the others ascending in :math:`(0, \tau_{max}]`. [s]
-    tap_gains : ndarray of complex, [T, M, P]
+    tap_delays : ndarray, [T, M, P], or None
+        Excess delays, tap 0 at 0, the others ascending in :math:`(0, \tau_{max}]`;
+        ``None`` when drawn with ``taps=False``. [s]
+    tap_gains : ndarray of complex, [T, M, P], or None
         Tap gains, :math:`E\sum_p |g_p|^2 = 1`, :math:`|g_0|^2 = K/(K+1)` for ``P > 1``.
     """
 
@@ -173,8 +175,8 @@ class Links:
     snr_db: NDArray[np.float64]
     ebno: NDArray[np.float64]
     rician_k: NDArray[np.float64]
-    tap_delays: NDArray[np.float64]
-    tap_gains: NDArray[np.complex128]
+    tap_delays: NDArray[np.float64] | None
+    tap_gains: NDArray[np.complex128] | None
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -212,8 +214,26 @@ def _geometry(nodes: ArrayLike, uav: ArrayLike) -> tuple[NDArray, NDArray, NDArr
     return d2d, d3d, uav[:, 2:3]
 
 
-def _draw_taps(rng: np.random.Generator, k: NDArray, params: LinkParams) -> tuple[NDArray, NDArray]:
-    """Rician tap delays and gains, (T, M, P) each."""
+def draw_taps(
+    rng: np.random.Generator, rician_k: ArrayLike, params: LinkParams | None = None
+) -> tuple[NDArray, NDArray]:
+    """Rician multipath taps for links with factors ``rician_k`` (see :func:`draw_links`).
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+    rician_k : array_like, [T, M]
+        Linear Rician factors. [-]
+    params : LinkParams, optional
+
+    Returns
+    -------
+    tap_delays : ndarray, [T, M, P]
+        [s]
+    tap_gains : ndarray of complex, [T, M, P]
+    """
+    params = LinkParams() if params is None else params
+    k = np.asarray(rician_k, dtype=float)
     shape = (*k.shape, params.n_paths)
     p = params.n_paths
     delays = np.zeros(shape)
@@ -242,6 +262,7 @@ def draw_links(
     *,
     delta_los: ArrayLike = 0.0,
     mode: str = "paper",
+    taps: bool = True,
 ) -> Links:
     r"""Draw every UAV-node link of a batch (SPEC sections 1-2).
 
@@ -281,6 +302,10 @@ def draw_links(
         LOS-probability modification :math:`\Delta_{LOS}` of the environment. [-]
     mode : {"paper", "3gpp"}
         Channel mode, see :mod:`hexloc.channel`.
+    taps : bool
+        Draw the multipath taps. Only the ``waveform`` measurement model uses them; the
+        experiment engine draws them later, with :func:`draw_taps`, for the candidate
+        links alone.
 
     Returns
     -------
@@ -318,7 +343,7 @@ def draw_links(
 
     lo, hi = params.rician_k_range
     k = rng.uniform(lo, hi, size=shape)
-    delays, gains = _draw_taps(rng, k, params)
+    delays, gains = draw_taps(rng, k, params) if taps else (None, None)
     return Links(
         d2d=d2d,
         d3d=d3d,

@@ -148,7 +148,7 @@ def simulate(spec: ChunkSpec, rng: np.random.Generator) -> pa.Table:
             rng, layout, t, height_range=(sc.node_height_min, sc.node_height_max)
         )
     uav = deployment.draw_uav(rng, t, spacing=sc.spacing, height=sc.h_uav)
-    links = link.draw_links(rng, nodes, uav, lp, delta_los=sc.delta_los, mode=mode)
+    links = link.draw_links(rng, nodes, uav, lp, delta_los=sc.delta_los, mode=mode, taps=False)
     h_meas, x0 = measurement.side_information(
         rng, uav, altitude_std=sc.altitude_std, gps_std=sc.gps_std
     )
@@ -176,16 +176,14 @@ def simulate(spec: ChunkSpec, rng: np.random.Generator) -> pa.Table:
     snr_c = take(links.snr_db)
     lk = measurement.link_kwargs(lp)
 
+    # Multipath taps matter only to the waveform receiver: drawn for the candidates alone.
+    tap_delays = tap_gains = None
+    if mp.model == "waveform":
+        tap_delays, tap_gains = link.draw_taps(rng, k_c, lp)
+
     # One measurement per candidate link, shared by every selector and solver.
     pseudo = measurement.measure_ranges(
-        rng,
-        mp,
-        d3d,
-        ebno,
-        rician_k=k_c,
-        tap_delays=take(links.tap_delays),
-        tap_gains=take(links.tap_gains),
-        **lk,
+        rng, mp, d3d, ebno, rician_k=k_c, tap_delays=tap_delays, tap_gains=tap_gains, **lk
     )
     range_diff = pseudo[:, 1:] - pseudo[:, :1]
     std_kw = {"bandwidth": lk["bandwidth"], "max_excess_delay": lk["max_excess_delay"]}
