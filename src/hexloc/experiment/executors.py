@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import logging
 import os
+import sys
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from multiprocessing import get_context
@@ -70,10 +71,18 @@ class LocalExecutor(Executor):
                 yield fn(t)
             return
         if self._pool is None:
+            # Workers forked from this process start at once with the pipeline imported;
+            # they limit their BLAS threads and use nothing of the caller but the task.
+            # Where fork is unavailable or discouraged (Python >= 3.12 warns when the
+            # caller has threads), a fork server that has imported the pipeline once
+            # does the same, after a one-off start-up.
+            if sys.platform.startswith("linux") and sys.version_info < (3, 12):
+                ctx = get_context("fork")
+            else:
+                ctx = get_context("forkserver")
+                ctx.set_forkserver_preload(["hexloc.experiment.runner"])
             self._pool = ProcessPoolExecutor(
-                max_workers=self.n_workers,
-                mp_context=get_context("spawn"),
-                initializer=_init_worker,
+                max_workers=self.n_workers, mp_context=ctx, initializer=_init_worker
             )
         # Keep a bounded number of chunks in flight so results stream to disk.
         it = iter(tasks)
