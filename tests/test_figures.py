@@ -1,0 +1,107 @@
+"""Figures: the model figures, and plot_run on runs that lack some selectors or sweeps."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import pytest
+
+from hexloc import figures
+from hexloc.experiment import parse_config
+from hexloc.experiment.executors import LocalExecutor
+from hexloc.experiment.runner import run
+
+TRIALS = 10
+
+
+def _config(experiments: list[dict], name: str = "tiny") -> dict:
+    return {
+        "name": name,
+        "seed": 7,
+        "trials": TRIALS,
+        "chunk_size": TRIALS,
+        "rng_block": TRIALS,
+        "experiments": experiments,
+    }
+
+
+def _run(tmp: Path, experiments: list[dict]) -> Path:
+    out = tmp / "run"
+    run(parse_config(_config(experiments)), out, executor=LocalExecutor(1))
+    return out
+
+
+def _names(paths: list[Path]) -> set[str]:
+    return {p.stem for p in paths}
+
+
+def _check_files(paths: list[Path]) -> None:
+    assert paths
+    for p in paths:
+        assert p.is_file() and p.stat().st_size > 0, p
+    assert {p.suffix for p in paths} == {".png", ".pdf"}
+    assert len(paths) == 2 * len(_names(paths))
+
+
+def test_model_figures(tmp_path: Path) -> None:
+    eta = figures.plot_eta_surface(tmp_path)
+    d2d = figures.plot_d2d_curves(tmp_path, spacing=90.0, n_draws=200)
+    _check_files(eta + d2d)
+    assert _names(eta + d2d) == {"eta_surface", "d2d_differences_R90"}
+    assert not plt.get_fignums()
+
+
+def test_plot_run_fixed_only(tmp_path: Path) -> None:
+    """A generic run with fixed N only: no Algorithm 1, no delta_los sweep."""
+    root = _run(
+        tmp_path,
+        [
+            {
+                "name": "grid",
+                "sweep": {"spacing": [60.0, 120.0]},
+                "selectors": [{"name": "fixed", "n": [3, 5, 8]}],
+                "solvers": [{"method": "gauss_newton", "weights": "rssi"}],
+            }
+        ],
+    )
+    paths = figures.plot_run(root, d2d_draws=200, workers=1)
+    _check_files(paths)
+    assert _names(paths) == {
+        "eta_surface",
+        "d2d_differences_R120",
+        "error_vs_n_grid_gauss_newton_rssi",
+        "rmse_vs_crlb_grid",
+        "crlb_vs_n_grid",
+    }
+    assert all(p.parent == root / "figures" for p in paths)
+    assert not plt.get_fignums()
+
+
+def test_plot_run_dynamic_only_with_delta_sweep(tmp_path: Path) -> None:
+    """No fixed N at all, a delta_los sweep and an axis that is not a row column."""
+    root = _run(
+        tmp_path,
+        [
+            {
+                "name": "los",
+                "scenario": {"h_uav": 30.0},
+                "sweep": {"delta_los": [-0.2, 0.0], "link.bandwidth": [10e6, 20e6]},
+                "selectors": [{"name": "alg1"}, {"name": "objective"}],
+                "solvers": [{"method": "gd", "weights": "equal"}],
+            }
+        ],
+    )
+    paths = figures.plot_run(root, d2d_draws=200, workers=1)
+    _check_files(paths)
+    assert _names(paths) == {
+        "eta_surface",
+        "d2d_differences_R120",
+        "error_vs_delta_los_los_gd_equal",
+        "alg1_n_distribution_los",
+    }
+
+
+def test_plot_run_rejects_non_run(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="not a hexloc run directory"):
+        figures.plot_run(tmp_path)
