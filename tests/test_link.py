@@ -395,10 +395,18 @@ def test_ranging_broadcasting():
         link.rssi_ranging(rssi, np.full(4, 30.0))
 
 
-def test_ranging_clamps_noisy_heights():
-    rssi = np.array([-70.0, -90.0, -110.0])
-    np.testing.assert_array_equal(link.rssi_ranging(rssi, 19.2), link.rssi_ranging(rssi, 20.0))
-    np.testing.assert_array_equal(link.rssi_ranging(rssi, 305.0), link.rssi_ranging(rssi, 300.0))
+def test_ranging_clamps_noisy_heights_for_lookups_only():
+    rssi = np.array([-90.0, -100.0, -110.0])  # all above the model's value at d3d = h
+    table = channel.eta_bar_table("paper")
+    for h_meas, h_tab in ((19.2, 20.0), (305.0, 300.0)):
+        d = link.rssi_ranging(rssi, h_meas)
+        # The geometry uses the reading, the table and A its clamped value.
+        d2d = np.sqrt(np.maximum(d**2 - h_meas**2, 0.0))
+        pl = channel.mean_path_loss_constant_db(d2d, h_tab, 3.5e9) + 10 * table(
+            d2d, h_tab
+        ) * np.log10(d)
+        np.testing.assert_allclose(pl, 15.0 - rssi, atol=1e-6)
+        assert not np.array_equal(d, link.rssi_ranging(rssi, h_tab))
     for bad in (5.0, 400.0, float("nan")):
         with pytest.raises(ValueError, match="h_meas") as e:
             link.rssi_ranging(rssi, bad)

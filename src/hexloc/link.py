@@ -393,8 +393,9 @@ def mean_path_loss_model_db(
     :func:`hexloc.channel.mean_path_loss_constant_db` (weighted with the nominal
     :math:`P_{LOS}`). Beyond the channel's validity (:math:`d_{2D} > 4000` m) both
     :math:`\overline{\eta}` and :math:`A` are held at their 4000 m values, so the model
-    keeps rising with slope :math:`10\overline{\eta}(4000)` per decade. ``h`` is used as
-    given (no clamping; it must be in the mode's range).
+    keeps rising with slope :math:`10\overline{\eta}(4000)` per decade. The geometry uses
+    ``h`` as given; the table and :math:`A` are consulted at ``h`` clamped into the mode's
+    height range (an altimeter reading may lie just outside it).
 
     Parameters
     ----------
@@ -417,8 +418,9 @@ def mean_path_loss_model_db(
     h = np.asarray(h, dtype=float)
     table = channel.eta_bar_table(mode) if table is None else table
     d2d = np.minimum(np.sqrt(np.maximum(d3d**2 - h**2, 0.0)), _D2D_TABLE_MAX)
-    eta = table(d2d, h)
-    a = channel.mean_path_loss_constant_db(d2d, h, fc, mode=mode)
+    h_tab = np.clip(h, *channel.height_range(mode))
+    eta = table(d2d, h_tab)
+    a = channel.mean_path_loss_constant_db(d2d, h_tab, fc, mode=mode)
     return a + 10.0 * eta * np.log10(d3d)
 
 
@@ -462,7 +464,9 @@ def rssi_ranging(
 
     The measured height is an altimeter reading and may be slightly out of the mode's
     height range (:func:`hexloc.channel.height_range`): readings up to ``h_tolerance``
-    outside it are clamped into it before the table is consulted; beyond that they raise.
+    outside it are clamped into it for the table and :math:`A` look-ups only (the geometry
+    :math:`d_{2D} = \sqrt{d_{3D}^2 - h_m^2}` uses the reading itself, as Algorithm 1
+    does); beyond that they raise.
 
     Parameters
     ----------
@@ -518,7 +522,6 @@ def rssi_ranging(
             f"h_meas = {h[bad].flat[0]:g} m is more than {h_tolerance:g} m outside the "
             f"valid range [{lo:g}, {hi:g}] m of mode {mode!r}"
         )
-    h = np.clip(h, lo, hi)
     table = channel.eta_bar_table(mode) if table is None else table
     pl_meas = np.broadcast_to(params.tx_power_dbm - rssi, shape).ravel()
 
