@@ -139,6 +139,21 @@ def test_block_generator_refuses_what_it_cannot_split():
             "[[experiments]]\nname='a'\nselectors=[{name='empirical', source='zz'}]\nsolvers=[{}]",
             r"empirical source 'zz' is not an experiment",
         ),
+        (
+            "[[experiments]]\nname='a'\nselectors=[{name='fixed', n=4}]\nsolvers=[{}]\n"
+            "[[experiments]]\nname='b'\nselectors=[{name='empirical', source='a'}]\n"
+            "solvers=[{method='gd'}]",
+            r"empirical source 'a' does not run solver gd/equal",
+        ),
+        (
+            "[[experiments]]\nname='a'\nselectors=[{name='alg1'}, {name='alg1'}]\nsolvers=[{}]",
+            r"selector 'alg1' is listed twice",
+        ),
+        (
+            "[[experiments]]\nname='a'\nselectors=[{name='alg1'}]\nsolvers=[{}]\n"
+            "[scenario.measurement]\noversampling=1",
+            r"oversampling: .*greater than or equal to 2",
+        ),
     ],
 )
 def test_malformed_configs_give_one_line_errors(tmp_path, text, match):
@@ -210,7 +225,7 @@ def test_rows_complete_and_unique(reference):
     # 2 points x 60 trials x (3 fixed + alg1 + oracle) x 2 solvers
     assert len(a) == 2 * 60 * 5 * 2
     b = df[df.experiment == "b"]
-    assert len(b) == 2 * 40 * 2 * 1
+    assert len(b) == 2 * 40 * 2 * 2
     for col in [
         "h_uav",
         "spacing",
@@ -254,7 +269,16 @@ def test_empirical_uses_best_fixed_n_of_source(reference):
     ]
     best = (a.assign(se=a.error_3d**2).groupby("n_fixed")["se"].mean()).idxmin()
     b = reference[(reference.experiment == "b") & (reference.selector == "empirical")]
-    assert set(b["n_used"]) == {best}
+    assert set(b[b.solver == "gd"]["n_used"]) == {best}
+    # Each solver gets the N that was best for itself.
+    g = reference[
+        (reference.experiment == "a")
+        & (reference.solver == "gauss_newton")
+        & (reference.selector == "fixed")
+        & (reference.spacing == 60.0)
+    ]
+    best_g = (g.assign(se=g.error_3d**2).groupby("n_fixed")["se"].mean()).idxmin()
+    assert set(b[b.solver == "gauss_newton"]["n_used"]) == {best_g}
 
 
 def test_summary_matches_rows(reference, tmp_path):

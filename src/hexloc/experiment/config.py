@@ -88,9 +88,13 @@ class MeasurementConfig(_Model):
     interference_factor: Annotated[float, Field(gt=0)] = 1.0
     whitening_gain: Annotated[float, Field(gt=0)] = 1.0
     sync_std: Annotated[float, Field(ge=0)] = 1e-9
-    oversampling: Annotated[int, Field(ge=1, le=64)] = 4
+    oversampling: Annotated[int, Field(ge=2, le=64)] = 4
     detector: Literal["peak", "first_path"] = "peak"
     first_path_threshold_db: Annotated[float, Field(lt=0)] = -10.0
+    first_path_noise_margin_db: float = 10.0
+    pulse: Literal["sinc", "rrc"] = "sinc"
+    rolloff: Annotated[float, Field(gt=0, le=1)] = 0.25
+    prior_halfwidth: Annotated[float, Field(ge=0, le=1e-3)] = 1e-6
 
 
 class ScenarioConfig(_Model):
@@ -137,7 +141,13 @@ _SELECTOR_PARAMS: dict[str, set[str]] = {
 
 
 class SelectorConfig(_Model):
-    """A selector and its parameters. ``fixed`` takes ``n`` as an int or a list."""
+    """A selector and its parameters. ``fixed`` takes ``n`` as an int or a list.
+
+    ``empirical`` takes its N per (h_uav, spacing) from the delta_los = 0 fixed-N rows of
+    experiment ``source``: by default those of the same solver and weights as the row it
+    is evaluated with (each solver gets its own empirical N), or, with ``source_solver``
+    and ``source_weights``, those of one named solver for all.
+    """
 
     name: Literal["fixed", "alg1", "objective", "crlb_greedy", "empirical", "oracle"]
     n: int | list[int] | None = None
@@ -145,8 +155,8 @@ class SelectorConfig(_Model):
     n_cap: Annotated[int, Field(ge=3)] | None = None
     min_gain: Annotated[float, Field(ge=0, lt=1)] | None = None
     source: str | None = None
-    source_solver: str = "gd"
-    source_weights: Literal["equal", "rssi", "true"] = "equal"
+    source_solver: str | None = None
+    source_weights: Literal["equal", "rssi", "true"] | None = None
 
     @model_validator(mode="after")
     def _check(self) -> SelectorConfig:
@@ -167,6 +177,8 @@ class SelectorConfig(_Model):
                 "selector 'empirical' needs source (the experiment whose delta_los = 0 "
                 "fixed-N results define the empirical N per (h_uav, spacing))"
             )
+        if (self.source_solver is None) != (self.source_weights is None):
+            raise ValueError("give both source_solver and source_weights, or neither")
         return self
 
     @property
@@ -204,6 +216,13 @@ class ExperimentConfig(_Model):
             if not values:
                 raise ValueError(f"sweep.{key} must be a non-empty list")
         names = [s.name for s in self.selectors]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ValueError(f"selector {dup[0]!r} is listed twice (list all fixed N in one n)")
+        solvers = [sv.label for sv in self.solvers]
+        dup = sorted({n for n in solvers if solvers.count(n) > 1})
+        if dup:
+            raise ValueError(f"solver {dup[0]!r} is listed twice")
         if "oracle" in names and "fixed" not in names:
             raise ValueError("selector 'oracle' needs a 'fixed' selector in the same experiment")
         return self
@@ -238,6 +257,25 @@ class RunConfig(_Model):
                     )
                 if s.name == "empirical" and s.source == e.name:
                     raise ValueError(f"experiments.{e.name}: empirical source cannot be itself")
+                if s.name == "empirical":
+                    src = next(x for x in self.experiments if x.name == s.source)
+                    have = {sv.label for sv in src.solvers}
+                    if not any(x.name == "fixed" for x in src.selectors):
+                        raise ValueError(
+                            f"experiments.{e.name}: empirical source {s.source!r} has no "
+                            "'fixed' selector"
+                        )
+                    need = (
+                        [f"{s.source_solver}/{s.source_weights}"]
+                        if s.source_solver
+                        else [sv.label for sv in e.solvers]
+                    )
+                    missing = [n for n in need if n not in have]
+                    if missing:
+                        raise ValueError(
+                            f"experiments.{e.name}: empirical source {s.source!r} does not run "
+                            f"solver {missing[0]}"
+                        )
         return self
 
     def trials_of(self, experiment: ExperimentConfig) -> int:

@@ -88,9 +88,12 @@ def run_task(task: Task) -> TaskResult:
 def plan(
     run: RunConfig,
     experiment: ExperimentConfig,
-    empirical: dict[tuple[str, float, float], int] | None = None,
+    empirical: dict[tuple[str, str], dict[tuple[str, float, float], int]] | None = None,
 ) -> list[Task]:
-    """All chunks of one experiment."""
+    """All chunks of one experiment.
+
+    ``empirical`` maps (solver, weights) to the empirical N per (measurement, h_uav,
+    spacing) (see :func:`empirical_tables`)."""
     exp_index = [e.name for e in run.experiments].index(experiment.name)
     n_total = run.trials_of(experiment)
     tasks = []
@@ -98,7 +101,10 @@ def plan(
         emp = None
         if empirical is not None:
             m = p.scenario.measurement.model
-            emp = {(h, r): n for (mm, h, r), n in empirical.items() if mm == m}
+            emp = {
+                sw: {(h, r): n for (mm, h, r), n in table.items() if mm == m}
+                for sw, table in empirical.items()
+            }
         for c, start in enumerate(range(0, n_total, run.chunk_size)):
             spec = ChunkSpec(
                 experiment=experiment.name,
@@ -157,6 +163,24 @@ def empirical_table(
     }
 
 
+def empirical_tables(
+    store: RunStore, experiment: ExperimentConfig
+) -> dict[tuple[str, str], dict[tuple[str, float, float], int]] | None:
+    """The empirical N of each solver of ``experiment`` (None without an empirical
+    selector): from the source's rows of the same solver and weights, or of the one
+    solver the selector names."""
+    sel = [s for s in experiment.selectors if s.name == "empirical"]
+    if not sel:
+        return None
+    s = sel[0]
+    out = {}
+    for sv in experiment.solvers:
+        solver = s.source_solver or sv.method
+        weights = s.source_weights or sv.weights
+        out[(sv.method, sv.weights)] = empirical_table(store, s.source, solver, weights)
+    return out
+
+
 def _order(run: RunConfig) -> list[ExperimentConfig]:
     done: list[str] = []
     order: list[ExperimentConfig] = []
@@ -213,11 +237,7 @@ def run(
         done_keys = store.done()
         done_trials = 0
         for e in order:
-            emp = None
-            for s in e.selectors:
-                if s.name == "empirical":
-                    emp = empirical_table(store, s.source, s.source_solver, s.source_weights)
-            tasks = plan(config, e, emp)
+            tasks = plan(config, e, empirical_tables(store, e))
             todo = [t for t in tasks if t.key not in done_keys]
             done_trials += sum(t.spec.n_trials for t in tasks if t.key in done_keys)
             if progress:

@@ -52,7 +52,8 @@ class ChunkSpec:
     solvers: tuple[SolverConfig, ...]
     trial_start: int
     n_trials: int
-    empirical: dict[tuple[float, float], int] | None = None
+    #: (solver, weights) -> {(h_uav, spacing): N} for the ``empirical`` selector.
+    empirical: dict[tuple[str, str], dict[tuple[float, float], int]] | None = None
 
 
 def link_params(sc: ScenarioConfig) -> link.LinkParams:
@@ -80,6 +81,10 @@ def measurement_params(sc: ScenarioConfig) -> measurement.MeasurementParams:
         oversampling=m.oversampling,
         detector=m.detector,
         first_path_threshold_db=m.first_path_threshold_db,
+        first_path_noise_margin_db=m.first_path_noise_margin_db,
+        pulse=m.pulse,
+        rolloff=m.rolloff,
+        prior_halfwidth=m.prior_halfwidth,
     )
 
 
@@ -92,28 +97,24 @@ def _layout(spacing: float, rings: int | None, layout: str | None, n_max: int) -
 
 
 def _selector_masks(
-    specs: tuple[SelectorConfig, ...],
-    inputs: selection.SelectionInputs,
-    empirical: dict[tuple[float, float], int] | None,
+    specs: tuple[SelectorConfig, ...], inputs: selection.SelectionInputs
 ) -> list[tuple[str, int | None, np.ndarray]]:
-    """(selector label, n_fixed, mask [T, C]) for every non-oracle selector."""
+    """(selector label, n_fixed, mask [T, C]) for every selector the solvers share.
+
+    The oracle is derived from the fixed-N results and the empirical mask depends on the
+    solver (its N comes from that solver's results), so neither is built here.
+    """
     out = []
     for s in specs:
-        if s.name == "oracle":
+        if s.name in ("oracle", "empirical"):
             continue
         if s.name == "fixed":
             for n in s.fixed_ns:
                 out.append(("fixed", n, selection.get_selector("fixed", n=n).select(inputs)))
             continue
-        kw: dict[str, Any] = {}
-        if s.name in ("alg1", "objective", "crlb_greedy"):
-            kw = {k: getattr(s, k) for k in ("n_min", "n_cap") if getattr(s, k) is not None}
+        kw: dict[str, Any] = {k: getattr(s, k) for k in ("n_min", "n_cap") if getattr(s, k)}
         if s.name == "crlb_greedy" and s.min_gain is not None:
             kw["min_gain"] = s.min_gain
-        if s.name == "empirical":
-            if not empirical:
-                raise ValueError("selector 'empirical' has no table (its source has not run)")
-            kw = {"table": empirical}
         out.append((s.name, None, selection.get_selector(s.name, **kw).select(inputs)))
     return out
 
@@ -207,26 +208,108 @@ def simulate(spec: ChunkSpec, rng: np.random.Generator) -> pa.Table:
         h_true=sc.h_uav,
         mode=mode,
     )
-    chosen = _selector_masks(spec.selectors, inputs, spec.empirical)
-    s = len(chosen)
-    masks = np.concatenate([m for _, _, m in chosen], axis=0)  # [S*T, C]
-
-    def tile(a: np.ndarray) -> np.ndarray:
-        return np.broadcast_to(a, (s, *a.shape)).reshape(s * a.shape[0], *a.shape[1:])
-
-    pos_s, rd_s, x0_s, uav_s = tile(pos), tile(range_diff), tile(x0), tile(uav)
-    h_s = tile(h_meas)
-    true_s, rssi_s = tile(true_std), tile(rssi_std)
-
-    crlb = bounds.tdoa_crlb(pos_s, uav_s, true_s, altitude_std=sc.altitude_std, mask=masks)
-    with np.errstate(invalid="ignore"):
-        crlb_3d = np.sqrt(np.trace(crlb, axis1=1, axis2=2))
-
-    n_used = masks.sum(axis=1)
-    n_los = (tile(los_c) & masks).sum(axis=1)
-    snr_s = tile(snr_c)
-    mean_snr = np.where(masks, snr_s, 0.0).sum(axis=1) / n_used
+    shared = _selector_masks(spec.selectors, inputs)
+    empirical = any(x.name == "empirical" for x in spec.selectors)
+    oracle = any(x.name == "oracle" for x in spec.selectors)
     delta = np.min(np.hypot(*(nodes[:, :, :2] - uav[:, None, :2]).transpose(2, 0, 1)), axis=1)
+    gps_error = np.linalg.norm(x0 - uav, axis=1)
+    trials = np.arange(spec.trial_start, spec.trial_start + t)
+
+    # Per-mask statistics, computed once per distinct mask (empirical masks are per solver).
+    stats_cache: dict[object, dict[str, np.ndarray]] = {}
+
+    def mask_stats(key: object, mask: np.ndarray) -> dict[str, np.ndarray]:
+        if key not in stats_cache:
+            crlb = bounds.tdoa_crlb(pos, uav, true_std, altitude_std=sc.altitude_std, mask=mask)
+            with np.errstate(invalid="ignore"):
+                crlb_3d = np.sqrt(np.trace(crlb, axis1=1, axis2=2))
+            n_used = mask.sum(axis=1)
+            stats_cache[key] = {
+                "n_used": n_used,
+                "crlb_3d": crlb_3d,
+                "n_los": (los_c & mask).sum(axis=1),
+                "mean_snr_db": np.where(mask, snr_c, 0.0).sum(axis=1) / n_used,
+                "mean_rssi_std": np.where(mask, rssi_std, 0.0).sum(axis=1) / n_used,
+            }
+        return stats_cache[key]
+
+    cols: dict[str, list[np.ndarray]] = {}
+
+    def add(**kw: np.ndarray) -> None:
+        for k, v in kw.items():
+            cols.setdefault(k, []).append(np.asarray(v))
+
+    for sv in spec.solvers:
+        chosen = list(shared)
+        if empirical:
+            table = (spec.empirical or {}).get((sv.method, sv.weights))
+            if not table:
+                raise ValueError(
+                    f"selector 'empirical' has no table for {sv.method}/{sv.weights} "
+                    "(its source has not run with that solver)"
+                )
+            mask = selection.get_selector("empirical", table=table).select(inputs)
+            chosen.append(("empirical", None, mask))
+        s = len(chosen)
+        keys = [*range(len(shared)), ("empirical", sv.method, sv.weights)]
+        stats = [mask_stats(k, m) for k, (_, _, m) in zip(keys, chosen, strict=False)]
+        masks = np.concatenate([m for _, _, m in chosen], axis=0)  # [S*T, C]
+
+        def tile(a: np.ndarray, s: int = s) -> np.ndarray:
+            return np.broadcast_to(a, (s, *a.shape)).reshape(s * a.shape[0], *a.shape[1:])
+
+        if sv.weights == "true":
+            w = tile(true_std)
+        elif sv.weights == "rssi":
+            w = tile(rssi_std)
+        else:
+            mean_pred = np.concatenate([st["mean_rssi_std"] for st in stats])
+            w = np.broadcast_to(mean_pred[:, None], masks.shape)
+        sol = solvers.solve(
+            sv.method,
+            tile(pos),
+            tile(range_diff),
+            range_std=w,
+            x0=tile(x0),
+            altitude=tile(h_meas),
+            altitude_std=sc.altitude_std,
+            mask=masks,
+        )
+        err = sol.position - tile(uav)
+        e3 = np.linalg.norm(err, axis=1)
+        per_row = {k: np.concatenate([st[k] for st in stats]) for k in stats[0]}
+        block = {
+            "selector": np.repeat(np.array([lab for lab, _, _ in chosen], dtype=object), t),
+            "n_fixed": np.repeat(np.array([-1 if n is None else n for _, n, _ in chosen]), t),
+            "solver": np.full(s * t, sv.method, dtype=object),
+            "weights": np.full(s * t, sv.weights, dtype=object),
+            "trial": np.tile(trials, s),
+            "n_used": per_row["n_used"],
+            "error_3d": e3,
+            "error_h": np.linalg.norm(err[:, :2], axis=1),
+            "error_v": np.abs(err[:, 2]),
+            "converged": sol.converged,
+            "iterations": sol.iterations,
+            "cost": sol.cost,
+            "crlb_3d": per_row["crlb_3d"],
+            "n_los": per_row["n_los"],
+            "mean_snr_db": per_row["mean_snr_db"],
+            "ref_snr_db": tile(snr_c[:, 0]),
+            "uav_delta": tile(delta),
+            "gps_error_3d": tile(gps_error),
+        }
+        add(**block)
+        if oracle:
+            # Per trial, the fixed N with the lowest error for this solver (an upper bound
+            # on any selector that picks a number of nearest nodes).
+            fixed = [i for i, (lab, _, _) in enumerate(chosen) if lab == "fixed"]
+            e = e3.reshape(s, t)[fixed]
+            best = np.argmin(np.where(np.isfinite(e), e, np.inf), axis=0)
+            rows = np.asarray(fixed)[best] * t + np.arange(t)
+            pick = {k: v[rows] for k, v in block.items()}
+            pick["selector"] = np.full(t, "oracle", dtype=object)
+            pick["n_fixed"] = np.full(t, -1)
+            add(**pick)
 
     base = {
         "experiment": spec.experiment,
@@ -237,81 +320,6 @@ def simulate(spec: ChunkSpec, rng: np.random.Generator) -> pa.Table:
         "channel_mode": mode,
         "measurement": sc.measurement.model,
     }
-    labels = np.repeat(np.array([lab for lab, _, _ in chosen], dtype=object), t)
-    n_fixed = np.repeat(np.array([n if n is not None else -1 for _, n, _ in chosen]), t)
-    trial = np.tile(np.arange(spec.trial_start, spec.trial_start + t), s)
-
-    cols: dict[str, list[np.ndarray]] = {}
-
-    def add(**kw: np.ndarray) -> None:
-        for k, v in kw.items():
-            cols.setdefault(k, []).append(np.asarray(v))
-
-    for sv in spec.solvers:
-        if sv.weights == "true":
-            w = true_s
-        elif sv.weights == "rssi":
-            w = rssi_s
-        else:
-            mean_pred = np.where(masks, rssi_s, 0.0).sum(axis=1) / n_used
-            w = np.broadcast_to(mean_pred[:, None], masks.shape)
-        sol = solvers.solve(
-            sv.method,
-            pos_s,
-            rd_s,
-            range_std=w,
-            x0=x0_s,
-            altitude=h_s,
-            altitude_std=sc.altitude_std,
-            mask=masks,
-        )
-        err = sol.position - uav_s
-        e3 = np.linalg.norm(err, axis=1)
-        add(
-            selector=labels,
-            n_fixed=n_fixed,
-            solver=np.full(s * t, sv.method, dtype=object),
-            weights=np.full(s * t, sv.weights, dtype=object),
-            trial=trial,
-            n_used=n_used,
-            error_3d=e3,
-            error_h=np.linalg.norm(err[:, :2], axis=1),
-            error_v=np.abs(err[:, 2]),
-            converged=sol.converged,
-            iterations=sol.iterations,
-            cost=sol.cost,
-            crlb_3d=crlb_3d,
-            n_los=n_los,
-            mean_snr_db=mean_snr,
-            ref_snr_db=tile(snr_c[:, 0]),
-            uav_delta=tile(delta),
-        )
-        # The oracle: per trial, the fixed N with the lowest error for this solver.
-        if any(x.name == "oracle" for x in spec.selectors):
-            fixed = [i for i, (lab, _, _) in enumerate(chosen) if lab == "fixed"]
-            e = e3.reshape(s, t)[fixed]
-            best = np.argmin(np.where(np.isfinite(e), e, np.inf), axis=0)
-            rows = np.asarray(fixed)[best] * t + np.arange(t)
-            add(
-                selector=np.full(t, "oracle", dtype=object),
-                n_fixed=np.full(t, -1),
-                solver=np.full(t, sv.method, dtype=object),
-                weights=np.full(t, sv.weights, dtype=object),
-                trial=trial[rows],
-                n_used=n_used[rows],
-                error_3d=e3[rows],
-                error_h=np.linalg.norm(err[rows, :2], axis=1),
-                error_v=np.abs(err[rows, 2]),
-                converged=sol.converged[rows],
-                iterations=sol.iterations[rows],
-                cost=sol.cost[rows],
-                crlb_3d=crlb_3d[rows],
-                n_los=n_los[rows],
-                mean_snr_db=mean_snr[rows],
-                ref_snr_db=tile(snr_c[:, 0])[rows],
-                uav_delta=tile(delta)[rows],
-            )
-
     data: dict[str, Any] = {k: np.concatenate(v) for k, v in cols.items()}
     n_rows = len(data["trial"])
     table_cols: dict[str, Any] = {k: pa.array(np.full(n_rows, v)) for k, v in base.items()}
