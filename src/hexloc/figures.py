@@ -494,9 +494,10 @@ def _plot_alg1_n(data: _RunData, exp: str, out: Path) -> list[Path]:
                         lw=1.2,
                         label=f"oracle ({solver}/{weights})",
                     )
-                ax.axvline(v.mean(), color="black", lw=1.0, ls="--", label=f"mean {v.mean():.1f}")
-                ax.set_title(f"{_title_h(h)}, {lab}", fontsize=9)
-                ax.legend(fontsize=6, loc="upper right")
+                ax.axvline(v.mean(), color="black", lw=1.0, ls="--", label="mean")
+                ax.set_title(f"h = {h:g} m, {lab}, mean N {v.mean():.1f}", fontsize=9)
+                if i == 0 and j == len(cols) - 1:
+                    ax.legend(fontsize=6, loc="upper right")
                 ax.grid(alpha=0.3)
                 ax.xaxis.set_major_locator(MaxNLocator(integer=True))
                 if i == len(hs) - 1:
