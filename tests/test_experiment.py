@@ -51,7 +51,7 @@ def reference(tmp_path_factory) -> pd.DataFrame:
 
 
 def test_block_generator_is_chunk_invariant():
-    seeds = [block_seed(3, 0, 1, b) for b in range(4)]
+    seeds = [block_seed(3, (0, 1), b) for b in range(4)]
     whole = BlockGenerator(seeds, [5, 5, 5, 2])
     a = whole.standard_normal((17, 3))
     u = whole.uniform(2.0, 4.0, (17 * 6,))  # trial-major flattening of (17, 6)
@@ -67,7 +67,7 @@ def test_block_generator_is_chunk_invariant():
 
 
 def test_block_generator_refuses_what_it_cannot_split():
-    g = BlockGenerator([block_seed(0, 0, 0, 0)], [4])
+    g = BlockGenerator([block_seed(0, (0,), 0)], [4])
     with pytest.raises(ValueError, match="trial axis"):
         g.random((3, 4))
     with pytest.raises(NotImplementedError, match="choice"):
@@ -381,3 +381,72 @@ def test_sigkill_then_resume_equals_uninterrupted(reference, tmp_path):
     assert not df.duplicated(KEYS).any()
     pd.testing.assert_frame_equal(df, reference)
     assert not list(out.rglob("*.tmp"))
+
+
+def test_paired_draws_across_measurement_models_and_delta_los(tmp_path):
+    data = tiny(trials=30, chunk_size=10)
+    data["experiments"] = [
+        {
+            "name": "m",
+            "sweep": {"measurement.model": ["crb", "crb_dense"], "delta_los": [0.0, -0.3]},
+            "selectors": [{"name": "alg1"}],
+            "solvers": [{"method": "gauss_newton", "weights": "rssi"}],
+        }
+    ]
+    out = tmp_path / "run"
+    run(parse_config(data), out, executor=LocalExecutor(1))
+    df = rows(RunStore(out))
+    # Same deployment, UAV and GPS guess in every point (common random numbers) ...
+    for col in ("uav_delta", "gps_error_3d"):
+        assert (df.groupby("trial")[col].nunique() == 1).all()
+    # ... and, at equal delta_los, the same links, so the same Algorithm 1 choice.
+    n = df.pivot_table(index="trial", columns=["delta_los", "measurement"], values="n_used")
+    np.testing.assert_array_equal(n[(0.0, "crb")], n[(0.0, "crb_dense")])
+    np.testing.assert_array_equal(n[(-0.3, "crb")], n[(-0.3, "crb_dense")])
+    # The measurements differ between models.
+    e = df.pivot_table(index="trial", columns=["delta_los", "measurement"], values="error_3d")
+    assert not np.allclose(e[(0.0, "crb")], e[(0.0, "crb_dense")])
+
+
+def test_custom_layout_run(tmp_path):
+    layout = Path(__file__).parent / "data" / "layout_hex7.csv"
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(
+        "trials = 20\nchunk_size = 10\nrng_block = 10\n"
+        "[scenario]\nh_uav = 30.0\nspacing = 60.0\nn_max = 7\n"
+        f"layout = '{layout.name}'\n"
+        "[[experiments]]\nname = 'l'\n"
+        "selectors = [{name = 'fixed', n = [4, 7]}, {name = 'alg1'}]\n"
+        "solvers = [{method = 'gauss_newton', weights = 'true'}]\n"
+    )
+    (tmp_path / layout.name).write_text(layout.read_text())
+    out = tmp_path / "run"
+    run(load_config(cfg), out, executor=LocalExecutor(1))
+    df = rows(RunStore(out))
+    assert len(df) == 20 * 3
+    assert df["uav_delta"].max() <= 30.0  # the disc of radius R/2 around the centre node
+    assert set(df[df.selector == "fixed"]["n_used"]) == {4, 7}
+    assert df["n_used"].max() <= 7
+    bad = tmp_path / "bad.csv"
+    bad.write_text("x,y,z\n0,0,1\n60,0,oops\n")
+    cfg.write_text(cfg.read_text().replace(layout.name, "bad.csv"))
+    with pytest.raises(ConfigError, match=r"scenario.layout: .*bad.csv line 3"):
+        load_config(cfg)
+
+
+def test_summary_fallback_counts_failed_solves_with_the_gps_guess(reference, tmp_path):
+    out = tmp_path / "run"
+    run(parse_config(tiny()), out, executor=LocalExecutor(1))
+    g = pd.DataFrame(json.loads((out / "summary.json").read_text())["groups"])
+    r = reference
+    for _, row in g.iterrows():
+        sel = r[
+            (r.experiment == row.experiment)
+            & (r.point == row.point)
+            & (r.selector == row.selector)
+            & (r.solver == row.solver)
+            & (r.n_fixed == (-1 if pd.isna(row.n_fixed) else row.n_fixed))
+        ]
+        e = np.where(np.isfinite(sel.error_3d), sel.error_3d, sel.gps_error_3d)
+        assert row.rmse_fallback == pytest.approx(np.sqrt(np.mean(e**2)), rel=1e-12)
+        assert row.failed == int((~np.isfinite(sel.error_3d)).sum())

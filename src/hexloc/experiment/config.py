@@ -34,7 +34,14 @@ import tomllib
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 __all__ = [
     "ConfigError",
@@ -98,7 +105,13 @@ class MeasurementConfig(_Model):
 
 
 class ScenarioConfig(_Model):
-    """One scenario: deployment, channel, link, measurement and UAV side information."""
+    """One scenario: deployment, channel, link, measurement and UAV side information.
+
+    ``layout`` names a CSV of node coordinates (x, y[, z]) to use instead of the hex grid
+    (a relative path is taken relative to the config file); the UAV is then drawn in the
+    disc of radius ``spacing / 2`` around the node nearest to the layout's centroid.
+    ``rings`` (default: enough for ``n_max`` plus a margin) sizes the hex grid.
+    """
 
     h_uav: Annotated[float, Field(gt=0, le=300)] = 20.0
     spacing: Annotated[float, Field(gt=0, le=2000)] = 90.0
@@ -114,6 +127,18 @@ class ScenarioConfig(_Model):
     rssi_error_std_db: Annotated[float, Field(ge=0)] = 0.0
     link: LinkConfig = LinkConfig()
     measurement: MeasurementConfig = MeasurementConfig()
+
+    @field_validator("layout")
+    @classmethod
+    def _layout_readable(cls, value: str | None) -> str | None:
+        if value is not None:
+            from hexloc.deployment import as_layout
+
+            try:
+                as_layout(value)
+            except (ValueError, OSError) as err:
+                raise ValueError(str(err)) from None
+        return value
 
     @model_validator(mode="after")
     def _check(self) -> ScenarioConfig:
@@ -387,7 +412,29 @@ def load_config(path: str | Path, *, trials: int | None = None) -> RunConfig:
         for e in data.get("experiments", []) or []:
             if isinstance(e, dict):
                 e.pop("trials", None)
+    _resolve_layouts(data, path.parent)
     return parse_config(data, source=str(path))
+
+
+def _resolve_layouts(data: dict[str, Any], base: Path) -> None:
+    """Make relative ``layout`` paths relative to the config file's folder."""
+
+    def fix(d: Any, key: str = "layout") -> None:
+        if isinstance(d, dict) and isinstance(d.get(key), str) and not Path(d[key]).is_absolute():
+            d[key] = str((base / d[key]).resolve())
+
+    fix(data.get("scenario"))
+    for e in data.get("experiments", []) or []:
+        if isinstance(e, dict):
+            fix(e.get("scenario"))
+            sweep = e.get("sweep")
+            if isinstance(sweep, dict) and isinstance(sweep.get("layout"), list):
+                sweep["layout"] = [
+                    str((base / v).resolve())
+                    if isinstance(v, str) and not Path(v).is_absolute()
+                    else v
+                    for v in sweep["layout"]
+                ]
 
 
 def config_hash(run: RunConfig) -> str:

@@ -3,11 +3,18 @@
 Results must not depend on how trials are grouped into chunks, on the executor or on the
 order in which chunks run. The unit of randomness is therefore a *block* of consecutive
 trials (``rng_block`` in the config) with its own stream,
-``SeedSequence(seed, spawn_key=(experiment, point, block))``. A chunk is a run of whole
+``SeedSequence(seed, spawn_key=(*scenario_key, block))``. A chunk is a run of whole
 blocks; :class:`BlockGenerator` draws each variate block by block from the blocks' own
 generators and concatenates along the trial axis, so the pipeline still runs batched over
 the whole chunk while every trial sees exactly the numbers it would see in any other
 chunking.
+
+The scenario key (:func:`scenario_key`) is a hash of the scenario without the fields that
+only change how the same draws are used: the measurement model and its settings, and the
+LOS-probability modification. Sweep points that differ only in those therefore share their
+deployments, UAV positions, link uniforms and normals, Rician factors and side information
+(common random numbers): measurement models and delta_los levels are compared on the same
+trials, in any experiment.
 
 The stages of the pipeline take it wherever they take a ``numpy.random.Generator``; they
 only call the methods below with ``size`` whose leading axis is the trial axis, or a
@@ -20,12 +27,25 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["BlockGenerator", "block_seed"]
+__all__ = ["PAIRED_FIELDS", "BlockGenerator", "block_seed", "scenario_key"]
+
+#: Scenario fields left out of the stream key: points differing only in them are paired.
+PAIRED_FIELDS = ("measurement", "delta_los")
 
 
-def block_seed(seed: int, experiment: int, point: int, block: int) -> np.random.SeedSequence:
-    """The seed sequence of one block of trials."""
-    return np.random.SeedSequence(seed, spawn_key=(experiment, point, block))
+def scenario_key(scenario: dict) -> tuple[int, ...]:
+    """Four 32-bit words hashing a scenario (a ``model_dump``) without :data:`PAIRED_FIELDS`."""
+    import hashlib
+    import json
+
+    kept = {k: v for k, v in scenario.items() if k not in PAIRED_FIELDS}
+    digest = hashlib.sha256(json.dumps(kept, sort_keys=True).encode()).digest()
+    return tuple(int.from_bytes(digest[i : i + 4], "little") for i in range(0, 16, 4))
+
+
+def block_seed(seed: int, key: tuple[int, ...], block: int) -> np.random.SeedSequence:
+    """The seed sequence of one block of trials of the scenario with ``key``."""
+    return np.random.SeedSequence(seed, spawn_key=(*key, block))
 
 
 class BlockGenerator(np.random.Generator):

@@ -2,9 +2,10 @@
 
 A sweep is split into chunks of ``chunk_size`` trials per sweep point. A chunk is a run of
 whole random blocks (``rng_block`` trials each) whose streams come from
-``SeedSequence(seed, spawn_key=(experiment, point, block))``, so a trial's numbers do not
-depend on the executor, the worker count, the chunk size, the order in which chunks run,
-or on a resumption.
+``SeedSequence(seed, spawn_key=(*scenario_key, block))`` (:mod:`hexloc.experiment.rng`),
+so a trial's numbers do not depend on the executor, the worker count, the chunk size, the
+order in which chunks run, or on a resumption; points that differ only in the measurement
+model or delta_los share their random draws (common random numbers).
 
 Experiments run in dependency order: one with an ``empirical`` selector runs after its
 source, whose delta_los = 0 fixed-N results give the empirical N per (h_uav, spacing).
@@ -25,7 +26,7 @@ import pyarrow.dataset as pads
 
 from hexloc.experiment.config import ConfigError, ExperimentConfig, RunConfig, sweep_points
 from hexloc.experiment.executors import Executor, LocalExecutor
-from hexloc.experiment.rng import BlockGenerator, block_seed
+from hexloc.experiment.rng import BlockGenerator, block_seed, scenario_key
 from hexloc.experiment.scenario import ChunkSpec, simulate
 from hexloc.experiment.store import RunStore, atomic_write_text
 
@@ -50,7 +51,6 @@ class Task:
     """One chunk to compute."""
 
     key: str
-    exp_index: int
     chunk: int
     seed: int
     rng_block: int
@@ -74,9 +74,10 @@ def run_task(task: Task) -> TaskResult:
     blocks, sizes = [], []
     start, end = spec.trial_start, spec.trial_start + spec.n_trials
     b = first
+    key = scenario_key(spec.scenario.model_dump(mode="json"))
     while start < end:
         n = min((b + 1) * task.rng_block, end) - start
-        blocks.append(block_seed(task.seed, task.exp_index, spec.point, b))
+        blocks.append(block_seed(task.seed, key, b))
         sizes.append(n)
         start += n
         b += 1
@@ -94,7 +95,6 @@ def plan(
 
     ``empirical`` maps (solver, weights) to the empirical N per (measurement, h_uav,
     spacing) (see :func:`empirical_tables`)."""
-    exp_index = [e.name for e in run.experiments].index(experiment.name)
     n_total = run.trials_of(experiment)
     tasks = []
     for p in sweep_points(run, experiment):
@@ -118,7 +118,7 @@ def plan(
                 empirical=emp,
             )
             key = f"{experiment.name}/{p.index:04d}/{c:05d}"
-            tasks.append(Task(key, exp_index, c, run.seed, run.rng_block, spec))
+            tasks.append(Task(key, c, run.seed, run.rng_block, spec))
     return tasks
 
 
@@ -257,17 +257,26 @@ def run(
 
 
 def _stats(df: pd.DataFrame) -> pd.DataFrame:
+    """Per group: ``trials``; ``failed`` (solves with no position: NaN error, e.g. an
+    unidentifiable 3-node geometry); ``rmse``, ``mean``, ``median``, ``p90`` of error_3d
+    over the trials that have a position; ``rmse_fallback``, the RMSE when a failed solve
+    counts with the error of the GPS guess the UAV is left with; ``mean_n_used``;
+    ``converged`` (fraction); ``crlb_rms``, sqrt(mean trace CRLB)."""
+
     def agg(g: pd.DataFrame) -> pd.Series:
         e = g["error_3d"].to_numpy()
         ok = np.isfinite(e)
         ef = e[ok]
         c = g["crlb_3d"].to_numpy()
         c = c[np.isfinite(c)]
+        # A failed solve leaves the UAV with its GPS guess.
+        fb = np.where(ok, e, g["gps_error_3d"].to_numpy())
         return pd.Series(
             {
                 "trials": len(e),
                 "failed": int((~ok).sum()),
                 "rmse": float(np.sqrt(np.mean(ef**2))) if ef.size else np.nan,
+                "rmse_fallback": float(np.sqrt(np.mean(fb**2))),
                 "mean": float(ef.mean()) if ef.size else np.nan,
                 "median": float(np.median(ef)) if ef.size else np.nan,
                 "p90": float(np.percentile(ef, 90)) if ef.size else np.nan,
@@ -280,7 +289,7 @@ def _stats(df: pd.DataFrame) -> pd.DataFrame:
     keys = [k for k in GROUP_COLUMNS if k in df.columns]
     df = df.assign(n_fixed=df["n_fixed"].fillna(-1).astype(int))
     out = df.groupby(keys, sort=True, dropna=False)[
-        ["error_3d", "crlb_3d", "n_used", "converged"]
+        ["error_3d", "gps_error_3d", "crlb_3d", "n_used", "converged"]
     ].apply(agg)
     out = out.reset_index()
     out["n_fixed"] = out["n_fixed"].where(out["n_fixed"] >= 0, None)
@@ -290,7 +299,7 @@ def _stats(df: pd.DataFrame) -> pd.DataFrame:
 def summarize(store: RunStore, config: RunConfig) -> dict[str, Any]:
     """Statistics of error_3d per sweep point, selector and solver (one point at a time,
     so memory is bounded by the rows of one point, not the run)."""
-    cols = [*GROUP_COLUMNS, "error_3d", "crlb_3d", "n_used", "converged"]
+    cols = [*GROUP_COLUMNS, "error_3d", "gps_error_3d", "crlb_3d", "n_used", "converged"]
     groups = []
     for e in config.experiments:
         for p in sweep_points(config, e):

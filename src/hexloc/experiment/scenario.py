@@ -89,11 +89,18 @@ def measurement_params(sc: ScenarioConfig) -> measurement.MeasurementParams:
 
 
 @lru_cache(maxsize=16)
-def _layout(spacing: float, rings: int | None, layout: str | None, n_max: int) -> np.ndarray:
+def _layout(
+    spacing: float, rings: int | None, layout: str | None, n_max: int
+) -> tuple[np.ndarray, tuple[float, float]]:
+    """Node layout and the centre of the UAV disc: the hex grid's centre node, or for a
+    custom layout the node nearest to the layout's horizontal centroid."""
     if layout is not None:
-        return deployment.as_layout(layout)
+        xy = deployment.as_layout(layout)
+        centroid = xy[:, :2].mean(axis=0)
+        c = xy[np.argmin(np.hypot(*(xy[:, :2] - centroid).T)), :2]
+        return xy, (float(c[0]), float(c[1]))
     k = rings if rings is not None else deployment.default_rings(n_max)
-    return deployment.hex_grid(spacing, k)
+    return deployment.hex_grid(spacing, k), (0.0, 0.0)
 
 
 def _selector_masks(
@@ -141,14 +148,14 @@ def simulate(spec: ChunkSpec, rng: np.random.Generator) -> pa.Table:
     mode = sc.channel_mode
 
     # Deployment and links (all M nodes).
-    layout = _layout(sc.spacing, sc.rings, sc.layout, sc.n_max)
+    layout, centre = _layout(sc.spacing, sc.rings, sc.layout, sc.n_max)
     if layout.shape[1] == 3:
         nodes = np.broadcast_to(layout, (t, *layout.shape)).copy()
     else:
         nodes = deployment.draw_nodes(
             rng, layout, t, height_range=(sc.node_height_min, sc.node_height_max)
         )
-    uav = deployment.draw_uav(rng, t, spacing=sc.spacing, height=sc.h_uav)
+    uav = deployment.draw_uav(rng, t, spacing=sc.spacing, height=sc.h_uav, center=centre)
     links = link.draw_links(rng, nodes, uav, lp, delta_los=sc.delta_los, mode=mode, taps=False)
     h_meas, x0 = measurement.side_information(
         rng, uav, altitude_std=sc.altitude_std, gps_std=sc.gps_std
