@@ -214,10 +214,27 @@ class SelectorConfig(_Model):
 
 
 class SolverConfig(_Model):
-    """A solver and the per-node std it weights with (SPEC section 6)."""
+    """A solver, the per-node std it weights with (SPEC section 6), and its options
+    (keyword arguments of the solver function, e.g. ``{ max_iter = 300 }``)."""
 
     method: Literal["gd", "gauss_newton", "chan", "chan_altitude"] = "gauss_newton"
     weights: Literal["equal", "rssi", "true"] = "equal"
+    options: dict[str, float | int | str | bool] = {}
+
+    @model_validator(mode="after")
+    def _check_options(self) -> SolverConfig:
+        import inspect
+
+        from hexloc.solvers import SOLVERS
+
+        params = inspect.signature(SOLVERS[self.method]).parameters
+        allowed = [k for k, p in params.items() if p.kind is inspect.Parameter.KEYWORD_ONLY]
+        for key in self.options:
+            if key not in allowed:
+                raise ValueError(
+                    f"solver {self.method!r} has no option {key!r} (it takes {allowed})"
+                )
+        return self
 
     @property
     def label(self) -> str:

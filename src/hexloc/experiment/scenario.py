@@ -281,6 +281,7 @@ def simulate(spec: ChunkSpec, rng: np.random.Generator) -> pa.Table:
             altitude=tile(h_meas),
             altitude_std=sc.altitude_std,
             mask=masks,
+            **sv.options,
         )
         err = sol.position - tile(uav)
         e3 = np.linalg.norm(err, axis=1)
