@@ -12,6 +12,7 @@ of the CRLB, and the delta method on the log of the ratio for RMSE / CRLB.
 
 from __future__ import annotations
 
+import functools
 import os
 import sys
 from concurrent.futures import ProcessPoolExecutor
@@ -30,11 +31,26 @@ import pandas as pd
 import pyarrow.dataset as pads
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
-from matplotlib.ticker import FormatStrFormatter, MaxNLocator, NullFormatter
+from matplotlib.ticker import FormatStrFormatter, MaxNLocator, NullFormatter, NullLocator
 
 from hexloc import channel, deployment
 
 __all__ = ["plot_d2d_curves", "plot_eta_surface", "plot_run", "save"]
+
+# A fixed title height: matplotlib otherwise measures every axis' tick labels at each draw
+# to place the title above them, a third of the drawing time of these small panels.
+_STYLE = {"axes.titley": 1.02}
+
+
+def _styled(func):
+    """Run a figure function under this module's matplotlib settings (not global ones)."""
+
+    @functools.wraps(func)
+    def wrapper(*args, **kwargs):
+        with matplotlib.rc_context(_STYLE):
+            return func(*args, **kwargs)
+
+    return wrapper
 
 
 def save(
@@ -55,6 +71,7 @@ def save(
     return paths
 
 
+@_styled
 def plot_eta_surface(
     out_dir: str | Path,
     *,
@@ -87,6 +104,7 @@ def plot_eta_surface(
     return save(fig, out_dir, "eta_surface")
 
 
+@_styled
 def plot_d2d_curves(
     out_dir: str | Path,
     *,
@@ -261,12 +279,15 @@ def _logscale_if_wide(ax: Any, values: np.ndarray) -> None:
         ax.set_yscale("log")
         ax.yaxis.set_major_formatter(FormatStrFormatter("%g"))
         ax.yaxis.set_minor_formatter(NullFormatter())
+        # Unlabelled minor ticks of a log axis cost a Tick object each at every draw.
+        ax.yaxis.set_minor_locator(NullLocator())
 
 
 def _title_h(h: float) -> str:
     return f"UAV height h = {h:g} m"
 
 
+@_styled
 def _plot_error_vs_n(data: _RunData, exp: str, out: Path) -> list[Path]:
     """RMSE vs fixed N per h (panels), a curve per other sweep axes, dynamic selectors
     marked at their mean N; one figure per solver/weights."""
@@ -346,6 +367,7 @@ def _plot_error_vs_n(data: _RunData, exp: str, out: Path) -> list[Path]:
     return paths
 
 
+@_styled
 def _plot_error_vs_delta(data: _RunData, exp: str, out: Path) -> list[Path]:
     """RMSE (top) and mean N (bottom) vs delta_los per h, a colour per other axes and a
     line style per dynamic selector; one figure per solver/weights."""
@@ -398,6 +420,7 @@ def _plot_error_vs_delta(data: _RunData, exp: str, out: Path) -> list[Path]:
     return paths
 
 
+@_styled
 def _plot_alg1_n(data: _RunData, exp: str, out: Path) -> list[Path]:
     """Distribution of Algorithm 1's N per configuration: a histogram grid (rows h,
     columns the other axes), or box plots over delta_los when that is swept."""
@@ -509,6 +532,7 @@ def _plot_alg1_n(data: _RunData, exp: str, out: Path) -> list[Path]:
     return save(fig, out, f"alg1_n_distribution_{exp}", tight=False)
 
 
+@_styled
 def _plot_rmse_vs_crlb(data: _RunData, exp: str, out: Path) -> list[Path]:
     """Top: each solver's RMSE and the CRLB RMS vs fixed N; bottom: RMSE / CRLB."""
     st = data.stats[(data.stats["experiment"] == exp) & (data.stats["selector"] == "fixed")]
@@ -570,6 +594,7 @@ def _plot_rmse_vs_crlb(data: _RunData, exp: str, out: Path) -> list[Path]:
     return save(fig, out, f"rmse_vs_crlb_{exp}", tight=False)
 
 
+@_styled
 def _plot_crlb_vs_n(data: _RunData, exp: str, out: Path) -> list[Path]:
     """CRLB RMS vs fixed N per h, a curve per other axes, each solver's best N marked."""
     st = data.stats[(data.stats["experiment"] == exp) & (data.stats["selector"] == "fixed")]
@@ -679,13 +704,20 @@ def plot_run(root: str | Path, *, d2d_draws: int = 5000, workers: int | None = N
     data = _load(root)
     jobs = []
     st = data.stats
+    seen_alg1: list[Any] = []
     for exp in dict.fromkeys(st["experiment"]):
         se = st[st["experiment"] == exp]
         has_fixed = (se["selector"] == "fixed").any()
         has_dyn = (se["selector"] != "fixed").any()
         names = []
         if (se["selector"] == "alg1").any():
-            names.append("alg1_n")
+            # Algorithm 1 sees only RSSI, so experiments that share their links (common
+            # random numbers, e.g. the same sweep under another measurement model) share
+            # its choices exactly: draw that distribution once.
+            key = _alg1_signature(data.rows, exp)
+            if key not in seen_alg1:
+                seen_alg1.append(key)
+                names.append("alg1_n")
         if has_dyn and se["delta_los"].nunique() > 1:
             names.append("error_vs_delta")
         if has_fixed:
@@ -723,6 +755,18 @@ _DRAW = {
 def _draw(job: tuple[str, _RunData, str, Path]) -> list[Path]:
     name, data, exp, out = job
     return _DRAW[name](data, exp, out)
+
+
+def _alg1_signature(rows: pd.DataFrame, exp: str) -> Any:
+    """Algorithm 1's N per (h, R, delta_los, trial) of one experiment, as a hashable."""
+    r = rows[(rows["experiment"] == exp) & (rows["selector"] == "alg1")]
+    if r.empty:
+        return None
+    first = r[(r["solver"] == r["solver"].iloc[0]) & (r["weights"] == r["weights"].iloc[0])]
+    keys = ["h_uav", "spacing", "delta_los"]
+    return tuple(
+        (k, tuple(np.sort(g["n_used"].to_numpy()))) for k, g in first.groupby(keys, sort=True)
+    )
 
 
 def _subset(data: _RunData, exp: str) -> _RunData:

@@ -181,9 +181,11 @@ def empirical_tables(
     return out
 
 
-def _order(run: RunConfig) -> list[ExperimentConfig]:
-    done: list[str] = []
-    order: list[ExperimentConfig] = []
+def _phases(run: RunConfig) -> list[list[ExperimentConfig]]:
+    """Experiments grouped so that each group needs only the groups before it (an
+    ``empirical`` selector needs its source); a group's chunks run as one pool of work."""
+    done: set[str] = set()
+    phases: list[list[ExperimentConfig]] = []
     pending = list(run.experiments)
     while pending:
         ready = [
@@ -193,11 +195,18 @@ def _order(run: RunConfig) -> list[ExperimentConfig]:
         ]
         if not ready:
             raise ConfigError("empirical sources form a cycle")
-        for e in ready:
-            order.append(e)
-            done.append(e.name)
-            pending.remove(e)
-    return order
+        phases.append(ready)
+        done.update(e.name for e in ready)
+        pending = [e for e in pending if e not in ready]
+    return phases
+
+
+def _cost(task: Task) -> float:
+    """Rough relative cost of a chunk, to start the longest first."""
+    spec = task.spec
+    n_masks = sum(max(1, len(s.fixed_ns)) for s in spec.selectors)
+    factor = 2.0 if spec.scenario.measurement.model == "waveform" else 1.0
+    return spec.n_trials * n_masks * len(spec.solvers) * factor
 
 
 def run(
@@ -232,13 +241,12 @@ def run(
     own = executor is None
     ex = executor or LocalExecutor()
     try:
-        order = _order(config)
         total = sum(config.trials_of(e) * len(sweep_points(config, e)) for e in config.experiments)
         done_keys = store.done()
         done_trials = 0
-        for e in order:
-            tasks = plan(config, e, empirical_tables(store, e))
-            todo = [t for t in tasks if t.key not in done_keys]
+        for phase in _phases(config):
+            tasks = [t for e in phase for t in plan(config, e, empirical_tables(store, e))]
+            todo = sorted((t for t in tasks if t.key not in done_keys), key=_cost, reverse=True)
             done_trials += sum(t.spec.n_trials for t in tasks if t.key in done_keys)
             if progress:
                 progress(done_trials, total)
