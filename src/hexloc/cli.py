@@ -22,6 +22,7 @@ from typing import Annotated
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import (
     BarColumn,
     MofNCompleteColumn,
@@ -41,7 +42,8 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 console = Console(stderr=True)
-out_console = Console()
+# Tables are meant for a wide terminal; piped output gets a fixed, readable width.
+out_console = Console(width=None if sys.stdout.isatty() else 150)
 
 
 class ExecutorKind(StrEnum):
@@ -94,48 +96,65 @@ def _run(config, out: Path, *, executor, resume: bool, quiet: bool = False):
     return store, elapsed
 
 
-def _summary_table(summary: dict) -> Table:
-    """One screen: per experiment and sweep point, the best fixed N and each other
-    selector, for the first solver listed."""
+_SHORT = {"crlb_greedy": "greedy", "objective": "F(N)", "empirical": "empir."}
+
+
+def _summary_table(summary: dict, *, max_rows: int = 24) -> Table:
+    """One screen: per sweep point and solver, the best fixed N and every other selector
+    as RMSE of error_3d [m] with the mean N used in brackets."""
     import pandas as pd
 
     df = pd.DataFrame(summary["groups"])
-    table = Table(title="RMSE of the 3-D error [m] (mean N used)", show_lines=False)
+    table = Table(title="RMSE of the 3-D error \\[m] (mean N used)", title_justify="left")
     if df.empty:
         return table
-    first = df.groupby("experiment", sort=False)[["solver", "weights"]].first()
-    df = df.merge(first, left_on="experiment", right_index=True, suffixes=("", "_first"))
-    df = df[(df["solver"] == df["solver_first"]) & (df["weights"] == df["weights_first"])]
     selectors = [s for s in dict.fromkeys(df["selector"]) if s != "fixed"]
-    cols = ["experiment", "h_uav", "spacing", "delta_los", "solver"]
-    for c in cols:
-        table.add_column(c, justify="right" if c not in ("experiment", "solver") else "left")
     has_fixed = (df["selector"] == "fixed").any()
+    for c in ("experiment", "point", "solver"):
+        table.add_column(c, overflow="fold")
     if has_fixed:
-        table.add_column("best fixed N", justify="right")
-    for s in selectors:
-        table.add_column(s, justify="right")
-    rows = 0
-    for key, g in df.groupby(["experiment", "h_uav", "spacing", "delta_los"], sort=False):
-        if rows >= 40:
-            table.add_row("...", *[""] * (len(cols) - 1 + has_fixed + len(selectors)))
-            break
-        cells = [str(key[0]), f"{key[1]:g}", f"{key[2]:g}", f"{key[3]:+.1f}"]
-        cells.append(f"{g['solver'].iloc[0]}/{g['weights'].iloc[0]}")
+        table.add_column("best fixed", justify="right")
+    for sel in selectors:
+        table.add_column(_SHORT.get(sel, sel), justify="right")
+    keys = ["experiment", "point", "solver", "weights"]
+    groups = list(df.groupby(keys, sort=False))
+    for (exp, _, solver, weights), g in groups[:max_rows]:
+        r0 = g.iloc[0]
+        where = f"h={r0['h_uav']:g} R={r0['spacing']:g}"
+        if r0["delta_los"] != 0:
+            where += f" dLOS={r0['delta_los']:+g}"
+        if len(set(df.loc[df["experiment"] == exp, "measurement"])) > 1:
+            where += f" {r0['measurement']}"
+        cells = [str(exp), where, f"{solver}/{weights}"]
         if has_fixed:
             fx = g[g["selector"] == "fixed"]
-            if len(fx):
+            if len(fx) and fx["rmse"].notna().any():
                 b = fx.loc[fx["rmse"].idxmin()]
-                cells.append(f"{b['rmse']:.3f} (N={int(b['n_fixed'])})")
+                cells.append(f"{b['rmse']:.2f} (N={int(b['n_fixed'])})")
             else:
                 cells.append("")
-        for s in selectors:
-            r = g[g["selector"] == s]
+        for sel in selectors:
+            r = g[g["selector"] == sel]
             cells.append(
-                f"{r['rmse'].iloc[0]:.3f} ({r['mean_n_used'].iloc[0]:.1f})" if len(r) else ""
+                f"{r['rmse'].iloc[0]:.2f} ({r['mean_n_used'].iloc[0]:.1f})" if len(r) else ""
             )
         table.add_row(*cells)
-        rows += 1
+    if len(groups) > max_rows:
+        table.caption = f"... {len(groups) - max_rows} more rows in summary.json"
+    return table
+
+
+def _claims_table(summary: dict) -> Table:
+    table = Table(title="The paper's claims (gd, equal weights, crb)", title_justify="left")
+    table.add_column("claim")
+    table.add_column("supported")
+    table.add_column("evidence", overflow="fold")
+    for c in summary.get("claims", []):
+        ok = c.get("supported")
+        mark = "[green]yes[/green]" if ok else "[red]no[/red]"
+        if not c.get("evidence", {}).get("evaluated", True):
+            mark = "not evaluated"
+        table.add_row(c["id"], mark, c.get("evidence", {}).get("summary", c["statement"]))
     return table
 
 
@@ -174,7 +193,10 @@ def _finish(root: Path, elapsed: float, figs: list[Path], report: Path | None = 
     import json
 
     summary = json.loads((root / "summary.json").read_text())
-    out_console.print(_summary_table(summary))
+    if report is not None and summary.get("claims"):
+        out_console.print(_claims_table(summary))
+    else:
+        out_console.print(_summary_table(summary))
     out_console.print(f"Run directory: {root}  ({elapsed:.1f} s)")
     out_console.print(f"  per-trial rows: {root / 'rows'}")
     out_console.print(f"  summary:        {root / 'summary.json'}")
@@ -255,7 +277,7 @@ def main() -> None:
         if os.environ.get("HEXLOC_DEBUG"):
             raise
         msg = " ".join(str(err).split())
-        console.print(f"[red]hexloc: error:[/red] {msg}", highlight=False, soft_wrap=True)
+        console.print(f"[red]hexloc: error:[/red] {escape(msg)}", highlight=False, soft_wrap=True)
         sys.exit(2)
     except KeyboardInterrupt:
         console.print("hexloc: interrupted; rerun with --resume to continue")
