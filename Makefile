@@ -18,7 +18,9 @@ $(VENV)/.installed-test: pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e '.[test]'
 	touch $(VENV)/.installed $@
 
+# results/quick is make run's own scratch folder: each run replaces it.
 run: $(VENV)/.installed
+	rm -rf $(OUT)
 	$(BIN)/hexloc reproduce --quick --out $(OUT)
 
 test: $(VENV)/.installed-test
