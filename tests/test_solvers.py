@@ -369,3 +369,29 @@ def test_shape_errors_name_the_field():
         solve("gd", **{**kw, "x0": kw["x0"][:2]})
     with pytest.raises(ValueError, match="mask"):
         solve("gd", **kw, mask=np.ones((4, 11), dtype=bool))
+
+
+def test_inconsistent_minimal_problem_is_no_solution_not_a_far_point():
+    """Range differences larger than the baselines: the least-squares minimum lies at
+    infinity. Gauss-Newton walks outwards and is stopped by the run-away check; no method
+    reports convergence, and none returns a point farther than the run-away bound."""
+    from hexloc.solvers import RUNAWAY_FACTOR
+
+    anchors = np.array([[[0.0, 0, 0], [60, 0, 2], [30, 52, 1]]])
+    kw = dict(
+        range_std=np.ones((1, 3)),
+        x0=np.array([[10.0, 10, 20]]),
+        altitude=np.array([20.0]),
+        altitude_std=1.0,
+    )
+    for method in ("gauss_newton", "gd", "chan"):
+        sol = solve(method, anchors, np.array([[100.0, -100.0]]), **kw)
+        assert not sol.converged[0]
+        dist = np.linalg.norm(sol.position[0])
+        assert np.isnan(dist) or dist <= RUNAWAY_FACTOR * (60.0 + np.linalg.norm(kw["x0"]) + 1)
+    assert np.isnan(
+        solve("gauss_newton", anchors, np.array([[100.0, -100.0]]), **kw).position
+    ).all()
+    # A consistent problem on the same nodes is solved.
+    ok = solve("gauss_newton", anchors, np.array([[5.0, 3.0]]), **kw)
+    assert ok.converged[0] and np.isfinite(ok.position).all()

@@ -863,7 +863,12 @@ def _experiments_table(cfg: Any) -> list[str]:
                 ns = s.fixed_ns
                 sels.append(f"fixed N = {ns[0]}..{ns[-1]}" if len(ns) > 2 else f"fixed N = {ns}")
             elif s.name == "empirical":
-                sels.append(f"empirical (from {s.source}, {s.source_solver}/{s.source_weights})")
+                how = (
+                    f"{s.source_solver}/{s.source_weights}"
+                    if s.source_solver
+                    else "each solver its own best N"
+                )
+                sels.append(f"empirical (from {s.source}, {how})")
             else:
                 sels.append(s.name)
         sol = ", ".join(s.label for s in e.solvers)
@@ -1067,6 +1072,41 @@ def _optimum_text(opt: list[dict[str, Any]]) -> list[str]:
     return out
 
 
+def _selector_notes(rows: pd.DataFrame) -> list[str]:
+    """Facts about the selectors that the claims do not cover, from the run's own rows."""
+    out: list[str] = []
+    r = rows[(rows["measurement"] == "crb") & np.isclose(rows["delta_los"], 0.0)]
+    r = r[(r["solver"] == "gd") & (r["weights"] == "equal")]
+    e = r.assign(se=r["error_3d"] ** 2).groupby(["h_uav", "spacing", "selector"])
+    stats = e.agg(mse=("se", "mean"), n=("n_used", "mean")).reset_index()
+    stats["rmse"] = np.sqrt(stats["mse"])
+    piv = stats.pivot_table(index=["h_uav", "spacing"], columns="selector", values=["rmse", "n"])
+    if ("rmse", "objective") in piv and ("rmse", "alg1") in piv:
+        d = piv[("rmse", "objective")] - piv[("rmse", "alg1")]
+        out += [
+            "",
+            "The paper's objective F(N) = Phi(N)^2 / N^3 minimised on each trial's own RSSI "
+            f"inputs (selector `objective`) picks {piv[('n', 'objective')].min():.1f} to "
+            f"{piv[('n', 'objective')].max():.1f} nodes on average and is worse than Algorithm 1 "
+            f"by {d.min():+.3f} to {d.max():+.3f} m RMSE over the (h, R) of setup 1 (gd, equal, "
+            "crb). Algorithm 1's N comes largely from its compensation step: since "
+            "|mean(T2)| = -mean(T2) when mean(T2) <= 0, both branches of step 4 compute "
+            "T2 - mean(T2), so N_opt_c is the number of T2 values below their mean, about half "
+            "of N_m; the final N is the average of that and the raw count.",
+        ]
+    have = set(zip(rows["solver"], rows["weights"], strict=False))
+    if ("gauss_newton", "rssi") in have and ("gauss_newton", "true") not in have:
+        out += [
+            "",
+            "With the `crb` model and an exact RSSI (the paper's setting, rssi_error_std_db = 0) "
+            "the UAV's SNR estimate equals the link's true SNR, so `rssi` weights are the "
+            "model's own std: the weighted rows are the ideally weighted solution. Under "
+            "`crb_dense` and `waveform` they are a prediction that misses the multipath "
+            "interference and the waveform receiver's outliers at low SNR.",
+        ]
+    return out
+
+
 def _discussion(claims: list[dict[str, Any]], rob: dict[str, Any], opt: list[dict]) -> list[str]:
     out = []
     ok = [c["id"] for c in claims if _status(c) == "supported"]
@@ -1261,7 +1301,7 @@ def write_report(root: str | Path) -> Path:
         lines += [f"### {p.stem}", "", f"![{p.stem}](figures/{p.name})", ""]
         if p.with_suffix(".pdf").exists():
             lines += [f"PDF: [figures/{p.stem}.pdf](figures/{p.stem}.pdf)", ""]
-    lines += ["## Discussion", "", *_discussion(claims, rob, opt), ""]
+    lines += ["## Discussion", "", *_discussion(claims, rob, opt), *_selector_notes(rows), ""]
     path = root / "report.md"
     atomic_write_text(path, "\n".join(lines))
 

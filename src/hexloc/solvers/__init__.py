@@ -35,7 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 from hexloc.bounds import identifiable
 from hexloc.solvers._core import TdoaProblem, evaluate, prepare, unpack
 
-__all__ = ["SOLVERS", "RawResult", "Solution", "available", "register", "solve"]
+__all__ = ["RUNAWAY_FACTOR", "SOLVERS", "RawResult", "Solution", "available", "register", "solve"]
 
 
 @dataclass(frozen=True)
@@ -176,9 +176,25 @@ def solve(
     return _finish(problem, raw)
 
 
+#: A solution farther from the reference node than this many times the extent of the
+#: problem (anchor spread plus the initial guess's distance) has run away.
+RUNAWAY_FACTOR = 100.0
+
+
 def _finish(p: TdoaProblem, raw: RawResult) -> Solution:
-    """Identifiability check at the solution, cost, and back to world coordinates."""
+    """Identifiability and run-away checks at the solution, cost, back to world coordinates.
+
+    An inconsistent minimal problem (e.g. 3 nodes whose measured range differences exceed
+    what any point can produce) can have its least-squares minimum at infinity; a solver
+    then walks outwards. A position more than :data:`RUNAWAY_FACTOR` times the problem's
+    extent from the reference node is reported as no solution (NaN, ``converged=False``),
+    like an unidentifiable one.
+    """
     ok = p.valid & np.all(np.isfinite(raw.position), axis=1)
+    spread = np.max(np.linalg.norm(p.anchors, axis=2), axis=1)  # reference-centred
+    extent = spread + np.linalg.norm(p.x0, axis=1) + 1.0
+    with np.errstate(invalid="ignore"):
+        ok &= np.linalg.norm(raw.position, axis=1) <= RUNAWAY_FACTOR * extent
     pos = np.where(ok[:, None], raw.position, 1.0)
     idx = np.flatnonzero(ok)
     cost = np.full(p.n_trials, np.nan)
