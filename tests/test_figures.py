@@ -70,9 +70,8 @@ def test_plot_run_fixed_only(tmp_path: Path) -> None:
     assert _names(paths) == {
         "eta_surface",
         "d2d_differences_R120",
-        "error_vs_n_grid_gauss_newton_rssi",
+        "error_vs_n_grid",
         "rmse_vs_crlb_grid",
-        "crlb_vs_n_grid",
     }
     assert all(p.parent == root / "figures" for p in paths)
     assert not plt.get_fignums()

@@ -51,17 +51,16 @@ def test_figures_present_and_non_empty(mini_run) -> None:
     expected = {
         "eta_surface",
         "d2d_differences_R120",
-        "error_vs_n_setup1_gd_equal",
-        "error_vs_n_setup1_gauss_newton_rssi",
-        "error_vs_n_setup1_crb_dense_gd_equal",
-        "error_vs_n_setup1_waveform_gauss_newton_rssi",
+        "error_vs_n_setup1",
+        "error_vs_n_setup1_crb_dense",
+        "error_vs_n_setup1_waveform",
         "error_vs_delta_los_setup2_gd_equal",
         "error_vs_delta_los_setup2_gauss_newton_rssi",
         "alg1_n_distribution_setup1",
         "alg1_n_distribution_setup2",
         "rmse_vs_crlb_setup1",
-        "crlb_vs_n_setup1",
-        "crlb_vs_n_setup1_waveform",
+        "rmse_vs_crlb_setup1_crb_dense",
+        "rmse_vs_crlb_setup1_waveform",
     }
     assert expected <= names
     for stem in names:

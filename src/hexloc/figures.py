@@ -289,24 +289,24 @@ def _title_h(h: float) -> str:
 
 @_styled
 def _plot_error_vs_n(data: _RunData, exp: str, out: Path) -> list[Path]:
-    """RMSE vs fixed N per h (panels), a curve per other sweep axes, dynamic selectors
-    marked at their mean N; one figure per solver/weights."""
+    """RMSE vs fixed N per h (columns) and solver/weights (rows), a curve per other sweep
+    axes, dynamic selectors marked at their mean N; one figure per experiment."""
     st = data.stats[data.stats["experiment"] == exp]
     fixed = st[st["selector"] == "fixed"]
     dyn = st[st["selector"] != "fixed"]
-    paths: list[Path] = []
     hs = sorted(fixed["h_uav"].unique())
-    for solver, weights in _pairs(fixed):
+    pairs = _pairs(fixed)
+    fig, grid = _panels(len(hs), rows=len(pairs))
+    labels = {
+        pt: _curve_label(data.axes.get((exp, pt), {}), g.iloc[0], {"h_uav"})
+        for pt, g in fixed.groupby("point")
+    }
+    colour = _colours([labels[k] for k in sorted(labels)])
+    for axs, (solver, weights) in zip(grid, pairs, strict=True):
         f = fixed[(fixed["solver"] == solver) & (fixed["weights"] == weights)]
         d = dyn[(dyn["solver"] == solver) & (dyn["weights"] == weights)]
-        fig, axs = _panels(len(hs))
-        labels = {
-            pt: _curve_label(data.axes.get((exp, pt), {}), g.iloc[0], {"h_uav"})
-            for pt, g in f.groupby("point")
-        }
-        colour = _colours([labels[k] for k in sorted(labels)])
         allv = []
-        for ax, h in zip(axs[0], hs, strict=True):
+        for ax, h in zip(axs, hs, strict=True):
             fh = f[f["h_uav"] == h]
             for pt, g in fh.groupby("point"):
                 g = g.sort_values("n_fixed")
@@ -331,40 +331,40 @@ def _plot_error_vs_n(data: _RunData, exp: str, out: Path) -> list[Path]:
                         zorder=5 if sel == "alg1" else 4,
                     )
                     allv.append(np.array([r["rmse"]]))
-            ax.set_title(_title_h(h))
-            ax.set_xlabel("number of reference nodes N [-]")
+            ax.set_title(f"{_title_h(h)}, {solver}/{weights}", fontsize=9)
             ax.xaxis.set_major_locator(MaxNLocator(integer=True))
             ax.grid(alpha=0.3)
-        axs[0][0].set_ylabel("RMSE of the 3-D error [m]")
+        axs[0].set_ylabel("RMSE of the 3-D error [m]")
         if allv:
             v = np.concatenate(allv)
-            for ax in axs[0]:
+            for ax in axs:
                 _logscale_if_wide(ax, v)
-        handles, labs = axs[0][0].get_legend_handles_labels()
-        for sel in dict.fromkeys(d["selector"]):
-            mk, ms, name = _DYNAMIC_MARKERS.get(sel, ("o", 7, sel))
-            handles.append(
-                Line2D(
-                    [],
-                    [],
-                    ls="none",
-                    marker=mk,
-                    ms=ms,
-                    color="0.35",
-                    mec="black",
-                    label=f"{name} at its mean N",
-                )
+    for ax in grid[-1]:
+        ax.set_xlabel("number of reference nodes N [-]")
+    handles, labs = grid[0][0].get_legend_handles_labels()
+    for sel in dict.fromkeys(dyn["selector"]):
+        mk, ms, name = _DYNAMIC_MARKERS.get(sel, ("o", 7, sel))
+        handles.append(
+            Line2D(
+                [],
+                [],
+                ls="none",
+                marker=mk,
+                ms=ms,
+                color="0.35",
+                mec="black",
+                label=f"{name} at its mean N",
             )
-            labs.append(f"{name} at its mean N")
-        if handles:
-            axs[0][-1].legend(handles, labs, fontsize=7, loc="best")
-        fig.suptitle(
-            f"{exp}: RMSE vs fixed N, {solver}/{weights} weights (bands and bars: 95 % CI)",
-            fontsize=10,
         )
-        _fit(fig)
-        paths += save(fig, out, f"error_vs_n_{exp}_{solver}_{weights}", tight=False)
-    return paths
+        labs.append(f"{name} at its mean N")
+    if handles:
+        grid[0][-1].legend(handles, labs, fontsize=7, loc="best")
+    fig.suptitle(
+        f"{exp}: RMSE vs fixed N, a row per solver/weights (bands and bars: 95 % CI)",
+        fontsize=10,
+    )
+    _fit(fig, top=0.75)
+    return save(fig, out, f"error_vs_n_{exp}", tight=False)
 
 
 @_styled
@@ -545,7 +545,7 @@ def _plot_rmse_vs_crlb(data: _RunData, exp: str, out: Path) -> list[Path]:
         for pt, g in st.groupby("point")
     }
     colour = _colours([labels[k] for k in sorted(labels)])
-    fig, axs = _panels(len(hs), rows=2, height=3.4)
+    fig, axs = _panels(len(hs), rows=3, height=3.3)
     allv = []
     for j, h in enumerate(hs):
         sh = st[st["h_uav"] == h]
@@ -569,8 +569,8 @@ def _plot_rmse_vs_crlb(data: _RunData, exp: str, out: Path) -> list[Path]:
             allv.append(g["crlb_rms"].to_numpy())
         axs[1][j].axhline(1.0, color="0.4", lw=0.8)
         axs[0][j].set_title(_title_h(h))
-        axs[1][j].set_xlabel("number of reference nodes N [-]")
-        axs[1][j].xaxis.set_major_locator(MaxNLocator(integer=True))
+        axs[2][j].set_xlabel("number of reference nodes N [-]")
+        axs[2][j].xaxis.set_major_locator(MaxNLocator(integer=True))
         for ax in axs[:, j]:
             ax.grid(alpha=0.3)
     v = np.concatenate(allv) if allv else np.array([])
@@ -589,17 +589,23 @@ def _plot_rmse_vs_crlb(data: _RunData, exp: str, out: Path) -> list[Path]:
         Line2D([], [], color="0.3", ls="none", marker=".", ms=5, label="CRLB (model's own std)")
     )
     axs[0][-1].legend(handles=handles, fontsize=7, loc="best")
-    fig.suptitle(f"{exp}: solvers against the CRLB (bands: 95 % CI)", fontsize=10)
-    _fit(fig)
+    _draw_crlb_vs_n(data, exp, axs[2])
+    fig.suptitle(
+        f"{exp}: solvers against the CRLB; bottom: the CRLB vs N with each solver's best N "
+        "(bands: 95 % CI)",
+        fontsize=10,
+    )
+    _fit(fig, top=0.8)
     return save(fig, out, f"rmse_vs_crlb_{exp}", tight=False)
 
 
-@_styled
-def _plot_crlb_vs_n(data: _RunData, exp: str, out: Path) -> list[Path]:
-    """CRLB RMS vs fixed N per h, a curve per other axes, each solver's best N marked."""
+def _draw_crlb_vs_n(data: _RunData, exp: str, axs: Any) -> None:
+    """Into the row ``axs``: CRLB RMS vs fixed N per h, a curve per other axes, each
+    solver's best N marked (whether an optimum in N is one of the bound or of
+    unweighted estimation)."""
     st = data.stats[(data.stats["experiment"] == exp) & (data.stats["selector"] == "fixed")]
     if st.empty or "crlb_rms" not in st or not np.isfinite(st["crlb_rms"]).any():
-        return []
+        return
     hs = sorted(st["h_uav"].unique())
     pairs = _pairs(st)
     markers = ["o", "s", "D", "^"]
@@ -608,9 +614,8 @@ def _plot_crlb_vs_n(data: _RunData, exp: str, out: Path) -> list[Path]:
         for pt, g in st.groupby("point")
     }
     colour = _colours([labels[k] for k in sorted(labels)])
-    fig, axs = _panels(len(hs))
     allv = []
-    for ax, h in zip(axs[0], hs, strict=True):
+    for ax, h in zip(axs, hs, strict=True):
         for pt, gp in st[st["h_uav"] == h].groupby("point"):
             c = colour[labels[pt]]
             g = gp[(gp["solver"] == pairs[0][0]) & (gp["weights"] == pairs[0][1])]
@@ -627,14 +632,12 @@ def _plot_crlb_vs_n(data: _RunData, exp: str, out: Path) -> list[Path]:
                 cb = g.loc[g["n_fixed"] == nb, "crlb_rms"]
                 if len(cb):
                     ax.plot(nb, cb.iloc[0], markers[k % 4], ms=8, mfc="none", mec=c, mew=1.5)
-        ax.set_title(_title_h(h))
-        ax.set_xlabel("number of reference nodes N [-]")
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.grid(alpha=0.3)
     v = np.concatenate(allv) if allv else np.array([])
-    for ax in axs[0]:
+    for ax in axs:
         _logscale_if_wide(ax, v)
-    axs[0][0].set_ylabel("RMS of sqrt(trace CRLB) [m]")
+    axs[0].set_ylabel("RMS of sqrt(trace CRLB) [m]")
     handles = [Line2D([], [], color=c, label=lab) for lab, c in colour.items()]
     handles += [
         Line2D(
@@ -649,13 +652,7 @@ def _plot_crlb_vs_n(data: _RunData, exp: str, out: Path) -> list[Path]:
         )
         for k, (s, w) in enumerate(pairs)
     ]
-    axs[0][-1].legend(handles=handles, fontsize=7, loc="best")
-    fig.suptitle(
-        f"{exp}: position CRLB vs N (model's own std, altimeter prior; bands: 95 % CI)",
-        fontsize=10,
-    )
-    _fit(fig)
-    return save(fig, out, f"crlb_vs_n_{exp}", tight=False)
+    axs[-1].legend(handles=handles, fontsize=7, loc="best")
 
 
 def plot_run(root: str | Path, *, d2d_draws: int = 5000, workers: int | None = None) -> list[Path]:
@@ -664,20 +661,21 @@ def plot_run(root: str | Path, *, d2d_draws: int = 5000, workers: int | None = N
     Model figures (always): the :math:`\eta` surface and :math:`d'_{2D}`, :math:`d''_{2D}`
     at R = 120 m. From the stored rows, per experiment:
 
-    * ``error_vs_n_<exp>_<solver>_<weights>``: with fixed-N rows, RMSE of error_3d versus
-      N, a panel per h, a curve per other sweep axes (R), every dynamic selector marked at
-      its mean N (Algorithm 1 as a star), the paper's Fig. "Localization performance";
+    * ``error_vs_n_<exp>``: with fixed-N rows, RMSE of error_3d versus N, a column per h,
+      a row per solver/weights, a curve per other sweep axes (R), every dynamic selector
+      marked at its mean N (Algorithm 1 as a star): the paper's Fig. "Localization
+      performance";
     * ``error_vs_delta_los_<exp>_<solver>_<weights>``: with a delta_los sweep and dynamic
       selectors, RMSE and mean N versus delta_los, a panel per h, a colour per R, a line
       style per selector (empirical against Algorithm 1: the paper's Fig. "with LOS
       modification");
     * ``alg1_n_distribution_<exp>``: with ``alg1`` rows, the distribution of its N per
       configuration (histograms with the oracle's N overlaid, or box plots over
-      delta_los);
+      delta_los); drawn once for experiments that share their links and so its choices;
     * ``rmse_vs_crlb_<exp>``: with fixed-N rows, each solver's RMSE and the CRLB versus N,
-      and their ratio;
-    * ``crlb_vs_n_<exp>``: the CRLB versus N with each solver's best fixed N marked, which
-      shows whether an optimum in N is one of the bound or of unweighted estimation.
+      their ratio, and (bottom row) the CRLB versus N with each solver's best fixed N
+      marked, which shows whether an optimum in N is one of the bound or of unweighted
+      estimation.
 
     A figure whose data the run lacks is skipped. Confidence bands are 95 %: the
     delta-method interval of the RMSE (normal interval of the mean squared error mapped
@@ -721,7 +719,7 @@ def plot_run(root: str | Path, *, d2d_draws: int = 5000, workers: int | None = N
         if has_dyn and se["delta_los"].nunique() > 1:
             names.append("error_vs_delta")
         if has_fixed:
-            names += ["error_vs_n", "rmse_vs_crlb", "crlb_vs_n"]
+            names += ["error_vs_n", "rmse_vs_crlb"]
         if names:
             sub = _subset(data, exp)
             jobs += [(name, sub, exp, out) for name in names]
@@ -748,7 +746,6 @@ _DRAW = {
     "error_vs_delta": _plot_error_vs_delta,
     "alg1_n": _plot_alg1_n,
     "rmse_vs_crlb": _plot_rmse_vs_crlb,
-    "crlb_vs_n": _plot_crlb_vs_n,
 }
 
 

@@ -1293,7 +1293,7 @@ def write_report(root: str | Path) -> Path:
         *_optimum_text(opt),
         "",
     ]
-    crlb_figs = [p for p in pngs if p.name.startswith("crlb_vs_n")]
+    crlb_figs = [p for p in pngs if p.name.startswith("rmse_vs_crlb")]
     for p in crlb_figs:
         lines += [f"![{p.stem}](figures/{p.name})", ""]
     lines += ["## Figures", ""]
