@@ -34,6 +34,7 @@ from matplotlib.patches import Patch
 from matplotlib.ticker import FormatStrFormatter, MaxNLocator, NullFormatter, NullLocator
 
 from hexloc import channel, deployment
+from hexloc.experiment.runner import GROUP_COLUMNS
 
 __all__ = ["plot_d2d_curves", "plot_eta_surface", "plot_run", "save"]
 
@@ -148,18 +149,7 @@ def plot_d2d_curves(
 
 # -- figures from a run directory ------------------------------------------------------
 
-_STAT_KEYS = [
-    "experiment",
-    "point",
-    "h_uav",
-    "spacing",
-    "delta_los",
-    "measurement",
-    "selector",
-    "n_fixed",
-    "solver",
-    "weights",
-]
+_STAT_KEYS = GROUP_COLUMNS
 _DYNAMIC_MARKERS = {
     "alg1": ("*", 13, "Algorithm 1"),
     "empirical": ("D", 7, "empirical N"),

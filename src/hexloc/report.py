@@ -42,6 +42,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from hexloc.experiment.runner import GROUP_COLUMNS
+
 __all__ = [
     "CLAIM_STATEMENTS",
     "compute_claims",
@@ -70,16 +72,7 @@ CLAIM_STATEMENTS = {
 }
 
 ROW_COLUMNS = [
-    "experiment",
-    "point",
-    "h_uav",
-    "spacing",
-    "delta_los",
-    "measurement",
-    "selector",
-    "n_fixed",
-    "solver",
-    "weights",
+    *GROUP_COLUMNS,
     "trial",
     "n_used",
     "error_3d",
