@@ -450,3 +450,27 @@ def test_summary_fallback_counts_failed_solves_with_the_gps_guess(reference, tmp
         e = np.where(np.isfinite(sel.error_3d), sel.error_3d, sel.gps_error_3d)
         assert row.rmse_fallback == pytest.approx(np.sqrt(np.mean(e**2)), rel=1e-12)
         assert row.failed == int((~np.isfinite(sel.error_3d)).sum())
+
+
+def test_dask_worker_killed_mid_run_loses_and_duplicates_nothing(reference, tmp_path):
+    """SIGKILL one worker process of a real LocalCluster after the first stored chunk: its
+    chunks are recomputed elsewhere (or by its restarted nanny), each is written once, and
+    the rows equal the uninterrupted run's."""
+    out = tmp_path / "run"
+    killed = []
+    with DaskExecutor(workers=2) as ex:
+        pids = ex._client.run(os.getpid)
+
+        def progress(done: int, total: int) -> None:
+            if done > 0 and not killed:
+                pid = next(iter(pids.values()))
+                os.kill(pid, signal.SIGKILL)
+                killed.append(pid)
+
+        run(parse_config(tiny(chunk_size=10)), out, executor=ex, progress=progress)
+    assert killed
+    df = rows(RunStore(out))
+    assert not df.duplicated(KEYS).any()
+    pd.testing.assert_frame_equal(df, reference)
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["complete"] and len(manifest["chunks"]) == 2 * 6 + 2 * 4
