@@ -239,6 +239,7 @@ def main(argv=None) -> dict:
 
     runs = {
         "gauss_newton": ("gauss_newton", inputs, {}, crlb),
+        "gauss_newton_numba": ("gauss_newton", inputs, {"backend": "numba"}, crlb),
         "gd": ("gd", inputs, {}, crlb),
         "chan": ("chan", inputs, {}, crlb),
         "chan_squares_stage2": ("chan", inputs, {"stage2": "squares"}, crlb),
@@ -254,7 +255,16 @@ def main(argv=None) -> dict:
     }
     sols = {}
     for name, (method, kw, opts, bound) in runs.items():
-        solve(method, **{k: (v[:50] if isinstance(v, np.ndarray) else v) for k, v in kw.items()})
+        if opts.get("backend") == "numba":
+            try:
+                import numba  # noqa: F401
+            except ImportError:
+                continue
+        solve(
+            method,
+            **{k: (v[:50] if isinstance(v, np.ndarray) else v) for k, v in kw.items()},
+            **opts,
+        )
         dt, sol = timed(lambda method=method, kw=kw, opts=opts: solve(method, **kw, **opts))
         sols[name] = sol
         m = metrics(sol.position, truth, bound, sol.converged)
@@ -283,6 +293,9 @@ def main(argv=None) -> dict:
         m = metrics(pos, truth[idx], crlb[idx])
         m["time_per_solve_us"] = us
         m["gauss_newton_speedup"] = us / gn_us
+        if "gauss_newton_numba" in report["hexloc"]:
+            nb_us = report["hexloc"]["gauss_newton_numba"]["time_per_solve_us"]
+            m["gauss_newton_numba_speedup"] = us / nb_us
         m["max_distance_to_gauss_newton_m"] = float(
             np.max(np.linalg.norm(pos - gn.position[idx], axis=1))
         )
@@ -346,6 +359,11 @@ def _print(report: dict) -> None:
             f"{m['gauss_newton_speedup']:.0f}x "
             f"faster (n={m['n']}, max dist {m['max_distance_to_gauss_newton_m']:.1e} m)\n"
         )
+        if "gauss_newton_numba_speedup" in m:
+            w(
+                f"{'':42s}-> gauss_newton, numba kernel "
+                f"{m['gauss_newton_numba_speedup']:.0f}x faster\n"
+            )
     ew = report.get("ewgeo")
     if ew is not None:
         if "error" in ew:

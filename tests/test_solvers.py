@@ -395,3 +395,24 @@ def test_inconsistent_minimal_problem_is_no_solution_not_a_far_point():
     # A consistent problem on the same nodes is solved.
     ok = solve("gauss_newton", anchors, np.array([[5.0, 3.0]]), **kw)
     assert ok.converged[0] and np.isfinite(ok.position).all()
+
+
+def test_compiled_and_numpy_gauss_newton_agree():
+    """The numba kernel and the vectorised numpy implementation run the same rules."""
+    pytest.importorskip("numba")
+    rng = np.random.default_rng(11)
+    kw, _ = hex_scenario(rng, 400)
+    mask = np.ones(kw["anchors"].shape[:2], dtype=bool)
+    mask[::3, 6:] = False  # padded trials too
+    kw["anchors"][5, 2] = kw["anchors"][5, 0]  # one degenerate (duplicate node) trial
+    a = solve("gauss_newton", **kw, mask=mask, backend="numba")
+    b = solve("gauss_newton", **kw, mask=mask, backend="numpy")
+    np.testing.assert_array_equal(a.converged, b.converged)
+    np.testing.assert_array_equal(np.isnan(a.position), np.isnan(b.position))
+    ok = np.isfinite(a.position[:, 0])
+    # Same iterations; positions to far below the 1e-8 relative step tolerance.
+    np.testing.assert_array_equal(a.iterations[ok], b.iterations[ok])
+    np.testing.assert_allclose(a.position[ok], b.position[ok], rtol=0, atol=1e-6)
+    np.testing.assert_allclose(a.cost[ok], b.cost[ok], rtol=1e-6, atol=1e-9)
+    with pytest.raises(ValueError, match="backend"):
+        solve("gauss_newton", **kw, backend="fortran")

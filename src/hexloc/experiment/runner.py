@@ -241,6 +241,15 @@ def run(
     own = executor is None
     ex = executor or LocalExecutor()
     try:
+        if any(
+            sv.method == "gauss_newton" and sv.options.get("backend") == "numba"
+            for e in config.experiments
+            for sv in e.solvers
+        ):
+            # Compile or load the compiled kernel once here; forked workers inherit it.
+            from hexloc.solvers.gauss_newton import warm_up
+
+            warm_up()
         total = sum(config.trials_of(e) * len(sweep_points(config, e)) for e in config.experiments)
         done_keys = store.done()
         done_trials = 0

@@ -71,11 +71,16 @@ class RawResult:
     converged : ndarray of bool, [T]
         Stopping rule met.
     iterations : ndarray of int, [T]
+    cost, normal : ndarray, [T] and [T, 6], optional
+        The cost and the packed Gauss-Newton matrix at ``position``, if the solver has
+        them (saves re-evaluating them in the final checks).
     """
 
     position: NDArray[np.float64]
     converged: NDArray[np.bool_]
     iterations: NDArray[np.int_]
+    cost: NDArray[np.float64] | None = None
+    normal: NDArray[np.float64] | None = None
 
 
 SolverFunc = Callable[..., RawResult]
@@ -198,7 +203,10 @@ def _finish(p: TdoaProblem, raw: RawResult) -> Solution:
     pos = np.where(ok[:, None], raw.position, 1.0)
     idx = np.flatnonzero(ok)
     cost = np.full(p.n_trials, np.nan)
-    if idx.size:
+    if idx.size and raw.cost is not None and raw.normal is not None:
+        ok[idx] = identifiable(unpack(raw.normal[idx]))
+        cost[idx] = raw.cost[idx]
+    elif idx.size:
         final = evaluate(p, idx, pos[idx])
         ok[idx] = identifiable(unpack(final.normal))
         cost[idx] = final.cost

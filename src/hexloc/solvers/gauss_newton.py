@@ -20,6 +20,10 @@ Starting from the GPS guess with :math:`\lambda = 0` the damping is only switche
 Gauss-Newton overshoots. The 3x3 systems are solved by a batched, Jacobi-scaled Cholesky
 (:func:`hexloc.solvers._core.solve3`).
 
+Two implementations of exactly these rules: the vectorised numpy one below (the default)
+and a compiled per-trial loop (:mod:`hexloc.solvers._gn_jit`, ``backend="numba"``, about
+3x faster per solve). They agree to rounding (tested).
+
 References
 ----------
 .. [1] J. Nocedal and S. J. Wright, *Numerical Optimization*, 2nd ed., Springer, 2006,
@@ -36,9 +40,34 @@ from hexloc.solvers._core import TdoaProblem, cost_change, evaluate, merge, solv
 __all__ = ["gauss_newton"]
 
 
+def _jit_kernel():
+    try:
+        from hexloc.solvers._gn_jit import gauss_newton_kernel
+    except ImportError:  # numba not installed
+        return None
+    return gauss_newton_kernel
+
+
+def warm_up() -> bool:
+    """Compile (or load from numba's on-disk cache) the kernel in this process, so that
+    worker processes forked from it start with it ready. Returns whether it is in use."""
+    kernel = _jit_kernel()
+    if kernel is None:
+        return False
+    a = np.array([[[0.0, 0, 0], [60, 0, 2], [30, 52, 1], [-30, 52, 3]]])
+    kernel(a, np.zeros((1, 3)), np.ones((1, 3)), np.zeros(1), np.array([[10.0, 10, 20]]),
+           np.ones(1, dtype=bool), True, np.array([20.0]), np.ones(1), 5, 1e-8, 1e10)  # fmt: skip
+    return True
+
+
 @register("gauss_newton", "lm")
 def gauss_newton(
-    p: TdoaProblem, *, max_iter: int = 100, xtol: float = 1e-8, lambda_max: float = 1e10
+    p: TdoaProblem,
+    *,
+    max_iter: int = 100,
+    xtol: float = 1e-8,
+    lambda_max: float = 1e10,
+    backend: str = "numpy",
 ) -> RawResult:
     """Levenberg-Marquardt-damped Gauss-Newton from ``p.x0``; see the module docstring.
 
@@ -54,11 +83,37 @@ def gauss_newton(
         (taken) step is far below the step itself. [-]
     lambda_max : float
         Damping beyond which a trial counts as stalled.
+    backend : {"numpy", "numba"}
+        ``"numba"``: the compiled per-trial kernel (needs numba, the ``fast`` extra; about
+        3x faster per solve once compiled; the first call in a new environment compiles
+        it, about 10 s, then numba's on-disk cache serves it).
 
     Returns
     -------
     RawResult
     """
+    if backend not in ("numba", "numpy"):
+        raise ValueError(f"backend = {backend!r} is not one of 'numpy', 'numba'")
+    kernel = None if backend == "numpy" else _jit_kernel()
+    if kernel is None and backend == "numba":
+        raise ValueError("backend = 'numba' needs numba (pip install 'hexloc[fast]')")
+    if kernel is not None:
+        zeros = np.zeros(p.n_trials)
+        pos, conv, its, cost, normal = kernel(
+            np.ascontiguousarray(p.anchors),
+            np.ascontiguousarray(p.range_diff),
+            np.ascontiguousarray(p.weights),
+            np.ascontiguousarray(p.gamma),
+            np.ascontiguousarray(p.x0),
+            np.ascontiguousarray(p.valid),
+            p.has_altitude,
+            p.altitude if p.has_altitude else zeros,
+            p.altitude_weight if p.has_altitude else zeros,
+            int(max_iter),
+            float(xtol),
+            float(lambda_max),
+        )
+        return RawResult(position=pos, converged=conv, iterations=its, cost=cost, normal=normal)
     n = p.n_trials
     x = p.x0.copy()
     converged = np.zeros(n, dtype=bool)
