@@ -461,7 +461,7 @@ def test_dask_worker_killed_mid_run_loses_and_duplicates_nothing(reference, tmp_
     with DaskExecutor(workers=2) as ex:
         pids = ex._client.run(os.getpid)
 
-        def progress(done: int, total: int) -> None:
+        def progress(done: int, total: int, skipped: bool = False) -> None:
             if done > 0 and not killed:
                 pid = next(iter(pids.values()))
                 os.kill(pid, signal.SIGKILL)

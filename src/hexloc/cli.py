@@ -87,8 +87,11 @@ def _run(config, out: Path, *, executor, resume: bool, quiet: bool = False):
     with Progress(*columns, console=console, disable=quiet, transient=False) as bar:
         task = bar.add_task(config.name, total=None)
 
-        def progress(done: int, total: int) -> None:
-            bar.update(task, completed=done, total=total)
+        def progress(done: int, total: int, skipped: bool = False) -> None:
+            if skipped:  # stored earlier: not part of this run's rate
+                bar.reset(task, total=total, completed=done)
+            else:
+                bar.update(task, completed=done, total=total)
 
         t0 = time.perf_counter()
         store = runner.run(config, out, executor=executor, resume=resume, progress=progress)
@@ -174,9 +177,10 @@ def run(
     no_figures: Annotated[bool, typer.Option("--no-figures", help="Skip figures.")] = False,
 ) -> None:
     """Run a sweep from CONFIG into --out; per-trial rows, summary.json and figures."""
-    from hexloc.experiment import load_config
+    from hexloc.experiment import RunStore, load_config
 
     cfg = load_config(config, trials=trials)
+    RunStore(out).check(cfg, resume=resume)  # before any worker or cluster starts
     with _executor(executor, workers, scheduler) as ex:
         store, elapsed = _run(cfg, out, executor=ex, resume=resume)
     figs = [] if no_figures else _plot(store.root)
@@ -235,10 +239,11 @@ def reproduce(
 ) -> None:
     """Reproduce the paper: its sweeps, figures, and report.md with the claims table."""
     from hexloc import report
-    from hexloc.experiment import load_config
+    from hexloc.experiment import RunStore, load_config
 
     cfg = load_config(packaged_config("quick" if quick else "paper"))
     out = out or Path("results") / ("paper-quick" if quick else "paper")
+    RunStore(out).check(cfg, resume=resume)  # before any worker or cluster starts
     with _executor(executor, workers, scheduler) as ex:
         store, elapsed = _run(cfg, out, executor=ex, resume=resume)
     figs = _plot(store.root)
@@ -267,18 +272,51 @@ def figure(
         out_console.print(str(p))
 
 
+def _on_sigterm(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
 def main() -> None:
-    """Console entry point with one-line errors for user mistakes."""
+    """Console entry point with one-line errors for user mistakes.
+
+    Ctrl-C and SIGTERM stop the run and its workers (stored chunks stay; ``--resume``
+    continues); usage errors and config mistakes print one ``hexloc: error:`` line and
+    exit with 2.
+    """
+    import signal
+
+    try:  # typer >= 0.2x vendors click
+        from typer._click import exceptions as click_exc
+    except ImportError:  # pragma: no cover - older typer on the click package
+        from click import exceptions as click_exc
+
     from hexloc.experiment.config import ConfigError
 
+    signal.signal(signal.SIGTERM, _on_sigterm)
+
+    def fail(msg: str, code: int = 2) -> None:
+        msg = " ".join(str(msg).split())
+        console.print(f"[red]hexloc: error:[/red] {escape(msg)}", highlight=False, soft_wrap=True)
+        sys.exit(code)
+
     try:
-        app()
+        rv = app(standalone_mode=False)
+    except click_exc.NoArgsIsHelpError as err:
+        print(err.ctx.get_help() if err.ctx else "")
+        sys.exit(0)
+    except click_exc.UsageError as err:
+        hint = f" (see 'hexloc {err.ctx.info_name} --help')" if err.ctx else ""
+        fail(err.format_message() + hint)
+    except click_exc.ClickException as err:
+        fail(err.format_message())
+    except (getattr(click_exc, "Abort", KeyboardInterrupt), KeyboardInterrupt):
+        console.print("hexloc: interrupted; stored chunks are kept, rerun with --resume")
+        sys.exit(130)
     except (ConfigError, ValueError, FileNotFoundError) as err:
         if os.environ.get("HEXLOC_DEBUG"):
             raise
-        msg = " ".join(str(err).split())
-        console.print(f"[red]hexloc: error:[/red] {escape(msg)}", highlight=False, soft_wrap=True)
-        sys.exit(2)
-    except KeyboardInterrupt:
-        console.print("hexloc: interrupted; rerun with --resume to continue")
-        sys.exit(130)
+        fail(str(err))
+    if rv == 130:  # typer turns a KeyboardInterrupt (Ctrl-C, SIGTERM) into exit code 130
+        console.print("hexloc: interrupted; stored chunks are kept, rerun with --resume")
+    if isinstance(rv, int) and rv:
+        sys.exit(rv)

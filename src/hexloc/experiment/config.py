@@ -204,6 +204,13 @@ class SelectorConfig(_Model):
             )
         if (self.source_solver is None) != (self.source_weights is None):
             raise ValueError("give both source_solver and source_weights, or neither")
+        if self.name in ("alg1", "objective", "crlb_greedy"):
+            lo = self.n_min if self.n_min is not None else 3
+            hi = self.n_cap if self.n_cap is not None else 20
+            if lo > hi:
+                raise ValueError(
+                    f"selector {self.name!r}: n_min = {lo} must not exceed n_cap = {hi}"
+                )
         return self
 
     @property
@@ -229,11 +236,42 @@ class SolverConfig(_Model):
 
         params = inspect.signature(SOLVERS[self.method]).parameters
         allowed = [k for k, p in params.items() if p.kind is inspect.Parameter.KEYWORD_ONLY]
-        for key in self.options:
+        for key, value in self.options.items():
             if key not in allowed:
                 raise ValueError(
                     f"solver {self.method!r} has no option {key!r} (it takes {allowed})"
                 )
+            default = params[key].default
+            where = f"solver {self.method!r} option {key!r}"
+            if isinstance(default, bool) or isinstance(value, bool):
+                ok = isinstance(default, bool) and isinstance(value, bool)
+            elif isinstance(default, int):
+                ok = isinstance(value, int)
+            elif isinstance(default, float):
+                ok = isinstance(value, int | float)
+            elif isinstance(default, str):
+                ok = isinstance(value, str)
+            else:
+                ok = False
+            if not ok:
+                raise ValueError(
+                    f"{where} = {value!r} must be of the type of its default {default!r}"
+                )
+            if isinstance(value, int | float) and not isinstance(value, bool):
+                if value < 0 or (key.startswith("max_") and value < 1):
+                    least = 1 if key.startswith("max_") else 0
+                    raise ValueError(f"{where} = {value!r} must be >= {least}")
+        backend = self.options.get("backend")
+        if backend is not None:
+            if backend not in ("numpy", "numba"):
+                raise ValueError(f"solver option backend = {backend!r} is not 'numpy' or 'numba'")
+            if backend == "numba":
+                import importlib.util
+
+                if importlib.util.find_spec("numba") is None:
+                    raise ValueError(
+                        "solver option backend = 'numba' needs numba (pip install 'hexloc[fast]')"
+                    )
         return self
 
     @property
@@ -332,6 +370,30 @@ class SweepPoint(_Model):
     scenario: ScenarioConfig
     axes: dict[str, Any]
 
+    def axis_columns(self) -> dict[str, Any]:
+        """Sweep axes as row columns (``link.bandwidth`` -> ``link_bandwidth``), with the
+        validated values (an int in a float axis becomes a float); axes that already are
+        standard columns (h_uav, spacing, delta_los, channel_mode, measurement.model) are
+        left out."""
+        return axis_columns(self.scenario, self.axes)
+
+
+#: Scenario fields that every row already carries as a column of its own.
+_ROW_FIELDS = {"h_uav", "spacing", "delta_los", "channel_mode", "measurement.model"}
+
+
+def axis_columns(scenario: ScenarioConfig, axes: dict[str, Any]) -> dict[str, Any]:
+    """See :meth:`SweepPoint.axis_columns`."""
+    out = {}
+    for key in axes:
+        if key in _ROW_FIELDS:
+            continue
+        value: Any = scenario
+        for part in key.split("."):
+            value = getattr(value, part)
+        out[key.replace(".", "_")] = value
+    return out
+
 
 def _set_dotted(d: dict[str, Any], key: str, value: Any) -> None:
     parts = key.split(".")
@@ -403,7 +465,31 @@ def parse_config(data: dict[str, Any], *, source: str = "config") -> RunConfig:
             for key in e.scenario:
                 if key.split(".")[0] not in ScenarioConfig.model_fields:
                     raise ConfigError(f"experiments.{e.name}.scenario.{key}: unknown scenario key")
-            sweep_points(run, e)
+        points = {e.name: sweep_points(run, e) for e in run.experiments}
+        for e in run.experiments:
+            n_fixed = max((n for s in e.selectors for n in s.fixed_ns), default=0)
+            for p in points[e.name]:
+                if n_fixed > p.scenario.n_max:
+                    raise ConfigError(
+                        f"experiments.{e.name}: fixed n = {n_fixed} exceeds scenario.n_max = "
+                        f"{p.scenario.n_max} (the candidates a selector chooses from)"
+                    )
+            for s in e.selectors:
+                if s.name != "empirical":
+                    continue
+                have = {
+                    (p.scenario.measurement.model, p.scenario.h_uav, p.scenario.spacing)
+                    for p in points[s.source]
+                    if p.scenario.delta_los == 0
+                }
+                for p in points[e.name]:
+                    need = (p.scenario.measurement.model, p.scenario.h_uav, p.scenario.spacing)
+                    if need not in have:
+                        raise ConfigError(
+                            f"experiments.{e.name}: empirical source {s.source!r} has no "
+                            f"delta_los = 0 point with measurement.model = {need[0]!r}, "
+                            f"h_uav = {need[1]:g}, spacing = {need[2]:g}"
+                        )
     except ConfigError as err:
         raise ConfigError(f"{source}: {err}") from None
     return run
@@ -441,7 +527,10 @@ def _resolve_layouts(data: dict[str, Any], base: Path) -> None:
             d[key] = str((base / d[key]).resolve())
 
     fix(data.get("scenario"))
-    for e in data.get("experiments", []) or []:
+    experiments = data.get("experiments")
+    if not isinstance(experiments, list):
+        return  # the validation reports it
+    for e in experiments:
         if isinstance(e, dict):
             fix(e.get("scenario"))
             sweep = e.get("sweep")
@@ -454,7 +543,31 @@ def _resolve_layouts(data: dict[str, Any], base: Path) -> None:
                 ]
 
 
+def _layout_files(obj: Any) -> set[str]:
+    if isinstance(obj, dict):
+        out = set()
+        for k, v in obj.items():
+            if k == "layout" and isinstance(v, str):
+                out.add(v)
+            elif k == "layout" and isinstance(v, list):
+                out |= {x for x in v if isinstance(x, str)}
+            else:
+                out |= _layout_files(v)
+        return out
+    if isinstance(obj, list):
+        return set().union(*(_layout_files(v) for v in obj)) if obj else set()
+    return set()
+
+
 def config_hash(run: RunConfig) -> str:
-    """Stable hash of the resolved config (what the results depend on)."""
-    blob = json.dumps(run.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
+    """Stable hash of the resolved config and of the layout files it names (what the
+    results depend on)."""
+    data = run.model_dump(mode="json")
+    files = {}
+    for f in sorted(_layout_files(data)):
+        try:
+            files[f] = hashlib.sha256(Path(f).read_bytes()).hexdigest()
+        except OSError:
+            files[f] = None
+    blob = json.dumps({"config": data, "layouts": files}, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(blob.encode()).hexdigest()[:16]

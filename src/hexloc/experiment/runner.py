@@ -215,7 +215,7 @@ def run(
     *,
     executor: Executor | None = None,
     resume: bool = False,
-    progress: Callable[[int, int], None] | None = None,
+    progress: Callable[..., None] | None = None,
 ) -> RunStore:
     """Run every experiment of ``config`` into the directory ``out``.
 
@@ -229,8 +229,9 @@ def run(
     resume : bool
         Continue a run whose directory holds the same config; chunks already stored are
         skipped.
-    progress : callable(done_trials, total_trials), optional
-        Called after every stored chunk.
+    progress : callable(done_trials, total_trials, skipped=False), optional
+        Called after every stored chunk, and with ``skipped=True`` when chunks stored
+        earlier (resume) are counted in without being run.
 
     Returns
     -------
@@ -258,7 +259,7 @@ def run(
             todo = sorted((t for t in tasks if t.key not in done_keys), key=_cost, reverse=True)
             done_trials += sum(t.spec.n_trials for t in tasks if t.key in done_keys)
             if progress:
-                progress(done_trials, total)
+                progress(done_trials, total, skipped=True)
             for res in ex.map_unordered(run_task, todo):
                 store.write_chunk(res.key, res.experiment, res.point, res.chunk, res.table)
                 done_trials += res.n_trials
@@ -358,7 +359,7 @@ def summarize(store: RunStore, config: RunConfig) -> dict[str, Any]:
                 batch.clear()
 
         for p in points:
-            files = [f for f in exp_files if f.parent.name == f"point={p.index:04d}"]
+            files = [f for f in exp_files if f.parent.name == f"point-{p.index:04d}"]
             if not files:
                 continue
             df = (
@@ -373,7 +374,7 @@ def summarize(store: RunStore, config: RunConfig) -> dict[str, Any]:
             n_rows += len(df)
         flush()
         # The sweep axes that are not already columns (e.g. link.bandwidth).
-        extra = {(p.index, k.replace(".", "_")): v for p in points for k, v in p.axes.items()}
+        extra = {(p.index, k): v for p in points for k, v in p.axis_columns().items()}
         names = {k for _, k in extra}
         for g in groups:
             if g["experiment"].iloc[0] != e.name:

@@ -35,7 +35,12 @@ import numpy as np
 import pyarrow as pa
 
 from hexloc import bounds, deployment, link, measurement, selection, solvers
-from hexloc.experiment.config import ScenarioConfig, SelectorConfig, SolverConfig
+from hexloc.experiment.config import (
+    ScenarioConfig,
+    SelectorConfig,
+    SolverConfig,
+    axis_columns,
+)
 
 __all__ = ["ChunkSpec", "link_params", "measurement_params", "simulate"]
 
@@ -331,9 +336,8 @@ def simulate(spec: ChunkSpec, rng: np.random.Generator) -> pa.Table:
     data: dict[str, Any] = {k: np.concatenate(v) for k, v in cols.items()}
     n_rows = len(data["trial"])
     table_cols: dict[str, Any] = {k: pa.array(np.full(n_rows, v)) for k, v in base.items()}
-    for key, value in spec.axes.items():
-        name = key.replace(".", "_")
-        if name not in table_cols and key not in base:
+    for name, value in axis_columns(sc, spec.axes).items():
+        if name not in table_cols:
             table_cols[name] = pa.array(np.full(n_rows, value))
     for k, v in data.items():
         if k == "n_fixed":

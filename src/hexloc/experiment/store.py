@@ -4,7 +4,7 @@ Layout of a run directory ``DIR``::
 
     DIR/config.toml          the resolved config (every default filled in)
     DIR/manifest.json        config hash, package version, chunks done
-    DIR/rows/<experiment>/point=<i>/chunk-<c>.parquet   per-trial rows
+    DIR/rows/<experiment>/point-<i>/chunk-<c>.parquet   per-trial rows
     DIR/summary.json         statistics per sweep point, selector and solver
     DIR/figures/*.png|pdf    figures
     DIR/report.md            (reproduce only) the claims report
@@ -75,27 +75,19 @@ class RunStore:
     def exists(self) -> bool:
         return self.manifest_path.is_file()
 
+    def check(self, run: RunConfig, *, resume: bool) -> None:
+        """Refuse, with a one-line :class:`ConfigError`, a directory :meth:`open` would
+        refuse; creates nothing."""
+        self._validate(run, resume=resume)
+
     def open(self, run: RunConfig, *, resume: bool) -> None:
         """Create the directory for ``run`` or, with ``resume``, check it matches."""
-        h = config_hash(run)
-        if self.exists():
-            manifest = self.read_manifest()
-            if not resume:
-                raise ConfigError(
-                    f"{self.root} already holds a run (config {manifest['config_hash']}); "
-                    "pass --resume to continue it or choose another --out"
-                )
-            if manifest["config_hash"] != h:
-                raise ConfigError(
-                    f"{self.root} holds a run of a different config ({manifest['config_hash']} "
-                    f"!= {h}); refusing to resume into it"
-                )
+        if self._validate(run, resume=resume):
             # A kill during a write can leave a temporary file; it was never recorded.
             for tmp in self.root.rglob(".*.tmp"):
                 tmp.unlink(missing_ok=True)
             return
-        if self.root.exists() and any(self.root.iterdir()):
-            raise ConfigError(f"{self.root} exists, is not empty and holds no hexloc run")
+        h = config_hash(run)
         self.root.mkdir(parents=True, exist_ok=True)
         atomic_write_text(
             self.root / "config.toml", tomli_w.dumps(_strip_none(run.model_dump(mode="json")))
@@ -110,8 +102,46 @@ class RunStore:
             }
         )
 
+    def _validate(self, run: RunConfig, *, resume: bool) -> bool:
+        """True if ``root`` holds this run and ``resume`` is set; False if it is free."""
+        h = config_hash(run)
+        if self.root.exists() and not self.root.is_dir():
+            raise ConfigError(f"{self.root} exists and is not a directory")
+        for parent in self.root.parents:
+            if parent.exists() and not parent.is_dir():
+                raise ConfigError(f"{self.root}: {parent} is not a directory")
+        if self.exists():
+            manifest = self.read_manifest()
+            if "config_hash" not in manifest or "chunks" not in manifest:
+                raise ConfigError(f"{self.manifest_path} is not a hexloc manifest")
+            if not resume:
+                raise ConfigError(
+                    f"{self.root} already holds a run (config {manifest['config_hash']}); "
+                    "pass --resume to continue it or choose another --out"
+                )
+            if manifest["config_hash"] != h:
+                raise ConfigError(
+                    f"{self.root} holds a run of a different config ({manifest['config_hash']} "
+                    f"!= {h}); refusing to resume into it"
+                )
+            if manifest.get("hexloc_version") != __version__:
+                raise ConfigError(
+                    f"{self.root} was written by hexloc {manifest.get('hexloc_version')}, this "
+                    f"is {__version__}; refusing to mix their results"
+                )
+            return True
+        if self.root.exists() and any(self.root.iterdir()):
+            raise ConfigError(f"{self.root} exists, is not empty and holds no hexloc run")
+        return False
+
     def read_manifest(self) -> dict[str, Any]:
-        return json.loads(self.manifest_path.read_text(encoding="utf-8"))
+        try:
+            manifest = json.loads(self.manifest_path.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError) as err:
+            raise ConfigError(f"{self.manifest_path}: unreadable manifest ({err})") from None
+        if not isinstance(manifest, dict):
+            raise ConfigError(f"{self.manifest_path} is not a hexloc manifest")
+        return manifest
 
     def _write_manifest(self, manifest: dict[str, Any]) -> None:
         atomic_write_text(self.manifest_path, json.dumps(manifest, indent=1, sort_keys=True))
@@ -132,7 +162,7 @@ class RunStore:
         return set(self.read_manifest()["chunks"]) if self.exists() else set()
 
     def chunk_path(self, experiment: str, point: int, chunk: int) -> Path:
-        return self.root / "rows" / experiment / f"point={point:04d}" / f"chunk-{chunk:05d}.parquet"
+        return self.root / "rows" / experiment / f"point-{point:04d}" / f"chunk-{chunk:05d}.parquet"
 
     def write_chunk(
         self, key: str, experiment: str, point: int, chunk: int, table: pa.Table
