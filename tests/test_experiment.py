@@ -154,6 +154,32 @@ def test_block_generator_refuses_what_it_cannot_split():
             "[scenario.measurement]\noversampling=1",
             r"oversampling: .*greater than or equal to 2",
         ),
+        (
+            "[[experiments]]\nname='s'\nsweep={delta_los=[-0.2]}\nselectors=[{name='fixed', n=4}]\n"
+            "solvers=[{}]\n[[experiments]]\nname='t'\nselectors=[{name='empirical', source='s'}]"
+            "\nsolvers=[{}]",
+            r"experiments.t: empirical source 's' has no delta_los = 0 point",
+        ),
+        (
+            "[scenario]\nn_max=10\n[[experiments]]\nname='a'\nselectors=[{name='fixed', n=[15]}]"
+            "\nsolvers=[{}]",
+            r"fixed n = 15 exceeds scenario.n_max = 10",
+        ),
+        (
+            "[[experiments]]\nname='a'\nselectors=[{name='alg1', n_min=25}]\nsolvers=[{}]",
+            r"n_min = 25 must not exceed n_cap = 20",
+        ),
+        (
+            "[[experiments]]\nname='a'\nselectors=[{name='alg1'}]\n"
+            "solvers=[{method='gd', options={max_iter=2.5}}]",
+            r"option 'max_iter' = 2.5 must be of the type of its default",
+        ),
+        (
+            "[[experiments]]\nname='a'\nselectors=[{name='alg1'}]\n"
+            "solvers=[{method='gd', options={max_iter=-5}}]",
+            r"option 'max_iter' = -5 must be >= 1",
+        ),
+        ("experiments = 3", r"experiments: Input should be a valid list"),
     ],
 )
 def test_malformed_configs_give_one_line_errors(tmp_path, text, match):
@@ -182,6 +208,30 @@ def test_cli_bad_config_leaves_no_results(tmp_path):
     assert isinstance(res.exception, ConfigError)
     assert "scenario.spacing" in str(res.exception)
     assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("args", "match"),
+    [
+        (["run", "x.toml", "--out", "o", "--executor", "bogus"], "Invalid value for '--executor'"),
+        (["run", "x.toml"], "Missing option '--out'"),
+        (["figure", "foo"], "Invalid value for 'name'"),
+        (["run", str(TINY), "--out", "AFILE"], "exists and is not a directory"),
+    ],
+)
+def test_cli_usage_errors_are_one_line(tmp_path, args, match):
+    (tmp_path / "AFILE").write_text("not a directory")
+    args = [str(tmp_path / "AFILE") if a == "AFILE" else a for a in args]
+    proc = subprocess.run(
+        [sys.executable, "-m", "hexloc", *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
+    )
+    lines = [line for line in proc.stderr.splitlines() if line.strip()]
+    assert proc.returncode == 2, proc.stderr
+    assert len(lines) == 1 and lines[0].startswith("hexloc: error:") and match in lines[0]
 
 
 def test_cli_main_prints_one_line_error(tmp_path):
