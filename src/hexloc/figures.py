@@ -94,8 +94,11 @@ def plot_eta_surface(
     a1 = np.where(dd <= d1, eta, np.nan)
     fig = plt.figure(figsize=(7.0, 5.0))
     ax = fig.add_subplot(projection="3d")
-    surf = ax.plot_surface(dd, hh, a2, cmap="viridis", linewidth=0, antialiased=True)
-    ax.plot_surface(dd, hh, a1, color="black", linewidth=0)
+    # Rasterised in the PDF: thousands of vector facets would dominate its writing time.
+    surf = ax.plot_surface(
+        dd, hh, a2, cmap="viridis", linewidth=0, antialiased=True, rasterized=True
+    )
+    ax.plot_surface(dd, hh, a1, color="black", linewidth=0, rasterized=True)
     ax.set_xlabel(r"$d_{2D}$ [m]")
     ax.set_ylabel(r"$h$ [m]")
     ax.set_zlabel(r"$\eta$ [-]")
