@@ -218,6 +218,11 @@ def plot(run_dir: Annotated[Path, typer.Argument(help="A run directory.")]) -> N
     store = RunStore(run_dir)
     if not store.exists():
         raise ValueError(f"{run_dir}: not a hexloc run directory (no manifest.json)")
+    if not store.read_manifest().get("complete"):
+        console.print(
+            f"hexloc: warning: {run_dir} is an unfinished run; the figures show only the "
+            "chunks stored so far (--resume completes it)"
+        )
     figs = _plot(store.root)
     if (store.root / "report.md").exists() or store.read_config().name.startswith("paper"):
         from hexloc import report

@@ -126,7 +126,11 @@ def empirical_table(
     store: RunStore, source: str, solver: str, weights: str
 ) -> dict[tuple[str, float, float], int]:
     """The paper's empirical N: per (measurement, h_uav, spacing), the fixed N with the
-    lowest RMSE of error_3d at delta_los = 0 in experiment ``source``."""
+    lowest RMSE of error_3d at delta_los = 0 in experiment ``source``.
+
+    Rows of other sweep axes of the source (if it sweeps more than h, R and delta_los)
+    are pooled; trials whose solve failed (NaN error) do not enter the RMSE, as in the
+    summaries."""
     df = store.read_rows(
         source,
         columns=[
