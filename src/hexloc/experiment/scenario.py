@@ -77,20 +77,8 @@ def link_params(sc: ScenarioConfig) -> link.LinkParams:
 
 
 def measurement_params(sc: ScenarioConfig) -> measurement.MeasurementParams:
-    m = sc.measurement
-    return measurement.MeasurementParams(
-        model=m.model,
-        interference_factor=m.interference_factor,
-        whitening_gain=m.whitening_gain,
-        sync_std=m.sync_std,
-        oversampling=m.oversampling,
-        detector=m.detector,
-        first_path_threshold_db=m.first_path_threshold_db,
-        first_path_noise_margin_db=m.first_path_noise_margin_db,
-        pulse=m.pulse,
-        rolloff=m.rolloff,
-        prior_halfwidth=m.prior_halfwidth,
-    )
+    """The config's measurement table holds exactly the fields of MeasurementParams."""
+    return measurement.MeasurementParams(**sc.measurement.model_dump())
 
 
 @lru_cache(maxsize=16)
