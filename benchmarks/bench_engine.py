@@ -139,16 +139,17 @@ def chunk_profile(n_chunks: int = 40) -> dict:
 
 
 def in_process_chunk_ratio(trials: int) -> dict:
-    """CPU time per trial of whole tasks (pipeline, encoding, CRC) run in this process,
-    50- vs 1000-trial chunks: the chunk-size ratio without any executor or load noise."""
+    """CPU time per trial of whole submissions (pipeline, encoding, CRC) run in this
+    process as a 2-worker run groups them, 50- vs 1000-trial chunks: the chunk-size ratio
+    without any executor or load noise."""
     out = {}
     for chunk in (50, 1000):
         cfg = parse_config(config(trials, chunk, FIVE))
         tasks = plan(cfg, cfg.experiments[0])
         run_tasks(tuple(tasks[:1]))
         c0 = time.process_time()
-        for i in range(0, len(tasks), 8):
-            run_tasks(tuple(tasks[i : i + 8]))
+        for batch in runner._batches(tasks, 2):  # submissions as a 2-worker run makes them
+            run_tasks(batch)
         out[f"us_per_trial_{chunk}"] = (time.process_time() - c0) / trials * 1e6
     out["ratio"] = out["us_per_trial_50"] / out["us_per_trial_1000"]
     out["overhead_ms_per_chunk"] = (out["us_per_trial_50"] - out["us_per_trial_1000"]) * 50 / 1e3

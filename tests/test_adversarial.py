@@ -435,21 +435,22 @@ def test_disk_full_during_the_run_keeps_chunks_and_resumes(hexloc, tmp_path, mon
     from hexloc.experiment.store import RunStore
 
     out = tmp_path / "run"
-    real = RunStore.write_chunk
-    calls = {"n": 0}
+    real = RunStore.write_chunks
+    calls = {"n": 0, "first": 0}
 
-    def write_chunk(self, *args, **kwargs):
+    def write_chunks(self, keys, *args, **kwargs):
         calls["n"] += 1
         if calls["n"] == 2:
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))  # no filename, like ENOSPC
-        return real(self, *args, **kwargs)
+        calls["first"] += len(keys)
+        return real(self, keys, *args, **kwargs)
 
-    monkeypatch.setattr(RunStore, "write_chunk", write_chunk)
+    monkeypatch.setattr(RunStore, "write_chunks", write_chunks)
     r = hexloc("run", BASE, "--out", out, "--workers", "1", "--no-figures")
     assert r.code == 1, r.err
     r.one_error_line(str(out), "ENOSPC", "--resume")
-    assert _stored(out) == 1
-    monkeypatch.setattr(RunStore, "write_chunk", real)
+    assert calls["first"] >= 1 and _stored(out) == calls["first"]  # the first write's chunks
+    monkeypatch.setattr(RunStore, "write_chunks", real)
     r = hexloc("run", BASE, "--out", out, "--resume", "--workers", "1", "--no-figures")
     assert r.code == 0, r.err
     assert _manifest(out)["complete"] is True
@@ -470,10 +471,10 @@ def test_read_only_while_writing_the_summary(hexloc, tmp_path, monkeypatch):
 def test_out_of_memory_during_the_run(hexloc, tmp_path, monkeypatch):
     from hexloc.experiment import runner
 
-    def oom(task, **_):
+    def oom(*_, **__):
         raise MemoryError
 
-    monkeypatch.setattr(runner, "run_task", oom)
+    monkeypatch.setattr(runner, "_run_group", oom)
     out = tmp_path / "run"
     r = hexloc("run", BASE, "--out", out, "--workers", "1", "--no-figures")
     assert r.code == 1, r.err
@@ -483,10 +484,10 @@ def test_out_of_memory_during_the_run(hexloc, tmp_path, monkeypatch):
 def test_out_of_memory_before_any_chunk_leaves_no_folder(hexloc, tmp_path, monkeypatch):
     from hexloc.experiment import runner
 
-    def oom(task, **_):
+    def oom(*_, **__):
         raise MemoryError
 
-    monkeypatch.setattr(runner, "run_task", oom)
+    monkeypatch.setattr(runner, "_run_group", oom)
     out = tmp_path / "run"
     r = hexloc("run", BASE, "--out", out, "--workers", "1", "--no-figures")
     assert r.code == 1

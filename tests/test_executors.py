@@ -12,15 +12,24 @@ import subprocess
 import sys
 import time
 import tomllib
+import zlib
 from pathlib import Path
 
 import pandas as pd
 import psutil
+import pyarrow as pa
 import pytest
 
 from hexloc.experiment import RunStore, parse_config, run
 from hexloc.experiment.executors import DaskExecutor, ExecutorError, LocalExecutor
-from hexloc.experiment.runner import _batches, plan, run_task, run_tasks
+from hexloc.experiment.runner import (
+    BATCH_CHUNKS,
+    BATCH_TRIALS,
+    _batches,
+    plan,
+    run_task,
+    run_tasks,
+)
 
 TINY = Path(__file__).parent / "data" / "tiny.toml"
 KEYS = ["experiment", "point", "selector", "n_fixed", "solver", "weights", "trial"]
@@ -119,13 +128,35 @@ def test_tasks_are_small_and_results_are_parquet_bytes(reference):
     assert len(pickle.dumps(tasks[0])) < MAX_TASK_BYTES
     res = run_task(tasks[0])
     assert isinstance(res.data, bytes) and res.data[:4] == b"PAR1"
-    import zlib
-
     assert zlib.crc32(res.data) == res.crc32
     assert res.table.num_rows == res.n_rows
-    # A batch computes the same rows as single tasks (its stream key is shared per point).
+    # A batch of consecutive chunks of one point is simulated as one batch and comes back
+    # as one result holding exactly the single tasks' rows, chunk by chunk, in order.
     batch = run_tasks(tuple(tasks[:3]))
-    assert [r.data for r in batch] == [run_task(t).data for t in tasks[:3]]
+    singles = [run_task(t) for t in tasks[:3]]
+    assert len(batch) == 1
+    (group,) = batch
+    assert group.keys == tuple(t.key for t in tasks[:3])
+    assert group.chunks == (0, 1, 2)
+    assert group.chunk_rows == tuple(r.n_rows for r in singles)
+    assert group.n_trials == sum(t.spec.n_trials for t in tasks[:3])
+    assert zlib.crc32(group.data) == group.crc32
+    assert group.table.equals(pa.concat_tables([r.table for r in singles]))
+
+
+def test_a_batch_across_points_gives_one_result_per_point_with_the_same_rows():
+    cfg = parse_config(tiny(trials=40, chunk_size=10))
+    tasks = plan(cfg, cfg.experiments[0])  # 2 points x 4 chunks
+    mixed = (tasks[2], tasks[3], tasks[4], tasks[0])  # point 0: 2, 3; point 1: 0; point 0: 0
+    out = run_tasks(mixed)
+    assert [r.keys for r in out] == [
+        (tasks[2].key, tasks[3].key),
+        (tasks[4].key,),
+        (tasks[0].key,),
+    ]
+    for r in out:
+        alone = pa.concat_tables([run_task(t).table for t in tasks if t.key in r.keys])
+        assert r.table.equals(alone)
 
 
 def test_batches_keep_every_chunk_once_and_balance_load():
@@ -133,7 +164,17 @@ def test_batches_keep_every_chunk_once_and_balance_load():
     tasks = plan(cfg, cfg.experiments[0])  # 2 points x 40 chunks
     batches = list(_batches(tasks, 2))
     assert [t.key for b in batches for t in b] == [t.key for t in tasks]
-    assert len(batches) >= 8 and max(len(b) for b in batches) <= 8
+    sizes = [len(b) for b in batches]
+    assert max(sizes) <= BATCH_CHUNKS and len(batches) >= 8
+    assert all(sum(t.spec.n_trials for t in b) <= BATCH_TRIALS for b in batches)
+    # Guided: a submission takes at most a quarter of what is left per worker, so they
+    # shrink to single chunks at the end and no worker waits on a large last one.
+    left = len(tasks)
+    for n in sizes:
+        assert n <= max(1, left // 8)
+        left -= n
+    assert sizes[-4:] == [1, 1, 1, 1]
+    assert sizes == sorted(sizes, reverse=True)
     assert list(_batches(tasks[:3], 2)) == [(t,) for t in tasks[:3]]
 
 

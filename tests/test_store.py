@@ -201,6 +201,110 @@ def test_resume_warns_by_default(finished, tmp_path):
         run(parse_config(tiny()), out, executor=LocalExecutor(1), resume=True)
 
 
+# -- chunks computed together share a file ------------------------------------------------
+
+
+def _group_store(tmp_path: Path) -> tuple[RunStore, bytes]:
+    import pyarrow as pa
+
+    cfg = parse_config(tiny())
+    store = RunStore(tmp_path / "run")
+    store.open(cfg, resume=False)
+    data = encode_table(pa.table({"trial": list(range(30)), "error_3d": [1.0] * 30}))
+    return store, data
+
+
+def test_chunks_stored_together_share_one_file_and_one_journal_line(tmp_path):
+    store, data = _group_store(tmp_path)
+    keys = ("a/0000/00001", "a/0000/00002", "a/0000/00003")
+    store.write_chunks(keys, "a", 0, (1, 2, 3), data, rows=(10, 10, 10))
+    lines = store.journal_path.read_bytes().splitlines()
+    assert len(lines) == 1 and json.loads(lines[0])["keys"] == list(keys)
+    recs = store.records()
+    assert sorted(recs) == list(keys)
+    assert {r["file"] for r in recs.values()} == {"rows/a/point-0000/chunk-00001-00003.parquet"}
+    assert [r["rows"] for r in recs.values()] == [10, 10, 10]
+    assert store.files() == [store.root / "rows/a/point-0000/chunk-00001-00003.parquet"]
+    assert store.verify() == (set(keys), [])
+    assert len(store.read_rows()) == 30
+    # Compaction keeps a record per chunk, all naming the one file.
+    store.mark_complete()
+    store.close()
+    m = json.loads(store.manifest_path.read_text())
+    assert sorted(m["chunks"]) == list(keys)
+    assert len(RunStore(store.root).files()) == 1
+
+
+def test_chunks_stored_together_are_whole_or_absent_together(tmp_path):
+    store, data = _group_store(tmp_path)
+    store.write_chunk("a/0000/00000", "a", 0, 0, data, rows=30)
+    store.write_chunks(("a/0000/00001", "a/0000/00002"), "a", 0, (1, 2), data, rows=(15, 15))
+    journal = store.journal_path
+    whole = journal.read_bytes()
+    journal.write_bytes(whole[:-7])  # the group's line torn: neither chunk is recorded
+    assert store.verify() == ({"a/0000/00000"}, [])
+    journal.write_bytes(whole)
+    (store.root / "rows/a/point-0000/chunk-00001-00002.parquet").unlink()
+    done, problems = store.verify()
+    assert done == {"a/0000/00000"} and len(problems) == 1
+    assert "a/0000/00001..a/0000/00002 (2 chunks)" in problems[0] and "missing" in problems[0]
+    store.close()
+
+
+@pytest.mark.parametrize(
+    ("chunks", "ok"), [((1, 2), True), ((1, 3), False), ((2, 1), False), ((), False)]
+)
+def test_chunks_stored_together_must_be_consecutive(tmp_path, chunks, ok):
+    store, data = _group_store(tmp_path)
+    keys = tuple(f"a/0000/{c:05d}" for c in chunks)
+    if ok:
+        store.write_chunks(keys, "a", 0, chunks, data, rows=(15,) * len(chunks))
+    else:
+        with pytest.raises(ValueError, match=r"consecutive|one key"):
+            store.write_chunks(keys, "a", 0, chunks, data, rows=(15,) * len(chunks))
+    store.close()
+
+
+def test_a_record_naming_a_group_file_around_another_chunk_is_refused(finished, tmp_path):
+    out = _copy(finished, tmp_path / "run")
+    m = json.loads((out / "manifest.json").read_text())
+    m["chunks"]["a/0000/00000"]["file"] = "rows/a/point-0000/chunk-00001-00002.parquet"
+    (out / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(StoreError, match="or a file of chunks around it"):
+        RunStore(out).files()
+
+
+def test_grouping_of_chunks_changes_no_row_and_no_summary(tmp_path, monkeypatch):
+    from hexloc.experiment import runner as runner_mod
+
+    cfg = parse_config(tiny(trials=200, chunk_size=10))  # 20 chunks per point of a
+    run(cfg, tmp_path / "grouped", executor=LocalExecutor(1))
+    monkeypatch.setattr(runner_mod, "BATCH_CHUNKS", 1)
+    run(cfg, tmp_path / "single", executor=LocalExecutor(1))
+    grouped, single = RunStore(tmp_path / "grouped"), RunStore(tmp_path / "single")
+    assert len(grouped.files()) < len(single.files()) == 2 * 20 + 2 * 4
+    assert len(grouped.records()) == len(single.records())
+    pd.testing.assert_frame_equal(rows(grouped), rows(single))
+    # Files hold the rows in chunk order, so even the unsorted row streams agree.
+    pd.testing.assert_frame_equal(grouped.read_rows(), single.read_rows())
+    summary = [(tmp_path / d / "summary.json").read_text() for d in ("grouped", "single")]
+    assert summary[0] == summary[1]
+
+
+def test_completion_removes_row_files_no_record_names(finished, reference, tmp_path):
+    out = _incomplete(finished, tmp_path / "run")
+    stray = out / "rows/a/point-0000/chunk-00000-00002.parquet"
+    stray.write_bytes((out / "rows/a/point-0000").iterdir().__next__().read_bytes())
+    partial = out / "rows/a/point-0000/.chunk-00001.parquet.123-4.tmp"
+    partial.write_bytes(b"PAR1")
+    run(parse_config(tiny()), out, executor=LocalExecutor(1), resume=True)
+    assert not stray.exists() and not partial.exists()
+    pd.testing.assert_frame_equal(rows(RunStore(out)), reference)
+    on_disk = {p.relative_to(out).as_posix() for p in (out / "rows").rglob("*") if p.is_file()}
+    named = {r["file"] for r in RunStore(out).read_manifest()["chunks"].values()}
+    assert on_disk == named
+
+
 # -- tampered manifests --------------------------------------------------------------------
 
 

@@ -17,7 +17,7 @@ import json
 import warnings
 import zlib
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -69,11 +69,13 @@ class Task:
 
 @dataclass(frozen=True)
 class TaskResult:
-    """One computed chunk: its rows encoded by the worker, and what the store records.
+    """Computed chunks: consecutive chunks of one sweep point, their rows encoded by the
+    worker in chunk order, and what the store records.
 
     ``data`` holds the rows as Parquet bytes (see
     :func:`hexloc.experiment.store.encode_table`) so that the parent process only writes
-    bytes; ``table`` decodes them."""
+    bytes; ``table`` decodes them. ``key`` and ``chunk`` are the first chunk's; ``keys``,
+    ``chunks`` and ``chunk_rows`` list every chunk (one for a single chunk)."""
 
     key: str
     experiment: str
@@ -83,23 +85,36 @@ class TaskResult:
     n_rows: int
     data: bytes
     crc32: int
+    keys: tuple[str, ...] = ()
+    chunks: tuple[int, ...] = ()
+    chunk_rows: tuple[int, ...] = ()
+
+    def __post_init__(self) -> None:
+        if not self.keys:
+            object.__setattr__(self, "keys", (self.key,))
+            object.__setattr__(self, "chunks", (self.chunk,))
+            object.__setattr__(self, "chunk_rows", (self.n_rows,))
 
     @property
     def table(self) -> pa.Table:
-        """The chunk's rows."""
+        """The chunks' rows."""
         return pq.read_table(pa.BufferReader(self.data))
 
 
 def _rng(task: Task, key: tuple[int, ...]) -> BlockGenerator:
-    spec = task.spec
+    """The random streams of one chunk's trials."""
+    return _rng_of(task.seed, task.rng_block, key, task.spec.trial_start, task.spec.n_trials)
+
+
+def _rng_of(seed: int, rng_block: int, key: tuple[int, ...], start: int, n: int) -> BlockGenerator:
     blocks, sizes = [], []
-    start, end = spec.trial_start, spec.trial_start + spec.n_trials
-    b = spec.trial_start // task.rng_block
+    end = start + n
+    b = start // rng_block
     while start < end:
-        n = min((b + 1) * task.rng_block, end) - start
-        blocks.append(block_seed(task.seed, key, b))
-        sizes.append(n)
-        start += n
+        m = min((b + 1) * rng_block, end) - start
+        blocks.append(block_seed(seed, key, b))
+        sizes.append(m)
+        start += m
         b += 1
     return BlockGenerator(blocks, sizes)
 
@@ -109,35 +124,90 @@ def run_task(task: Task, *, _key: tuple[int, ...] | None = None) -> TaskResult:
 
     The run's plugins are loaded first (once per process), so that a forked, fork-server
     or Dask worker knows the names they register."""
-    plugins.ensure_loaded(task.plugins)
-    spec = task.spec
-    key = _key if _key is not None else scenario_key(spec.scenario.stream_data())
-    table = simulate(spec, _rng(task, key))
+    return _run_group((task,), _key)
+
+
+def _mergeable(a: Task, b: Task) -> bool:
+    """Whether ``b`` continues ``a``: the next chunk of the same sweep point (same
+    description but the trials), so both can be simulated as one batch."""
+    sa, sb = a.spec, b.spec
+    return (
+        sa.flight is None
+        and b.chunk == a.chunk + 1
+        and sa.trial_start + sa.n_trials == sb.trial_start
+        and (a.seed, a.rng_block, a.plugins) == (b.seed, b.rng_block, b.plugins)
+        and (sa.experiment, sa.point) == (sb.experiment, sb.point)
+        and replace(sa, trial_start=0, n_trials=0) == replace(sb, trial_start=0, n_trials=0)
+    )
+
+
+def _run_group(tasks: tuple[Task, ...], key: tuple[int, ...] | None) -> TaskResult:
+    """Consecutive chunks of one sweep point as one batch: every draw comes from the
+    chunks' own trial blocks (:class:`~hexloc.experiment.rng.BlockGenerator`) and every
+    stage is per trial, so the rows are those each chunk gives alone, bit for bit; they
+    are reordered chunk by chunk and encoded once, so the pipeline's and the encoder's
+    fixed costs are paid once per group instead of once per chunk."""
+    first = tasks[0]
+    plugins.ensure_loaded(first.plugins)
+    spec = first.spec
+    if key is None:
+        key = scenario_key(spec.scenario.stream_data())
+    n = sum(t.spec.n_trials for t in tasks)
+    if spec.flight is not None:  # heavy chunks: one at a time, stored together
+        parts = [
+            simulate(t.spec, _rng_of(t.seed, t.rng_block, key, t.spec.trial_start, t.spec.n_trials))
+            for t in tasks
+        ]
+        rows = [p.num_rows for p in parts]
+        table = pa.concat_tables(parts) if len(parts) > 1 else parts[0]
+    else:
+        merged = replace(spec, n_trials=n)
+        table = simulate(merged, _rng_of(first.seed, first.rng_block, key, spec.trial_start, n))
+        if len(tasks) > 1:
+            starts = np.array([t.spec.trial_start for t in tasks[1:]])
+            trial = table.column("trial").to_numpy()
+            which = np.searchsorted(starts, trial, side="right")
+            order = np.argsort(which, kind="stable")
+            table = table.take(pa.array(order))
+            rows = np.bincount(which, minlength=len(tasks)).tolist()
+        else:
+            rows = [table.num_rows]
     data = encode_table(table)
     return TaskResult(
-        task.key,
+        first.key,
         spec.experiment,
         spec.point,
-        task.chunk,
-        spec.n_trials,
+        first.chunk,
+        n,
         table.num_rows,
         data,
         zlib.crc32(data),
+        tuple(t.key for t in tasks),
+        tuple(t.chunk for t in tasks),
+        tuple(int(r) for r in rows),
     )
 
 
 def run_tasks(tasks: tuple[Task, ...]) -> list[TaskResult]:
     """Compute a batch of chunks (one submission to a worker, to spread its fixed cost).
 
-    The chunks of one sweep point share their scenario object (pickle keeps shared
-    objects shared), so its random-stream key is hashed once per batch and point."""
+    Consecutive chunks of one sweep point run as one batch and come back as one result
+    (see :func:`_run_group`); the chunks of one sweep point share their scenario object
+    (pickle keeps shared objects shared), so its random-stream key is hashed once per
+    batch and point."""
     keys: dict[int, tuple[int, ...]] = {}
-    out = []
+    groups: list[list[Task]] = []
     for t in tasks:
-        sc = t.spec.scenario
+        if groups and _mergeable(groups[-1][-1], t):
+            groups[-1].append(t)
+        else:
+            groups.append([t])
+    out = []
+    for g in groups:
+        sc = g[0].spec.scenario
         if id(sc) not in keys:
             keys[id(sc)] = scenario_key(sc.stream_data())
-        out.append(run_task(t, _key=keys[id(sc)]))
+        out.append(_run_group(tuple(g), keys[id(sc)]))
     return out
 
 
@@ -273,7 +343,7 @@ def _cost(task: Task) -> float:
 
 
 #: Most chunks and trials per submission to a worker (see :func:`_batches`).
-BATCH_CHUNKS = 8
+BATCH_CHUNKS = 16
 BATCH_TRIALS = 1000
 
 
@@ -287,16 +357,25 @@ class RunWarning(UserWarning):
 
 def _batches(tasks: list[Task], n_workers: int) -> Iterator[tuple[Task, ...]]:
     """Consecutive tasks grouped into submissions of up to :data:`BATCH_CHUNKS` chunks and
-    :data:`BATCH_TRIALS` trials (at least one chunk each), keeping at least 4 submissions
-    per worker for load balancing. Chunk files and resume stay per chunk; only the round
-    trips (about 0.2 ms of the parent's time each) are shared."""
-    most = min(BATCH_CHUNKS, max(1, len(tasks) // (4 * max(1, n_workers))))
+    :data:`BATCH_TRIALS` trials (at least one chunk each).
+
+    Sizes are guided: a submission takes at most a quarter of what is left per worker,
+    so submissions shrink towards the end of the run and the last ones are single chunks,
+    which keeps the workers busy to the end. Consecutive chunks of one sweep point in a
+    submission are computed as one batch and stored in one file; resume stays per chunk."""
+    per = 4 * max(1, n_workers)
     batch: list[Task] = []
     trials = 0
+    left = len(tasks)
+    most = 1
     for t in tasks:
-        if batch and (trials + t.spec.n_trials > BATCH_TRIALS or len(batch) >= most):
+        if not batch:
+            most = min(BATCH_CHUNKS, max(1, left // per))
+        elif trials + t.spec.n_trials > BATCH_TRIALS or len(batch) >= most:
             yield tuple(batch)
+            left -= len(batch)
             batch, trials = [], 0
+            most = min(BATCH_CHUNKS, max(1, left // per))
         batch.append(t)
         trials += t.spec.n_trials
     if batch:
@@ -391,13 +470,13 @@ def run(
                 progress(done_trials, total, skipped=True)
             for results in ex.map_unordered(run_tasks, _batches(todo, ex.n_workers)):
                 for res in results:
-                    store.write_chunk(
-                        res.key,
+                    store.write_chunks(
+                        res.keys,
                         res.experiment,
                         res.point,
-                        res.chunk,
+                        res.chunks,
                         res.data,
-                        rows=res.n_rows,
+                        rows=res.chunk_rows,
                         crc32=res.crc32,
                         sync=False,
                     )

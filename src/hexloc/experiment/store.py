@@ -9,18 +9,26 @@ Layout of a run directory ``DIR``::
                              config hash, start and end time, ``complete``; at the end of a
                              run also the table of all stored chunks (compacted journal)
     DIR/chunks.jsonl         append-only journal while a run is going: one line per stored
-                             chunk (key, file, rows, bytes, crc32), flushed to disk per chunk
+                             file (its chunk keys, file, rows per chunk, bytes, crc32),
+                             flushed to disk per worker submission
     DIR/.lock                lock file, held (``flock``) by the process running into DIR;
                              holds that process's pid
-    DIR/rows/<experiment>/point-<i>/chunk-<c>.parquet   per-trial rows
+    DIR/rows/<experiment>/point-<i>/chunk-<c>.parquet   per-trial rows of chunk c
+    DIR/rows/<experiment>/point-<i>/chunk-<c>-<d>.parquet   of the chunks c..d, computed
+                             in one worker submission, in chunk order
     DIR/summary.json         statistics per sweep point, selector and solver
     DIR/figures/*.png|pdf    figures
     DIR/report.md            setup, summary tables, figures (and the claims of a paper run)
 
 Writing a chunk costs the same whatever the size of the run: its bytes (encoded by the
 worker) go to a temporary file in the chunk's folder that is renamed into place, then one
-line is appended to the journal and flushed (``fdatasync``). Nothing is ever rewritten per
-chunk. When a run ends, the journal is compacted into ``manifest.json`` and removed.
+line is appended to the journal. Consecutive chunks of one sweep point that a worker
+computed together share one file and one journal line, so they are stored (and, if the
+file is damaged, computed again) together: a torn line or a lost file never leaves a
+chunk half-recorded. The journal is flushed (``fdatasync``) once per submission. Nothing
+is ever rewritten per chunk. When a run ends, the journal is compacted into
+``manifest.json`` and removed, and files no record names (left by a damaged run that was
+resumed) are deleted.
 
 A chunk counts as stored when its record (journal line or manifest entry) is whole and its
 file matches the record (exists, has the recorded size and CRC-32). A run killed at any
@@ -41,6 +49,7 @@ import contextlib
 import errno
 import fcntl
 import hashlib
+import itertools
 import json
 import os
 import re
@@ -48,7 +57,8 @@ import shutil
 import subprocess
 import time
 import zlib
-from pathlib import Path, PurePosixPath
+from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import pandas as pd
@@ -84,11 +94,14 @@ MANIFEST = "manifest.json"
 JOURNAL = "chunks.jsonl"
 LOCK = ".lock"
 #: Version of the directory layout written by this module.
-STORE_FORMAT = 2
+#: 3: a file may hold several consecutive chunks (``chunk-<c>-<d>.parquet``); format 2
+#: directories (one file per chunk) are read and resumed as they are.
+STORE_FORMAT = 3
 
 #: errno values of a file system that does not support locks.
 _NO_LOCKS = {errno.ENOLCK, errno.EOPNOTSUPP, errno.ENOSYS, errno.EINVAL}
 _KEY = re.compile(r"^([A-Za-z0-9_\-]+)/(\d{4})/(\d{5})$")
+_GROUP_FILE = re.compile(r"^rows/([A-Za-z0-9_\-]+)/point-(\d{4})/chunk-(\d{5})-(\d{5})\.parquet$")
 _TMP_COUNTER = iter(range(1 << 62))
 
 #: A chunk's record: relative file, row count, byte size and CRC-32 of the file.
@@ -248,9 +261,13 @@ class RunStore:
         return self.root / self.chunk_file(experiment, point, chunk)
 
     @staticmethod
-    def chunk_file(experiment: str, point: int, chunk: int) -> str:
-        """A chunk's file relative to the run directory."""
-        return f"rows/{experiment}/point-{point:04d}/chunk-{chunk:05d}.parquet"
+    def chunk_file(experiment: str, point: int, chunk: int, last: int | None = None) -> str:
+        """A chunk's file relative to the run directory; with ``last``, the file of the
+        consecutive chunks ``chunk..last`` stored together."""
+        folder = f"rows/{experiment}/point-{point:04d}"
+        if last is None or last == chunk:
+            return f"{folder}/chunk-{chunk:05d}.parquet"
+        return f"{folder}/chunk-{chunk:05d}-{last:05d}.parquet"
 
     # -- lifecycle ---------------------------------------------------------------------
 
@@ -505,8 +522,17 @@ class RunStore:
             raise self._tampered(f"chunk {key}: record must be a table with a 'file'")
         expected = self.chunk_file(m.group(1), int(m.group(2)), int(m.group(3)))
         f = rec["file"]
-        if f != expected or PurePosixPath(f).is_absolute() or ".." in PurePosixPath(f).parts:
-            raise self._tampered(f"chunk {key}: file {f!r} is not {expected!r}")
+        if f != expected:
+            g = _GROUP_FILE.match(f)
+            c = int(m.group(3))
+            if (
+                g is None
+                or g.group(1, 2) != m.group(1, 2)
+                or not int(g.group(3)) <= c <= int(g.group(4))
+            ):
+                raise self._tampered(
+                    f"chunk {key}: file {f!r} is not {expected!r} or a file of chunks around it"
+                )
         for field in ("rows", "bytes", "crc32"):
             if field in rec and not _is_int(rec[field]):
                 raise self._tampered(f"chunk {key}: {field} must be an integer >= 0")
@@ -565,12 +591,21 @@ class RunStore:
         for line in lines:
             try:
                 rec = json.loads(line)
-                key = rec.pop("key")
+                if "keys" in rec:  # several chunks in one file: one record per chunk
+                    keys, rows = rec.pop("keys"), rec.pop("rows")
+                    if not isinstance(keys, list) or not isinstance(rows, list):
+                        raise TypeError
+                    if len(keys) != len(rows) or not keys:
+                        raise ValueError
+                    group = [(k, {**rec, "rows": n}) for k, n in zip(keys, rows, strict=True)]
+                else:
+                    group = [(rec.pop("key"), rec)]
             except (ValueError, AttributeError, KeyError, TypeError):
                 bad += 1
                 continue
-            self._check_record(key, rec)
-            out[key] = rec
+            for key, r in group:
+                self._check_record(key, r)
+                out[key] = r
         return out, bad
 
     def records(self, manifest: dict[str, Any] | None = None) -> dict[str, ChunkRecord]:
@@ -618,19 +653,29 @@ class RunStore:
         return None
 
     def verify(self) -> tuple[set[str], list[str]]:
-        """The keys of the chunks that are whole, and one message per record that is not
-        (missing or damaged file, damaged journal line): those chunks are computed again."""
+        """The keys of the chunks that are whole, and one message per file that is not
+        (missing or damaged, naming the chunks it holds) and for damaged journal lines:
+        those chunks are computed again."""
         manifest = self._read_header()
         recs = dict(manifest["chunks"])
         journal, bad = self.journal_records()
         recs.update(journal)
-        done, problems = set(), []
+        done: set[str] = set()
+        failed: dict[tuple[Any, ...], tuple[str, list[str]]] = {}
+        checked: dict[tuple[Any, ...], str | None] = {}  # a file of several chunks once
         for key, rec in sorted(recs.items()):
-            why = self._file_ok(rec)
+            fid = (rec["file"], rec.get("bytes"), rec.get("crc32"))
+            if fid not in checked or "crc32" not in rec:
+                checked[fid] = self._file_ok(rec)
+            why = checked[fid]
             if why is None:
                 done.add(key)
             else:
-                problems.append(f"chunk {key}: {rec['file']} {why}")
+                failed.setdefault(fid, (why, []))[1].append(key)
+        problems = []
+        for fid, (why, keys) in failed.items():
+            what = keys[0] if len(keys) == 1 else f"{keys[0]}..{keys[-1]} ({len(keys)} chunks)"
+            problems.append(f"chunk {what}: {fid[0]} {why}")
         if bad:
             problems.append(f"{self.journal_path}: {bad} damaged line(s) ignored")
         return done, problems
@@ -653,25 +698,60 @@ class RunStore:
         crc32: int | None = None,
         sync: bool = True,
     ) -> None:
-        """Store one chunk: its Parquet bytes to a temporary file renamed into place, then
-        one journal line (flushed to disk unless ``sync`` is False, for a batch whose last
-        line is flushed). Constant work per chunk; an ``OSError`` (disk full, read-only,
-        permission) becomes a one-line :class:`StoreError` and loses no stored chunk."""
+        """Store one chunk (see :meth:`write_chunks`)."""
         if isinstance(data, pa.Table):
             rows = data.num_rows
             data = encode_table(data)
         if rows is None:
             rows = pq.ParquetFile(pa.BufferReader(data)).metadata.num_rows
-        rel = self.chunk_file(experiment, point, chunk)
+        self.write_chunks(
+            (key,), experiment, point, (chunk,), data, rows=(rows,), crc32=crc32, sync=sync
+        )
+
+    def write_chunks(
+        self,
+        keys: Sequence[str],
+        experiment: str,
+        point: int,
+        chunks: Sequence[int],
+        data: bytes,
+        *,
+        rows: Sequence[int],
+        crc32: int | None = None,
+        sync: bool = True,
+    ) -> None:
+        """Store consecutive chunks of one sweep point computed together: their Parquet
+        bytes (the chunks' rows in chunk order) to a temporary file renamed into place,
+        then one journal line naming every chunk (flushed to disk unless ``sync`` is
+        False, for a batch whose last line is flushed). Constant work per call; an
+        ``OSError`` (disk full, read-only, permission) becomes a one-line
+        :class:`StoreError` and loses no stored chunk.
+
+        Parameters
+        ----------
+        keys, chunks : sequence
+            The chunks' keys and numbers, consecutive and in order.
+        data : bytes
+            The rows of all of them.
+        rows : sequence of int
+            Rows of each chunk.
+        """
+        if not keys or len(keys) != len(chunks) or len(rows) != len(keys):
+            raise ValueError("write_chunks needs one key, chunk number and row count per chunk")
+        if any(b != a + 1 for a, b in itertools.pairwise(chunks)):
+            raise ValueError(f"chunks stored together must be consecutive (got {list(chunks)})")
+        rel = self.chunk_file(experiment, point, chunks[0], chunks[-1])
         # Plain strings: pathlib's parsing would be a third of this method's time.
         folder, name = f"{os.fspath(self.root)}/{rel}".rsplit("/", 1)
-        rec = {
-            "key": key,
+        common = {
             "file": rel,
-            "rows": int(rows),
             "bytes": len(data),
             "crc32": zlib.crc32(data) if crc32 is None else int(crc32),
         }
+        if len(keys) == 1:
+            rec = {"key": keys[0], "rows": int(rows[0]), **common}
+        else:
+            rec = {"keys": list(keys), "rows": [int(n) for n in rows], **common}
         line = (json.dumps(rec, separators=(",", ":")) + "\n").encode()
         tmp = None
         try:
@@ -693,11 +773,12 @@ class RunStore:
             if tmp is not None:
                 with contextlib.suppress(OSError):
                     os.unlink(tmp)
+            what = keys[0] if len(keys) == 1 else f"{keys[0]}..{keys[-1]}"
             raise StoreError(
-                f"{self.root}: cannot store chunk {key} ({_oneline(err)}); the chunks stored "
+                f"{self.root}: cannot store chunk {what} ({_oneline(err)}); the chunks stored "
                 "so far are kept, rerun with --resume once the directory is writable"
             ) from None
-        self.n_written += 1
+        self.n_written += len(keys)
 
     def sync(self) -> None:
         """Flush the journal to disk."""
@@ -729,21 +810,39 @@ class RunStore:
         try:
             self._write_manifest(manifest)
             self.journal_path.unlink(missing_ok=True)
+            self._remove_unrecorded(manifest["chunks"])
         except OSError as err:
             raise StoreError(
                 f"{self.manifest_path}: cannot write ({_oneline(err)}); the stored chunks are "
                 "kept, rerun with --resume once the directory is writable"
             ) from None
 
+    def _remove_unrecorded(self, records: dict[str, ChunkRecord]) -> None:
+        """Delete row files no record names (a damaged file whose chunks a resume stored
+        anew, possibly grouped otherwise) and temporary files of an interrupted write, so
+        that ``DIR/rows`` holds every stored row exactly once."""
+        rows = self.root / "rows"
+        if not rows.is_dir():
+            return
+        named = {rec["file"] for rec in records.values()}
+        for path in rows.glob("*/point-*/*"):
+            rel = path.relative_to(self.root).as_posix()
+            if (
+                rel not in named
+                and path.is_file()
+                and (path.suffix == ".parquet" or path.name.endswith(".tmp"))
+            ):
+                path.unlink(missing_ok=True)
+
     # -- reading -----------------------------------------------------------------------
 
     def files(self, experiment: str | None = None) -> list[Path]:
         """Files of the chunks recorded (never a stray partial file), sorted by key."""
-        out = []
+        out: dict[str, Path] = {}  # a file of several chunks once
         for key, meta in sorted(self.records().items()):
             if experiment is None or key.split("/")[0] == experiment:
-                out.append(self.root / meta["file"])
-        return out
+                out.setdefault(meta["file"], self.root / meta["file"])
+        return list(out.values())
 
     def read_rows(
         self,
