@@ -24,8 +24,9 @@ from hexloc.experiment import RunStore, parse_config, run
 from hexloc.experiment.executors import DaskExecutor, ExecutorError, LocalExecutor
 from hexloc.experiment.runner import (
     BATCH_CHUNKS,
-    BATCH_TRIALS,
+    BATCH_COST,
     _batches,
+    _cost,
     plan,
     run_task,
     run_tasks,
@@ -166,7 +167,7 @@ def test_batches_keep_every_chunk_once_and_balance_load():
     assert [t.key for b in batches for t in b] == [t.key for t in tasks]
     sizes = [len(b) for b in batches]
     assert max(sizes) <= BATCH_CHUNKS and len(batches) >= 8
-    assert all(sum(t.spec.n_trials for t in b) <= BATCH_TRIALS for b in batches)
+    assert all(len(b) == 1 or sum(_cost(t) for t in b) <= BATCH_COST for b in batches)
     # Guided: a submission takes at most a quarter of what is left per worker, so they
     # shrink to single chunks at the end and no worker waits on a large last one.
     left = len(tasks)

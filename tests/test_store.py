@@ -134,6 +134,26 @@ def test_work_per_chunk_does_not_grow_with_the_run(tmp_path, monkeypatch):
     assert len(json.loads(store.manifest_path.read_text())["chunks"]) == 500
 
 
+@pytest.mark.parametrize("n", [0, 1, 3])
+def test_manifest_text_is_the_indented_json_with_a_line_per_chunk(n):
+    m = {
+        "format": 3,
+        "config_hash": "ab",
+        "complete": False,
+        "note": '\x00chunks\x00 and "chunks": {}',
+        "chunks": {
+            f"a/0000/{i:05d}": {"file": f"rows/a/point-0000/chunk-{i:05d}.parquet", "rows": 5}
+            for i in range(n)
+        },
+    }
+    text = store_mod.manifest_text(m)
+    assert json.loads(text) == m
+    lines = text.splitlines()
+    assert sum('"rows":5' in ln for ln in lines) == n
+    if n == 0:
+        assert text == json.dumps(m, indent=1, sort_keys=True)
+
+
 def test_finished_run_layout_and_header(finished):
     names = {p.name for p in finished.iterdir()}
     assert names == {"config.toml", "manifest.json", ".lock", "rows", "summary.json"}

@@ -14,6 +14,7 @@ source, whose delta_los = 0 fixed-N results give the empirical N per (h_uav, spa
 from __future__ import annotations
 
 import json
+import time
 import warnings
 import zlib
 from collections.abc import Callable, Iterator
@@ -342,9 +343,16 @@ def _cost(task: Task) -> float:
     return spec.n_trials * n_masks * len(spec.solvers) * factor
 
 
-#: Most chunks and trials per submission to a worker (see :func:`_batches`).
-BATCH_CHUNKS = 16
-BATCH_TRIALS = 1000
+#: Most chunks per submission to a worker, and most work: trials times selector masks
+#: times solvers (see :func:`_cost`), about 0.2 s on one core (see :func:`_batches`).
+BATCH_CHUNKS = 64
+BATCH_COST = 10_000
+
+
+#: Seconds between flushes of the chunk journal to disk (``fdatasync``). The lines are
+#: written at once, so a killed run loses none; a power cut may lose this much of the
+#: latest records, whose chunks a resume then computes again.
+SYNC_SECONDS = 0.5
 
 
 #: Most chunks a run may plan (every chunk is a task in memory and a record on disk).
@@ -357,27 +365,30 @@ class RunWarning(UserWarning):
 
 def _batches(tasks: list[Task], n_workers: int) -> Iterator[tuple[Task, ...]]:
     """Consecutive tasks grouped into submissions of up to :data:`BATCH_CHUNKS` chunks and
-    :data:`BATCH_TRIALS` trials (at least one chunk each).
+    :data:`BATCH_COST` of work (at least one chunk each).
 
     Sizes are guided: a submission takes at most a quarter of what is left per worker,
     so submissions shrink towards the end of the run and the last ones are single chunks,
     which keeps the workers busy to the end. Consecutive chunks of one sweep point in a
-    submission are computed as one batch and stored in one file; resume stays per chunk."""
+    submission are computed as one batch and stored in one file; resume stays per chunk.
+    The parent's work per submission (about a millisecond) is thus spread over many small
+    chunks, and the pipeline's fixed cost is paid once per submission, not per chunk."""
     per = 4 * max(1, n_workers)
     batch: list[Task] = []
-    trials = 0
+    cost = 0.0
     left = len(tasks)
     most = 1
     for t in tasks:
+        c = _cost(t)
         if not batch:
             most = min(BATCH_CHUNKS, max(1, left // per))
-        elif trials + t.spec.n_trials > BATCH_TRIALS or len(batch) >= most:
+        elif cost + c > BATCH_COST or len(batch) >= most:
             yield tuple(batch)
             left -= len(batch)
-            batch, trials = [], 0
+            batch, cost = [], 0.0
             most = min(BATCH_CHUNKS, max(1, left // per))
         batch.append(t)
-        trials += t.spec.n_trials
+        cost += c
     if batch:
         yield tuple(batch)
 
@@ -462,6 +473,7 @@ def run(
             for p in problems:
                 say(f"{p}; computing it again")
         done_trials = 0
+        synced = time.monotonic()
         for phase in phases:
             tasks = [t for e in phase for t in plan(config, e, empirical_tables(store, e))]
             todo = sorted((t for t in tasks if t.key not in done_keys), key=_cost, reverse=True)
@@ -481,9 +493,12 @@ def run(
                         sync=False,
                     )
                     done_trials += res.n_trials
-                store.sync()
+                if time.monotonic() - synced >= SYNC_SECONDS:
+                    store.sync()
+                    synced = time.monotonic()
                 if progress:
                     progress(done_trials, total)
+        store.sync()
         summary = summarize(store, config)
         store.write_text("summary.json", json.dumps(summary, indent=1))
         store.mark_complete()

@@ -179,6 +179,24 @@ def encode_table(table: pa.Table) -> bytes:
     return sink.getvalue().to_pybytes()
 
 
+_CHUNKS_SLOT = "\x00chunks\x00"
+
+
+def manifest_text(manifest: dict[str, Any]) -> str:
+    """The manifest as indented JSON with one line per chunk record.
+
+    The same document as ``json.dumps(manifest, indent=1, sort_keys=True)`` (keys sorted,
+    the header indented), but each record is written compactly by the C encoder, which
+    indentation would bypass (at 20,000 chunks about a third of the time)."""
+    chunks = manifest.get("chunks")
+    if not isinstance(chunks, dict) or not chunks:
+        return json.dumps(manifest, indent=1, sort_keys=True)
+    text = json.dumps({**manifest, "chunks": _CHUNKS_SLOT}, indent=1, sort_keys=True)
+    compact = json.JSONEncoder(separators=(",", ":"), sort_keys=True).encode
+    body = ",\n".join(f"  {compact(k)}: {compact(v)}" for k, v in sorted(chunks.items()))
+    return text.replace(compact(_CHUNKS_SLOT), "{\n" + body + "\n }", 1)
+
+
 def git_commit() -> str | None:
     """The git commit of the hexloc source in use (``-dirty`` if it has local changes), or
     None outside a git checkout."""
@@ -545,7 +563,7 @@ class RunStore:
         return manifest
 
     def _write_manifest(self, manifest: dict[str, Any]) -> None:
-        atomic_write_text(self.manifest_path, json.dumps(manifest, indent=1, sort_keys=True))
+        atomic_write_text(self.manifest_path, manifest_text(manifest))
 
     def _own_inputs(self, run: RunConfig) -> dict[str, Any]:
         """The resolved config to store, with every layout file it names copied into
