@@ -28,9 +28,9 @@ RTOL = 1e-9
 LOOSE = {"iterations", "cost", "converged"}
 
 
-def _compare(name: str, config: Path) -> None:
+def _compare(name: str, config: Path, new: pd.DataFrame | None = None) -> None:
     ref = pd.read_parquet(REF / f"{name}_rows.parquet")
-    new = make_reference.rows_of(config)
+    new = make_reference.rows_of(config) if new is None else new
     assert len(new) == len(ref), f"{name}: {len(new)} rows, reference has {len(ref)}"
     missing = [c for c in ref.columns if c not in new.columns]
     assert not missing, f"{name}: columns missing: {missing}"
@@ -53,6 +53,25 @@ def _compare(name: str, config: Path) -> None:
 
 def test_tiny_rows_equal_reference() -> None:
     _compare("tiny", Path(__file__).parent / "data" / "tiny.toml")
+
+
+def test_tiny_rows_equal_reference_in_small_chunks_computed_together(tmp_path) -> None:
+    """Chunks of one block each, which the engine groups into submissions and computes as
+    one batch per sweep point: the same rows as the reference's 20-trial chunks."""
+    import tomllib
+
+    from hexloc.experiment import RunStore, parse_config
+    from hexloc.experiment.executors import LocalExecutor
+    from hexloc.experiment.runner import run
+
+    config = Path(__file__).parent / "data" / "tiny.toml"
+    data = tomllib.loads(config.read_text())
+    data["chunk_size"] = data["rng_block"]
+    store = run(parse_config(data), tmp_path / "run", executor=LocalExecutor(1))
+    records = RunStore(store.root).records()
+    assert len(store.files()) < len(records)  # some files hold several chunks
+    rows = store.read_rows().sort_values(make_reference.KEYS, na_position="first")
+    _compare("tiny", config, rows.reset_index(drop=True))
 
 
 @pytest.mark.slow
