@@ -7,22 +7,25 @@ Every ratio is measured side by side in one run of this script (same machine, sa
    chunk does not grow with the run, so the ratio should be about 1.
 2. **Small chunks.** The same trials in 50-trial and in 1000-trial chunks, 2 local
    workers: per-trial time ratio (fixed overhead per chunk = extra time / extra chunks).
-3. **Local workers.** 1 vs 2 local worker processes on a many-chunk run (50-trial chunks).
+3. **Local workers.** 1 vs 2 local worker processes on a many-chunk run (100,000 trials in
+   2,000 chunks of 50; ``--quick`` 20,000 in 400), and what bounds more workers: the
+   parent's CPU per submission against one worker's time per submission.
 4. **Dask workers.** 1 vs 2 workers of the engine's local TLS cluster, same run.
 5. **Parent load.** A large run in 50-trial chunks with the cheapest meaningful scenario
    (one fixed selector, gauss_newton, crb), 2 local workers: CPU seconds of the parent
-   process (all its threads) over the wall time (1,000,000 trials; ``--quick`` 40,000),
-   also without the final summary (which reads every row once).
+   process (all its threads) over the wall time (1,000,000 trials in 20,000 chunks;
+   ``--quick`` 100,000), also without the final summary (which reads every row once).
 6. **Where a small chunk's time goes**, in one process: the pipeline
-   (``scenario.simulate``), the worker's Parquet encoding, and the parent's store write
-   (file + journal line), per 50-trial chunk.
+   (``scenario.simulate``) of one chunk alone, the worker's Parquet encoding, and the
+   parent's store write (file + journal line), per 50-trial chunk; and the same chunks
+   as the runner submits them (grouped and computed together), per chunk.
 
 Scenarios 1-4 use five selector masks (fixed N = 4, 8, 12, Algorithm 1, CRLB greedy) and
 gauss_newton with rssi weights at h = 30 m, R = 90 m.
 
 Run: ``.venv/bin/python benchmarks/bench_engine.py [--quick]``; results are printed and
-written to ``benchmarks/out/engine.json``. The full version takes tens of minutes on two
-cores; ``--quick`` about two.
+written to ``benchmarks/out/engine.json``. The full version takes about five minutes on two
+cores; ``--quick`` about one.
 """
 
 from __future__ import annotations
@@ -162,8 +165,8 @@ def main() -> None:
     args = ap.parse_args()
     q = args.quick
     n = 4_000 if q else 40_000
-    many = 4_000 if q else 40_000  # the many-chunk runs: 80 or 800 chunks of 50 trials
-    big = 40_000 if q else 1_000_000
+    many = 20_000 if q else 100_000  # the many-chunk runs: 400 or 2,000 chunks of 50 trials
+    big = 100_000 if q else 1_000_000  # the parent-load run: 2,000 or 20,000 chunks
     res: dict = {"cores": os.cpu_count(), "quick": q}
 
     res["chunk_profile"] = p = chunk_profile(20 if q else 100)
@@ -213,7 +216,27 @@ def main() -> None:
     two = timed_run(config(many, 50, FIVE), ex2)
     ex1.close()
     res["local_workers"] = {"one": one, "two": two, "speedup": one["seconds"] / two["seconds"]}
-    print(f"local workers, {many // 50} chunks: 2 vs 1 = {res['local_workers']['speedup']:.2f}x")
+    # Beyond two workers the parent is the shared resource: its CPU per submission against
+    # one worker's time per submission bounds how many workers it can keep busy.
+    subs = len(
+        list(
+            runner._batches(
+                runner.plan(c := parse_config(config(many, 50, FIVE)), c.experiments[0]), 2
+            )
+        )
+    )
+    parent_per_sub = (two["parent_cpu_seconds"] - two["parent_cpu_seconds_summary"]) / subs
+    worker_per_sub = one["seconds"] / subs
+    res["local_workers"]["submissions"] = subs
+    res["local_workers"]["parent_ms_per_submission"] = parent_per_sub * 1e3
+    res["local_workers"]["worker_ms_per_submission"] = worker_per_sub * 1e3
+    res["local_workers"]["workers_one_parent_can_feed"] = worker_per_sub / parent_per_sub
+    print(
+        f"local workers, {many // 50} chunks: 2 vs 1 = {res['local_workers']['speedup']:.2f}x "
+        f"(target >= 1.7); {subs} submissions of {worker_per_sub * 1e3:.0f} ms of one worker, "
+        f"{parent_per_sub * 1e3:.2f} ms of the parent each: one parent feeds about "
+        f"{worker_per_sub / parent_per_sub:.0f} workers"
+    )
 
     times = {}
     for w in (1, 2):
@@ -225,7 +248,10 @@ def main() -> None:
         "two": times[2],
         "speedup": times[1]["seconds"] / times[2]["seconds"],
     }
-    print(f"dask workers, {many // 50} chunks: 2 vs 1 = {res['dask_workers']['speedup']:.2f}x")
+    print(
+        f"dask workers, {many // 50} chunks: 2 vs 1 = {res['dask_workers']['speedup']:.2f}x "
+        "(target >= 1.6)"
+    )
 
     large = timed_run(config(big, 50, CHEAP), ex2)
     ex2.close()
