@@ -138,6 +138,11 @@ def schema(axes: Mapping[str, Any] | None = None) -> pa.Schema:
     return pa.schema(fields)
 
 
+def _all_str(v: np.ndarray) -> bool:
+    """Whether an object array holds only Python strings (the pipeline's label columns)."""
+    return all(type(x) is str for x in set(v.tolist()))
+
+
 def to_table(
     constants: Mapping[str, Any],
     columns: Mapping[str, np.ndarray],
@@ -171,6 +176,10 @@ def to_table(
     for c in ROW_COLUMNS:
         if c.name in columns:
             v = np.asarray(columns[c.name])
+        elif c.name in constants and pa.types.is_string(c.type):
+            # One value for every row: repeated by Arrow, not through a numpy text array.
+            arrays[c.name] = pa.repeat(pa.scalar(str(constants[c.name]), c.type), n_rows)
+            continue
         elif c.name in constants:
             v = np.full(n_rows, constants[c.name])
         elif c.optional:
@@ -178,7 +187,9 @@ def to_table(
             continue
         else:
             raise ValueError(f"row column {c.name!r} was not produced")
-        if pa.types.is_string(c.type):
+        if pa.types.is_string(c.type) and v.dtype == object and _all_str(v):
+            arrays[c.name] = pa.array(v, type=c.type)  # Python strings straight to Arrow
+        elif pa.types.is_string(c.type):
             arrays[c.name] = pa.array(v.astype(str), type=c.type)
         elif c.null is not None:
             arrays[c.name] = pa.array(v, mask=v == c.null, type=c.type)
