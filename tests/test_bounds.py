@@ -149,3 +149,87 @@ def test_schur_sym_and_sym_products_small_and_large_paths_agree_bit_for_bit(
     # entry (0, 1) of u u^T and of s2 - s1 s1^T / s0, by hand
     assert np.array_equal(small[1][3], s1[0] * s1[1])
     assert np.array_equal(small[0][4], s2[4] - s1[0] * s1[2] * (1.0 / s0))
+
+
+# -- the compiled sqrt(trace CRLB) of several masks ------------------------------------------
+
+#: Agreement of the compiled bound with the numpy path: the same algorithm with sums in node
+#: order; ill-conditioned 3-node geometries amplify rounding to ~1e-10 relative.
+CRLB_3D_RTOL = 1e-9
+
+
+def _masks(rng, n_masks, n_trials, n_nodes, smallest=2):
+    k = rng.integers(smallest, n_nodes + 1, (n_masks, n_trials))
+    return np.arange(n_nodes)[None, None, :] < k[:, :, None]
+
+
+@pytest.mark.parametrize("altitude_std", [None, 1.0])
+def test_crlb_3d_compiled_equals_the_numpy_bound_per_mask(altitude_std):
+    from hexloc.bounds import tdoa_crlb_3d
+
+    rng = np.random.default_rng(31)
+    anchors, position, std = random_geometry(rng, 400, 20)
+    masks = _masks(rng, 6, 400, 20)
+    masks[0, :4, 0] = False  # reference unused
+    std[5, 3] = np.nan  # garbage in used and in unused entries
+    anchors[6, 2, 0] = np.inf
+    anchors[7, 19] = np.nan
+    position[8] = anchors[8, 0]  # on the reference
+    anchors[9, 1] = anchors[9, 0]  # duplicate node
+    got = tdoa_crlb_3d(anchors, position, std, masks, altitude_std=altitude_std)
+    ref = tdoa_crlb_3d(anchors, position, std, masks, altitude_std=altitude_std, backend="numpy")
+    assert got.shape == (6, 400)
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(ref))
+    np.testing.assert_allclose(got, ref, rtol=CRLB_3D_RTOL, equal_nan=True)
+    # ... and the numpy path is sqrt(trace) of tdoa_crlb, mask by mask.
+    direct = np.sqrt(np.trace(tdoa_crlb(anchors, position, std, mask=masks[2],
+                                        altitude_std=altitude_std), axis1=1, axis2=2))  # fmt: skip
+    np.testing.assert_array_equal(ref[2], direct)
+    assert np.isfinite(got).mean() > 0.5  # most masks have a bound
+
+
+def test_crlb_3d_of_a_trial_does_not_depend_on_its_batch():
+    from hexloc.bounds import tdoa_crlb_3d
+
+    rng = np.random.default_rng(32)
+    anchors, position, std = random_geometry(rng, 50, 12)
+    masks = _masks(rng, 3, 50, 12, smallest=3)
+    whole = tdoa_crlb_3d(anchors, position, std, masks, altitude_std=1.0)
+    part = tdoa_crlb_3d(anchors[7:9], position[7:9], std[7:9], masks[:, 7:9], altitude_std=1.0)
+    np.testing.assert_array_equal(whole[:, 7:9], part)
+
+
+def test_fewer_equations_than_unknowns_is_nan_in_both_paths():
+    """2 nodes give one range difference: with or without the altimeter the bound does not
+    exist (a rank-1 information matrix, whose normalised determinant test is 0/0)."""
+    from hexloc.bounds import tdoa_crlb_3d
+
+    rng = np.random.default_rng(33)
+    anchors, position, std = random_geometry(rng, 200, 5)
+    masks = np.zeros((3, 200, 5), dtype=bool)
+    masks[0, :, :2] = True  # 2 nodes
+    masks[1, :, :3] = True  # 3 nodes
+    masks[2] = True
+    for backend in ("numba", "numpy"):
+        no_alt = tdoa_crlb_3d(anchors, position, std, masks, backend=backend)
+        alt = tdoa_crlb_3d(anchors, position, std, masks, altitude_std=1.0, backend=backend)
+        assert np.isnan(no_alt[:2]).all() and np.isfinite(no_alt[2]).all()
+        assert np.isnan(alt[0]).all() and np.isfinite(alt[1:]).all()
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"backend": "fortran"}, "backend must be 'numba' or 'numpy'"),
+        ({"masks": np.ones((4, 5), bool)}, r"masks must have shape \(S, 4, 5\)"),
+        ({"masks": np.ones((1, 4, 5))}, "masks must be boolean"),
+    ],
+)
+def test_crlb_3d_bad_arguments_are_one_line(kwargs, match):
+    from hexloc.bounds import tdoa_crlb_3d
+
+    anchors, position, std = random_geometry(np.random.default_rng(34), 4, 5)
+    args = {"masks": np.ones((1, 4, 5), bool), **kwargs}
+    with pytest.raises(ValueError, match=match) as info:
+        tdoa_crlb_3d(anchors, position, std, args.pop("masks"), **args)
+    assert "\n" not in str(info.value)

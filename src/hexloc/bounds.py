@@ -33,7 +33,14 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["RCOND_MIN", "fisher_information", "tdoa_crlb", "tdoa_crlb_trace"]
+__all__ = [
+    "RCOND_MIN",
+    "fisher_information",
+    "tdoa_crlb",
+    "tdoa_crlb_3d",
+    "tdoa_crlb_trace",
+    "warm_up",
+]
 
 #: Smallest accepted eigenvalue of the Jacobi-normalised (unit-diagonal) Fisher information.
 #: A rank-deficient geometry (duplicate or collinear nodes, too few nodes) gives values at
@@ -344,6 +351,9 @@ def tdoa_crlb(
         sh = _as_altitude_std(altitude_std, n_trials)
         valid &= np.isfinite(sh) & (sh > 0)
         altitude_weight = 1.0 / np.where(valid, sh, 1.0) ** 2
+    # Fewer equations (range differences, the altimeter) than the 3 unknowns: singular,
+    # whatever the rounding makes of the normalised determinant of a rank-1 matrix.
+    valid &= mask.sum(axis=1) - 1 + (altitude_std is not None) >= 3
     weights, gamma = range_difference_weights(clean_std, mask)
     fim = fisher_information(clean_anchors, clean_pos, weights, gamma, altitude_weight)
     valid &= identifiable(fim)
@@ -351,6 +361,92 @@ def tdoa_crlb(
     crlb = spd_solve(np.where(valid[:, None, None], fim, np.eye(3)), eye)
     crlb[~valid] = np.nan
     return 0.5 * (crlb + np.swapaxes(crlb, -1, -2))
+
+
+def tdoa_crlb_3d(
+    anchors: ArrayLike,
+    position: ArrayLike,
+    range_std: ArrayLike,
+    masks: ArrayLike,
+    *,
+    altitude_std: float | ArrayLike | None = None,
+    backend: str = "numba",
+) -> NDArray[np.float64]:
+    r"""Root of the trace of :func:`tdoa_crlb` (the 3-D position error bound) for several
+    node selections of the same trials at once. [m]
+
+    :math:`\sqrt{\operatorname{tr}\operatorname{CRLB}}`, NaN where :func:`tdoa_crlb` is
+    NaN. The compiled path (default) loops over the used nodes of every trial and mask; it
+    agrees with ``backend="numpy"`` (:func:`tdoa_crlb` per mask) to rounding, about 1e-15
+    relative (tested).
+
+    Parameters
+    ----------
+    anchors : array_like, [T, N, 3]
+        Node positions; node 0 is the reference (must be used). [m]
+    position : array_like, [T, 3]
+        True UAV position. [m]
+    range_std : array_like, [T, N]
+        Each node's own range-error std. [m]
+    masks : array_like of bool, [S, T, N]
+        S selections of used nodes.
+    altitude_std : float or array_like [T], optional
+        Altimeter std; ``None`` for no altimeter. [m]
+    backend : {"numba", "numpy"}
+
+    Returns
+    -------
+    ndarray, [S, T]
+        [m]
+    """
+    anchors = np.asarray(anchors, dtype=float)
+    if anchors.ndim != 3 or anchors.shape[-1] != 3 or anchors.shape[1] < 2:
+        raise ValueError(f"anchors must have shape (T, N, 3) with N >= 2, got {anchors.shape}")
+    n_trials, n_nodes, _ = anchors.shape
+    masks = np.asarray(masks)
+    if masks.ndim != 3 or masks.shape[1:] != (n_trials, n_nodes):
+        raise ValueError(f"masks must have shape (S, {n_trials}, {n_nodes}), got {masks.shape}")
+    if masks.dtype != bool:
+        raise ValueError(f"masks must be boolean, got {masks.dtype}")
+    if backend == "numpy":
+        out = np.empty(masks.shape[:2])
+        for i, m in enumerate(masks):
+            crlb = tdoa_crlb(anchors, position, range_std, altitude_std=altitude_std, mask=m)
+            with np.errstate(invalid="ignore"):
+                out[i] = np.sqrt(np.trace(crlb, axis1=1, axis2=2))
+        return out
+    if backend != "numba":
+        raise ValueError(f"backend must be 'numba' or 'numpy' (got {backend!r})")
+    from hexloc._bounds_jit import crlb_3d_kernel
+
+    position = _as_batch("position", position, (n_trials, 3))
+    range_std = _as_batch("range_std", range_std, (n_trials, n_nodes))
+    has_alt = altitude_std is not None
+    if has_alt:
+        sh = _as_altitude_std(altitude_std, n_trials)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            alt_w = np.where(np.isfinite(sh) & (sh > 0), 1.0 / sh**2, np.nan)
+    else:
+        alt_w = np.zeros(n_trials)
+    return crlb_3d_kernel(
+        np.ascontiguousarray(anchors),
+        np.ascontiguousarray(position),
+        np.ascontiguousarray(range_std),
+        np.ascontiguousarray(masks),
+        has_alt,
+        alt_w,
+        RCOND_MIN,
+    )
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's on-disk cache) the compiled bound in this process, so
+    that workers forked from it start with it ready."""
+    a = np.array([[[0.0, 0, 0], [60, 0, 2], [30, 52, 1], [-30, 52, 3], [0, -60, 1]]])
+    tdoa_crlb_3d(a, np.array([[10.0, 10, 20]]), np.ones((1, 5)), np.ones((1, 1, 5), bool))
+    tdoa_crlb_3d(
+        a, np.array([[10.0, 10, 20]]), np.ones((1, 5)), np.ones((1, 1, 5), bool), altitude_std=1.0
+    )
 
 
 # ----------------------------------------------------------------------------------------

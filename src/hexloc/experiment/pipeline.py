@@ -37,7 +37,8 @@ Weights are the per-node range std a solver is given:
     The model's own std (an oracle).
 
 The position bound stored with every row (``crlb_3d``) is sqrt(trace CRLB) at the true
-position with the model's own std of the selected nodes and the altimeter prior.
+position with the model's own std of the selected nodes and the altimeter prior
+(:func:`hexloc.bounds.tdoa_crlb_3d`, compiled).
 
 Adding a row column: declare it in :data:`hexloc.experiment.schema.ROW_COLUMNS` and add its
 array to the dict :func:`score` (per mask: :func:`_mask_stats`) returns.
@@ -404,11 +405,9 @@ def _mask_stats(
     sc: ScenarioConfig, st: LinkStage, cand: Candidates, meas: Measured, mask: np.ndarray
 ) -> dict[str, np.ndarray]:
     """Row columns that depend on the mask only (computed once per distinct mask)."""
-    crlb = bounds.tdoa_crlb(
-        cand.positions, st.uav, meas.true_std, altitude_std=sc.altitude_std, mask=mask
-    )
-    with np.errstate(invalid="ignore"):
-        crlb_3d = np.sqrt(np.trace(crlb, axis1=1, axis2=2))
+    crlb_3d = bounds.tdoa_crlb_3d(
+        cand.positions, st.uav, meas.true_std, mask[None], altitude_std=sc.altitude_std
+    )[0]
     n_used = mask.sum(axis=1)
     return {
         "n_used": n_used,

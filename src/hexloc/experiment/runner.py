@@ -462,10 +462,12 @@ def run(
         ex = executor or LocalExecutor()
         # Compile (or load) the compiled solvers' kernels once here; forked workers
         # inherit them, and a fresh environment compiles once, not once per worker.
+        from hexloc import bounds
         from hexloc.solvers import warm_up
 
         solvers = [sv for e in config.experiments for sv in e.solvers]
         warm_up([sv.method for sv in solvers], {sv.method: sv.options for sv in solvers})
+        bounds.warm_up()
         total = sum(config.trials_of(e) * len(sweep_points(config, e)) for e in config.experiments)
         done_keys: set[str] = set()
         if resume:
