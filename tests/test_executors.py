@@ -168,11 +168,11 @@ def test_batches_keep_every_chunk_once_and_balance_load():
     sizes = [len(b) for b in batches]
     assert max(sizes) <= BATCH_CHUNKS and len(batches) >= 8
     assert all(len(b) == 1 or sum(_cost(t) for t in b) <= BATCH_COST for b in batches)
-    # Guided: a submission takes at most a quarter of what is left per worker, so they
-    # shrink to single chunks at the end and no worker waits on a large last one.
+    # Guided: a submission takes at most half of what is left per worker, so they shrink
+    # to single chunks at the end and no worker waits on a large last one.
     left = len(tasks)
     for n in sizes:
-        assert n <= max(1, left // 8)
+        assert n <= max(1, left // 4)
         left -= n
     assert sizes[-4:] == [1, 1, 1, 1]
     assert sizes == sorted(sizes, reverse=True)

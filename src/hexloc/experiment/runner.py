@@ -367,13 +367,13 @@ def _batches(tasks: list[Task], n_workers: int) -> Iterator[tuple[Task, ...]]:
     """Consecutive tasks grouped into submissions of up to :data:`BATCH_CHUNKS` chunks and
     :data:`BATCH_COST` of work (at least one chunk each).
 
-    Sizes are guided: a submission takes at most a quarter of what is left per worker,
+    Sizes are guided: a submission takes at most half of what is left per worker,
     so submissions shrink towards the end of the run and the last ones are single chunks,
     which keeps the workers busy to the end. Consecutive chunks of one sweep point in a
     submission are computed as one batch and stored in one file; resume stays per chunk.
     The parent's work per submission (about a millisecond) is thus spread over many small
     chunks, and the pipeline's fixed cost is paid once per submission, not per chunk."""
-    per = 4 * max(1, n_workers)
+    per = 2 * max(1, n_workers)
     batch: list[Task] = []
     cost = 0.0
     left = len(tasks)
