@@ -393,6 +393,26 @@ def _batches(tasks: list[Task], n_workers: int) -> Iterator[tuple[Task, ...]]:
         yield tuple(batch)
 
 
+def _warm_up(config: RunConfig) -> None:
+    """Compile (or load) the kernels the run needs here, before workers fork: they then
+    start with them ready, and a fresh environment compiles each once, several at a time
+    (:func:`hexloc._jit.warm_up_all`)."""
+    from hexloc import _jit, bounds, solvers
+
+    chosen = [sv for e in config.experiments for sv in e.solvers]
+    options = {sv.method: sv.options for sv in chosen}
+    jobs: list[tuple[Callable[[], object], list[object]]] = []
+    for method in dict.fromkeys(sv.method for sv in chosen):
+        kernels = solvers.kernels(method)
+        numpy_only = solvers._backend(solvers.get(method), options[method]) == "numpy"
+        if kernels and not numpy_only:
+            jobs.append((lambda m=method: solvers.warm_up([m], options), kernels))
+    from hexloc._bounds_jit import crlb_3d_kernel
+
+    jobs.append((bounds.warm_up, [crlb_3d_kernel]))
+    _jit.warm_up_all(jobs)
+
+
 def run(
     config: RunConfig,
     out: str | Path,
@@ -462,12 +482,7 @@ def run(
         ex = executor or LocalExecutor()
         # Compile (or load) the compiled solvers' kernels once here; forked workers
         # inherit them, and a fresh environment compiles once, not once per worker.
-        from hexloc import bounds
-        from hexloc.solvers import warm_up
-
-        solvers = [sv for e in config.experiments for sv in e.solvers]
-        warm_up([sv.method for sv in solvers], {sv.method: sv.options for sv in solvers})
-        bounds.warm_up()
+        _warm_up(config)
         total = sum(config.trials_of(e) * len(sweep_points(config, e)) for e in config.experiments)
         done_keys: set[str] = set()
         if resume:

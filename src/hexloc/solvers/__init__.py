@@ -57,6 +57,7 @@ __all__ = [
     "TdoaProblem",
     "available",
     "get",
+    "kernels",
     "register",
     "solve",
     "warm_up",
@@ -87,6 +88,28 @@ class Solution:
     iterations: NDArray[np.int_]
     cost: NDArray[np.float64]
     n_excluded: NDArray[np.int_] | None = None
+
+
+def kernels(method: str) -> list[object]:
+    """The numba dispatchers a compiled solver runs (empty for the others): what
+    :func:`warm_up` compiles, and what :func:`hexloc._jit.is_cached` checks."""
+    func = SOLVERS.get(method)
+    if func is None or not getattr(func, "compiled", False):
+        return []
+    module = getattr(func, "__module__", "")
+    if module == "hexloc.solvers.gauss_newton":
+        from hexloc.solvers._gn_jit import gauss_newton_kernel
+
+        return [gauss_newton_kernel]
+    if module == "hexloc.solvers.gd":
+        from hexloc.solvers._gd_jit import gd_kernel
+
+        return [gd_kernel]
+    if module == "hexloc.solvers.robust":
+        from hexloc.solvers._robust_jit import robust_kernel
+
+        return [robust_kernel]
+    return []
 
 
 def warm_up(methods: list[str] | tuple[str, ...], options: dict | None = None) -> list[str]:

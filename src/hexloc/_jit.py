@@ -1,0 +1,108 @@
+"""Compiling the numba kernels once per environment, in parallel when the cache is cold.
+
+Every kernel is compiled with ``cache=True``: the first run in an environment compiles it
+(seconds per kernel) and writes numba's cache next to the module (or under
+``NUMBA_CACHE_DIR``); later runs load it in a fraction of a second. The engine warms the
+kernels a run needs up in its own process before it starts workers, so forked workers
+inherit them. :func:`warm_up_all` does that; when several kernels are not in the cache
+yet and the machine has more than one core, it compiles all but one of them in forked
+child processes at the same time (each writes the cache), compiles the last one itself,
+and then loads the others from the cache. Kernels whose cache exists are loaded directly.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Sequence
+
+__all__ = ["is_cached", "warm_up_all"]
+
+
+def is_cached(dispatcher: object) -> bool:
+    """Whether a numba dispatcher's on-disk cache index exists (False if unknown)."""
+    try:
+        return os.path.exists(dispatcher._cache._cache_file._index_path)  # type: ignore[attr-defined]
+    except (AttributeError, OSError):
+        return False
+
+
+#: Longest wait for a compiling child before it is killed (the parent then compiles). [s]
+CHILD_TIMEOUT = 600.0
+
+
+def _fork_ok() -> bool:
+    """Fork only a single-threaded process on Linux with more than one core (a thread
+    holding a lock at the fork would leave it held in the child)."""
+    return (
+        hasattr(os, "fork")
+        and sys.platform.startswith("linux")
+        and (os.cpu_count() or 1) > 1
+        and threading.active_count() == 1
+        and os.environ.get("HEXLOC_SERIAL_COMPILE") is None
+    )
+
+
+def _wait(pid: int, deadline: float) -> None:
+    while True:
+        try:
+            done, _ = os.waitpid(pid, os.WNOHANG)
+        except ChildProcessError:
+            return
+        if done:
+            return
+        if time.monotonic() > deadline:
+            with contextlib.suppress(OSError):
+                os.kill(pid, signal.SIGKILL)
+            with contextlib.suppress(ChildProcessError):
+                os.waitpid(pid, 0)
+            return
+        time.sleep(0.02)
+
+
+def warm_up_all(jobs: Sequence[tuple[Callable[[], object], Sequence[object]]]) -> None:
+    """Run warm-up callables, compiling cold ones in parallel.
+
+    Parameters
+    ----------
+    jobs : sequence of (callable, dispatchers)
+        Each callable compiles (or loads) the kernels ``dispatchers`` by calling them.
+    """
+    cold = [fn for fn, disps in jobs if not all(is_cached(d) for d in disps)]
+    warm = [fn for fn, disps in jobs if all(is_cached(d) for d in disps)]
+    children: list[int] = []
+    if len(cold) > 1 and _fork_ok():
+        for fn in cold[1:]:
+            try:
+                pid = os.fork()
+            except OSError:
+                break
+            if pid == 0:  # the child: compile, write the cache, leave without cleanup
+                code = 1
+                with contextlib.suppress(BaseException):
+                    with open(os.devnull, "w") as null:
+                        os.dup2(null.fileno(), 1)
+                        os.dup2(null.fileno(), 2)
+                    fn()
+                    code = 0
+                os._exit(code)
+            children.append(pid)
+    try:
+        for fn in cold[:1]:
+            fn()
+    except BaseException:  # interrupted or failed: the children's work is not wanted
+        for pid in children:
+            with contextlib.suppress(OSError):
+                os.kill(pid, signal.SIGKILL)
+        raise
+    finally:
+        deadline = time.monotonic() + CHILD_TIMEOUT
+        for pid in children:
+            _wait(pid, deadline)
+    # What the children compiled is now in the cache (or, if a child failed, compiled here).
+    for fn in cold[1:] + warm:
+        fn()

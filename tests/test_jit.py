@@ -1,0 +1,67 @@
+"""Compiling the kernels once per environment, several at a time when the cache is cold."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+from hexloc import _jit
+
+CODE = """
+import os, sys, time
+from numba import njit
+
+@njit(cache=True)
+def add_one(x):
+    return x + 1.0
+
+@njit(cache=True)
+def twice(x):
+    return 2.0 * x
+
+from hexloc import _jit
+assert not _jit.is_cached(add_one) and not _jit.is_cached(twice)
+_jit.warm_up_all([(lambda: add_one(1.0), [add_one]), (lambda: twice(1.0), [twice])])
+assert _jit.is_cached(add_one) and _jit.is_cached(twice)
+assert add_one(1.0) == 2.0 and twice(2.0) == 4.0
+print(sum(add_one.stats.cache_hits.values()), sum(twice.stats.cache_hits.values()))
+"""
+
+
+@pytest.mark.parametrize("serial", [False, True])
+def test_cold_kernels_are_compiled_into_the_cache_once(tmp_path, serial):
+    script = tmp_path / "kernels.py"
+    script.write_text(CODE)
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    if serial:
+        env["HEXLOC_SERIAL_COMPILE"] = "1"
+    else:
+        env.pop("HEXLOC_SERIAL_COMPILE", None)
+    r = subprocess.run([sys.executable, str(script)], env=env, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    add_hits, twice_hits = map(int, r.stdout.split())
+    assert add_hits == 0  # compiled here
+    # In parallel the second kernel was compiled by a child and loaded from its cache here;
+    # in series this process compiled both.
+    parallel = not serial and (os.cpu_count() or 1) > 1
+    assert twice_hits == (1 if parallel else 0)
+    assert (tmp_path / "cache").exists()
+
+
+def test_a_failing_child_leaves_the_work_to_the_parent(monkeypatch):
+    calls = []
+
+    class Cold:
+        pass
+
+    def boom():
+        calls.append("boom")
+        if os.getpid() != parent:
+            raise RuntimeError("compile failed in the child")
+
+    parent = os.getpid()
+    _jit.warm_up_all([(lambda: calls.append("first"), [Cold()]), (boom, [Cold()])])
+    assert calls == ["first", "boom"]  # the child's attempt is not this process's
