@@ -313,7 +313,7 @@ def test_grouping_of_chunks_changes_no_row_and_no_summary(tmp_path, monkeypatch)
 
 def test_completion_removes_row_files_no_record_names(finished, reference, tmp_path):
     out = _incomplete(finished, tmp_path / "run")
-    stray = out / "rows/a/point-0000/chunk-00000-00002.parquet"
+    stray = out / "rows/a/point-0000/chunk-00097-00098.parquet"  # no such chunks
     stray.write_bytes((out / "rows/a/point-0000").iterdir().__next__().read_bytes())
     partial = out / "rows/a/point-0000/.chunk-00001.parquet.123-4.tmp"
     partial.write_bytes(b"PAR1")
@@ -442,7 +442,9 @@ def test_write_fault_is_one_line_keeps_stored_chunks_and_resumes(
     assert "\n" not in msg and os.strerror(err) in msg and "--resume" in msg
     monkeypatch.undo()
     store = RunStore(out)
-    assert len(store.done()) == 4  # the four stored before the fault
+    recs = store.records()
+    assert len({r["file"] for r in recs.values()}) == 4  # the four files stored before it
+    assert store.done() == set(recs)
     assert not list(out.rglob("*.tmp"))
     run(parse_config(tiny()), out, executor=LocalExecutor(1), resume=True)
     pd.testing.assert_frame_equal(rows(RunStore(out)), reference)
@@ -485,7 +487,8 @@ def test_failed_resume_leaves_the_run_as_it_was(finished, tmp_path, monkeypatch)
     _Fault(monkeypatch, at=0, err=errno.ENOSPC)
     with pytest.raises(StoreError):
         run(parse_config(tiny()), out, executor=LocalExecutor(1), resume=True, notify=print)
-    assert len(RunStore(out).done()) == N_CHUNKS - 1
+    lost = [k for k, r in RunStore(out).records().items() if r["file"] == rec["file"]]
+    assert len(RunStore(out).done()) == N_CHUNKS - len(lost)  # only the deleted file's
 
 
 def test_empirical_cycle_is_refused_before_anything_is_written(tmp_path):
