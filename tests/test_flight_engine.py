@@ -108,6 +108,11 @@ BAD = [
         [{"name": "k", "reset_after": 0}],
         "trackers.0.reset_after: must be a positive integer",
     ),
+    (
+        "experiments.0.trackers",
+        [{"name": "k", "backend": "cuda"}],
+        "trackers.0.backend: must be 'numba' or 'numpy' (got 'cuda')",
+    ),
     ("experiments.0.trackers", ["ekf", "ekf"], "tracker 'ekf' is listed twice"),
     ("experiments.0.trackers", [{"kind": "ukf"}], "trackers.0.kind: Input should be 'ekf'"),
     ("experiments.1.trackers", ["ekf"], "trackers need a flight table"),

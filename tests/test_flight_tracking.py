@@ -1,11 +1,14 @@
 """The batched TDoA EKF: filterpy equivalence, model matrices, consistency (NEES), the gate."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 import scipy.linalg
 from scipy import stats
 
 from hexloc.flight.tracking import (
+    BACKENDS,
     EkfParams,
     TdoaEkf,
     cv_process_noise,
@@ -13,9 +16,11 @@ from hexloc.flight.tracking import (
     gate_threshold,
     tdoa_covariance,
     tdoa_model,
+    warm_up,
 )
 
 TOL_FILTERPY = 1e-9  # [m], [m/s] and covariance entries: same filter, two implementations
+TOL_BACKENDS = 1e-9  # [m], [m/s], covariance entries and NIS (relative): compiled vs numpy
 TOL_VAN_LOAN = 1e-12  # Q from the matrix exponential vs the closed form
 TOL_FD = 1e-6  # central finite difference of the range differences
 MIN_IN_BAND = 0.85  # share of epochs whose mean NEES lies in the chi-square 95 % band
@@ -113,7 +118,8 @@ def _filterpy_run(x0, p0, steps, anchors, std, q, alt_std):
     return out
 
 
-def test_single_trial_equals_filterpy_and_masks_equal_the_reduced_problem():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_single_trial_equals_filterpy_and_masks_equal_the_reduced_problem(backend):
     """Trial 0 uses all 7 nodes, trial 1 only 5 (padding holds NaN): each equals filterpy."""
     rng = np.random.default_rng(12)
     q, alt_std = 0.8, 1.0
@@ -121,7 +127,8 @@ def test_single_trial_equals_filterpy_and_masks_equal_the_reduced_problem():
     x0 = x_true + np.array([1.5, -2.0, 1.0, -3.0, 2.0, 1.0])
     p0 = np.diag([5.0, 5, 5, 100, 100, 100])
     keep = np.array([0, 1, 3, 4, 6])
-    ekf = TdoaEkf(np.stack([x0, x0]), np.stack([p0, p0]), EkfParams(q, gate_probability=None))
+    params = EkfParams(q, gate_probability=None, backend=backend)
+    ekf = TdoaEkf(np.stack([x0, x0]), np.stack([p0, p0]), params)
     steps_full, steps_sub = [], []
     t_dt = [0.1, 0.1, 0.25, 0.05, 0.1, 0.3, 0.1, 0.1]  # variable steps [s]
     results = []
@@ -228,3 +235,168 @@ def test_reset_restarts_only_the_chosen_trials():
     np.testing.assert_array_equal(f.x[0], np.arange(6.0))  # no fix, no reset
     with pytest.raises(ValueError, match="reset_after"):
         EkfParams(reset_after=0)
+
+
+# ----------------------------------------------------- compiled kernels vs numpy reference
+
+
+def _random_epochs(rng, n_t, n, n_e):
+    """Random epochs of a batch: used-node masks of every size (0 to N-1 range
+    differences, the reference masked in a few trials), NaN in the padding of half the
+    trials, 5 % outliers of 10-60 m, per-trial steps, missing altimeter readings and fixes."""
+    nodes = rng.uniform(-250.0, 250.0, (n_t, n, 3))
+    nodes[..., 2] = rng.uniform(0.0, 6.0, (n_t, n))
+    pos = np.c_[rng.uniform(-60, 60, (n_t, 2)), rng.uniform(20, 60, n_t)]
+    truth = np.c_[pos, rng.normal(0.0, 6.0, (n_t, 3))]
+    for _ in range(n_e):
+        dt = rng.uniform(0.02, 0.5, n_t)
+        truth[:, :3] += dt[:, None] * truth[:, 3:]
+        mask = rng.random((n_t, n)) < rng.uniform(0.1, 1.0, n_t)[:, None]
+        mask[:, 0] = rng.random(n_t) < 0.95
+        std = rng.uniform(0.2, 3.0, (n_t, n))
+        r = np.linalg.norm(truth[:, None, :3] - nodes, axis=2) + std * rng.standard_normal((n_t, n))
+        rd = r[:, 1:] - r[:, :1]
+        out = rng.random(rd.shape) < 0.05
+        rd[out] += rng.uniform(10.0, 60.0, out.sum())
+        a = nodes.copy()
+        pad = ~mask & (np.arange(n_t) % 2 == 1)[:, None]
+        a[pad] = np.nan
+        std[pad] = np.nan
+        rd[pad[:, 1:]] = np.nan
+        h = truth[:, 2] + rng.standard_normal(n_t)
+        h[rng.random(n_t) < 0.25] = np.nan
+        fix = truth[:, :3] + rng.standard_normal((n_t, 3))
+        fix[rng.random(n_t) < 0.1] = np.nan
+        yield dt, a, rd, std, mask, h, fix
+
+
+def _pair(params, n_t, rng):
+    start = np.c_[rng.uniform(-60, 60, (n_t, 2)), rng.uniform(20, 60, n_t)]
+    return [
+        TdoaEkf.from_position(start, 3.0, dataclasses.replace(params, backend=b)) for b in BACKENDS
+    ]
+
+
+def _assert_close(fa, fb):
+    np.testing.assert_allclose(fa.x, fb.x, atol=TOL_BACKENDS, rtol=0)
+    np.testing.assert_allclose(fa.P, fb.P, atol=TOL_BACKENDS, rtol=0)
+
+
+@pytest.mark.parametrize(
+    "params",
+    [
+        EkfParams(reset_after=2),
+        EkfParams(gate_probability=None),
+        EkfParams(accel_psd=5.0, position_std=2.0, gate_probability=0.9, reset_after=1),
+    ],
+    ids=["gate-reset", "no-gate", "tight-gate-position-std"],
+)
+def test_compiled_step_equals_the_numpy_reference(params):
+    """Epoch after epoch on random batches: same gate decisions, resets and miss counts,
+    states, covariances and NIS to TOL_BACKENDS; and the batch did exercise every branch."""
+    rng = np.random.default_rng(31)
+    n_t, n = 120, 9
+    fa, fb = _pair(params, n_t, rng)
+    assert fa.compiled and not fb.compiled
+    seen = dict(rejected=0, reset=0, no_nis=0, no_alt=0)
+    for dt, a, rd, std, mask, h, fix in _random_epochs(rng, n_t, n, 30):
+        ra, na, sa = fa.step(dt, a, rd, std, mask, h, 1.5, fix, 3.0)
+        rb, nb, sb = fb.step(dt, a, rd, std, mask, h, 1.5, fix, 3.0)
+        np.testing.assert_array_equal(ra, rb)
+        np.testing.assert_array_equal(sa, sb)
+        np.testing.assert_array_equal(fa.misses, fb.misses)
+        np.testing.assert_allclose(na, nb, rtol=TOL_BACKENDS, atol=0)  # NaN where NaN
+        _assert_close(fa, fb)
+        seen["rejected"] += int(np.sum(~ra & np.isfinite(na)))
+        seen["reset"] += int(sa.sum())
+        seen["no_nis"] += int(np.isnan(na).sum())
+        seen["no_alt"] += int(np.isnan(h).sum())
+    assert seen["no_nis"] > 0 and seen["no_alt"] > 0, seen
+    assert (seen["rejected"] > 0) == (params.gate_probability is not None), seen
+    assert (seen["reset"] > 0) == (params.reset_after is not None), seen
+
+
+def test_compiled_methods_equal_the_numpy_reference():
+    """predict (per-trial steps), update_tdoa and update_altitude called one by one."""
+    rng = np.random.default_rng(32)
+    fa, fb = _pair(EkfParams(), 80, rng)
+    for dt, a, rd, std, mask, h, _ in _random_epochs(rng, 80, 7, 10):
+        for f in (fa, fb):
+            f.predict(dt)
+        _assert_close(fa, fb)
+        ra, na = fa.update_tdoa(a, rd, std, mask)
+        rb, nb = fb.update_tdoa(a, rd, std, mask)
+        np.testing.assert_array_equal(ra, rb)
+        np.testing.assert_allclose(na, nb, rtol=TOL_BACKENDS, atol=0)
+        _assert_close(fa, fb)
+        alt_std = rng.uniform(0.5, 2.0, 80)
+        for f in (fa, fb):
+            f.update_altitude(h, alt_std)
+        _assert_close(fa, fb)
+    # No mask and a scalar step: every node used.
+    fa.predict(0.1), fb.predict(0.1)
+    ra, na = fa.update_tdoa(np.nan_to_num(a), np.nan_to_num(rd), np.nan_to_num(std, nan=1.0))
+    rb, nb = fb.update_tdoa(np.nan_to_num(a), np.nan_to_num(rd), np.nan_to_num(std, nan=1.0))
+    np.testing.assert_array_equal(ra, rb)
+    _assert_close(fa, fb)
+
+
+def test_compiled_update_loops_over_the_used_nodes_only():
+    """The same trials with masked nodes (NaN) interleaved give the compiled filter the
+    same bits: padding is skipped, not computed with zeros."""
+    rng = np.random.default_rng(33)
+    n_t, n, extra = 40, 6, 5
+    epochs = list(_random_epochs(rng, n_t, n, 8))
+    start = rng.uniform(-50, 50, (n_t, 3))
+    f_a = TdoaEkf.from_position(start, 3.0, EkfParams(reset_after=2))
+    f_b = TdoaEkf.from_position(start, 3.0, EkfParams(reset_after=2))
+    # Node 0 stays first, the others keep their order, the padding goes between them.
+    where = np.r_[0, np.sort(rng.choice(np.arange(1, n + extra), n - 1, replace=False))]
+    for dt, a, rd, std, mask, h, fix in epochs:
+        ap = np.full((n_t, n + extra, 3), np.nan)
+        sp = np.full((n_t, n + extra), np.nan)
+        mp = np.zeros((n_t, n + extra), dtype=bool)
+        zp = np.full((n_t, n + extra), np.nan)
+        ap[:, where], sp[:, where], mp[:, where] = a, std, mask
+        zp[:, where] = np.c_[np.zeros(n_t), rd]
+        out_a = f_a.step(dt, a, rd, std, mask, h, 1.0, fix, 3.0)
+        out_b = f_b.step(dt, ap, zp[:, 1:], sp, mp, h, 1.0, fix, 3.0)
+        for u, v in zip(out_a, out_b, strict=True):
+            np.testing.assert_array_equal(u, v)
+        np.testing.assert_array_equal(f_a.x, f_b.x)
+        np.testing.assert_array_equal(f_a.P, f_b.P)
+
+
+def test_numpy_step_is_the_composition_of_the_methods():
+    rng = np.random.default_rng(34)
+    params = EkfParams(reset_after=1, backend="numpy")
+    start = rng.uniform(-50, 50, (30, 3))
+    f, g = (TdoaEkf.from_position(start, 3.0, params) for _ in range(2))
+    for dt, a, rd, std, mask, h, fix in _random_epochs(rng, 30, 6, 6):
+        acc, nis, reset = f.step(dt, a, rd, std, mask, h, 1.0, fix, 3.0)
+        g.predict(dt)
+        acc_g, nis_g = g.update_tdoa(a, rd, std, mask)
+        g.update_altitude(h, 1.0)
+        np.testing.assert_array_equal(acc, acc_g)
+        np.testing.assert_array_equal(nis, nis_g)
+        np.testing.assert_array_equal(reset, ~acc & np.all(np.isfinite(fix), axis=1))
+        g.reset(reset, fix, 3.0)
+        np.testing.assert_array_equal(f.x, g.x)
+        np.testing.assert_array_equal(f.P, g.P)
+
+
+def test_backend_default_errors_and_warm_up():
+    assert EkfParams().backend == "numba"
+    assert TdoaEkf.from_position(np.zeros((1, 3)), 1.0).compiled
+    with pytest.raises(
+        ValueError, match=r"^EkfParams.backend = 'cuda' must be 'numba' or 'numpy'$"
+    ):
+        EkfParams(backend="cuda")
+    f = TdoaEkf.from_position(np.zeros((2, 3)), 1.0)
+    with pytest.raises(ValueError, match=r"^anchors must have shape \(2, N, 3\), got \(3, 4, 3\)$"):
+        f.update_tdoa(np.zeros((3, 4, 3)), np.zeros((3, 3)), np.ones((3, 4)))
+    with pytest.raises(ValueError, match="broadcast"):
+        f.update_tdoa(np.ones((2, 4, 3)), np.zeros((2, 5)), np.ones((2, 4)))
+    assert warm_up([EkfParams(backend="numpy")]) is False
+    assert warm_up([]) is False
+    assert warm_up([EkfParams(backend="numpy"), EkfParams()]) is True

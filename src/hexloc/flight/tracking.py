@@ -32,6 +32,16 @@ skipped for that epoch (the prediction stands) rather than absorbing an outlier.
 
 Altimeter update: :math:`h_{meas} = z + \mathcal{N}(0, \sigma_h^2)`, linear, never gated.
 
+One epoch of a tracker (:meth:`TdoaEkf.step`) is the prediction, the gated TDoA update,
+the altimeter update and, with ``reset_after``, the track reset.
+
+Two implementations of exactly this filter: compiled per-trial kernels that loop over each
+trial's used nodes only (:mod:`hexloc.flight._ekf_jit`, ``backend="numba"``, the default;
+one pass per epoch in :meth:`TdoaEkf.step`), and the batched numpy one below
+(``backend="numpy"``, the reference the tests compare the compiled one against). They
+agree to rounding (about 1e-12 m; LAPACK's LU on the padded :math:`S` here, a Cholesky
+of the used block there), not bit for bit.
+
 References
 ----------
 .. [1] Y. Bar-Shalom, X. R. Li and T. Kirubarajan, *Estimation with Applications to
@@ -41,6 +51,7 @@ References
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -49,6 +60,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.stats import chi2
 
 __all__ = [
+    "BACKENDS",
     "EkfParams",
     "TdoaEkf",
     "cv_process_noise",
@@ -56,7 +68,12 @@ __all__ = [
     "gate_threshold",
     "tdoa_covariance",
     "tdoa_model",
+    "warm_up",
 ]
+
+
+#: The filter's implementations: compiled (the default) and the numpy reference.
+BACKENDS = ("numba", "numpy")
 
 
 @dataclass(frozen=True)
@@ -81,6 +98,11 @@ class EkfParams:
         a trial's filter restarts from the current snapshot fix (as at initialisation),
         so a filter that the gate has locked out of its measurements recovers. None (the
         default): never.
+    backend : {"numba", "numpy"}
+        ``"numba"`` (the default): the compiled per-trial kernels (the first use in a new
+        environment compiles them, a few seconds, then numba's on-disk cache serves
+        them); ``"numpy"``: the batched reference implementation. Same filter, same
+        estimates to rounding.
     """
 
     accel_psd: float = 1.0
@@ -88,8 +110,11 @@ class EkfParams:
     position_std: float | None = None
     gate_probability: float | None = 0.999
     reset_after: int | None = None
+    backend: str = "numba"
 
     def __post_init__(self) -> None:
+        if self.backend not in BACKENDS:
+            raise ValueError(f"EkfParams.backend = {self.backend!r} must be 'numba' or 'numpy'")
         r = self.reset_after
         if r is not None and (isinstance(r, bool) or not isinstance(r, int) or r < 1):
             raise ValueError(f"EkfParams.reset_after = {r!r} must be a positive integer or None")
@@ -201,6 +226,17 @@ class TdoaEkf:
     covariance : array_like, [T, 6, 6]
         Initial covariance.
     params : EkfParams, optional
+        Its ``backend`` picks the implementation every method uses.
+
+    Attributes
+    ----------
+    x : ndarray, [T, 6]
+        State. [m, m/s]
+    P : ndarray, [T, 6, 6]
+        Covariance.
+    misses : ndarray of int, [T]
+        Consecutive epochs of :meth:`step` without an accepted TDoA update (0 after a
+        reset).
     """
 
     def __init__(
@@ -213,6 +249,7 @@ class TdoaEkf:
         if self.P.shape != (self.x.shape[0], 6, 6):
             raise ValueError(f"covariance must have shape {(self.x.shape[0], 6, 6)}")
         self.params = EkfParams() if params is None else params
+        self.misses = np.zeros(self.x.shape[0], dtype=np.int64)
 
     @classmethod
     def from_position(
@@ -243,6 +280,7 @@ class TdoaEkf:
         fresh = TdoaEkf.from_position(np.where(w[:, None], pos, 0.0), position_std, self.params)
         self.x = np.where(w[:, None], fresh.x, self.x)
         self.P = np.where(w[:, None, None], fresh.P, self.P)
+        self.misses = np.where(w, 0, self.misses)
 
     @property
     def n_trials(self) -> int:
@@ -253,13 +291,60 @@ class TdoaEkf:
         """``[T, 3]`` [m]"""
         return self.x[:, :3]
 
+    @property
+    def compiled(self) -> bool:
+        """The compiled kernels run (``params.backend == "numba"``)."""
+        return self.params.backend == "numba"
+
+    # ----------------------------------------------------------------- the steps
     def predict(self, dt: ArrayLike) -> None:
         """Advance by ``dt`` (a float or ``[T]``) [s]."""
         n = self.n_trials
+        if self.compiled:
+            from hexloc.flight._ekf_jit import predict_kernel
+
+            d = np.ascontiguousarray(_dt(dt, n))
+            self.x, self.P = predict_kernel(*self._state(), d, float(self.params.accel_psd))
+            return
         f = cv_transition(dt, n)
         q = cv_process_noise(dt, self.params.accel_psd, n)
         self.x = np.einsum("tij,tj->ti", f, self.x)
         self.P = f @ self.P @ f.transpose(0, 2, 1) + q
+
+    def _state(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        c = np.ascontiguousarray
+        return c(self.x, dtype=np.float64), c(self.P, dtype=np.float64)
+
+    def _gate(self, n: int) -> tuple[bool, NDArray[np.float64]]:
+        """(gated, chi-square thresholds for 0..n-1 degrees of freedom)."""
+        g = self.params.gate_probability
+        if g is None:
+            return False, np.full(max(n, 1), np.inf)
+        return True, gate_threshold(float(g), n - 1)
+
+    def _tdoa_inputs(
+        self,
+        anchors: ArrayLike,
+        range_diff: ArrayLike,
+        range_std: ArrayLike,
+        mask: ArrayLike | None,
+    ) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+        """The TDoA inputs as contiguous arrays of the kernels' shapes (checked: a
+        compiled kernel does not check its indices)."""
+        c = np.ascontiguousarray
+        a = np.asarray(anchors, dtype=float)
+        n_t = self.n_trials
+        if a.ndim != 3 or a.shape[0] != n_t or a.shape[2] != 3 or a.shape[1] < 1:
+            raise ValueError(f"anchors must have shape ({n_t}, N, 3), got {a.shape}")
+        n = a.shape[1]
+        z = np.broadcast_to(np.asarray(range_diff, dtype=float), (n_t, n - 1))
+        s = np.broadcast_to(np.asarray(range_std, dtype=float), (n_t, n))
+        m = (
+            np.ones((n_t, n), dtype=bool)
+            if mask is None
+            else np.broadcast_to(np.asarray(mask, dtype=bool), (n_t, n))
+        )
+        return c(a), c(z), c(s), c(m)
 
     def _apply(
         self,
@@ -303,6 +388,13 @@ class TdoaEkf:
         nis : ndarray, [T]
             Normalised innovation squared (NaN where it could not be formed). [-]
         """
+        if self.compiled:
+            from hexloc.flight._ekf_jit import tdoa_kernel
+
+            a, z, s, m = self._tdoa_inputs(anchors, range_diff, range_std, mask)
+            gated, thr = self._gate(a.shape[1])
+            self.x, self.P, accept, nis = tdoa_kernel(*self._state(), a, z, s, m, gated, thr)
+            return accept, nis
         a = np.asarray(anchors, dtype=float)
         n_t, n = a.shape[:2]
         m = np.ones((n_t, n), dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
@@ -335,9 +427,16 @@ class TdoaEkf:
         return accept, nis
 
     def update_altitude(self, altitude: ArrayLike, altitude_std: float | ArrayLike) -> None:
-        """Altimeter update with readings ``[T]`` and std :math:`\\sigma_h` [m]."""
+        """Altimeter update with readings ``[T]`` and std :math:`\\sigma_h` [m]
+        (a trial whose reading is not finite is left as it is)."""
         z = np.broadcast_to(np.asarray(altitude, dtype=float), (self.n_trials,))
         sd = np.broadcast_to(np.asarray(altitude_std, dtype=float), (self.n_trials,))
+        if self.compiled:
+            from hexloc.flight._ekf_jit import altitude_kernel
+
+            c = np.ascontiguousarray
+            self.x, self.P = altitude_kernel(*self._state(), c(z), c(sd))
+            return
         ok = np.isfinite(z) & np.all(np.isfinite(self.x), axis=1)
         # Scalar update, H = e_z: S = P_zz + sigma_h^2, K = P e_z / S; Joseph's form
         # (I - K e_z^T) P (I - K e_z^T)^T + sigma_h^2 K K^T written out.
@@ -351,3 +450,97 @@ class TdoaEkf:
         )
         self.x = np.where(ok[:, None], self.x + k * y[:, None], self.x)
         self.P = np.where(ok[:, None, None], p_new, self.P)
+
+    def step(
+        self,
+        dt: ArrayLike,
+        anchors: ArrayLike,
+        range_diff: ArrayLike,
+        range_std: ArrayLike,
+        mask: ArrayLike | None,
+        altitude: ArrayLike,
+        altitude_std: float | ArrayLike,
+        fix: ArrayLike,
+        fix_std: float,
+    ) -> tuple[NDArray[np.bool_], NDArray[np.float64], NDArray[np.bool_]]:
+        """One epoch: :meth:`predict`, :meth:`update_tdoa`, :meth:`update_altitude`, then
+        the track reset (``params.reset_after``).
+
+        Parameters
+        ----------
+        dt : float or array_like [T]
+            Time since the previous epoch. [s]
+        anchors, range_diff, range_std, mask
+            As for :meth:`update_tdoa`.
+        altitude : array_like, [T]
+            Altimeter readings (NaN: none this epoch). [m]
+        altitude_std : float or array_like [T]
+            [m]
+        fix : array_like, [T, 3]
+            The epoch's snapshot fix a reset restarts from (NaN: no fix, no reset). [m]
+        fix_std : float
+            The reset's position prior std unless ``params.position_std`` is set. [m]
+
+        Returns
+        -------
+        accepted : ndarray of bool, [T]
+            The TDoA update was applied.
+        nis : ndarray, [T]
+            Its normalised innovation squared (NaN where it could not be formed). [-]
+        reset : ndarray of bool, [T]
+            The trial restarted from ``fix`` after ``reset_after`` consecutive epochs
+            without an accepted TDoA update (:attr:`misses`).
+        """
+        ra = self.params.reset_after
+        if not self.compiled:
+            self.predict(dt)
+            acc, nis = self.update_tdoa(anchors, range_diff, range_std, mask)
+            self.update_altitude(altitude, altitude_std)
+            self.misses = np.where(acc, 0, self.misses + 1)
+            reset = np.zeros(acc.shape, dtype=bool)
+            if ra is not None:
+                fx = np.asarray(fix, dtype=float)
+                reset = (self.misses >= ra) & np.all(np.isfinite(fx), axis=1)
+                self.reset(reset, fx, fix_std)
+            return acc, nis, reset
+        from hexloc.flight._ekf_jit import step_kernel
+
+        n_t = self.n_trials
+        c = np.ascontiguousarray
+        a, z, s, m = self._tdoa_inputs(anchors, range_diff, range_std, mask)
+        gated, thr = self._gate(a.shape[1])
+        h = np.broadcast_to(np.asarray(altitude, dtype=float), (n_t,))
+        sd = np.broadcast_to(np.asarray(altitude_std, dtype=float), (n_t,))
+        fx = np.broadcast_to(np.asarray(fix, dtype=float), (n_t, 3))
+        p = self.params
+        sp = p.position_std if p.position_std is not None else float(fix_std)
+        self.x, self.P, self.misses, acc, nis, reset = step_kernel(
+            *self._state(), c(self.misses, dtype=np.int64), c(_dt(dt, n_t)),
+            float(p.accel_psd), a, z, s, m, gated, thr, c(h), c(sd),
+            0 if ra is None else int(ra), c(fx), float(sp), float(p.velocity_std),
+        )  # fmt: skip
+        return acc, nis, reset
+
+
+def warm_up(params: Sequence[EkfParams] = (EkfParams(),)) -> bool:
+    """Compile (or load from numba's on-disk cache) the kernel of :meth:`TdoaEkf.step`
+    in this process, so that worker processes forked from it start with it ready (and a
+    fresh environment compiles once, not once per worker).
+
+    Parameters
+    ----------
+    params : sequence of EkfParams
+        The trackers a run uses; nothing is compiled if none runs compiled.
+
+    Returns
+    -------
+    bool
+        The kernel was warmed up.
+    """
+    if not any(p.backend == "numba" for p in params):
+        return False
+    f = TdoaEkf.from_position(np.array([[10.0, 10.0, 20.0]]), 5.0, EkfParams(reset_after=1))
+    a = np.array([[[0.0, 0, 0], [60, 0, 2], [30, 52, 1], [-30, 52, 3], [0, -60, 1]]])
+    f.step(0.1, a, np.array([[1.0, 2.0, 3.0, 4.0]]), np.ones((1, 5)), None, 20.0, 1.0,
+           np.array([[10.0, 10.0, 20.0]]), 5.0)  # fmt: skip
+    return True
