@@ -346,8 +346,6 @@ class FlightSimulation:
     def _track_step(
         self,
         f: TdoaEkf,
-        misses: dict[tuple, np.ndarray],
-        fkey: tuple,
         dt: float,
         anchors: NDArray,
         rd: NDArray,
@@ -356,20 +354,14 @@ class FlightSimulation:
         h_meas: NDArray,
         fix: NDArray,
     ) -> tuple[NDArray, NDArray, NDArray]:
-        """One epoch of one tracker: predict, gated TDoA update, altimeter, track reset.
+        """One epoch of one tracker: predict, gated TDoA update, altimeter, track reset
+        (:meth:`~hexloc.flight.tracking.TdoaEkf.step`).
 
         Returns (accepted, nis, reset), each ``[T]``.
         """
-        f.predict(dt)
-        acc, nis = f.update_tdoa(anchors, rd, std, mask)
-        f.update_altitude(h_meas, self.sc.altitude_std)
-        misses[fkey] = np.where(acc, 0, misses[fkey] + 1)
-        reset = np.zeros(acc.shape, dtype=bool)
-        if f.params.reset_after is not None:
-            reset = (misses[fkey] >= f.params.reset_after) & np.all(np.isfinite(fix), axis=1)
-            f.reset(reset, fix, self.sc.gps_std)
-            misses[fkey] = np.where(reset, 0, misses[fkey])
-        return acc, nis, reset
+        return f.step(
+            dt, anchors, rd, std, mask, h_meas, self.sc.altitude_std, fix, self.sc.gps_std
+        )
 
     # ------------------------------------------------------------------ the run
     def blocks(self, rng: np.random.Generator) -> Iterator[FlightBlock]:
@@ -389,7 +381,6 @@ class FlightSimulation:
         clocks = ClockProcess(n_t, m, sc.clock, mp.sync_std)
         ref_node = np.full(n_t, -1)
         filters: dict[tuple, TdoaEkf] = {}
-        misses: dict[tuple, np.ndarray] = {}  # consecutive epochs without a TDoA update
         rows = np.arange(n_t)[:, None]
         hyst = sc.hysteresis_db is not None and sc.hysteresis_db > 0
 
@@ -546,10 +537,9 @@ class FlightSimulation:
                                 start = sol.position[s]
                                 start = np.where(np.isfinite(start), start, st["x0"][s])
                                 filters[fkey] = TdoaEkf.from_position(start, sc.gps_std, params)
-                                misses[fkey] = np.zeros(n_t, dtype=int)
                             else:
                                 step = self._track_step(
-                                    filters[fkey], misses, fkey, traj.times[e] - traj.times[e - 1],
+                                    filters[fkey], traj.times[e] - traj.times[e - 1],
                                     anchors[s], rd[s], w_o[s], mask_o[s], st["h_meas"][s],
                                     sol.position[s],
                                 )  # fmt: skip
