@@ -376,6 +376,9 @@ def run(
 
         solvers = [sv for e in config.experiments for sv in e.solvers]
         warm_up([sv.method for sv in solvers], {sv.method: sv.options for sv in solvers})
+        from hexloc.flight.tracking import warm_up as warm_up_trackers
+
+        warm_up_trackers([t.to_core() for e in config.experiments for t in e.trackers])
         total = sum(config.trials_of(e) * len(sweep_points(config, e)) for e in config.experiments)
         done_keys: set[str] = set()
         if resume:
