@@ -400,3 +400,18 @@ def test_backend_default_errors_and_warm_up():
     assert warm_up([EkfParams(backend="numpy")]) is False
     assert warm_up([]) is False
     assert warm_up([EkfParams(backend="numpy"), EkfParams()]) is True
+
+
+def test_the_step_kernel_is_compiled_for_one_set_of_argument_types():
+    """Read-only, broadcast or strided inputs are normalised before the kernel, so the
+    warm-up's compile serves every later call (numba would compile again per new type)."""
+    from hexloc.flight._ekf_jit import step_kernel
+
+    warm_up()
+    rng = np.random.default_rng(35)
+    f = TdoaEkf.from_position(rng.uniform(-50, 50, (10, 3)), 3.0, EkfParams(reset_after=2))
+    for dt, a, rd, std, mask, h, fix in _random_epochs(rng, 10, 6, 3):
+        f.step(dt, a, rd, std, mask, h, 1.0, fix, 3.0)
+        f.step(0.1, np.broadcast_to(a[:1], a.shape), rd[:, ::1].T.copy().T, std, None,
+               np.broadcast_to(h[0], h.shape), np.ones(10), fix[::-1], 3.0)  # fmt: skip
+    assert len(step_kernel.signatures) == 1, step_kernel.signatures

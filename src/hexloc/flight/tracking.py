@@ -142,6 +142,18 @@ def _dt(dt: ArrayLike, n: int) -> NDArray[np.float64]:
     return d
 
 
+def _kernel_array(value: ArrayLike, shape: tuple[int, ...], dtype: type = np.float64) -> NDArray:
+    """``value`` broadcast to ``shape`` as a writable C-contiguous array (a view where it
+    already is one), so that every call gives the compiled kernels the same argument
+    types (numba compiles a separate version for read-only or strided arrays)."""
+    a = np.asarray(value, dtype=dtype)
+    if a.shape != shape:
+        a = np.broadcast_to(a, shape)
+    if not (a.flags.c_contiguous and a.flags.writeable):
+        a = np.array(a, dtype=dtype, order="C")
+    return a
+
+
 def cv_transition(dt: ArrayLike, n_trials: int = 1) -> NDArray[np.float64]:
     """Constant-velocity transition matrices ``F`` ``[T, 6, 6]`` for steps ``dt`` [s]."""
     d = _dt(dt, n_trials)
@@ -303,7 +315,7 @@ class TdoaEkf:
         if self.compiled:
             from hexloc.flight._ekf_jit import predict_kernel
 
-            d = np.ascontiguousarray(_dt(dt, n))
+            d = _kernel_array(_dt(dt, n), (n,))
             self.x, self.P = predict_kernel(*self._state(), d, float(self.params.accel_psd))
             return
         f = cv_transition(dt, n)
@@ -312,8 +324,8 @@ class TdoaEkf:
         self.P = f @ self.P @ f.transpose(0, 2, 1) + q
 
     def _state(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        c = np.ascontiguousarray
-        return c(self.x, dtype=np.float64), c(self.P, dtype=np.float64)
+        n = self.n_trials
+        return _kernel_array(self.x, (n, 6)), _kernel_array(self.P, (n, 6, 6))
 
     def _gate(self, n: int) -> tuple[bool, NDArray[np.float64]]:
         """(gated, chi-square thresholds for 0..n-1 degrees of freedom)."""
@@ -331,20 +343,17 @@ class TdoaEkf:
     ) -> tuple[NDArray, NDArray, NDArray, NDArray]:
         """The TDoA inputs as contiguous arrays of the kernels' shapes (checked: a
         compiled kernel does not check its indices)."""
-        c = np.ascontiguousarray
         a = np.asarray(anchors, dtype=float)
         n_t = self.n_trials
         if a.ndim != 3 or a.shape[0] != n_t or a.shape[2] != 3 or a.shape[1] < 1:
             raise ValueError(f"anchors must have shape ({n_t}, N, 3), got {a.shape}")
         n = a.shape[1]
-        z = np.broadcast_to(np.asarray(range_diff, dtype=float), (n_t, n - 1))
-        s = np.broadcast_to(np.asarray(range_std, dtype=float), (n_t, n))
-        m = (
-            np.ones((n_t, n), dtype=bool)
-            if mask is None
-            else np.broadcast_to(np.asarray(mask, dtype=bool), (n_t, n))
+        return (
+            _kernel_array(a, a.shape),
+            _kernel_array(range_diff, (n_t, n - 1)),
+            _kernel_array(range_std, (n_t, n)),
+            _kernel_array(True if mask is None else mask, (n_t, n), np.bool_),
         )
-        return c(a), c(z), c(s), c(m)
 
     def _apply(
         self,
@@ -429,14 +438,15 @@ class TdoaEkf:
     def update_altitude(self, altitude: ArrayLike, altitude_std: float | ArrayLike) -> None:
         """Altimeter update with readings ``[T]`` and std :math:`\\sigma_h` [m]
         (a trial whose reading is not finite is left as it is)."""
-        z = np.broadcast_to(np.asarray(altitude, dtype=float), (self.n_trials,))
-        sd = np.broadcast_to(np.asarray(altitude_std, dtype=float), (self.n_trials,))
+        n = self.n_trials
         if self.compiled:
             from hexloc.flight._ekf_jit import altitude_kernel
 
-            c = np.ascontiguousarray
-            self.x, self.P = altitude_kernel(*self._state(), c(z), c(sd))
+            z, sd = _kernel_array(altitude, (n,)), _kernel_array(altitude_std, (n,))
+            self.x, self.P = altitude_kernel(*self._state(), z, sd)
             return
+        z = np.broadcast_to(np.asarray(altitude, dtype=float), (n,))
+        sd = np.broadcast_to(np.asarray(altitude_std, dtype=float), (n,))
         ok = np.isfinite(z) & np.all(np.isfinite(self.x), axis=1)
         # Scalar update, H = e_z: S = P_zz + sigma_h^2, K = P e_z / S; Joseph's form
         # (I - K e_z^T) P (I - K e_z^T)^T + sigma_h^2 K K^T written out.
@@ -506,18 +516,16 @@ class TdoaEkf:
         from hexloc.flight._ekf_jit import step_kernel
 
         n_t = self.n_trials
-        c = np.ascontiguousarray
+        k = _kernel_array
         a, z, s, m = self._tdoa_inputs(anchors, range_diff, range_std, mask)
         gated, thr = self._gate(a.shape[1])
-        h = np.broadcast_to(np.asarray(altitude, dtype=float), (n_t,))
-        sd = np.broadcast_to(np.asarray(altitude_std, dtype=float), (n_t,))
-        fx = np.broadcast_to(np.asarray(fix, dtype=float), (n_t, 3))
         p = self.params
         sp = p.position_std if p.position_std is not None else float(fix_std)
         self.x, self.P, self.misses, acc, nis, reset = step_kernel(
-            *self._state(), c(self.misses, dtype=np.int64), c(_dt(dt, n_t)),
-            float(p.accel_psd), a, z, s, m, gated, thr, c(h), c(sd),
-            0 if ra is None else int(ra), c(fx), float(sp), float(p.velocity_std),
+            *self._state(), k(self.misses, (n_t,), np.int64), k(_dt(dt, n_t), (n_t,)),
+            float(p.accel_psd), a, z, s, m, gated, thr, k(altitude, (n_t,)),
+            k(altitude_std, (n_t,)), 0 if ra is None else int(ra), k(fix, (n_t, 3)),
+            float(sp), float(p.velocity_std),
         )  # fmt: skip
         return acc, nis, reset
 
