@@ -230,7 +230,7 @@ def test_track_reset_recovers_a_filter_locked_out_by_the_gate():
 
 def test_compiled_tracker_equals_the_numpy_reference_in_a_flight():
     """The same flight tracked by the compiled and the numpy filter, with clocks drifting
-    unknown to them (the gate refuses updates, tracks reset): same decisions, same track."""
+    unknown to them (the gate refuses updates, tracks reset): the same bits."""
     nodes, traj, _ = _flight(30, duration=4.0, seed=4)
     sc = FlightScenario(clock=ClockParams(sync_interval=1.0, frequency_error_std=1e-8))
     trackers = {b: EkfParams(reset_after=3, backend=b) for b in ("numba", "numpy")}
@@ -239,5 +239,5 @@ def test_compiled_tracker_equals_the_numpy_reference_in_a_flight():
     assert tb.resets["numpy"].sum() > 0 and not tb.tdoa_accepted["numpy"][:, 1:].all()
     np.testing.assert_array_equal(tb.tdoa_accepted["numba"], tb.tdoa_accepted["numpy"])
     np.testing.assert_array_equal(tb.resets["numba"], tb.resets["numpy"])
-    np.testing.assert_allclose(tb.tracked["numba"], tb.tracked["numpy"], atol=TOL_SAME, rtol=0)
-    np.testing.assert_allclose(tb.nis["numba"], tb.nis["numpy"], rtol=TOL_SAME, atol=0)
+    np.testing.assert_array_equal(tb.tracked["numba"], tb.tracked["numpy"])
+    np.testing.assert_array_equal(tb.nis["numba"], tb.nis["numpy"])

@@ -20,7 +20,6 @@ from hexloc.flight.tracking import (
 )
 
 TOL_FILTERPY = 1e-9  # [m], [m/s] and covariance entries: same filter, two implementations
-TOL_BACKENDS = 1e-9  # [m], [m/s], covariance entries and NIS (relative): compiled vs numpy
 TOL_VAN_LOAN = 1e-12  # Q from the matrix exponential vs the closed form
 TOL_FD = 1e-6  # central finite difference of the range differences
 MIN_IN_BAND = 0.85  # share of epochs whose mean NEES lies in the chi-square 95 % band
@@ -277,9 +276,10 @@ def _pair(params, n_t, rng):
     ]
 
 
-def _assert_close(fa, fb):
-    np.testing.assert_allclose(fa.x, fb.x, atol=TOL_BACKENDS, rtol=0)
-    np.testing.assert_allclose(fa.P, fb.P, atol=TOL_BACKENDS, rtol=0)
+def _assert_same(fa, fb):
+    """Bit for bit: both backends do the same operations in the same order."""
+    np.testing.assert_array_equal(fa.x, fb.x)
+    np.testing.assert_array_equal(fa.P, fb.P)
 
 
 @pytest.mark.parametrize(
@@ -292,8 +292,9 @@ def _assert_close(fa, fb):
     ids=["gate-reset", "no-gate", "tight-gate-position-std"],
 )
 def test_compiled_step_equals_the_numpy_reference(params):
-    """Epoch after epoch on random batches: same gate decisions, resets and miss counts,
-    states, covariances and NIS to TOL_BACKENDS; and the batch did exercise every branch."""
+    """Epoch after epoch on random batches: the same gate decisions, resets and miss
+    counts, and the same bits of states, covariances and NIS; and the batch did exercise
+    every branch."""
     rng = np.random.default_rng(31)
     n_t, n = 120, 9
     fa, fb = _pair(params, n_t, rng)
@@ -305,8 +306,8 @@ def test_compiled_step_equals_the_numpy_reference(params):
         np.testing.assert_array_equal(ra, rb)
         np.testing.assert_array_equal(sa, sb)
         np.testing.assert_array_equal(fa.misses, fb.misses)
-        np.testing.assert_allclose(na, nb, rtol=TOL_BACKENDS, atol=0)  # NaN where NaN
-        _assert_close(fa, fb)
+        np.testing.assert_array_equal(na, nb)  # NaN where NaN
+        _assert_same(fa, fb)
         seen["rejected"] += int(np.sum(~ra & np.isfinite(na)))
         seen["reset"] += int(sa.sum())
         seen["no_nis"] += int(np.isnan(na).sum())
@@ -323,33 +324,78 @@ def test_compiled_methods_equal_the_numpy_reference():
     for dt, a, rd, std, mask, h, _ in _random_epochs(rng, 80, 7, 10):
         for f in (fa, fb):
             f.predict(dt)
-        _assert_close(fa, fb)
+        _assert_same(fa, fb)
         ra, na = fa.update_tdoa(a, rd, std, mask)
         rb, nb = fb.update_tdoa(a, rd, std, mask)
         np.testing.assert_array_equal(ra, rb)
-        np.testing.assert_allclose(na, nb, rtol=TOL_BACKENDS, atol=0)
-        _assert_close(fa, fb)
+        np.testing.assert_array_equal(na, nb)
+        _assert_same(fa, fb)
         alt_std = rng.uniform(0.5, 2.0, 80)
         for f in (fa, fb):
             f.update_altitude(h, alt_std)
-        _assert_close(fa, fb)
+        _assert_same(fa, fb)
     # No mask and a scalar step: every node used.
     fa.predict(0.1), fb.predict(0.1)
     ra, na = fa.update_tdoa(np.nan_to_num(a), np.nan_to_num(rd), np.nan_to_num(std, nan=1.0))
     rb, nb = fb.update_tdoa(np.nan_to_num(a), np.nan_to_num(rd), np.nan_to_num(std, nan=1.0))
     np.testing.assert_array_equal(ra, rb)
-    _assert_close(fa, fb)
+    _assert_same(fa, fb)
 
 
-def test_compiled_update_loops_over_the_used_nodes_only():
-    """The same trials with masked nodes (NaN) interleaved give the compiled filter the
-    same bits: padding is skipped, not computed with zeros."""
+def _textbook_update(x, p, a, z, s, mask):
+    """One trial's TDoA update from the textbook formulas on its used rows (dense H, R,
+    S^-1 by numpy.linalg), or None if it has no usable range difference."""
+    ok = mask & np.all(np.isfinite(a), axis=1) & np.isfinite(s) & (s > 0)
+    ok[1:] &= np.isfinite(z)
+    if not ok[0] or ok[1:].sum() == 0:
+        return None
+    idx = np.flatnonzero(ok[1:]) + 1
+    hx, h = _tdoa_ref(x, a[np.r_[0, idx]])
+    r = _r_ref(s[np.r_[0, idx]])
+    y = z[idx - 1] - hx[:, 0]
+    sm = h @ p @ h.T + r
+    k = p @ h.T @ np.linalg.inv(sm)
+    ikh = np.eye(6) - k @ h
+    return x + k @ y, ikh @ p @ ikh.T + k @ r @ k.T, y @ np.linalg.solve(sm, y)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_tdoa_update_equals_the_textbook_formulas(backend):
+    """Every trial of a random batch (masks of every size, NaN padding) against the dense
+    textbook update of its used rows."""
+    rng = np.random.default_rng(36)
+    n_t = 60
+    _, a, rd, std, mask, _, _ = next(_random_epochs(rng, n_t, 8, 1))
+    x = np.c_[rng.uniform(-60, 60, (n_t, 2)), rng.uniform(20, 60, n_t), rng.normal(0, 5, (n_t, 3))]
+    l = rng.normal(0.0, 1.0, (n_t, 6, 6))
+    p = l @ l.transpose(0, 2, 1) + np.eye(6)
+    f = TdoaEkf(x, p, EkfParams(gate_probability=None, backend=backend))
+    acc, nis = f.update_tdoa(a, rd, std, mask)
+    n_ref = 0
+    for t in range(n_t):
+        ref = _textbook_update(x[t], p[t], a[t], rd[t], std[t], mask[t])
+        assert acc[t] == (ref is not None)
+        if ref is None:
+            np.testing.assert_array_equal(f.x[t], x[t])
+            assert np.isnan(nis[t])
+            continue
+        n_ref += 1
+        np.testing.assert_allclose(f.x[t], ref[0], atol=TOL_FILTERPY, rtol=0)
+        np.testing.assert_allclose(f.P[t], ref[1], atol=TOL_FILTERPY, rtol=0)
+        np.testing.assert_allclose(nis[t], ref[2], rtol=TOL_FILTERPY)
+    assert 0 < n_ref < n_t
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_padding_changes_no_bit(backend):
+    """The same trials with masked nodes (NaN) interleaved give the same bits: the kernel
+    loops over the used nodes only, the numpy path packs them to the front."""
     rng = np.random.default_rng(33)
     n_t, n, extra = 40, 6, 5
     epochs = list(_random_epochs(rng, n_t, n, 8))
     start = rng.uniform(-50, 50, (n_t, 3))
-    f_a = TdoaEkf.from_position(start, 3.0, EkfParams(reset_after=2))
-    f_b = TdoaEkf.from_position(start, 3.0, EkfParams(reset_after=2))
+    f_a = TdoaEkf.from_position(start, 3.0, EkfParams(reset_after=2, backend=backend))
+    f_b = TdoaEkf.from_position(start, 3.0, EkfParams(reset_after=2, backend=backend))
     # Node 0 stays first, the others keep their order, the padding goes between them.
     where = np.r_[0, np.sort(rng.choice(np.arange(1, n + extra), n - 1, replace=False))]
     for dt, a, rd, std, mask, h, fix in epochs:

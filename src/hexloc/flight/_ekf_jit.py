@@ -17,10 +17,11 @@ its own used nodes only (no padded rows, no identity blocks):
 * :func:`step_kernel` - one epoch of a tracker: predict, TDoA update, altimeter, the count
   of epochs without an accepted TDoA update and the optional reset, fused in one pass.
 
-The algebra is the numpy path's; only the rounding differs (LAPACK's LU on the padded
-:math:`S` there, a Cholesky of the used block here), so the two agree to about 1e-12 m
-(tested to 1e-9 on random batches). A trial whose :math:`S` is not numerically positive
-definite (only possible with non-finite or overflowing inputs) is not updated.
+The numpy path does the same operations in the same order, batched over trials, with each
+trial's used rows packed to the front of the block and exact zeros (an identity in
+:math:`S`) behind them, which change no sum: the two give the same bits (tested on random
+batches and on whole flights). A trial whose :math:`S` is not numerically positive definite
+(only possible with non-finite or overflowing inputs) is not updated.
 
 Compiled with ``cache=True`` and ``error_model="numpy"``, no fast-math flags: the first
 use in an environment compiles and stores the machine code next to this file; later
@@ -56,8 +57,8 @@ def _predict1(x, p, dt, q):
     for i in range(6):  # (F P) F^T: columns 0-2 gain dt times columns 3-5
         for j in range(3):
             p[i, j] = p[i, j] + dt * p[i, j + 3]
-    q3 = q * dt**3 / 3.0
-    q2 = q * dt**2 / 2.0
+    q3 = q * (dt * dt * dt) / 3.0
+    q2 = q * (dt * dt) / 2.0
     q1 = q * dt
     for i in range(3):
         p[i, i] += q3

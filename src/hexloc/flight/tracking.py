@@ -38,9 +38,14 @@ the altimeter update and, with ``reset_after``, the track reset.
 Two implementations of exactly this filter: compiled per-trial kernels that loop over each
 trial's used nodes only (:mod:`hexloc.flight._ekf_jit`, ``backend="numba"``, the default;
 one pass per epoch in :meth:`TdoaEkf.step`), and the batched numpy one below
-(``backend="numpy"``, the reference the tests compare the compiled one against). They
-agree to rounding (about 1e-12 m; LAPACK's LU on the padded :math:`S` here, a Cholesky
-of the used block there), not bit for bit.
+(``backend="numpy"``, the reference the tests compare the compiled one against). Both
+factorise :math:`S` by Cholesky and form every product and sum written out, in the same
+order and without fused multiply-adds (no matrix product or LAPACK call, whose order
+depends on the library and the CPU), so they give the same bits; the tests check both
+against filterpy and the dense textbook formulas. The gain and Joseph's form use the
+structure of :math:`H` (only its position columns are non-zero): with :math:`G` those
+columns, :math:`X = S^{-1} G` and :math:`C = P_{:, 0:3}`, :math:`K = C X^T`,
+:math:`KH = [C X^T G, 0]` and :math:`K R K^T = C (X^T R X) C^T`.
 
 References
 ----------
@@ -318,10 +323,19 @@ class TdoaEkf:
             d = _kernel_array(_dt(dt, n), (n,))
             self.x, self.P = predict_kernel(*self._state(), d, float(self.params.accel_psd))
             return
-        f = cv_transition(dt, n)
-        q = cv_process_noise(dt, self.params.accel_psd, n)
-        self.x = np.einsum("tij,tj->ti", f, self.x)
-        self.P = f @ self.P @ f.transpose(0, 2, 1) + q
+        # F x, F P F^T + Q written out (the kernel's operations, in its order).
+        d = _dt(dt, n)
+        x, p, q = self.x.copy(), self.P.copy(), float(self.params.accel_psd)
+        x[:, :3] = x[:, :3] + d[:, None] * x[:, 3:]
+        p[:, :3, :] = p[:, :3, :] + d[:, None, None] * p[:, 3:, :]
+        p[:, :, :3] = p[:, :, :3] + d[:, None, None] * p[:, :, 3:]
+        q3, q2, q1 = q * (d * d * d) / 3.0, q * (d * d) / 2.0, q * d
+        for i in range(3):
+            p[:, i, i] += q3
+            p[:, i, i + 3] += q2
+            p[:, i + 3, i] += q2
+            p[:, i + 3, i + 3] += q1
+        self.x, self.P = x, p
 
     def _state(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         n = self.n_trials
@@ -354,21 +368,6 @@ class TdoaEkf:
             _kernel_array(range_std, (n_t, n)),
             _kernel_array(True if mask is None else mask, (n_t, n), np.bool_),
         )
-
-    def _apply(
-        self,
-        gain: NDArray[np.float64],
-        h: NDArray[np.float64],
-        r: NDArray[np.float64],
-        y: NDArray[np.float64],
-        apply: NDArray[np.bool_],
-    ) -> None:
-        """State and Joseph-form covariance update with gain ``gain`` [T, 6, K]."""
-        x_new = self.x + np.einsum("tik,tk->ti", gain, y)
-        ikh = np.eye(6) - gain @ h
-        p_new = ikh @ self.P @ ikh.transpose(0, 2, 1) + gain @ r @ gain.transpose(0, 2, 1)
-        self.x = np.where(apply[:, None], x_new, self.x)
-        self.P = np.where(apply[:, None, None], p_new, self.P)
 
     def update_tdoa(
         self,
@@ -404,35 +403,110 @@ class TdoaEkf:
             gated, thr = self._gate(a.shape[1])
             self.x, self.P, accept, nis = tdoa_kernel(*self._state(), a, z, s, m, gated, thr)
             return accept, nis
-        a = np.asarray(anchors, dtype=float)
-        n_t, n = a.shape[:2]
-        m = np.ones((n_t, n), dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
-        z = np.asarray(range_diff, dtype=float)
-        s = np.asarray(range_std, dtype=float)
-        used = m.copy()
-        used &= np.all(np.isfinite(a), axis=2) & np.isfinite(s) & (s > 0)
+        return self._update_tdoa_numpy(*self._tdoa_inputs(anchors, range_diff, range_std, mask))
+
+    def _update_tdoa_numpy(
+        self, a: NDArray, z: NDArray, s: NDArray, m: NDArray
+    ) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
+        """The numpy TDoA update: the compiled kernel's operations in its order, batched
+        over trials (each trial's used range differences packed to the front, in node
+        order, the rest of the block exact zeros and an identity in S, which changes no
+        sum), so the two backends give the same bits."""
+        x, p = self.x, self.P
+        n_t = x.shape[0]
+        used = m & np.all(np.isfinite(a), axis=2) & np.isfinite(s) & (s > 0)
         used[:, 1:] &= np.isfinite(z)
-        dof = np.where(used[:, 0], used[:, 1:].sum(axis=1), 0)
-        ok = (dof > 0) & used[:, 0] & np.all(np.isfinite(self.x), axis=1)
-        a = np.where(used[..., None], a, a[:, :1])
-        a = np.where(np.isfinite(a), a, 0.0)
-        s = np.where(used, s, 1.0)
-        hx, h = tdoa_model(self.x[:, :3], a, used)
-        y = np.where(used[:, 1:], z - hx, 0.0)
-        eye = np.eye(n - 1)
-        r = np.where(ok[:, None, None], tdoa_covariance(s, used), eye)
-        ph = self.P @ h.transpose(0, 2, 1)  # P H^T, [T, 6, K]
-        sm = np.where(ok[:, None, None], h @ ph + r, eye)  # innovation covariance S
-        # One factorisation for the gain P H^T S^-1 and the NIS y^T S^-1 y.
-        sol = np.linalg.solve(sm, np.concatenate([ph.transpose(0, 2, 1), y[..., None]], axis=2))
-        gain = sol[..., :6].transpose(0, 2, 1)
-        nis = np.where(ok, np.einsum("tk,tk->t", y, sol[..., 6]), np.nan)
-        accept = ok.copy()
-        g = self.params.gate_probability
-        if g is not None:
-            thr = gate_threshold(float(g), n - 1)[dof]
-            accept &= nis <= thr
-        self._apply(gain, h, r, y, accept)
+        ok = used[:, 0] & np.all(np.isfinite(x), axis=1)
+        dof = np.where(ok, used[:, 1:].sum(axis=1), 0)
+        ok &= dof > 0
+        accept = np.zeros(n_t, dtype=bool)
+        nis = np.full(n_t, np.nan)
+        k = int(dof.max(initial=0))
+        if k == 0:
+            return accept, nis
+        # Pack: the used nodes 1..N-1 first, in node order; K = the batch's largest count.
+        sel = np.argsort(~used[:, 1:], axis=1, kind="stable")[:, :k] + 1  # [T, K]
+        u = (np.arange(k) < dof[:, None]) & ok[:, None]
+        an = np.where(u[..., None], np.take_along_axis(a, sel[..., None], axis=1), 0.0)
+        zk = np.where(u, np.take_along_axis(z, sel - 1, axis=1), 0.0)
+        dd = np.where(u, np.take_along_axis(s, sel, axis=1), 0.0) ** 2
+        s0 = np.where(ok, s[:, 0], 1.0) ** 2
+        px = np.where(ok[:, None], x[:, :3], 0.0)
+        a0 = np.where(ok[:, None], a[:, 0], 1.0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            d0 = px - a0
+            r0 = np.sqrt(d0[:, 0] * d0[:, 0] + d0[:, 1] * d0[:, 1] + d0[:, 2] * d0[:, 2])
+            u0 = d0 / r0[:, None]
+            d = px[:, None, :] - an
+            r = np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] + d[..., 2] * d[..., 2])
+            g = np.where(u[..., None], d / r[..., None] - u0[:, None, :], 0.0)  # [T, K, 3]
+            y = np.where(u, zk - (r - r0[:, None]), 0.0)
+        # S = G P_pp G^T + R, the identity outside the used block.
+        gp = [g[..., 0] * p[:, None, 0, c] + g[..., 1] * p[:, None, 1, c]
+              + g[..., 2] * p[:, None, 2, c] for c in range(3)]  # fmt: skip
+        eye = np.eye(k, dtype=bool)
+        rr = np.where(eye, (s0[:, None] + dd)[:, :, None], s0[:, None, None])
+        sm = (gp[0][:, :, None] * g[:, None, :, 0] + gp[1][:, :, None] * g[:, None, :, 1]
+              + gp[2][:, :, None] * g[:, None, :, 2] + rr)  # fmt: skip
+        sm = np.where(u[:, :, None] & u[:, None, :], sm, eye.astype(float))
+        # Cholesky S = L L^T, column by column, sums in index order.
+        lo = sm.copy()
+        pd = np.ones(n_t, dtype=bool)
+        for j in range(k):
+            col = lo[:, j:, j].copy()
+            for c in range(j):
+                col -= lo[:, j:, c] * lo[:, j, c][:, None]
+            pd &= col[:, 0] > 0.0
+            djj = np.sqrt(np.where(col[:, 0] > 0.0, col[:, 0], 1.0))
+            lo[:, j, j] = djj
+            lo[:, j + 1 :, j] = col[:, 1:] / djj[:, None]
+        # S [X, w] = [G, y]: forward, then backward substitution.
+        rhs = np.concatenate([g, y[..., None]], axis=2)  # [T, K, 4]
+        for i in range(k):
+            acc = rhs[:, i].copy()
+            for j in range(i):
+                acc -= lo[:, i, j, None] * rhs[:, j]
+            rhs[:, i] = acc / lo[:, i, i, None]
+        for i in range(k - 1, -1, -1):
+            acc = rhs[:, i].copy()
+            for j in range(i + 1, k):
+                acc -= lo[:, j, i, None] * rhs[:, j]
+            rhs[:, i] = acc / lo[:, i, i, None]
+        xs = rhs[..., :3]  # X = S^-1 G
+        # NIS y^T w; W = X^T G, V = X^T R X, b = X^T y: sums over the rows in order.
+        q = np.zeros(n_t)
+        w = np.zeros((n_t, 3, 3))
+        v = np.zeros((n_t, 3, 3))
+        e = np.zeros((n_t, 3))
+        b = np.zeros((n_t, 3))
+        for i in range(k):
+            q = q + y[:, i] * rhs[:, i, 3]
+            xi = xs[:, i]
+            w = w + xi[:, :, None] * g[:, i, None, :]
+            v = v + (dd[:, i, None, None] * xi[:, :, None]) * xi[:, None, :]
+            e = e + xi
+            b = b + xi * y[:, i, None]
+        v = v + (s0[:, None, None] * e[:, :, None]) * e[:, None, :]
+        upper = np.triu(np.ones((3, 3), dtype=bool))
+        v = np.where(upper, v, v.transpose(0, 2, 1))  # the kernel keeps the upper half
+        nis = np.where(ok & pd, q, np.nan)
+        accept = ok & pd
+        gate = self.params.gate_probability
+        if gate is not None:
+            accept &= nis <= gate_threshold(float(gate), a.shape[1] - 1)[dof]
+        # Joseph's form with KH = [C W, 0], K R K^T = C V C^T, K y = C b; C = P[:, :3].
+        cm = p[:, :, :3]
+
+        def times(lhs: NDArray, rhs3: NDArray) -> NDArray:  # [T, 6, 3] @ [T, 3, J], in order
+            return (lhs[:, :, 0, None] * rhs3[:, None, 0, :] + lhs[:, :, 1, None]
+                    * rhs3[:, None, 1, :] + lhs[:, :, 2, None] * rhs3[:, None, 2, :])  # fmt: skip
+
+        cw, cv = times(cm, w), times(cm, v)
+        mm = p - times(cw, p[:, :3, :])
+        p_new = (mm - times(mm, cw.transpose(0, 2, 1))) + times(cv, cm.transpose(0, 2, 1))
+        x_new = x + times(cm, b[:, :, None])[..., 0]
+        self.x = np.where(accept[:, None], x_new, x)
+        self.P = np.where(accept[:, None, None], p_new, p)
         return accept, nis
 
     def update_altitude(self, altitude: ArrayLike, altitude_std: float | ArrayLike) -> None:
