@@ -140,7 +140,7 @@ def _tdoa1(x, p, anchors, z, s, mask, has_gate, thr, idx, g, y, dd, ls, rhs, c, 
             rhs[i, col] = acc / ls[i, i]
         for i in range(k - 1, -1, -1):
             acc = rhs[i, col]
-            for j in range(i + 1, k):
+            for j in range(k - 1, i, -1):  # descending: the numpy path's column order
                 acc -= ls[j, i] * rhs[j, col]
             rhs[i, col] = acc / ls[i, i]
     nis = 0.0

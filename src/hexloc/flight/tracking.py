@@ -449,29 +449,25 @@ class TdoaEkf:
         sm = (gp[0][:, :, None] * g[:, None, :, 0] + gp[1][:, :, None] * g[:, None, :, 1]
               + gp[2][:, :, None] * g[:, None, :, 2] + rr)  # fmt: skip
         sm = np.where(u[:, :, None] & u[:, None, :], sm, eye.astype(float))
-        # Cholesky S = L L^T, column by column, sums in index order.
+        # Cholesky S = L L^T, right-looking: entry (i, m) loses L[i, c] L[m, c] for
+        # c = 0, 1, ... in turn, the kernel's (left-looking) order.
         lo = sm.copy()
         pd = np.ones(n_t, dtype=bool)
         for j in range(k):
-            col = lo[:, j:, j].copy()
-            for c in range(j):
-                col -= lo[:, j:, c] * lo[:, j, c][:, None]
-            pd &= col[:, 0] > 0.0
-            djj = np.sqrt(np.where(col[:, 0] > 0.0, col[:, 0], 1.0))
+            djj = lo[:, j, j]
+            pd &= djj > 0.0
+            djj = np.sqrt(np.where(djj > 0.0, djj, 1.0))
             lo[:, j, j] = djj
-            lo[:, j + 1 :, j] = col[:, 1:] / djj[:, None]
-        # S [X, w] = [G, y]: forward, then backward substitution.
+            lo[:, j + 1 :, j] /= djj[:, None]
+            lo[:, j + 1 :, j + 1 :] -= lo[:, j + 1 :, j, None] * lo[:, None, j + 1 :, j]
+        # S [X, w] = [G, y]: forward, then backward substitution, column by column.
         rhs = np.concatenate([g, y[..., None]], axis=2)  # [T, K, 4]
-        for i in range(k):
-            acc = rhs[:, i].copy()
-            for j in range(i):
-                acc -= lo[:, i, j, None] * rhs[:, j]
-            rhs[:, i] = acc / lo[:, i, i, None]
+        for j in range(k):
+            rhs[:, j] /= lo[:, j, j, None]
+            rhs[:, j + 1 :] -= lo[:, j + 1 :, j, None] * rhs[:, j, None, :]
         for i in range(k - 1, -1, -1):
-            acc = rhs[:, i].copy()
-            for j in range(i + 1, k):
-                acc -= lo[:, j, i, None] * rhs[:, j]
-            rhs[:, i] = acc / lo[:, i, i, None]
+            rhs[:, i] /= lo[:, i, i, None]
+            rhs[:, :i] -= lo[:, i, :i, None] * rhs[:, i, None, :]
         xs = rhs[..., :3]  # X = S^-1 G
         # NIS y^T w; W = X^T G, V = X^T R X, b = X^T y: sums over the rows in order.
         q = np.zeros(n_t)
