@@ -425,84 +425,83 @@ class TdoaEkf:
         if k == 0:
             return accept, nis
         # Pack: the used nodes 1..N-1 first, in node order; K = the batch's largest count.
+        # From here on the trial axis is last (contiguous vector operations).
         sel = np.argsort(~used[:, 1:], axis=1, kind="stable")[:, :k] + 1  # [T, K]
-        u = (np.arange(k) < dof[:, None]) & ok[:, None]
-        an = np.where(u[..., None], np.take_along_axis(a, sel[..., None], axis=1), 0.0)
-        zk = np.where(u, np.take_along_axis(z, sel - 1, axis=1), 0.0)
-        dd = np.where(u, np.take_along_axis(s, sel, axis=1), 0.0) ** 2
+        u = ((np.arange(k) < dof[:, None]) & ok[:, None]).T  # [K, T]
+        an = np.take_along_axis(a, sel[..., None], axis=1).transpose(1, 2, 0)  # [K, 3, T]
+        an = np.where(u[:, None, :], an, 0.0)
+        zk = np.where(u, np.take_along_axis(z, sel - 1, axis=1).T, 0.0)
+        dd = np.where(u, np.take_along_axis(s, sel, axis=1).T, 0.0) ** 2
         s0 = np.where(ok, s[:, 0], 1.0) ** 2
-        px = np.where(ok[:, None], x[:, :3], 0.0)
-        a0 = np.where(ok[:, None], a[:, 0], 1.0)
+        px = np.where(ok[:, None], x[:, :3], 0.0).T  # [3, T]
+        a0 = np.where(ok[:, None], a[:, 0], 1.0).T
+        pt = np.ascontiguousarray(p.transpose(1, 2, 0))  # [6, 6, T]
         with np.errstate(divide="ignore", invalid="ignore"):
             d0 = px - a0
-            r0 = np.sqrt(d0[:, 0] * d0[:, 0] + d0[:, 1] * d0[:, 1] + d0[:, 2] * d0[:, 2])
-            u0 = d0 / r0[:, None]
-            d = px[:, None, :] - an
-            r = np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] + d[..., 2] * d[..., 2])
-            g = np.where(u[..., None], d / r[..., None] - u0[:, None, :], 0.0)  # [T, K, 3]
-            y = np.where(u, zk - (r - r0[:, None]), 0.0)
+            r0 = np.sqrt(d0[0] * d0[0] + d0[1] * d0[1] + d0[2] * d0[2])
+            u0 = d0 / r0
+            d = px - an
+            r = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2])
+            g = np.where(u[:, None, :], d / r[:, None, :] - u0, 0.0)  # [K, 3, T]
+            y = np.where(u, zk - (r - r0), 0.0)  # [K, T]
         # S = G P_pp G^T + R, the identity outside the used block.
-        gp = [g[..., 0] * p[:, None, 0, c] + g[..., 1] * p[:, None, 1, c]
-              + g[..., 2] * p[:, None, 2, c] for c in range(3)]  # fmt: skip
-        eye = np.eye(k, dtype=bool)
-        rr = np.where(eye, (s0[:, None] + dd)[:, :, None], s0[:, None, None])
-        sm = (gp[0][:, :, None] * g[:, None, :, 0] + gp[1][:, :, None] * g[:, None, :, 1]
-              + gp[2][:, :, None] * g[:, None, :, 2] + rr)  # fmt: skip
-        sm = np.where(u[:, :, None] & u[:, None, :], sm, eye.astype(float))
+        gp = [g[:, 0] * pt[0, c] + g[:, 1] * pt[1, c] + g[:, 2] * pt[2, c] for c in range(3)]
+        eye = np.eye(k, dtype=bool)[:, :, None]
+        rr = np.where(eye, (s0 + dd)[:, None, :], s0)
+        sm = (gp[0][:, None] * g[None, :, 0] + gp[1][:, None] * g[None, :, 1]
+              + gp[2][:, None] * g[None, :, 2] + rr)  # fmt: skip
+        lo = np.where(u[:, None] & u[None, :], sm, eye.astype(float))  # [K, K, T]
         # Cholesky S = L L^T, right-looking: entry (i, m) loses L[i, c] L[m, c] for
         # c = 0, 1, ... in turn, the kernel's (left-looking) order.
-        lo = sm.copy()
         pd = np.ones(n_t, dtype=bool)
         for j in range(k):
-            djj = lo[:, j, j]
+            djj = lo[j, j]
             pd &= djj > 0.0
             djj = np.sqrt(np.where(djj > 0.0, djj, 1.0))
-            lo[:, j, j] = djj
-            lo[:, j + 1 :, j] /= djj[:, None]
-            lo[:, j + 1 :, j + 1 :] -= lo[:, j + 1 :, j, None] * lo[:, None, j + 1 :, j]
+            lo[j, j] = djj
+            lo[j + 1 :, j] /= djj
+            lo[j + 1 :, j + 1 :] -= lo[j + 1 :, None, j] * lo[None, j + 1 :, j]
         # S [X, w] = [G, y]: forward, then backward substitution, column by column.
-        rhs = np.concatenate([g, y[..., None]], axis=2)  # [T, K, 4]
+        rhs = np.concatenate([g, y[:, None]], axis=1)  # [K, 4, T]
         for j in range(k):
-            rhs[:, j] /= lo[:, j, j, None]
-            rhs[:, j + 1 :] -= lo[:, j + 1 :, j, None] * rhs[:, j, None, :]
+            rhs[j] /= lo[j, j]
+            rhs[j + 1 :] -= lo[j + 1 :, None, j] * rhs[None, j]
         for i in range(k - 1, -1, -1):
-            rhs[:, i] /= lo[:, i, i, None]
-            rhs[:, :i] -= lo[:, i, :i, None] * rhs[:, i, None, :]
-        xs = rhs[..., :3]  # X = S^-1 G
+            rhs[i] /= lo[i, i]
+            rhs[:i] -= lo[i, :i, None] * rhs[None, i]
         # NIS y^T w; W = X^T G, V = X^T R X, b = X^T y: sums over the rows in order.
         q = np.zeros(n_t)
-        w = np.zeros((n_t, 3, 3))
-        v = np.zeros((n_t, 3, 3))
-        e = np.zeros((n_t, 3))
-        b = np.zeros((n_t, 3))
+        w = np.zeros((3, 3, n_t))
+        v = np.zeros((3, 3, n_t))
+        e = np.zeros((3, n_t))
+        b = np.zeros((3, n_t))
         for i in range(k):
-            q = q + y[:, i] * rhs[:, i, 3]
-            xi = xs[:, i]
-            w = w + xi[:, :, None] * g[:, i, None, :]
-            v = v + (dd[:, i, None, None] * xi[:, :, None]) * xi[:, None, :]
+            q = q + y[i] * rhs[i, 3]
+            xi = rhs[i, :3]
+            w = w + xi[:, None] * g[i, None]
+            v = v + (dd[i] * xi)[:, None] * xi[None]
             e = e + xi
-            b = b + xi * y[:, i, None]
-        v = v + (s0[:, None, None] * e[:, :, None]) * e[:, None, :]
-        upper = np.triu(np.ones((3, 3), dtype=bool))
-        v = np.where(upper, v, v.transpose(0, 2, 1))  # the kernel keeps the upper half
+            b = b + xi * y[i]
+        v = v + (s0 * e)[:, None] * e[None]
+        upper = np.triu(np.ones((3, 3), dtype=bool))[:, :, None]
+        v = np.where(upper, v, v.transpose(1, 0, 2))  # the kernel keeps the upper half
         nis = np.where(ok & pd, q, np.nan)
         accept = ok & pd
         gate = self.params.gate_probability
         if gate is not None:
             accept &= nis <= gate_threshold(float(gate), a.shape[1] - 1)[dof]
         # Joseph's form with KH = [C W, 0], K R K^T = C V C^T, K y = C b; C = P[:, :3].
-        cm = p[:, :, :3]
+        cm = pt[:, :3]
 
-        def times(lhs: NDArray, rhs3: NDArray) -> NDArray:  # [T, 6, 3] @ [T, 3, J], in order
-            return (lhs[:, :, 0, None] * rhs3[:, None, 0, :] + lhs[:, :, 1, None]
-                    * rhs3[:, None, 1, :] + lhs[:, :, 2, None] * rhs3[:, None, 2, :])  # fmt: skip
+        def times(lhs: NDArray, rhs3: NDArray) -> NDArray:  # [6, 3, T] x [3, J, T], in order
+            return lhs[:, 0, None] * rhs3[0] + lhs[:, 1, None] * rhs3[1] + lhs[:, 2, None] * rhs3[2]
 
         cw, cv = times(cm, w), times(cm, v)
-        mm = p - times(cw, p[:, :3, :])
-        p_new = (mm - times(mm, cw.transpose(0, 2, 1))) + times(cv, cm.transpose(0, 2, 1))
-        x_new = x + times(cm, b[:, :, None])[..., 0]
+        mm = pt - times(cw, pt[:3])
+        p_new = (mm - times(mm, cw.transpose(1, 0, 2))) + times(cv, cm.transpose(1, 0, 2))
+        x_new = x + times(cm, b[:, None])[:, 0].T
         self.x = np.where(accept[:, None], x_new, x)
-        self.P = np.where(accept[:, None, None], p_new, p)
+        self.P = np.where(accept[:, None, None], p_new.transpose(2, 0, 1), p)
         return accept, nis
 
     def update_altitude(self, altitude: ArrayLike, altitude_std: float | ArrayLike) -> None:
