@@ -20,9 +20,10 @@ the full covariance with the common reference term
 
 .. math:: R = \operatorname{diag}(s_1^2 .. s_{N-1}^2) + s_0^2\,\mathbf{1}\mathbf{1}^T.
 
-A variable number of nodes per trial is handled with a mask: unused rows get a zero
-Jacobian row, a zero innovation and an identity block in :math:`R`, which leaves the
-update exactly the one of the used rows. The covariance update is Joseph's form
+A variable number of nodes per trial is handled with a mask: the update is exactly the one
+of the used rows (the compiled kernel loops over them only; the numpy path packs them to
+the front of the batch's block, behind them zero Jacobian rows, zero innovations and an
+identity in :math:`S`, which change no sum). The covariance update is Joseph's form
 :math:`P \leftarrow (I - KH) P (I - KH)^T + K R K^T`.
 
 Innovation gate: the normalised innovation squared :math:`\nu = \mathbf{y}^T S^{-1}
