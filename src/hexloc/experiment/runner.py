@@ -410,6 +410,12 @@ def _warm_up(config: RunConfig) -> None:
     from hexloc._bounds_jit import crlb_3d_kernel
 
     jobs.append((bounds.warm_up, [crlb_3d_kernel]))
+    trackers = [t.to_core() for e in config.experiments for t in e.trackers]
+    if any(t.backend == "numba" for t in trackers):
+        from hexloc.flight import _ekf_jit
+        from hexloc.flight.tracking import warm_up as warm_up_trackers
+
+        jobs.append((lambda: warm_up_trackers(trackers), [_ekf_jit.step_kernel]))
     _jit.warm_up_all(jobs)
 
 

@@ -20,9 +20,10 @@ the full covariance with the common reference term
 
 .. math:: R = \operatorname{diag}(s_1^2 .. s_{N-1}^2) + s_0^2\,\mathbf{1}\mathbf{1}^T.
 
-A variable number of nodes per trial is handled with a mask: unused rows get a zero
-Jacobian row, a zero innovation and an identity block in :math:`R`, which leaves the
-update exactly the one of the used rows. The covariance update is Joseph's form
+A variable number of nodes per trial is handled with a mask: the update is exactly the one
+of the used rows (the compiled kernel loops over them only; the numpy path packs them to
+the front of the batch's block, behind them zero Jacobian rows, zero innovations and an
+identity in :math:`S`, which change no sum). The covariance update is Joseph's form
 :math:`P \leftarrow (I - KH) P (I - KH)^T + K R K^T`.
 
 Innovation gate: the normalised innovation squared :math:`\nu = \mathbf{y}^T S^{-1}
@@ -31,6 +32,21 @@ Innovation gate: the normalised innovation squared :math:`\nu = \mathbf{y}^T S^{
 skipped for that epoch (the prediction stands) rather than absorbing an outlier.
 
 Altimeter update: :math:`h_{meas} = z + \mathcal{N}(0, \sigma_h^2)`, linear, never gated.
+
+One epoch of a tracker (:meth:`TdoaEkf.step`) is the prediction, the gated TDoA update,
+the altimeter update and, with ``reset_after``, the track reset.
+
+Two implementations of exactly this filter: compiled per-trial kernels that loop over each
+trial's used nodes only (:mod:`hexloc.flight._ekf_jit`, ``backend="numba"``, the default;
+one pass per epoch in :meth:`TdoaEkf.step`), and the batched numpy one below
+(``backend="numpy"``, the reference the tests compare the compiled one against). Both
+factorise :math:`S` by Cholesky and form every product and sum written out, in the same
+order and without fused multiply-adds (no matrix product or LAPACK call, whose order
+depends on the library and the CPU), so they give the same bits; the tests check both
+against filterpy and the dense textbook formulas. The gain and Joseph's form use the
+structure of :math:`H` (only its position columns are non-zero): with :math:`G` those
+columns, :math:`X = S^{-1} G` and :math:`C = P_{:, 0:3}`, :math:`K = C X^T`,
+:math:`KH = [C X^T G, 0]` and :math:`K R K^T = C (X^T R X) C^T`.
 
 References
 ----------
@@ -41,6 +57,7 @@ References
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -49,6 +66,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.stats import chi2
 
 __all__ = [
+    "BACKENDS",
     "EkfParams",
     "TdoaEkf",
     "cv_process_noise",
@@ -56,7 +74,12 @@ __all__ = [
     "gate_threshold",
     "tdoa_covariance",
     "tdoa_model",
+    "warm_up",
 ]
+
+
+#: The filter's implementations: compiled (the default) and the numpy reference.
+BACKENDS = ("numba", "numpy")
 
 
 @dataclass(frozen=True)
@@ -81,6 +104,11 @@ class EkfParams:
         a trial's filter restarts from the current snapshot fix (as at initialisation),
         so a filter that the gate has locked out of its measurements recovers. None (the
         default): never.
+    backend : {"numba", "numpy"}
+        ``"numba"`` (the default): the compiled per-trial kernels (the first use in a new
+        environment compiles them, a few seconds, then numba's on-disk cache serves
+        them); ``"numpy"``: the batched reference implementation. Same filter, same
+        estimates to rounding.
     """
 
     accel_psd: float = 1.0
@@ -88,8 +116,11 @@ class EkfParams:
     position_std: float | None = None
     gate_probability: float | None = 0.999
     reset_after: int | None = None
+    backend: str = "numba"
 
     def __post_init__(self) -> None:
+        if self.backend not in BACKENDS:
+            raise ValueError(f"EkfParams.backend = {self.backend!r} must be 'numba' or 'numpy'")
         r = self.reset_after
         if r is not None and (isinstance(r, bool) or not isinstance(r, int) or r < 1):
             raise ValueError(f"EkfParams.reset_after = {r!r} must be a positive integer or None")
@@ -115,6 +146,18 @@ def _dt(dt: ArrayLike, n: int) -> NDArray[np.float64]:
     if not np.all(np.isfinite(d) & (d >= 0)):
         raise ValueError("dt must be finite and >= 0 [s]")
     return d
+
+
+def _kernel_array(value: ArrayLike, shape: tuple[int, ...], dtype: type = np.float64) -> NDArray:
+    """``value`` broadcast to ``shape`` as a writable C-contiguous array (a view where it
+    already is one), so that every call gives the compiled kernels the same argument
+    types (numba compiles a separate version for read-only or strided arrays)."""
+    a = np.asarray(value, dtype=dtype)
+    if a.shape != shape:
+        a = np.broadcast_to(a, shape)
+    if not (a.flags.c_contiguous and a.flags.writeable):
+        a = np.array(a, dtype=dtype, order="C")
+    return a
 
 
 def cv_transition(dt: ArrayLike, n_trials: int = 1) -> NDArray[np.float64]:
@@ -201,6 +244,17 @@ class TdoaEkf:
     covariance : array_like, [T, 6, 6]
         Initial covariance.
     params : EkfParams, optional
+        Its ``backend`` picks the implementation every method uses.
+
+    Attributes
+    ----------
+    x : ndarray, [T, 6]
+        State. [m, m/s]
+    P : ndarray, [T, 6, 6]
+        Covariance.
+    misses : ndarray of int, [T]
+        Consecutive epochs of :meth:`step` without an accepted TDoA update (0 after a
+        reset).
     """
 
     def __init__(
@@ -213,6 +267,7 @@ class TdoaEkf:
         if self.P.shape != (self.x.shape[0], 6, 6):
             raise ValueError(f"covariance must have shape {(self.x.shape[0], 6, 6)}")
         self.params = EkfParams() if params is None else params
+        self.misses = np.zeros(self.x.shape[0], dtype=np.int64)
 
     @classmethod
     def from_position(
@@ -243,6 +298,7 @@ class TdoaEkf:
         fresh = TdoaEkf.from_position(np.where(w[:, None], pos, 0.0), position_std, self.params)
         self.x = np.where(w[:, None], fresh.x, self.x)
         self.P = np.where(w[:, None, None], fresh.P, self.P)
+        self.misses = np.where(w, 0, self.misses)
 
     @property
     def n_trials(self) -> int:
@@ -253,28 +309,66 @@ class TdoaEkf:
         """``[T, 3]`` [m]"""
         return self.x[:, :3]
 
+    @property
+    def compiled(self) -> bool:
+        """The compiled kernels run (``params.backend == "numba"``)."""
+        return self.params.backend == "numba"
+
+    # ----------------------------------------------------------------- the steps
     def predict(self, dt: ArrayLike) -> None:
         """Advance by ``dt`` (a float or ``[T]``) [s]."""
         n = self.n_trials
-        f = cv_transition(dt, n)
-        q = cv_process_noise(dt, self.params.accel_psd, n)
-        self.x = np.einsum("tij,tj->ti", f, self.x)
-        self.P = f @ self.P @ f.transpose(0, 2, 1) + q
+        if self.compiled:
+            from hexloc.flight._ekf_jit import predict_kernel
 
-    def _apply(
+            d = _kernel_array(_dt(dt, n), (n,))
+            self.x, self.P = predict_kernel(*self._state(), d, float(self.params.accel_psd))
+            return
+        # F x, F P F^T + Q written out (the kernel's operations, in its order).
+        d = _dt(dt, n)
+        x, p, q = self.x.copy(), self.P.copy(), float(self.params.accel_psd)
+        x[:, :3] = x[:, :3] + d[:, None] * x[:, 3:]
+        p[:, :3, :] = p[:, :3, :] + d[:, None, None] * p[:, 3:, :]
+        p[:, :, :3] = p[:, :, :3] + d[:, None, None] * p[:, :, 3:]
+        q3, q2, q1 = q * (d * d * d) / 3.0, q * (d * d) / 2.0, q * d
+        for i in range(3):
+            p[:, i, i] += q3
+            p[:, i, i + 3] += q2
+            p[:, i + 3, i] += q2
+            p[:, i + 3, i + 3] += q1
+        self.x, self.P = x, p
+
+    def _state(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        n = self.n_trials
+        return _kernel_array(self.x, (n, 6)), _kernel_array(self.P, (n, 6, 6))
+
+    def _gate(self, n: int) -> tuple[bool, NDArray[np.float64]]:
+        """(gated, chi-square thresholds for 0..n-1 degrees of freedom)."""
+        g = self.params.gate_probability
+        if g is None:
+            return False, np.full(max(n, 1), np.inf)
+        return True, gate_threshold(float(g), n - 1)
+
+    def _tdoa_inputs(
         self,
-        gain: NDArray[np.float64],
-        h: NDArray[np.float64],
-        r: NDArray[np.float64],
-        y: NDArray[np.float64],
-        apply: NDArray[np.bool_],
-    ) -> None:
-        """State and Joseph-form covariance update with gain ``gain`` [T, 6, K]."""
-        x_new = self.x + np.einsum("tik,tk->ti", gain, y)
-        ikh = np.eye(6) - gain @ h
-        p_new = ikh @ self.P @ ikh.transpose(0, 2, 1) + gain @ r @ gain.transpose(0, 2, 1)
-        self.x = np.where(apply[:, None], x_new, self.x)
-        self.P = np.where(apply[:, None, None], p_new, self.P)
+        anchors: ArrayLike,
+        range_diff: ArrayLike,
+        range_std: ArrayLike,
+        mask: ArrayLike | None,
+    ) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+        """The TDoA inputs as contiguous arrays of the kernels' shapes (checked: a
+        compiled kernel does not check its indices)."""
+        a = np.asarray(anchors, dtype=float)
+        n_t = self.n_trials
+        if a.ndim != 3 or a.shape[0] != n_t or a.shape[2] != 3 or a.shape[1] < 1:
+            raise ValueError(f"anchors must have shape ({n_t}, N, 3), got {a.shape}")
+        n = a.shape[1]
+        return (
+            _kernel_array(a, a.shape),
+            _kernel_array(range_diff, (n_t, n - 1)),
+            _kernel_array(range_std, (n_t, n)),
+            _kernel_array(True if mask is None else mask, (n_t, n), np.bool_),
+        )
 
     def update_tdoa(
         self,
@@ -303,41 +397,126 @@ class TdoaEkf:
         nis : ndarray, [T]
             Normalised innovation squared (NaN where it could not be formed). [-]
         """
-        a = np.asarray(anchors, dtype=float)
-        n_t, n = a.shape[:2]
-        m = np.ones((n_t, n), dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
-        z = np.asarray(range_diff, dtype=float)
-        s = np.asarray(range_std, dtype=float)
-        used = m.copy()
-        used &= np.all(np.isfinite(a), axis=2) & np.isfinite(s) & (s > 0)
+        if self.compiled:
+            from hexloc.flight._ekf_jit import tdoa_kernel
+
+            a, z, s, m = self._tdoa_inputs(anchors, range_diff, range_std, mask)
+            gated, thr = self._gate(a.shape[1])
+            self.x, self.P, accept, nis = tdoa_kernel(*self._state(), a, z, s, m, gated, thr)
+            return accept, nis
+        return self._update_tdoa_numpy(*self._tdoa_inputs(anchors, range_diff, range_std, mask))
+
+    def _update_tdoa_numpy(
+        self, a: NDArray, z: NDArray, s: NDArray, m: NDArray
+    ) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
+        """The numpy TDoA update: the compiled kernel's operations in its order, batched
+        over trials (each trial's used range differences packed to the front, in node
+        order, the rest of the block exact zeros and an identity in S, which changes no
+        sum), so the two backends give the same bits."""
+        x, p = self.x, self.P
+        n_t = x.shape[0]
+        used = m & np.all(np.isfinite(a), axis=2) & np.isfinite(s) & (s > 0)
         used[:, 1:] &= np.isfinite(z)
-        dof = np.where(used[:, 0], used[:, 1:].sum(axis=1), 0)
-        ok = (dof > 0) & used[:, 0] & np.all(np.isfinite(self.x), axis=1)
-        a = np.where(used[..., None], a, a[:, :1])
-        a = np.where(np.isfinite(a), a, 0.0)
-        s = np.where(used, s, 1.0)
-        hx, h = tdoa_model(self.x[:, :3], a, used)
-        y = np.where(used[:, 1:], z - hx, 0.0)
-        eye = np.eye(n - 1)
-        r = np.where(ok[:, None, None], tdoa_covariance(s, used), eye)
-        ph = self.P @ h.transpose(0, 2, 1)  # P H^T, [T, 6, K]
-        sm = np.where(ok[:, None, None], h @ ph + r, eye)  # innovation covariance S
-        # One factorisation for the gain P H^T S^-1 and the NIS y^T S^-1 y.
-        sol = np.linalg.solve(sm, np.concatenate([ph.transpose(0, 2, 1), y[..., None]], axis=2))
-        gain = sol[..., :6].transpose(0, 2, 1)
-        nis = np.where(ok, np.einsum("tk,tk->t", y, sol[..., 6]), np.nan)
-        accept = ok.copy()
-        g = self.params.gate_probability
-        if g is not None:
-            thr = gate_threshold(float(g), n - 1)[dof]
-            accept &= nis <= thr
-        self._apply(gain, h, r, y, accept)
+        ok = used[:, 0] & np.all(np.isfinite(x), axis=1)
+        dof = np.where(ok, used[:, 1:].sum(axis=1), 0)
+        ok &= dof > 0
+        accept = np.zeros(n_t, dtype=bool)
+        nis = np.full(n_t, np.nan)
+        k = int(dof.max(initial=0))
+        if k == 0:
+            return accept, nis
+        # Pack: the used nodes 1..N-1 first, in node order; K = the batch's largest count.
+        # From here on the trial axis is last (contiguous vector operations).
+        sel = np.argsort(~used[:, 1:], axis=1, kind="stable")[:, :k] + 1  # [T, K]
+        u = ((np.arange(k) < dof[:, None]) & ok[:, None]).T  # [K, T]
+        an = np.take_along_axis(a, sel[..., None], axis=1).transpose(1, 2, 0)  # [K, 3, T]
+        an = np.where(u[:, None, :], an, 0.0)
+        zk = np.where(u, np.take_along_axis(z, sel - 1, axis=1).T, 0.0)
+        dd = np.where(u, np.take_along_axis(s, sel, axis=1).T, 0.0) ** 2
+        s0 = np.where(ok, s[:, 0], 1.0) ** 2
+        px = np.where(ok[:, None], x[:, :3], 0.0).T  # [3, T]
+        a0 = np.where(ok[:, None], a[:, 0], 1.0).T
+        pt = np.ascontiguousarray(p.transpose(1, 2, 0))  # [6, 6, T]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            d0 = px - a0
+            r0 = np.sqrt(d0[0] * d0[0] + d0[1] * d0[1] + d0[2] * d0[2])
+            u0 = d0 / r0
+            d = px - an
+            r = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2])
+            g = np.where(u[:, None, :], d / r[:, None, :] - u0, 0.0)  # [K, 3, T]
+            y = np.where(u, zk - (r - r0), 0.0)  # [K, T]
+        # S = G P_pp G^T + R, the identity outside the used block.
+        gp = [g[:, 0] * pt[0, c] + g[:, 1] * pt[1, c] + g[:, 2] * pt[2, c] for c in range(3)]
+        eye = np.eye(k, dtype=bool)[:, :, None]
+        rr = np.where(eye, (s0 + dd)[:, None, :], s0)
+        sm = (gp[0][:, None] * g[None, :, 0] + gp[1][:, None] * g[None, :, 1]
+              + gp[2][:, None] * g[None, :, 2] + rr)  # fmt: skip
+        lo = np.where(u[:, None] & u[None, :], sm, eye.astype(float))  # [K, K, T]
+        # Cholesky S = L L^T, right-looking: entry (i, m) loses L[i, c] L[m, c] for
+        # c = 0, 1, ... in turn, the kernel's (left-looking) order.
+        pd = np.ones(n_t, dtype=bool)
+        for j in range(k):
+            djj = lo[j, j]
+            pd &= djj > 0.0
+            djj = np.sqrt(np.where(djj > 0.0, djj, 1.0))
+            lo[j, j] = djj
+            lo[j + 1 :, j] /= djj
+            lo[j + 1 :, j + 1 :] -= lo[j + 1 :, None, j] * lo[None, j + 1 :, j]
+        # S [X, w] = [G, y]: forward, then backward substitution, column by column.
+        rhs = np.concatenate([g, y[:, None]], axis=1)  # [K, 4, T]
+        for j in range(k):
+            rhs[j] /= lo[j, j]
+            rhs[j + 1 :] -= lo[j + 1 :, None, j] * rhs[None, j]
+        for i in range(k - 1, -1, -1):
+            rhs[i] /= lo[i, i]
+            rhs[:i] -= lo[i, :i, None] * rhs[None, i]
+        # NIS y^T w; W = X^T G, V = X^T R X, b = X^T y: sums over the rows in order.
+        q = np.zeros(n_t)
+        w = np.zeros((3, 3, n_t))
+        v = np.zeros((3, 3, n_t))
+        e = np.zeros((3, n_t))
+        b = np.zeros((3, n_t))
+        for i in range(k):
+            q = q + y[i] * rhs[i, 3]
+            xi = rhs[i, :3]
+            w = w + xi[:, None] * g[i, None]
+            v = v + (dd[i] * xi)[:, None] * xi[None]
+            e = e + xi
+            b = b + xi * y[i]
+        v = v + (s0 * e)[:, None] * e[None]
+        upper = np.triu(np.ones((3, 3), dtype=bool))[:, :, None]
+        v = np.where(upper, v, v.transpose(1, 0, 2))  # the kernel keeps the upper half
+        nis = np.where(ok & pd, q, np.nan)
+        accept = ok & pd
+        gate = self.params.gate_probability
+        if gate is not None:
+            accept &= nis <= gate_threshold(float(gate), a.shape[1] - 1)[dof]
+        # Joseph's form with KH = [C W, 0], K R K^T = C V C^T, K y = C b; C = P[:, :3].
+        cm = pt[:, :3]
+
+        def times(lhs: NDArray, rhs3: NDArray) -> NDArray:  # [6, 3, T] x [3, J, T], in order
+            return lhs[:, 0, None] * rhs3[0] + lhs[:, 1, None] * rhs3[1] + lhs[:, 2, None] * rhs3[2]
+
+        cw, cv = times(cm, w), times(cm, v)
+        mm = pt - times(cw, pt[:3])
+        p_new = (mm - times(mm, cw.transpose(1, 0, 2))) + times(cv, cm.transpose(1, 0, 2))
+        x_new = x + times(cm, b[:, None])[:, 0].T
+        self.x = np.where(accept[:, None], x_new, x)
+        self.P = np.where(accept[:, None, None], p_new.transpose(2, 0, 1), p)
         return accept, nis
 
     def update_altitude(self, altitude: ArrayLike, altitude_std: float | ArrayLike) -> None:
-        """Altimeter update with readings ``[T]`` and std :math:`\\sigma_h` [m]."""
-        z = np.broadcast_to(np.asarray(altitude, dtype=float), (self.n_trials,))
-        sd = np.broadcast_to(np.asarray(altitude_std, dtype=float), (self.n_trials,))
+        """Altimeter update with readings ``[T]`` and std :math:`\\sigma_h` [m]
+        (a trial whose reading is not finite is left as it is)."""
+        n = self.n_trials
+        if self.compiled:
+            from hexloc.flight._ekf_jit import altitude_kernel
+
+            z, sd = _kernel_array(altitude, (n,)), _kernel_array(altitude_std, (n,))
+            self.x, self.P = altitude_kernel(*self._state(), z, sd)
+            return
+        z = np.broadcast_to(np.asarray(altitude, dtype=float), (n,))
+        sd = np.broadcast_to(np.asarray(altitude_std, dtype=float), (n,))
         ok = np.isfinite(z) & np.all(np.isfinite(self.x), axis=1)
         # Scalar update, H = e_z: S = P_zz + sigma_h^2, K = P e_z / S; Joseph's form
         # (I - K e_z^T) P (I - K e_z^T)^T + sigma_h^2 K K^T written out.
@@ -351,3 +530,95 @@ class TdoaEkf:
         )
         self.x = np.where(ok[:, None], self.x + k * y[:, None], self.x)
         self.P = np.where(ok[:, None, None], p_new, self.P)
+
+    def step(
+        self,
+        dt: ArrayLike,
+        anchors: ArrayLike,
+        range_diff: ArrayLike,
+        range_std: ArrayLike,
+        mask: ArrayLike | None,
+        altitude: ArrayLike,
+        altitude_std: float | ArrayLike,
+        fix: ArrayLike,
+        fix_std: float,
+    ) -> tuple[NDArray[np.bool_], NDArray[np.float64], NDArray[np.bool_]]:
+        """One epoch: :meth:`predict`, :meth:`update_tdoa`, :meth:`update_altitude`, then
+        the track reset (``params.reset_after``).
+
+        Parameters
+        ----------
+        dt : float or array_like [T]
+            Time since the previous epoch. [s]
+        anchors, range_diff, range_std, mask
+            As for :meth:`update_tdoa`.
+        altitude : array_like, [T]
+            Altimeter readings (NaN: none this epoch). [m]
+        altitude_std : float or array_like [T]
+            [m]
+        fix : array_like, [T, 3]
+            The epoch's snapshot fix a reset restarts from (NaN: no fix, no reset). [m]
+        fix_std : float
+            The reset's position prior std unless ``params.position_std`` is set. [m]
+
+        Returns
+        -------
+        accepted : ndarray of bool, [T]
+            The TDoA update was applied.
+        nis : ndarray, [T]
+            Its normalised innovation squared (NaN where it could not be formed). [-]
+        reset : ndarray of bool, [T]
+            The trial restarted from ``fix`` after ``reset_after`` consecutive epochs
+            without an accepted TDoA update (:attr:`misses`).
+        """
+        ra = self.params.reset_after
+        if not self.compiled:
+            self.predict(dt)
+            acc, nis = self.update_tdoa(anchors, range_diff, range_std, mask)
+            self.update_altitude(altitude, altitude_std)
+            self.misses = np.where(acc, 0, self.misses + 1)
+            reset = np.zeros(acc.shape, dtype=bool)
+            if ra is not None:
+                fx = np.asarray(fix, dtype=float)
+                reset = (self.misses >= ra) & np.all(np.isfinite(fx), axis=1)
+                self.reset(reset, fx, fix_std)
+            return acc, nis, reset
+        from hexloc.flight._ekf_jit import step_kernel
+
+        n_t = self.n_trials
+        k = _kernel_array
+        a, z, s, m = self._tdoa_inputs(anchors, range_diff, range_std, mask)
+        gated, thr = self._gate(a.shape[1])
+        p = self.params
+        sp = p.position_std if p.position_std is not None else float(fix_std)
+        self.x, self.P, self.misses, acc, nis, reset = step_kernel(
+            *self._state(), k(self.misses, (n_t,), np.int64), k(_dt(dt, n_t), (n_t,)),
+            float(p.accel_psd), a, z, s, m, gated, thr, k(altitude, (n_t,)),
+            k(altitude_std, (n_t,)), 0 if ra is None else int(ra), k(fix, (n_t, 3)),
+            float(sp), float(p.velocity_std),
+        )  # fmt: skip
+        return acc, nis, reset
+
+
+def warm_up(params: Sequence[EkfParams] = (EkfParams(),)) -> bool:
+    """Compile (or load from numba's on-disk cache) the kernel of :meth:`TdoaEkf.step`
+    in this process, so that worker processes forked from it start with it ready (and a
+    fresh environment compiles once, not once per worker).
+
+    Parameters
+    ----------
+    params : sequence of EkfParams
+        The trackers a run uses; nothing is compiled if none runs compiled.
+
+    Returns
+    -------
+    bool
+        The kernel was warmed up.
+    """
+    if not any(p.backend == "numba" for p in params):
+        return False
+    f = TdoaEkf.from_position(np.array([[10.0, 10.0, 20.0]]), 5.0, EkfParams(reset_after=1))
+    a = np.array([[[0.0, 0, 0], [60, 0, 2], [30, 52, 1], [-30, 52, 3], [0, -60, 1]]])
+    f.step(0.1, a, np.array([[1.0, 2.0, 3.0, 4.0]]), np.ones((1, 5)), None, 20.0, 1.0,
+           np.array([[10.0, 10.0, 20.0]]), 5.0)  # fmt: skip
+    return True
