@@ -24,6 +24,7 @@ bugs in hexloc.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import math
 import os
@@ -361,20 +362,33 @@ def run(
     # Refused before any worker or cluster starts.
     RunStore(out).check(cfg, resume=resume, allow_version_change=allow_version_change)
     _start(out)
-    with _executor(executor, workers, scheduler) as ex:
-        store, elapsed, total = _run(
-            cfg, out, executor=ex, resume=resume, allow_version_change=allow_version_change
-        )
-    figs, rep = _plot(store.root, figures=not no_figures, results=store.results)
+    with _figure_workers(not no_figures) as pool:
+        with _executor(executor, workers, scheduler) as ex:
+            store, elapsed, total = _run(
+                cfg, out, executor=ex, resume=resume, allow_version_change=allow_version_change
+            )
+        figs, rep = _plot(store.root, figures=not no_figures, results=store.results, pool=pool)
     _finish(store.root, elapsed, figs, rep, total=total, percentiles=percentiles)
 
 
-def _plot(root: Path, *, figures: bool = True, results=None) -> tuple[list[Path], Path | None]:
+def _figure_workers(figures: bool = True):
+    """The figure workers, started before the simulation so that they load the drawing
+    code and draw the model figures meanwhile (a no-op context without figures)."""
+    if not figures:
+        return contextlib.nullcontext()
+    from hexloc import render
+
+    return render.figure_workers()
+
+
+def _plot(
+    root: Path, *, figures: bool = True, results=None, pool=None
+) -> tuple[list[Path], Path | None]:
     """Figures and report.md of any run, from one read of its rows (none when the
     runner's summary already read them)."""
     from hexloc import render
 
-    out = render.render_run(root, figures=figures, results=results)
+    out = render.render_run(root, figures=figures, results=results, pool=pool)
     return out.figures, out.report
 
 
@@ -430,7 +444,8 @@ def plot(
         )
     _check_out_dir(store.root / "figures", "figures folder")
     _start(store.root / "figures")
-    figs, _ = _plot(store.root)
+    with _figure_workers() as pool:  # they start while the rows are read
+        figs, _ = _plot(store.root, pool=pool)
     if percentiles:
         import json
 
@@ -458,9 +473,10 @@ def reproduce(
     _check_out_dir(out)
     RunStore(out).check(cfg, resume=resume)  # before any worker or cluster starts
     _start(out)
-    with _executor(executor, workers, scheduler) as ex:
-        store, elapsed, total = _run(cfg, out, executor=ex, resume=resume)
-    figs, rep = _plot(store.root, results=store.results)
+    with _figure_workers() as pool:
+        with _executor(executor, workers, scheduler) as ex:
+            store, elapsed, total = _run(cfg, out, executor=ex, resume=resume)
+        figs, rep = _plot(store.root, results=store.results, pool=pool)
     _finish(store.root, elapsed, figs, rep, total=total)
 
 

@@ -13,35 +13,64 @@ them. :func:`render_run` reads the rows once and makes everything::
 
     from hexloc import render
     out = render.render_run("results/my-run")   # figures/, report.md, summary.json
+
+The figures are drawn by worker processes (one per core, at most four), the most expensive
+first, while the report's text is made; the calling process writes every file, each
+atomically (:mod:`hexloc.render._pool`). :func:`figure_workers` starts them ahead of time,
+so that they load the drawing code and draw the model figures while a simulation runs::
+
+    with render.figure_workers() as workers:
+        store = runner.run(config, out, ...)
+        render.render_run(out, results=store.results, pool=workers)
+
+Importing this package loads no plotting library: the modules above load on first use.
 """
 
 from __future__ import annotations
 
+import importlib
 import json
-import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from hexloc.experiment.store import atomic_write_text
-from hexloc.render import (
-    figures_edge,
-    figures_model,
-    figures_nlos,
-    figures_run,
-    markdown,
-    markdown_edge,
+from hexloc.render import _jobs
+from hexloc.render._pool import SHARED, Call, FigureWorkers, RenderError
+from hexloc.render._sink import write_files
+
+if TYPE_CHECKING:
+    from hexloc.results import RunResults
+
+__all__ = [
+    "FigureWorkers",
+    "RenderError",
+    "Rendered",
+    "figure_workers",
+    "plot_run",
+    "render_run",
+    "write_report",
+]
+
+_SUBMODULES = frozenset(
+    {
+        "figures_edge",
+        "figures_flight",
+        "figures_model",
+        "figures_nlos",
+        "figures_run",
+        "markdown",
+        "markdown_edge",
+        "markdown_flight",
+    }
 )
-from hexloc.render import figures_flight as _figures_flight  # noqa: F401  (registers figures)
-from hexloc.render import markdown_flight as _markdown_flight  # noqa: F401  (report section)
-from hexloc.results import RunResults, collect
 
-# The study modules register their figures and report sections on import.
-_ = figures_edge, markdown_edge, figures_nlos
 
-__all__ = ["Rendered", "plot_run", "render_run", "write_report"]
+def __getattr__(name: str) -> Any:
+    # The drawing modules load on first use (``render.figures_run``, ``render.markdown``).
+    if name in _SUBMODULES:
+        return importlib.import_module(f"{__name__}.{name}")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 @dataclass(frozen=True)
@@ -53,10 +82,80 @@ class Rendered:
     results: RunResults
 
 
-def _model_figures(out: Path, d2d_draws: int) -> list[Path]:
-    paths = figures_model.plot_eta_surface(out)
-    paths += figures_model.plot_d2d_curves(out, spacing=120.0, n_draws=d2d_draws)
-    return paths
+def figure_workers(workers: int | None = None, *, d2d_draws: int = 5000) -> FigureWorkers:
+    """Figure workers for :func:`render_run`, started now (where workers are forked): they
+    import the drawing code and draw the model figures at once, at a lower priority, so
+    that a simulation run meanwhile keeps its cores.
+
+    Parameters
+    ----------
+    workers : int, optional
+        Processes (default: the cores, at most 4); 1 draws everything later, in the
+        calling process.
+    d2d_draws : int
+        UAV draws for the :math:`d_{2D}` figure (as :func:`render_run`'s).
+    """
+    pool = FigureWorkers(workers, warm_up=Call(_jobs.warm_up, (), 0.0, "warm-up"))
+    return pool.start(_jobs.model_calls(d2d_draws))
+
+
+def _collect(root: Path) -> RunResults:
+    from hexloc.results import collect
+
+    return collect(root)
+
+
+def _write_summary(root: Path, update: dict[str, Any]) -> None:
+    sp = root / "summary.json"
+    summary = json.loads(sp.read_text(encoding="utf-8")) if sp.is_file() else {}
+    summary.update(update)
+    atomic_write_text(sp, json.dumps(_jobs.jsonable(summary), indent=1, allow_nan=False))
+
+
+def _draw(
+    root: Path, res: RunResults, pool: FigureWorkers, *, report: bool, d2d_draws: int
+) -> tuple[list[Path], Path | None]:
+    """Every figure (and the report) of ``res`` with ``pool``; this process writes."""
+    fig_dir = root / "figures"
+    pool.share(res)
+    plan = pool.run([Call(_jobs.plan, (SHARED, report), 0.0, "the figures' plan")])[0]
+    calls = [*_jobs.model_calls(d2d_draws), *plan]
+    drafts: list[Any] = []
+
+    def done(i: int, value: Any, files: list[tuple[str, bytes]]) -> None:
+        write_files(fig_dir, files)
+        if calls[i].fn is _jobs.report_draft:
+            draft, update = value
+            _write_summary(root, update)
+            drafts.append(draft)
+
+    values = pool.run(calls, done)
+    figs = [
+        fig_dir / name
+        for call, names in zip(calls, values, strict=True)
+        if call.fn is not _jobs.report_draft
+        for name in names
+    ]
+    if not report:
+        return figs, None
+    path = root / "report.md"
+    atomic_write_text(path, drafts[0].finish(sorted(fig_dir.glob("*.png"))))
+    return figs, path
+
+
+def _render(
+    root: Path,
+    res: RunResults,
+    *,
+    report: bool,
+    d2d_draws: int,
+    workers: int | None,
+    pool: FigureWorkers | None,
+) -> tuple[list[Path], Path | None]:
+    if pool is not None:
+        return _draw(root, res, pool, report=report, d2d_draws=d2d_draws)
+    with FigureWorkers(workers, warm_up=Call(_jobs.warm_up, (), 0.0, "warm-up")) as own:
+        return _draw(root, res, own, report=report, d2d_draws=d2d_draws)
 
 
 def plot_run(
@@ -65,6 +164,7 @@ def plot_run(
     d2d_draws: int = 5000,
     workers: int | None = None,
     results: RunResults | None = None,
+    pool: FigureWorkers | None = None,
 ) -> list[Path]:
     r"""Draw every figure of a run directory into ``root/figures``: the model figures
     (:math:`\eta` surface, :math:`d'_{2D}`, :math:`d''_{2D}` at R = 120 m) and every run
@@ -77,9 +177,12 @@ def plot_run(
     d2d_draws : int
         UAV draws for the :math:`d_{2D}` figure.
     workers : int, optional
-        Processes that draw the run figures (default: the cores, at most 4).
+        Processes that draw (default: the cores, at most 4; 1 draws in the calling
+        process).
     results : RunResults, optional
         The run's results if already collected (else read once here).
+    pool : FigureWorkers, optional
+        Workers started earlier (:func:`figure_workers`); ``workers`` is then unused.
 
     Returns
     -------
@@ -87,25 +190,9 @@ def plot_run(
         Every file written (PNG and PDF).
     """
     root = Path(root)
-    res = results if results is not None else collect(root)
-    out = root / "figures"
-    return figures_run.plot_results(
-        res, out, workers=workers, extra=lambda: _model_figures(out, d2d_draws)
-    )
-
-
-def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.bool_ | bool):
-        return bool(obj)
-    if isinstance(obj, np.integer):
-        return int(obj)
-    if isinstance(obj, float | np.floating):
-        return float(obj) if math.isfinite(obj) else None
-    return obj
+    res = results if results is not None else _collect(root)
+    figs, _ = _render(root, res, report=False, d2d_draws=d2d_draws, workers=workers, pool=pool)
+    return figs
 
 
 def write_report(
@@ -129,20 +216,14 @@ def write_report(
         ``root/report.md``.
     """
     root = Path(root)
-    res = results if results is not None else collect(root)
+    res = results if results is not None else _collect(root)
     fig_dir = root / "figures"
     if draw_missing and not any(fig_dir.glob("*.png")):
         plot_run(root, results=res, d2d_draws=d2d_draws, workers=workers)
-    paper = markdown.paper_section(res) if markdown.is_paper_run(res) else None
-    text = markdown.render_markdown(res, sorted(fig_dir.glob("*.png")), paper=paper)
+    draft, update = _jobs.report_draft(res)
     path = root / "report.md"
-    atomic_write_text(path, text)
-    sp = root / "summary.json"
-    summary = json.loads(sp.read_text(encoding="utf-8")) if sp.is_file() else {}
-    summary.update(res.summary())
-    if paper is not None:
-        summary.update(paper.to_summary())
-    atomic_write_text(sp, json.dumps(_jsonable(summary), indent=1, allow_nan=False))
+    atomic_write_text(path, draft.finish(sorted(fig_dir.glob("*.png"))))
+    _write_summary(root, update)
     return path
 
 
@@ -154,6 +235,7 @@ def render_run(
     d2d_draws: int = 5000,
     workers: int | None = None,
     results: RunResults | None = None,
+    pool: FigureWorkers | None = None,
 ) -> Rendered:
     """Figures and report.md of a run directory from one read of its rows.
 
@@ -163,14 +245,17 @@ def render_run(
         A run directory (``hexloc run`` or ``hexloc reproduce``).
     figures, report : bool
         What to make.
-    d2d_draws, workers
-        As :func:`plot_run`.
+    d2d_draws, workers, pool
+        As :func:`plot_run`; the report's text is made by a worker too, while the
+        figures are drawn.
     results : RunResults, optional
         The run's results if already collected (the runner keeps them as
         ``RunStore.results``); else read once here.
     """
     root = Path(root)
-    res = results if results is not None else collect(root)
-    figs = plot_run(root, d2d_draws=d2d_draws, workers=workers, results=res) if figures else []
-    rep = write_report(root, results=res, draw_missing=False) if report else None
+    res = results if results is not None else _collect(root)
+    if not figures:
+        rep = write_report(root, results=res, draw_missing=False) if report else None
+        return Rendered([], rep, res)
+    figs, rep = _render(root, res, report=report, d2d_draws=d2d_draws, workers=workers, pool=pool)
     return Rendered(figs, rep, res)

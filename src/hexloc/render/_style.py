@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import io
 from pathlib import Path
 
 import matplotlib
@@ -10,6 +11,8 @@ import matplotlib
 matplotlib.use("Agg")
 
 import matplotlib.pyplot as plt
+
+from hexloc.render import _sink
 
 __all__ = ["fit", "save", "styled"]
 
@@ -34,17 +37,21 @@ def save(
 ) -> list[Path]:
     """Write ``fig`` as ``name.png`` and ``name.pdf`` into ``out_dir``; close it.
 
+    Both files are rendered into memory first and then written, each atomically
+    (:func:`hexloc.render._sink.deliver`): a failure in either leaves neither half-written.
     ``tight=False`` skips the bounding-box pass (one draw less per file) for figures laid
     out with fixed margins (:func:`fit`).
     """
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    paths = [out / f"{name}.png", out / f"{name}.pdf"]
     bbox = "tight" if tight else None
-    fig.savefig(paths[0], dpi=dpi, bbox_inches=bbox)
-    fig.savefig(paths[1], bbox_inches=bbox)
-    plt.close(fig)
-    return paths
+    try:
+        png, pdf = io.BytesIO(), io.BytesIO()
+        fig.savefig(png, format="png", dpi=dpi, bbox_inches=bbox)
+        fig.savefig(pdf, format="pdf", bbox_inches=bbox)
+    finally:
+        plt.close(fig)
+    return _sink.deliver(
+        out_dir, [(f"{name}.png", png.getvalue()), (f"{name}.pdf", pdf.getvalue())]
+    )
 
 
 def fit(

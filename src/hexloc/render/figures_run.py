@@ -29,12 +29,9 @@ Path) -> list[Path]`` (draw from ``res.stats()``, ``res.n_hist``, ``res.cdf_h`` 
 
 from __future__ import annotations
 
-import os
-import sys
+import importlib
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
@@ -45,18 +42,25 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 from matplotlib.ticker import FormatStrFormatter, MaxNLocator, NullFormatter, NullLocator
 
+from hexloc import plugins
+from hexloc.render._pool import SHARED, Call, FigureWorkers
+from hexloc.render._sink import write_files
 from hexloc.render._style import fit, save, styled
 from hexloc.results import RunResults, schema
 
 __all__ = [
+    "DEFAULT_FIGURE_COST",
+    "FIGURE_COSTS",
     "RUN_FIGURES",
     "box_stats",
     "draw_cdf",
+    "figure_calls",
     "mixture_cdf",
     "n_used_counts",
     "plan_run_figures",
     "plot_results",
     "register_run_figure",
+    "run_figure",
 ]
 
 _DYNAMIC_MARKERS = {
@@ -736,9 +740,41 @@ def plan_run_figures(res: RunResults) -> list[tuple[str, str]]:
     return jobs
 
 
-def _draw(job: tuple[str, RunResults, str, Path]) -> list[Path]:
-    name, res, exp, out = job
-    return RUN_FIGURES[name][1](res, exp, out)
+#: Relative drawing cost of a run figure (for the order in which workers take them; about
+#: 0.2 s per unit on one core). Figures not listed cost :data:`DEFAULT_FIGURE_COST`.
+FIGURE_COSTS = {
+    "alg1_n": 2.0,
+    "error_vs_delta": 3.0,
+    "error_vs_n": 2.5,
+    "error_cdf": 1.0,
+    "rmse_vs_crlb": 3.0,
+}
+DEFAULT_FIGURE_COST = 2.0
+
+#: Folder passed to the figure functions of a :func:`run_figure` call: their files are
+#: captured (:mod:`hexloc.render._sink`), so only the names count.
+_CAPTURED = Path("figures")
+
+
+def run_figure(res: RunResults, name: str, exp: str, module: str) -> list[str]:
+    """Draw the run figure ``name`` of experiment ``exp`` (registered by ``module``, which
+    is imported if it has not registered it yet); returns the names of its files."""
+    if name not in RUN_FIGURES:
+        importlib.import_module(module)
+        plugins.ensure_loaded(getattr(res.config, "plugins", None))
+    draw = RUN_FIGURES[name][1]
+    return [p.name for p in draw(res.subset(exp), exp, _CAPTURED)]
+
+
+def figure_calls(res: RunResults) -> list[Call]:
+    """The :class:`~hexloc.render._pool.Call` s that draw the run figures of ``res``
+    (:func:`plan_run_figures`), with the results as the shared object."""
+    calls = []
+    for name, exp in plan_run_figures(res):
+        module = getattr(RUN_FIGURES[name][1], "__module__", None) or __name__
+        cost = FIGURE_COSTS.get(name, DEFAULT_FIGURE_COST)
+        calls.append(Call(run_figure, (SHARED, name, exp, module), cost, f"{name} of {exp}"))
+    return calls
 
 
 def plot_results(
@@ -751,32 +787,14 @@ def plot_results(
     """Draw every run figure of ``res`` into ``out``; returns the files written.
 
     ``workers`` processes draw in parallel (default: the cores, at most 4; 1 draws in the
-    calling process); each gets only its experiment's compact results. ``extra`` (e.g. the
-    model figures) is drawn in the calling process meanwhile.
+    calling process), the most expensive figures first; this process writes every file
+    (:class:`~hexloc.render._pool.FigureWorkers`). ``extra`` (e.g. the model figures) is
+    drawn in the calling process first.
     """
     out = Path(out)
-    jobs = [(name, res.subset(exp), exp, out) for name, exp in plan_run_figures(res)]
-    n = workers if workers is not None else min(os.cpu_count() or 1, 4)
-    if n < 1:
-        raise ValueError(f"workers must be >= 1 (got {n})")
-    if n == 1 or len(jobs) < 3:
-        paths = extra() if extra else []
-        for job in jobs:
-            paths += _draw(job)
-        return paths
-    with ProcessPoolExecutor(max_workers=n, mp_context=_mp_context()) as pool:
-        futures = [pool.submit(_draw, job) for job in jobs]
-        paths = extra() if extra else []
-        for f in futures:
-            paths += f.result()
-    return paths
-
-
-def _mp_context() -> Any:
-    # As the engine's LocalExecutor: fork where it is safe and quiet (Linux, Python < 3.12),
-    # else a fork server that has imported this module once.
-    if sys.platform.startswith("linux") and sys.version_info < (3, 12):
-        return get_context("fork")
-    ctx = get_context("forkserver")
-    ctx.set_forkserver_preload(["hexloc.render.figures_run"])
-    return ctx
+    calls = figure_calls(res)
+    paths = extra() if extra else []
+    with FigureWorkers(1 if len(calls) < 3 else workers) as pool:
+        pool.share(res)
+        names = pool.run(calls, lambda i, value, files: write_files(out, files))
+    return paths + [out / name for v in names for name in v]

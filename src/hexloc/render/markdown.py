@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +35,8 @@ from hexloc.results.claims import (
 __all__ = [
     "REPORT_SECTIONS",
     "PaperSection",
+    "ReportDraft",
+    "draft_markdown",
     "is_paper_run",
     "paper_section",
     "register_report_section",
@@ -591,6 +594,35 @@ def paper_section(res: RunResults) -> PaperSection:
     )
 
 
+@dataclass(frozen=True)
+class ReportDraft:
+    """The text of ``report.md`` but for the figures: made while they are drawn, finished
+    (:meth:`finish`) once they exist."""
+
+    head: tuple[str, ...]
+    paper: bool
+    tail: tuple[str, ...]
+
+    def finish(self, figure_pngs: Sequence[Path]) -> str:
+        """The report, embedding ``figure_pngs`` (PNG files in the run's ``figures/``
+        folder, with their PDF where one exists beside them)."""
+        pngs = sorted(figure_pngs)
+        lines = list(self.head)
+        if self.paper:
+            for p in pngs:
+                if p.name.startswith("rmse_vs_crlb"):
+                    lines += [f"![{p.stem}](figures/{p.name})", ""]
+        lines += ["## Figures", ""]
+        if not pngs:
+            lines += ["No figures were drawn for this run.", ""]
+        for p in pngs:
+            lines += [f"### {p.stem}", "", f"![{p.stem}](figures/{p.name})", ""]
+            if p.with_suffix(".pdf").exists():
+                lines += [f"PDF: [figures/{p.stem}.pdf](figures/{p.stem}.pdf)", ""]
+        lines += self.tail
+        return "\n".join(lines)
+
+
 def render_markdown(
     res: RunResults,
     figure_pngs: Sequence[Path],
@@ -608,8 +640,12 @@ def render_markdown(
     paper : PaperSection, optional
         The paper's claims (only for a run of the paper's experiments).
     """
+    return draft_markdown(res, paper=paper).finish(figure_pngs)
+
+
+def draft_markdown(res: RunResults, *, paper: PaperSection | None = None) -> ReportDraft:
+    """Everything of :func:`render_markdown` that does not depend on the figures."""
     cfg, manifest = res.config, res.manifest
-    pngs = sorted(figure_pngs)
     meta = (
         f"hexloc {manifest.get('hexloc_version', '?')}, config hash "
         f"`{manifest.get('config_hash', '?')}`, started {manifest.get('created', '?')}, "
@@ -652,6 +688,7 @@ def render_markdown(
     ]
     for section in REPORT_SECTIONS:
         lines += section(res)
+    tail: list[str] = []
     if paper is not None:
         lines += [
             "## Claims (gd, equal weights, crb: the paper's solver as the paper ran it)",
@@ -675,25 +712,14 @@ def render_markdown(
             *_optimum_text(paper.optimum),
             "",
         ]
-        for p in pngs:
-            if p.name.startswith("rmse_vs_crlb"):
-                lines += [f"![{p.stem}](figures/{p.name})", ""]
-    lines += ["## Figures", ""]
-    if not pngs:
-        lines += ["No figures were drawn for this run.", ""]
-    for p in pngs:
-        lines += [f"### {p.stem}", "", f"![{p.stem}](figures/{p.name})", ""]
-        if p.with_suffix(".pdf").exists():
-            lines += [f"PDF: [figures/{p.stem}.pdf](figures/{p.stem}.pdf)", ""]
-    if paper is not None:
-        lines += [
+        tail = [
             "## Discussion",
             "",
             *_discussion(paper.claims, paper.robustness, paper.optimum),
             *_selector_notes(res),
             "",
         ]
-    return "\n".join(lines)
+    return ReportDraft(tuple(lines), paper is not None, tuple(tail))
 
 
 def pooled_table(res: RunResults, keys: list[str]) -> pd.DataFrame:
