@@ -11,6 +11,7 @@ import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from hexloc.render import _sink
 from hexloc.render._pool import SHARED, Call
 
 if TYPE_CHECKING:
@@ -23,8 +24,6 @@ D2D_SPACING = 120.0
 #: Relative costs (see :data:`hexloc.render.figures_run.FIGURE_COSTS`).
 _MODEL_COST = 2.0
 _REPORT_COST = 3.0
-#: Folder passed to captured figure functions (only the file names count).
-_CAPTURED = Path("figures")
 
 
 def load() -> None:
@@ -68,7 +67,7 @@ def eta_surface() -> list[str]:
     """The model figure of the path-loss exponent (names of its files)."""
     from hexloc.render import figures_model
 
-    return _names(figures_model.plot_eta_surface(_CAPTURED))
+    return _names(figures_model.plot_eta_surface(_sink.captured_dir()))
 
 
 def d2d_differences(n_draws: int) -> list[str]:
@@ -76,7 +75,8 @@ def d2d_differences(n_draws: int) -> list[str]:
     files)."""
     from hexloc.render import figures_model
 
-    return _names(figures_model.plot_d2d_curves(_CAPTURED, spacing=D2D_SPACING, n_draws=n_draws))
+    out = _sink.captured_dir()
+    return _names(figures_model.plot_d2d_curves(out, spacing=D2D_SPACING, n_draws=n_draws))
 
 
 def model_calls(d2d_draws: int) -> list[Call]:

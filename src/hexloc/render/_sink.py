@@ -18,7 +18,7 @@ from pathlib import Path
 
 from hexloc.experiment.store import atomic_write_bytes
 
-__all__ = ["capture", "deliver", "write_files"]
+__all__ = ["capture", "captured_dir", "deliver", "write_files"]
 
 #: The collector of the innermost :func:`capture`, else None (write at once).
 _SINK: list[tuple[str, bytes]] | None = None
@@ -34,6 +34,14 @@ def capture() -> Iterator[list[tuple[str, bytes]]]:
         yield _SINK
     finally:
         _SINK = previous
+
+
+def captured_dir() -> Path:
+    """The folder to hand to a figure function whose files are captured (only their names
+    count); outside :func:`capture`, an error (they would land in the working directory)."""
+    if _SINK is None:
+        raise RuntimeError("a captured figure call outside hexloc.render._sink.capture()")
+    return Path("figures")
 
 
 def write_files(out_dir: str | Path, files: Sequence[tuple[str, bytes]]) -> list[Path]:

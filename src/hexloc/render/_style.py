@@ -19,6 +19,10 @@ __all__ = ["fit", "save", "styled"]
 # A fixed title height: matplotlib otherwise measures every axis' tick labels at each draw
 # to place the title above them, a third of the drawing time of these small panels.
 _STYLE = {"axes.titley": 1.02}
+#: zlib levels of the files: the same pixels and the same PDF content as matplotlib's
+#: default (6) at about 8 % more bytes, and about 10 % less time to write each.
+PNG_COMPRESS_LEVEL = 3
+PDF_COMPRESS_LEVEL = 1
 
 
 def styled(func):
@@ -45,8 +49,15 @@ def save(
     bbox = "tight" if tight else None
     try:
         png, pdf = io.BytesIO(), io.BytesIO()
-        fig.savefig(png, format="png", dpi=dpi, bbox_inches=bbox)
-        fig.savefig(pdf, format="pdf", bbox_inches=bbox)
+        fig.savefig(
+            png,
+            format="png",
+            dpi=dpi,
+            bbox_inches=bbox,
+            pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL},
+        )
+        with matplotlib.rc_context({"pdf.compression": PDF_COMPRESS_LEVEL}):
+            fig.savefig(pdf, format="pdf", bbox_inches=bbox)
     finally:
         plt.close(fig)
     return _sink.deliver(

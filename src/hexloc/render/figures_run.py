@@ -44,7 +44,7 @@ from matplotlib.ticker import FormatStrFormatter, MaxNLocator, NullFormatter, Nu
 
 from hexloc import plugins
 from hexloc.render._pool import SHARED, Call, FigureWorkers
-from hexloc.render._sink import write_files
+from hexloc.render._sink import captured_dir, write_files
 from hexloc.render._style import fit, save, styled
 from hexloc.results import RunResults, schema
 
@@ -85,7 +85,12 @@ class _FigData:
 
 
 def _data(res: RunResults) -> _FigData:
-    return _FigData(res, res.stats(), res.axes)
+    st = res.stats()
+    # Plain object columns for the text keys: the figures filter these small tables by
+    # them hundreds of times, and a comparison of Arrow-backed strings costs several
+    # times more (same values, same order).
+    text = [c for c in st.columns if pd.api.types.is_string_dtype(st[c])]
+    return _FigData(res, st.astype(dict.fromkeys(text, object)), res.axes)
 
 
 def _curve_label(axes: dict[str, Any], row: Any, exclude: set[str]) -> str:
@@ -751,19 +756,16 @@ FIGURE_COSTS = {
 }
 DEFAULT_FIGURE_COST = 2.0
 
-#: Folder passed to the figure functions of a :func:`run_figure` call: their files are
-#: captured (:mod:`hexloc.render._sink`), so only the names count.
-_CAPTURED = Path("figures")
-
 
 def run_figure(res: RunResults, name: str, exp: str, module: str) -> list[str]:
     """Draw the run figure ``name`` of experiment ``exp`` (registered by ``module``, which
-    is imported if it has not registered it yet); returns the names of its files."""
+    is imported if it has not registered it yet) into a capture
+    (:func:`hexloc.render._sink.capture`); returns the names of its files."""
     if name not in RUN_FIGURES:
         importlib.import_module(module)
         plugins.ensure_loaded(getattr(res.config, "plugins", None))
     draw = RUN_FIGURES[name][1]
-    return [p.name for p in draw(res.subset(exp), exp, _CAPTURED)]
+    return [p.name for p in draw(res.subset(exp), exp, captured_dir())]
 
 
 def figure_calls(res: RunResults) -> list[Call]:
