@@ -200,6 +200,7 @@ class _Proc:
     state: str = "early"  # early (until its "ready"), idle, busy
     job: tuple[int, int] | None = None  # (run, index of the call) it runs; None: a share
     shared: int = 0  # generation of the shared object it holds
+    sharing: int = 0  # generation of the shared object last sent to it
 
 
 class FigureWorkers:
@@ -393,6 +394,7 @@ class FigureWorkers:
                 if p.state != "idle":
                     continue
                 if self._payload is not None and p.shared != self._generation:
+                    p.sharing = self._generation
                     self._send(p, ("share", self._payload), None, calls)
                     continue
                 while spare and spare[0] in finished:
@@ -418,7 +420,7 @@ class FigureWorkers:
                     continue
                 job, p.state, p.job = p.job, "idle", None
                 if job is None:
-                    p.shared = self._generation
+                    p.shared = p.sharing
                 elif job[0] == self._run_id:
                     finish(job[1], msg)
         return values
