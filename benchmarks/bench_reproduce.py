@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
 import re
@@ -139,7 +140,11 @@ def main() -> int:
         results.append(min(runs, key=lambda r: r["total_s"]))
         if base_runs:
             b = min(base_runs, key=lambda r: r["total_s"])
-            b["speedup"] = round(b["total_s"] / results[-1]["total_s"], 2)
+            cur = results[-1]
+            b["speedup"] = round(b["total_s"] / cur["total_s"], 2)
+            if b["simulation_s"] and cur["simulation_s"]:
+                b["simulation_speedup"] = round(b["simulation_s"] / cur["simulation_s"], 2)
+            b["plot_speedup"] = round(b["plot_and_report_s"] / cur["plot_and_report_s"], 2)
             baseline.append(b)
     print(f"{'run':<6} {'total [s]':>10} {'sim [s]':>8} {'plot+report [s]':>16} {'target':>7}")
     for r in results:
@@ -149,6 +154,23 @@ def main() -> int:
             f"{r['kind']:<6} {r['total_s']:>10.1f} {sim:>8} {r['plot_and_report_s']:>16.1f} "
             f"{r['target_s']:>5.0f} s {ok}"
         )
+    if baseline:
+        print(f"\n{'run':<6} {'':<14} {'baseline [s]':>13} {'current [s]':>12} {'speed-up':>9}")
+    for b in baseline:
+        cur = next(r for r in results if r["kind"] == b["kind"])
+        rows = [("total", b["total_s"], cur["total_s"], b["speedup"])]
+        if "simulation_speedup" in b:
+            rows.append(
+                ("simulation", b["simulation_s"], cur["simulation_s"], b["simulation_speedup"])
+            )
+            # Start-up, figures, report and summary printed after the sweeps.
+            rest = (b["total_s"] - b["simulation_s"], cur["total_s"] - cur["simulation_s"])
+            rows.append(("the rest", *rest, rest[0] / rest[1] if rest[1] > 0 else math.nan))
+        rows.append(
+            ("plot + report", b["plot_and_report_s"], cur["plot_and_report_s"], b["plot_speedup"])
+        )
+        for what, x, y, f in rows:
+            print(f"{b['kind']:<6} {what:<14} {x:>13.1f} {y:>12.1f} {f:>8.2f}x")
     for b in baseline:
         ok = "ok" if b["kind"] != "full" or b["speedup"] >= SPEEDUP_TARGET else "MISSED"
         print(
