@@ -326,25 +326,6 @@ def test_shared_placeholder_pickles_to_itself():
     assert Call(_pid_and, (1,), cost=5.0) == Call(_pid_and, (1,), cost=1.0)
 
 
-def test_lower_priority_is_per_thread():
-    if not sys.platform.startswith("linux"):
-        pytest.skip("per-thread nice values are a Linux feature")
-    import threading
-
-    seen = {}
-
-    def low():
-        _pool._lower_priority()
-        seen["thread"] = os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
-
-    before = os.getpriority(os.PRIO_PROCESS, 0)
-    t = threading.Thread(target=low)
-    t.start()
-    t.join()
-    assert seen["thread"] == min(19, before + _pool.EARLY_NICE)
-    assert os.getpriority(os.PRIO_PROCESS, 0) == before
-
-
 @pytest.mark.slow
 def test_fork_server_workers(tmp_path):
     with FigureWorkers(2, context="forkserver") as pool:

@@ -84,8 +84,8 @@ class Rendered:
 
 def figure_workers(workers: int | None = None, *, d2d_draws: int = 5000) -> FigureWorkers:
     """Figure workers for :func:`render_run`, started now (where workers are forked): they
-    import the drawing code and draw the model figures at once, at a lower priority, so
-    that a simulation run meanwhile keeps its cores.
+    import the drawing code and draw the model figures at once, e.g. while a simulation
+    runs (on the cores it leaves idle between its phases and while it summarises).
 
     Parameters
     ----------

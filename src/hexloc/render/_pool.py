@@ -7,11 +7,11 @@ which alone writes them, each atomically. So a worker that dies, a failed draw o
 never leaves a half-written figure, and a read-only folder fails in the calling process with
 the figure's own path.
 
-Workers start before they have anything to draw (:meth:`FigureWorkers.start`): they import
-the drawing code and draw what needs no run (the model figures) at once, in a thread of
-lower priority (Linux: the nice value is per thread), so that while a simulation runs they
-take mostly the cores it leaves idle; the calls that follow run at normal priority. What a
-run's figures need (its compact results) is pickled once and sent to each worker
+Workers may start before they have anything to draw (:meth:`FigureWorkers.start`): they
+import the drawing code and draw what needs no run (the model figures) at once, e.g. while
+a simulation runs. They do so at normal priority: a lower one (a nice value) would let
+other users' processes on a loaded machine starve them, and the calls that follow wait for
+it. What a run's figures need (its compact results) is pickled once and sent to each worker
 (:meth:`FigureWorkers.share`); a call refers to it as :data:`SHARED`. Nothing else of the
 caller's is sent.
 
@@ -29,7 +29,6 @@ import contextlib
 import os
 import pickle
 import sys
-import threading
 import traceback
 from collections import deque
 from collections.abc import Callable, Sequence
@@ -41,7 +40,6 @@ from hexloc.experiment._lifetime import die_with_parent, ignore_interrupts
 from hexloc.render import _sink
 
 __all__ = [
-    "EARLY_NICE",
     "MAX_DEFAULT_WORKERS",
     "SHARED",
     "Call",
@@ -50,8 +48,6 @@ __all__ = [
     "default_workers",
 ]
 
-#: Nice increment of the thread that draws before the run's results exist.
-EARLY_NICE = 10
 #: Most workers started by default (one per core up to this).
 MAX_DEFAULT_WORKERS = 4
 #: Seconds a worker gets to exit after being asked, before it is killed.
@@ -135,43 +131,23 @@ def _raise_failure(msg: tuple[str, bytes, str]) -> None:
     raise err
 
 
-def _lower_priority() -> None:
-    """Lower the calling thread's priority by :data:`EARLY_NICE` (Linux only)."""
-    if not sys.platform.startswith("linux"):
-        return
-    with contextlib.suppress(OSError, AttributeError):
-        tid = threading.get_native_id()
-        nice = os.getpriority(os.PRIO_PROCESS, tid)
-        os.setpriority(os.PRIO_PROCESS, tid, min(19, nice + EARLY_NICE))
-
-
-def _worker(
-    conn: Any, warm_up: Call | None, early: list[Call], inherited: list[Any], lower: bool
-) -> None:
-    """A figure worker: run ``warm_up`` and ``early`` in a thread (of lower priority if
-    ``lower``), report them, then answer the caller's messages one by one."""
+def _worker(conn: Any, warm_up: Call | None, early: list[Call], inherited: list[Any]) -> None:
+    """A figure worker: run ``warm_up`` and ``early``, report them, then answer the
+    caller's messages one by one."""
     for c in inherited:  # the other workers' pipe ends (forked copies)
         with contextlib.suppress(OSError):
             c.close()
     ignore_interrupts()
     die_with_parent(os.getppid())
     done: list[tuple] = []
-
-    def start() -> None:
-        if lower:
-            _lower_priority()
-        if warm_up is not None:
-            with contextlib.suppress(Exception):
-                _execute(warm_up, None)
-        for call in early:
-            try:
-                done.append(("ok", *_execute(call, None)))
-            except BaseException as err:
-                done.append(_failure(err))
-
-    t = threading.Thread(target=start, name="hexloc-figures-early", daemon=True)
-    t.start()
-    t.join()  # the calls that follow run in this (normal priority) thread
+    if warm_up is not None:
+        with contextlib.suppress(Exception):
+            _execute(warm_up, None)
+    for call in early:
+        try:
+            done.append(("ok", *_execute(call, None)))
+        except BaseException as err:
+            done.append(_failure(err))
     shared = None
     try:
         conn.send(("ready", done))
@@ -252,8 +228,8 @@ class FigureWorkers:
         return self.workers > 1
 
     def start(self, early: Sequence[Call] = ()) -> FigureWorkers:
-        """Start the workers and run ``early`` (calls that need no shared object) at once,
-        at a lower priority; :meth:`run` picks up their results.
+        """Start the workers and run ``early`` (calls that need no shared object) at once;
+        :meth:`run` picks up their results.
 
         Where workers are forked, they start now; a fork server starts them at the first
         :meth:`run` (started earlier, it would miss the modules a simulation's own fork
@@ -263,10 +239,10 @@ class FigureWorkers:
             raise RuntimeError("figure workers already started")
         self._early = list(dict.fromkeys(early))
         if self.parallel and self._context == "fork":
-            self._launch(lower=True)
+            self._launch()
         return self
 
-    def _launch(self, *, lower: bool) -> None:
+    def _launch(self) -> None:
         self._started = True
         ctx = get_context(self._context)
         # Early calls go round-robin, the most expensive first.
@@ -279,7 +255,7 @@ class FigureWorkers:
             inherited = [p.conn for p in self._procs] + [mine] if fork else []
             proc = ctx.Process(
                 target=_worker,
-                args=(theirs, self._warm_up, shares[i], inherited, lower),
+                args=(theirs, self._warm_up, shares[i], inherited),
                 name=f"hexloc-figures-{i}",
                 daemon=True,
             )
@@ -376,7 +352,7 @@ class FigureWorkers:
                 finish(i, ("ok", *_execute(call, self._shared)))
             return values
         if not self._started:
-            self._launch(lower=False)
+            self._launch()
         self._run_id += 1
         waiting: dict[Call, int] = {}  # early calls whose results are still to come
         todo: list[int] = []
