@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import io
 from pathlib import Path
 
 import matplotlib
@@ -11,11 +12,17 @@ matplotlib.use("Agg")
 
 import matplotlib.pyplot as plt
 
+from hexloc.render import _sink
+
 __all__ = ["fit", "save", "styled"]
 
 # A fixed title height: matplotlib otherwise measures every axis' tick labels at each draw
 # to place the title above them, a third of the drawing time of these small panels.
 _STYLE = {"axes.titley": 1.02}
+#: zlib levels of the files: the same pixels and the same PDF content as matplotlib's
+#: default (6) at about 8 % more bytes, and about 10 % less time to write each.
+PNG_COMPRESS_LEVEL = 3
+PDF_COMPRESS_LEVEL = 1
 
 
 def styled(func):
@@ -34,17 +41,28 @@ def save(
 ) -> list[Path]:
     """Write ``fig`` as ``name.png`` and ``name.pdf`` into ``out_dir``; close it.
 
+    Both files are rendered into memory first and then written, each atomically
+    (:func:`hexloc.render._sink.deliver`): a failure in either leaves neither half-written.
     ``tight=False`` skips the bounding-box pass (one draw less per file) for figures laid
     out with fixed margins (:func:`fit`).
     """
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    paths = [out / f"{name}.png", out / f"{name}.pdf"]
     bbox = "tight" if tight else None
-    fig.savefig(paths[0], dpi=dpi, bbox_inches=bbox)
-    fig.savefig(paths[1], bbox_inches=bbox)
-    plt.close(fig)
-    return paths
+    try:
+        png, pdf = io.BytesIO(), io.BytesIO()
+        fig.savefig(
+            png,
+            format="png",
+            dpi=dpi,
+            bbox_inches=bbox,
+            pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL},
+        )
+        with matplotlib.rc_context({"pdf.compression": PDF_COMPRESS_LEVEL}):
+            fig.savefig(pdf, format="pdf", bbox_inches=bbox)
+    finally:
+        plt.close(fig)
+    return _sink.deliver(
+        out_dir, [(f"{name}.png", png.getvalue()), (f"{name}.pdf", pdf.getvalue())]
+    )
 
 
 def fit(
