@@ -200,8 +200,10 @@ per group: moved / rows of the group (min..max |d error_3d| of the moved rows) [
 gd capped: gd rows at the pass cap (300) in either run."""
 
 
-def _run(python: str, tree: Path, label: str, args: dict, work: Path, reuse: bool) -> Path:
-    out = work / f"{tree.name}-{label}.parquet"
+def _run(
+    python: str, tree: Path, tag: str, label: str, args: dict, work: Path, reuse: bool
+) -> Path:
+    out = work / f"{tag}-{label}.parquet"
     if reuse and out.exists():
         return out
     cmd = [python, str(Path(__file__).resolve()), "_rows"]
@@ -215,7 +217,7 @@ def _run(python: str, tree: Path, label: str, args: dict, work: Path, reuse: boo
         raise SystemExit(f"{tree} {label}: failed")
     info = json.loads(res.stdout.strip().splitlines()[-1])
     print(
-        f"  ran {tree.name} {label}: {info['rows']} rows in {info['seconds']:.0f} s "
+        f"  ran {tag} {label}: {info['rows']} rows in {info['seconds']:.0f} s "
         f"(wall {time.perf_counter() - t0:.0f} s)",
         file=sys.stderr,
         flush=True,
@@ -258,7 +260,7 @@ def _fmt(x: float) -> str:
 
 def table(results: list[dict]) -> str:
     head = (
-        f"{'tree':<8} {'variant':<34} {'rows':>6} {'unm':>4} {'bits':>5} {'>tol':>5} {'moved':>5} "
+        f"{'tree':<18} {'variant':<34} {'rows':>6} {'unm':>4} {'bits':>5} {'>tol':>5} {'moved':>5} "
         f"{'gauss_newton moved':>26} {'gd converged moved':>26} {'gd capped moved':>22}"
     )
     lines = [head, "-" * len(head)]
@@ -272,7 +274,7 @@ def table(results: list[dict]) -> str:
                 + (f" ({_fmt(s['min_d'])}..{_fmt(s['max_d'])})" if s["moved"] else "")
             )
         lines.append(
-            f"{r['tree']:<8} {r['variant']:<34} {c['rows']:>6} {c['unmatched']:>4} "
+            f"{r['tree']:<18} {r['variant']:<34} {c['rows']:>6} {c['unmatched']:>4} "
             f"{c['bit_different']:>5} {c['beyond_tol']:>5} {c['moved']:>5} {cells[0]:>26} "
             f"{cells[1]:>26} {cells[2]:>22}"
         )
@@ -287,23 +289,52 @@ def main() -> None:
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--baseline", type=Path, action="append", default=[])
+    ap.add_argument(
+        "--baseline",
+        action="append",
+        default=[],
+        metavar="DIR[=PYTHON]",
+        help="another checkout, run with DIR/.venv/bin/python or PYTHON (repeatable)",
+    )
+    ap.add_argument("--only", nargs="*", default=None, help="run only these variants")
     ap.add_argument("--reference", type=Path, action="append", default=[])
     ap.add_argument("--work", type=Path, default=Path("/tmp/row_identity"))
     ap.add_argument("--reuse", action="store_true")
     ap.add_argument("--no-current", action="store_true", help="only the baselines")
     a = ap.parse_args()
     a.work.mkdir(parents=True, exist_ok=True)
-    trees = [(b.resolve(), str(b.resolve() / ".venv" / "bin" / "python")) for b in a.baseline]
+    trees = []
+    for b in a.baseline:
+        d, _, py = str(b).partition("=")
+        tree = Path(d).resolve()
+        trees.append((tree, py or str(tree / ".venv" / "bin" / "python")))
     if not a.no_current:
         trees.append((ROOT, sys.executable))
     results = []
+    defaults = {}
     for tree, python in trees:
         runs, pairs = variants(tree, a.quick)
+        if a.only:
+            runs = {k: v for k, v in runs.items() if k in a.only or k == "default"}
+            pairs = [(x, y) for x, y in pairs if x in runs and y in runs]
+        np_version = subprocess.run(
+            [python, "-c", "import numpy; print(numpy.__version__)"],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+        name = ("current" if tree == ROOT else tree.name) + f"/np{np_version}"
+        tag = name.replace("/", "-")
         files = {
-            label: _run(python, tree, label, args, a.work, a.reuse) for label, args in runs.items()
+            label: _run(python, tree, tag, label, args, a.work, a.reuse)
+            for label, args in runs.items()
         }
-        name = "current" if tree == ROOT else tree.name
+        if tree in defaults:
+            cmp = compare(pd.read_parquet(defaults[tree][1]), pd.read_parquet(files["default"]))
+            variant = f"default, numpy {defaults[tree][0]} vs {np_version}"
+            results.append({"tree": name.split("/")[0], "variant": variant, "cmp": cmp})
+        else:
+            defaults[tree] = (np_version, files["default"])
         for base, other in pairs:
             cmp = compare(pd.read_parquet(files[base]), pd.read_parquet(files[other]))
             results.append({"tree": name, "variant": f"{base} vs {other}", "cmp": cmp})

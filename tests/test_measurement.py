@@ -256,6 +256,24 @@ def test_waveform_errors_stay_inside_the_search_window_at_low_snr():
     assert np.sqrt(np.mean(err**2)) > 3 * ms.range_error_std(p, 0.3, bandwidth=B)
 
 
+def test_waveform_detector_is_bitwise_independent_of_the_batch_size():
+    # A link's arrival time must not depend on how many links share its batch (the engine
+    # promises rows that do not depend on the chunk size). 1000 links of 39 bins are above
+    # the size from which numpy reuses temporaries, blocks of 10 links below it.
+    from hexloc.measurement.waveform import _detect
+
+    rng = np.random.default_rng(31)
+    half, os_ = 19, 4
+    n_fft = 2 * half * os_
+    k = np.arange(-half, half + 1)
+    z = rng.standard_normal((1000, k.size)) + 1j * rng.standard_normal((1000, k.size))
+    z[:, half] += 20.0  # a clear peak, so the Newton steps run
+    p = ms.MeasurementParams(model="waveform")
+    whole = _detect(z, k, n_fft, 10, p)
+    blocks = np.concatenate([_detect(z[i : i + 10], k, n_fft, 10, p) for i in range(0, 1000, 10)])
+    assert whole.tobytes() == blocks.tobytes()
+
+
 def test_waveform_signal_duration_enters_only_through_ebno():
     r = np.linspace(30, 300, 50)
     p = ms.MeasurementParams(model="waveform")

@@ -282,7 +282,11 @@ def _detect(
     omega_1 = 2.0 * np.pi / n_fft
     jw = 1j * omega_1 * k
     for _ in range(_NEWTON_STEPS):
-        e = z * _phasors(omega_1 * t, k_max)
+        # In place, so the operand order (and with it the rounding of the fused complex
+        # multiply) is the same for every batch size: numpy would otherwise reuse the
+        # temporary, and swap the operands, only for arrays of 256 KiB and more.
+        e = _phasors(omega_1 * t, k_max)
+        e *= z
         r0 = e.sum(axis=-1)
         r1 = (e * jw).sum(axis=-1)
         r2 = (e * jw**2).sum(axis=-1)
