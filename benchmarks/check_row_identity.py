@@ -6,32 +6,39 @@ default one (rows matched on experiment, point, trial, selector, n_fixed, solver
 
 ``w2``
     two local worker processes instead of one;
-``t100`` / ``t200``
-    100 (200) trials per point in one chunk of 100 (200): the first 50 trials are the same
-    trials (same random blocks), now solved in a batch two (four) times as large;
-``numpy`` / ``numpy-t100``
+``t100`` / ``t200`` (``t1000``)
+    100 (200, 1000) trials per point in one chunk: the first 50 trials are the same trials
+    (same random blocks), now solved in a batch two (four, twenty) times as large;
+``rb1-c10`` / ``rb1-c1`` (``rb1-c25``, ``rb1-c5``) against ``rb1-c50``
+    ``rng_block = 1`` (so other trials than the quick config's) in chunks of 10 and 1
+    (25, 5) trials against one chunk of 50: the same trials in batches down to one trial
+    (times the selector masks);
+``numpy`` / ``numpy-t200`` / ``numpy-rb1-c1``
     the numpy reference solvers instead of the compiled ones (trees that have both).
 
-The chunk size must be a multiple of ``rng_block`` (50 here), so a larger batch is made by
-running more trials per point; only the first 50 are compared. Rows of the ``empirical``
+The chunk size must be a multiple of ``rng_block``, hence the larger batches by more
+trials per point and the smaller ones with ``rng_block = 1``. Rows of the ``empirical``
 selector whose N changes with the trial count (it is the best fixed N of the source
-experiment over all its trials) do not match and are counted as unmatched.
+experiment over all its trials) are another problem and are counted as unmatched.
 
 For each comparison: rows that differ in any bit (any column), rows beyond the regression
 test's tolerance (a float column other than iterations, cost and converged differing by
-more than 1e-7 m + 1e-9 relative), and the largest change of ``error_3d``, split into
-gauss_newton rows, gd rows that converged and gd rows that stopped at the pass cap.
+more than 1e-7 m + 1e-9 relative), rows whose ``error_3d`` moved beyond that tolerance and
+by how much, split into gauss_newton rows, gd rows that converged and gd rows that stopped
+at the pass cap.
 
 ``--baseline DIR`` runs the same on another checkout (e.g. a worktree of the first release,
 ``git worktree add /tmp/rel1 <commit>`` with its own ``.venv``), with that checkout's own
-``configs/quick.toml`` and interpreter (``DIR/.venv/bin/python``). ``--reference FILE``
-adds a comparison of each tree's default rows with a stored rows file (e.g. the committed
-``tests/data/reference/quick_rows.parquet`` of some revision).
+``configs/quick.toml`` and interpreter (``DIR/.venv/bin/python``, or ``DIR=PYTHON`` for
+another environment, e.g. one with another numpy; the default rows of two environments of
+one checkout are compared too). ``--reference FILE`` adds a comparison of each tree's
+default rows with a stored rows file (e.g. the committed
+``tests/data/reference/quick_rows.parquet`` of some revision). ``--only V ...`` runs only
+those variants (and the default).
 
-Run: ``.venv/bin/python benchmarks/check_row_identity.py --quick [--baseline DIR]
-[--reference FILE ...]``. ``--quick`` runs the default, w2 and t100 variants (and numpy
-on trees that have it); without it t200 and numpy-t100 are added. Each run of the quick
-config takes tens of seconds (the first release: about a minute); rows are kept in
+Run: ``.venv/bin/python benchmarks/check_row_identity.py --quick [--baseline DIR[=PYTHON]]
+[--reference FILE ...]``. ``--quick`` leaves out the variants in brackets above. A run of
+the quick config takes seconds (the 1-trial chunks: a minute or two); rows are kept in
 ``--work`` (default /tmp/row_identity) and reused with ``--reuse``. Output: the table on
 stdout and ``benchmarks/out/row_identity.json``.
 """
