@@ -22,6 +22,7 @@ Subcommands (the first two in the baseline's interpreter, the last in this tree'
 
 ``capture CONFIG OUT``   run CONFIG, keep every solver call's inputs and results (pickle);
 ``compare CALLS``        the baseline's own solvers and these kernels on the captured calls;
+``alone CALLS``          the baseline's solver on each problem alone and twice (first calls);
 ``time CALLS``           this tree's compiled kernels against these kernels, same problems.
 
 Run all three: ``.venv/bin/python benchmarks/emulate_release1.py --baseline /tmp/rel1``
@@ -771,6 +772,30 @@ def compare(path: Path) -> None:
         )
 
 
+def alone(path: Path, limit: int) -> None:
+    """The baseline's own solver on each problem alone and on it twice, against its batch."""
+    import hexloc.solvers as solvers
+
+    calls = pickle.loads(path.read_bytes())[:limit]
+    for c in calls:
+        t_n = c["anchors"].shape[0]
+
+        def sub(idx, c=c, t_n=t_n):
+            kw = {
+                k: (v[idx] if isinstance(v, np.ndarray) and v.ndim and v.shape[0] == t_n else v)
+                for k, v in c["kw"].items()
+            }
+            return solvers.solve(c["method"], c["anchors"][idx], c["range_diff"][idx], **kw)
+
+        full = sub(np.arange(t_n)).position
+        one = np.array([sub(np.array([i])).position[0] for i in range(t_n)])
+        two = np.array([sub(np.array([i, i])).position[0] for i in range(t_n)])
+        print(
+            f"{c['method']:>12} batch of {t_n}: alone differs in {_bits(one, full).any(1).sum()}, "
+            f"twice in {_bits(two, full).any(1).sum()} (any bit)"
+        )
+
+
 def timing(path: Path, rounds: int) -> None:
     from hexloc.bounds import RCOND_MIN
     from hexloc.solvers._core import RUNAWAY_FACTOR, compiled_arrays
@@ -817,6 +842,9 @@ def main() -> None:
     s.add_argument("out", type=Path)
     s = sub.add_parser("compare")
     s.add_argument("calls", type=Path)
+    s = sub.add_parser("alone")
+    s.add_argument("calls", type=Path)
+    s.add_argument("--limit", type=int, default=6)
     s = sub.add_parser("time")
     s.add_argument("calls", type=Path)
     s.add_argument("--rounds", type=int, default=5)
@@ -828,6 +856,8 @@ def main() -> None:
         capture(a.config, a.out)
     elif a.cmd == "compare":
         compare(a.calls)
+    elif a.cmd == "alone":
+        alone(a.calls, a.limit)
     elif a.cmd == "time":
         timing(a.calls, a.rounds)
     elif a.baseline:
