@@ -495,6 +495,94 @@ def test_pairwise_sum_matches_numpy():
         np.testing.assert_array_equal(got, ref)
 
 
+def _pairwise_ref(v):
+    """numpy's pairwise summation of a list of floats, written out (n <= 128)."""
+    n = len(v)
+    if n < 8:
+        res = 0.0
+        for x in v:
+            res += x
+        return res
+    r = list(v[:8])
+    full = n - n % 8
+    for i in range(8, full, 8):
+        for g in range(8):
+            r[g] += v[i + g]
+    res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
+    for x in v[full:]:
+        res += x
+    return 0.0 + res
+
+
+def _two_lane_ref(a, b):
+    """Two lanes over even / odd positions, each group of eight as 6, 4, 2, 0."""
+    n = len(a)
+    full = n - n % 8
+    lanes = []
+    for lane in range(2):
+        acc = 0.0
+        for g in range(0, full, 8):
+            for j in (6, 4, 2, 0):
+                acc = a[g + j + lane] * b[g + j + lane] + acc
+        for i in range(full + lane, n, 2):
+            acc = a[i] * b[i] + acc
+        lanes.append(acc)
+    return 0.0 + (lanes[0] + lanes[1])
+
+
+@pytest.mark.parametrize("n", [1, 2, 5, 7, 8, 9, 15, 16, 19, 33, 99, 128, 129, 140])
+def test_node_sum_and_node_dot_orders(n):
+    """The node sums of the numpy reference add in the documented orders (values spread
+    over eight decades, so that another order gives other bits)."""
+    from hexloc.solvers._core import node_dot, node_sum
+
+    rng = np.random.default_rng(n)
+    a = rng.standard_normal((n, 6)) * 10.0 ** rng.uniform(-4, 4, (n, 6))
+    b = rng.standard_normal((n, 6)) * 10.0 ** rng.uniform(-4, 4, (n, 6))
+    if n <= 128:
+        want = [_pairwise_ref(list(a[:, k])) for k in range(6)]
+    else:  # one sequential run
+        want = []
+        for k in range(6):
+            acc = 0.0
+            for x in a[:, k]:
+                acc += x
+            want.append(acc)
+    np.testing.assert_array_equal(node_sum(a), want)
+    np.testing.assert_array_equal(
+        node_dot(a, b), [_two_lane_ref(a[:, k], b[:, k]) for k in range(6)]
+    )
+
+
+def test_node_sum_is_numpys_reduction_order():
+    """``node_sum`` is the order of ``numpy.add.reduce`` over an axis contiguous in memory
+    (the order the first release's solvers summed in)."""
+    from hexloc.solvers._core import node_sum
+
+    rng = np.random.default_rng(3)
+    for n in (3, 8, 12, 19, 64, 99):
+        a = rng.standard_normal((40, n)) * 10.0 ** rng.uniform(-4, 4, (40, n))
+        np.testing.assert_array_equal(node_sum(np.ascontiguousarray(a.T)), a.sum(axis=1))
+
+
+@pytest.mark.parametrize("n_nodes", [4, 9, 12, 20, 27, 40, 61])
+@pytest.mark.parametrize("method", ["gauss_newton", "gd"])
+def test_compiled_kernels_sum_in_the_padded_order(method, n_nodes):
+    """The kernels loop over the used nodes only but add each where its padded position
+    does in the numpy reference: both backends agree bit for bit, whatever the mask."""
+    rng = np.random.default_rng(n_nodes)
+    n_trials = 60
+    kw, _ = hex_scenario(rng, n_trials, n_nodes=n_nodes, std_scale=2.0)
+    mask = rng.uniform(size=(n_trials, n_nodes)) < rng.uniform(0.3, 1.0, (n_trials, 1))
+    mask[:, :4] = True
+    opts = {"max_iter": 300} if method == "gd" else {}
+    a = solve(method, **kw, mask=mask, backend="numba", **opts)
+    b = solve(method, **kw, mask=mask, backend="numpy", **opts)
+    np.testing.assert_array_equal(a.iterations, b.iterations)
+    assert a.position.tobytes() == b.position.tobytes()
+    assert a.cost.tobytes() == b.cost.tobytes()
+
+
 # --- registry and option checks ------------------------------------------------------------
 
 

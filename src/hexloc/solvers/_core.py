@@ -295,20 +295,55 @@ class Evaluation:
     range_change: NDArray[np.float64] | None = None
 
 
-def seqsum(a: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Sum over the first axis in index order: ``((a[0] + a[1]) + a[2]) + ...``."""
-    acc = a[0]
-    for i in range(1, a.shape[0]):
-        acc = acc + a[i]
-    return acc
+def node_sum(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Sum over the first (node) axis in the order of numpy's pairwise summation.
+
+    For ``n = a.shape[0]`` from 8 to 128: eight accumulators, ``r_g = a[g] + a[g + 8] +
+    ...`` over the whole groups of eight, combined as ``((r0 + r1) + (r2 + r3)) + ((r4 +
+    r5) + (r6 + r7))``, then the tail added one by one; otherwise one sequential run. The
+    result is added to 0. This is the order in which ``numpy.add.reduce`` sums an axis
+    that is contiguous in memory (the first release's solvers summed so), written out, so
+    that it does not depend on the layout of ``a`` or on numpy's internals, and the
+    compiled kernels can repeat it (:func:`hexloc.solvers._kernels.schedule`).
+    """
+    n = a.shape[0]
+    if n < 8 or n > 128:
+        res = np.zeros(a.shape[1:])
+        for i in range(n):
+            res = res + a[i]
+        return res
+    r = [a[g] for g in range(8)]
+    full = n - n % 8
+    for i in range(8, full, 8):
+        r = [r[g] + a[i + g] for g in range(8)]
+    res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
+    for i in range(full, n):
+        res = res + a[i]
+    return 0.0 + res
 
 
-def seqdot(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``sum_i a[i] * b[i]`` over the first axis in index order (no fused multiply-add)."""
-    acc = a[0] * b[0]
-    for i in range(1, a.shape[0]):
-        acc = acc + a[i] * b[i]
-    return acc
+def node_dot(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``sum_i a[i] * b[i]`` over the first (node) axis in two lanes.
+
+    Lane 0 adds the even positions, lane 1 the odd ones; within each whole group of eight
+    the positions are taken as 6, 4, 2, 0 (7, 5, 3, 1), the rest ascending; each product
+    is rounded before it is added (no fused multiply-add); the result is ``0 + (lane 0 +
+    lane 1)``. This is the order of numpy's ``einsum`` dot-product loop on x86-64 builds
+    for an axis contiguous in memory (the first release's solvers summed so), written out.
+    """
+    n = a.shape[0]
+    full = n - n % 8
+    lanes = []
+    for lane in range(2):
+        acc = np.zeros(a.shape[1:])
+        for g in range(0, full, 8):
+            for j in (6, 4, 2, 0):
+                i = g + j + lane
+                acc = a[i] * b[i] + acc
+        for i in range(full + lane, n, 2):
+            acc = a[i] * b[i] + acc
+        lanes.append(acc)
+    return 0.0 + (lanes[0] + lanes[1])
 
 
 def evaluate(
@@ -323,9 +358,10 @@ def evaluate(
 
     The Jacobian of :math:`e_n` is :math:`G_n = (\mathbf{u}_n - \mathbf{u}_0)^T`,
     :math:`\mathbf{u}_n = (\mathbf{x} - \mathbf{a}_n)/r_n`. Everything is computed per
-    coordinate-major [3, N, K] arrays, sums over nodes as contiguous
-    row additions or ``einsum`` dot products (few temporaries), which keeps the working set in
-    cache; this function is the solvers' inner loop.
+    coordinate-major [3, N, K] arrays; sums over the padded node axis are :func:`node_sum`
+    (sums) and :func:`node_dot` (dot products), in orders fixed by the node positions
+    alone (the first release's), so that no batch size or memory layout changes a bit and
+    the compiled kernels repeat them. This function is the solvers' inner loop.
 
     Parameters
     ----------
@@ -354,11 +390,11 @@ def evaluate(
     gam = p.gamma[idx]
     wj = w * jac
     we = w * e
-    swj = np.stack([seqsum(wj[c]) for c in range(3)])
-    swe = seqsum(we)
-    cost = seqdot(we, e) - gam * (swe * swe)
-    grad = np.stack([seqdot(we, jac[c]) - gam * swe * swj[c] for c in range(3)], axis=1)
-    normal = np.stack([seqdot(wj[i], jac[j]) - gam * swj[i] * swj[j] for i, j in PACKED], axis=1)
+    swj = np.stack([node_sum(wj[c]) for c in range(3)])
+    swe = node_sum(we)
+    cost = node_dot(we, e) - gam * (swe * swe)
+    grad = np.stack([node_dot(we, jac[c]) - gam * swe * swj[c] for c in range(3)], axis=1)
+    normal = np.stack([node_dot(wj[i], jac[j]) - gam * swj[i] * swj[j] for i, j in PACKED], axis=1)
     if p.altitude is not None:
         aw = p.altitude_weight[idx]
         dz = x[:, 2] - p.altitude[idx]
@@ -390,7 +426,7 @@ def cost_change(
     se = old.residual + new.residual
     w = p.weights_t[:, idx]
     wde = w * de
-    change = seqdot(wde, se) - p.gamma[idx] * seqsum(wde) * seqdot(w, se)
+    change = node_sum(wde * se) - p.gamma[idx] * node_sum(wde) * node_sum(w * se)
     if p.altitude is not None:
         aw = p.altitude_weight[idx]
         s_z = x_new[:, 2] - x[:, 2]

@@ -14,7 +14,15 @@ import math
 import numpy as np
 from numba import njit
 
-from hexloc.solvers._kernels import check, compact, cost_change, evaluate, norm3
+from hexloc.solvers._kernels import (
+    SCHEDULE_BOUNDS,
+    check,
+    compact,
+    cost_change,
+    evaluate,
+    norm3,
+    schedule,
+)
 
 
 @njit(cache=True, error_model="numpy")
@@ -38,6 +46,11 @@ def gd_kernel(
     rd = np.empty(n_n - 1)
     w = np.empty(n_n - 1)
     d = np.empty((n_n, 3))
+    slot = np.empty(n_n, dtype=np.int64)
+    order = np.empty(2 * n_n, dtype=np.int64)
+    acc = np.empty((4, 8))
+    bounds = np.empty(SCHEDULE_BOUNDS, dtype=np.int64)
+    buf = np.empty((7, n_n))
     d_new = np.empty((n_n, 3))
     r = np.empty(n_n)
     e = np.empty(n_n - 1)
@@ -55,11 +68,13 @@ def gd_kernel(
         if not valid[t]:
             continue
         m = compact(mask[t], anchors[t], range_diff[t], weights[t], a, rd, w)
+        schedule(mask[t], slot, order, bounds)
         gam = gamma[t]
         alt = altitude[t] if has_alt else 0.0
         aw = alt_w[t] if has_alt else 0.0
         x = pos[t]
-        cost = evaluate(m, a, rd, w, gam, x, has_alt, alt, aw, d, r, e, grad, normal)
+        cost = evaluate(m, a, rd, w, gam, x, has_alt, alt, aw, d, r, e, grad, normal, slot,
+                        order, bounds, buf, acc)  # fmt: skip
         pre[0] = 1.0 / normal[0]
         pre[1] = 1.0 / normal[3]
         pre[2] = 1.0 / normal[5]
@@ -84,9 +99,10 @@ def gd_kernel(
                     step[i] = alpha * dirn[i]
                     x_new[i] = x[i] + step[i]
                 cost_new = evaluate(m, a, rd, w, gam, x_new, has_alt, alt, aw, d_new, r_new,
-                                    e_new, grad_new, normal_new)  # fmt: skip
+                                    e_new, grad_new, normal_new, slot, order, bounds, buf,
+                                    acc)  # fmt: skip
                 change = cost_change(m, w, gam, has_alt, alt, aw, x, x_new, step, d_new, r,
-                                     r_new, e, e_new)  # fmt: skip
+                                     r_new, e, e_new, slot, bounds, buf, acc)  # fmt: skip
                 slope = 2.0 * (grad[0] * dirn[0] + grad[1] * dirn[1] + grad[2] * dirn[2])
                 accept = (change <= c1 * alpha * slope) and math.isfinite(cost_new)
                 y0 = grad_new[0] - grad[0]

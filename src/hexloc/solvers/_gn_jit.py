@@ -13,7 +13,16 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from hexloc.solvers._kernels import check, compact, cost_change, evaluate, norm3, solve3
+from hexloc.solvers._kernels import (
+    SCHEDULE_BOUNDS,
+    check,
+    compact,
+    cost_change,
+    evaluate,
+    norm3,
+    schedule,
+    solve3,
+)
 
 
 @njit(cache=True, error_model="numpy")
@@ -38,6 +47,11 @@ def gauss_newton_kernel(
     rd = np.empty(n_n - 1)
     w = np.empty(n_n - 1)
     d = np.empty((n_n, 3))
+    slot = np.empty(n_n, dtype=np.int64)
+    order = np.empty(2 * n_n, dtype=np.int64)
+    acc = np.empty((4, 8))
+    bounds = np.empty(SCHEDULE_BOUNDS, dtype=np.int64)
+    buf = np.empty((7, n_n))
     d_new = np.empty((n_n, 3))
     r = np.empty(n_n)
     e = np.empty(n_n - 1)
@@ -54,11 +68,13 @@ def gauss_newton_kernel(
         if not valid[t]:
             continue
         m = compact(mask[t], anchors[t], range_diff[t], weights[t], a, rd, w)
+        schedule(mask[t], slot, order, bounds)
         gam = gamma[t]
         alt = altitude[t] if has_alt else 0.0
         aw = alt_w[t] if has_alt else 0.0
         x = pos[t]
-        cost = evaluate(m, a, rd, w, gam, x, has_alt, alt, aw, d, r, e, grad, normal)
+        cost = evaluate(m, a, rd, w, gam, x, has_alt, alt, aw, d, r, e, grad, normal, slot,
+                        order, bounds, buf, acc)  # fmt: skip
         lam = 0.0
         for _ in range(max_iter):
             iterations[t] += 1
@@ -73,9 +89,9 @@ def gauss_newton_kernel(
             for i in range(3):
                 x_new[i] = x[i] + step[i]
             cost_new = evaluate(m, a, rd, w, gam, x_new, has_alt, alt, aw, d_new, r_new, e_new,
-                                grad_new, normal_new)  # fmt: skip
+                                grad_new, normal_new, slot, order, bounds, buf, acc)  # fmt: skip
             change = cost_change(m, w, gam, has_alt, alt, aw, x, x_new, step, d_new, r, r_new,
-                                 e, e_new)  # fmt: skip
+                                 e, e_new, slot, bounds, buf, acc)  # fmt: skip
             accept = (change <= 0.0) and not failed
             if accept:
                 for i in range(3):

@@ -3,13 +3,16 @@ r"""Compiled (numba) building blocks shared by the solver kernels.
 Every function here is the per-trial, written-out counterpart of a vectorised numpy
 function of :mod:`hexloc.solvers._core` or :mod:`hexloc.bounds`, with the same operations in
 the same order and no fast-math flags, so that a compiled solver reproduces the numpy
-reference to rounding (in most trials bit for bit):
+reference bit for bit:
 
 * :func:`prepare_kernel` - :func:`hexloc.solvers._core.prepare` after its shape checks
   (sanitising, centring, weights; the sum of weights in numpy's pairwise order);
 * :func:`compact` - a trial's used nodes packed to the front (kernels loop over the ``m``
-  used nodes only, not over the padded ``N``; masked nodes contribute exact zeros in the
-  numpy path, so skipping them changes no sum);
+  used nodes only, not over the padded ``N``);
+* :func:`schedule` - where each used node's terms enter the sums over nodes: at its padded
+  position in the orders of :func:`hexloc.solvers._core.node_sum` and
+  :func:`~hexloc.solvers._core.node_dot` (the masked nodes' exact zeros are left out,
+  which changes no bit);
 * :func:`evaluate` and :func:`cost_change` - their namesakes in ``_core``;
 * :func:`solve3` - ``_core.solve3`` for one trial;
 * :func:`check` - the run-away and identifiability checks of the final solution
@@ -159,10 +162,87 @@ def compact(mask_t, anchors_t, rd_t, w_t, a, rd, w):
     return m
 
 
+#: Length of the ``bounds`` array of :func:`schedule`.
+SCHEDULE_BOUNDS = 4
+
+
 @njit(cache=True, error_model="numpy")
-def evaluate(m, a, rd, w, gam, x, has_alt, alt, aw, d, r, e, grad, normal):
+def schedule(mask_t, slot, order, bounds):
+    """Where a trial's used nodes enter its sums over nodes.
+
+    The sums over nodes are those of :func:`hexloc.solvers._core.node_sum` and
+    :func:`hexloc.solvers._core.node_dot` over the padded node axis (``N - 1`` positions
+    ``i``, node ``i + 1``; masked positions add exact zeros there, which are left out here
+    without changing a bit). For the used nodes, as indices ``k`` into the packed arrays
+    of :func:`compact` (``e``, ``w``):
+
+    * ``slot[k]``: the accumulator of the pairwise sum, ``i % 8`` below the last whole
+      group of eight, 8 for the tail (which is added after the accumulators are combined;
+      the tail nodes are ``k >= bounds[0]``); 0 for all when ``N - 1 < 8`` or ``N - 1 >
+      128`` (the sum is then one sequential run);
+    * ``order[bounds[1]:bounds[2]]`` and ``order[bounds[2]:bounds[3]]``: the two lanes of
+      the dot product (even and odd positions; each group of eight taken as 6, 4, 2, 0 and
+      7, 5, 3, 1, then the rest ascending).
+
+    ``slot`` needs ``N`` entries, ``order`` ``2 N``, ``bounds`` :data:`SCHEDULE_BOUNDS`.
+    """
+    n_pad = mask_t.shape[0]
+    n = n_pad - 1
+    full = n - n % 8
+    seq = n < 8 or n > 128
+    comp = order[n_pad:]  # position -> packed index (or -1), in the spare half of order
+    k = 0
+    bounds[0] = -1
+    for i in range(n):
+        if mask_t[i + 1]:
+            comp[i] = k
+            if seq:
+                slot[k] = 0
+            elif i < full:
+                slot[k] = i % 8
+            else:
+                slot[k] = 8
+                if bounds[0] < 0:
+                    bounds[0] = k
+            k += 1
+        else:
+            comp[i] = -1
+    if bounds[0] < 0:
+        bounds[0] = k
+    q = 0
+    for lane in range(2):
+        bounds[1 + lane] = q
+        for b in range(0, full, 8):
+            for j in (6, 4, 2, 0):
+                i = b + j + lane
+                if comp[i] >= 0:
+                    order[q] = comp[i]
+                    q += 1
+        for i in range(full + lane, n, 2):
+            if comp[i] >= 0:
+                order[q] = comp[i]
+                q += 1
+    bounds[3] = q
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _combine(acc, c, buf, row, start, m1):
+    """Pairwise-sum result of accumulator row ``c`` plus the tail ``buf[row, start:m1]``."""
+    res = ((acc[c, 0] + acc[c, 1]) + (acc[c, 2] + acc[c, 3])) + (
+        (acc[c, 4] + acc[c, 5]) + (acc[c, 6] + acc[c, 7])
+    )
+    for k in range(start, m1):
+        res += buf[row, k]
+    return 0.0 + res
+
+
+@njit(cache=True, error_model="numpy")
+def evaluate(
+    m, a, rd, w, gam, x, has_alt, alt, aw, d, r, e, grad, normal, slot, order, bounds, buf, acc
+):
     """``_core.evaluate`` for one trial of ``m`` used nodes; fills d [m, 3] = x - a_n,
-    r [m], e [m-1], grad [3], normal [6] and returns the cost."""
+    r [m], e [m-1], grad [3], normal [6] and returns the cost. ``slot, order, bounds``
+    from :func:`schedule`; ``buf`` [4, N - 1] and ``acc`` [4, 8] are scratch."""
     for k in range(m):
         d[k, 0] = x[0] - a[k, 0]
         d[k, 1] = x[1] - a[k, 1]
@@ -171,46 +251,68 @@ def evaluate(m, a, rd, w, gam, x, has_alt, alt, aw, d, r, e, grad, normal):
     u0x = d[0, 0] / r[0]
     u0y = d[0, 1] / r[0]
     u0z = d[0, 2] / r[0]
-    cost = 0.0
-    swe = 0.0
-    swj0 = swj1 = swj2 = 0.0
-    g0 = g1 = g2 = 0.0
-    n00 = n01 = n02 = n11 = n12 = n22 = 0.0
-    for k in range(1, m):
-        jx = d[k, 0] / r[k] - u0x
-        jy = d[k, 1] / r[k] - u0y
-        jz = d[k, 2] / r[k] - u0z
-        ek = (r[k] - r[0]) - rd[k - 1]
-        e[k - 1] = ek
-        wk = w[k - 1]
-        we = wk * ek
-        cost += we * ek
-        swe += we
-        wjx = wk * jx
-        wjy = wk * jy
-        wjz = wk * jz
-        swj0 += wjx
-        swj1 += wjy
-        swj2 += wjz
-        g0 += we * jx
-        g1 += we * jy
-        g2 += we * jz
-        n00 += wjx * jx
-        n01 += wjx * jy
-        n02 += wjx * jz
-        n11 += wjy * jy
-        n12 += wjy * jz
-        n22 += wjz * jz
-    cost -= gam * (swe * swe)
-    grad[0] = g0 - gam * swe * swj0
-    grad[1] = g1 - gam * swe * swj1
-    grad[2] = g2 - gam * swe * swj2
-    normal[0] = n00 - gam * swj0 * swj0
-    normal[1] = n01 - gam * swj0 * swj1
-    normal[2] = n02 - gam * swj0 * swj2
-    normal[3] = n11 - gam * swj1 * swj1
-    normal[4] = n12 - gam * swj1 * swj2
-    normal[5] = n22 - gam * swj2 * swj2
+    for c in range(4):
+        for g in range(8):
+            acc[c, g] = 0.0
+    # One pass per lane of the dot products, in its order; each used node's terms also go
+    # into its accumulator of the pairwise sums (a slot's positions come in ascending
+    # order there too) or, for the tail, into buf (rows 0-3) to be added last.
+    l0 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    l1 = l0
+    for lane in range(2):
+        c0 = c1 = c2 = c3 = c4 = c5 = c6 = c7 = c8 = c9 = 0.0
+        for q in range(bounds[1 + lane], bounds[2 + lane]):
+            k = order[q]
+            jx = d[k + 1, 0] / r[k + 1] - u0x
+            jy = d[k + 1, 1] / r[k + 1] - u0y
+            jz = d[k + 1, 2] / r[k + 1] - u0z
+            ek = (r[k + 1] - r[0]) - rd[k]
+            e[k] = ek
+            wk = w[k]
+            wjx = wk * jx
+            wjy = wk * jy
+            wjz = wk * jz
+            we = wk * ek
+            g = slot[k]
+            if g < 8:
+                acc[0, g] += wjx
+                acc[1, g] += wjy
+                acc[2, g] += wjz
+                acc[3, g] += we
+            else:
+                buf[0, k] = wjx
+                buf[1, k] = wjy
+                buf[2, k] = wjz
+                buf[3, k] = we
+            c0 = we * ek + c0
+            c1 = we * jx + c1
+            c2 = we * jy + c2
+            c3 = we * jz + c3
+            c4 = wjx * jx + c4
+            c5 = wjx * jy + c5
+            c6 = wjx * jz + c6
+            c7 = wjy * jy + c7
+            c8 = wjy * jz + c8
+            c9 = wjz * jz + c9
+        if lane == 0:
+            l0 = (c0, c1, c2, c3, c4, c5, c6, c7, c8, c9)
+        else:
+            l1 = (c0, c1, c2, c3, c4, c5, c6, c7, c8, c9)
+    tail = bounds[0]
+    swj0 = _combine(acc, 0, buf, 0, tail, m - 1)
+    swj1 = _combine(acc, 1, buf, 1, tail, m - 1)
+    swj2 = _combine(acc, 2, buf, 2, tail, m - 1)
+    swe = _combine(acc, 3, buf, 3, tail, m - 1)
+    cost = (0.0 + (l0[0] + l1[0])) - gam * (swe * swe)
+    grad[0] = (0.0 + (l0[1] + l1[1])) - gam * swe * swj0
+    grad[1] = (0.0 + (l0[2] + l1[2])) - gam * swe * swj1
+    grad[2] = (0.0 + (l0[3] + l1[3])) - gam * swe * swj2
+    normal[0] = (0.0 + (l0[4] + l1[4])) - gam * swj0 * swj0
+    normal[1] = (0.0 + (l0[5] + l1[5])) - gam * swj0 * swj1
+    normal[2] = (0.0 + (l0[6] + l1[6])) - gam * swj0 * swj2
+    normal[3] = (0.0 + (l0[7] + l1[7])) - gam * swj1 * swj1
+    normal[4] = (0.0 + (l0[8] + l1[8])) - gam * swj1 * swj2
+    normal[5] = (0.0 + (l0[9] + l1[9])) - gam * swj2 * swj2
     if has_alt:
         dz = x[2] - alt
         cost += aw * (dz * dz)
@@ -220,15 +322,17 @@ def evaluate(m, a, rd, w, gam, x, has_alt, alt, aw, d, r, e, grad, normal):
 
 
 @njit(cache=True, error_model="numpy")
-def cost_change(m, w, gam, has_alt, alt, aw, x, x_new, step, d_new, r, r_new, e, e_new):
+def cost_change(
+    m, w, gam, has_alt, alt, aw, x, x_new, step, d_new, r, r_new, e, e_new, slot, bounds, buf, acc
+):
     """``_core.cost_change`` for one trial: f(x_new) - f(x) without cancellation."""
     ss = step[0] * step[0] + step[1] * step[1] + step[2] * step[2]
     dr0 = (2.0 * (step[0] * d_new[0, 0] + step[1] * d_new[0, 1] + step[2] * d_new[0, 2]) - ss) / (
         r_new[0] + r[0]
     )
-    s_wdese = 0.0
-    s_wde = 0.0
-    s_wse = 0.0
+    for c in range(3):
+        for g in range(8):
+            acc[c, g] = 0.0
     for k in range(1, m):
         drk = (
             2.0 * (step[0] * d_new[k, 0] + step[1] * d_new[k, 1] + step[2] * d_new[k, 2]) - ss
@@ -237,10 +341,21 @@ def cost_change(m, w, gam, has_alt, alt, aw, x, x_new, step, d_new, r, r_new, e,
         se = e[k - 1] + e_new[k - 1]
         wk = w[k - 1]
         wde = wk * de
-        s_wdese += wde * se
-        s_wde += wde
-        s_wse += wk * se
-    change = s_wdese - gam * s_wde * s_wse
+        p0 = wde * se
+        p2 = wk * se
+        g = slot[k - 1]
+        if g < 8:
+            acc[0, g] += p0
+            acc[1, g] += wde
+            acc[2, g] += p2
+        else:
+            buf[0, k - 1] = p0
+            buf[1, k - 1] = wde
+            buf[2, k - 1] = p2
+    tail = bounds[0]
+    change = _combine(acc, 0, buf, 0, tail, m - 1) - gam * _combine(
+        acc, 1, buf, 1, tail, m - 1
+    ) * _combine(acc, 2, buf, 2, tail, m - 1)
     if has_alt:
         s_z = x_new[2] - x[2]
         change = change + aw * s_z * (x_new[2] + x[2] - 2.0 * alt)
