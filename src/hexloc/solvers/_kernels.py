@@ -178,8 +178,8 @@ def schedule(mask_t, slot, order, bounds):
 
     * ``slot[k]``: the accumulator of the pairwise sum, ``i % 8`` below the last whole
       group of eight, 8 for the tail (which is added after the accumulators are combined;
-      the tail nodes are ``k >= bounds[0]``); 0 for all when ``N - 1 < 8`` or ``N - 1 >
-      128`` (the sum is then one sequential run);
+      the tail nodes are ``k >= bounds[0]``); 8 for all when ``N - 1 < 8`` or ``N - 1 >
+      128`` (the sum is then one sequential run in position order);
     * ``order[bounds[1]:bounds[2]]`` and ``order[bounds[2]:bounds[3]]``: the two lanes of
       the dot product (even and odd positions; each group of eight taken as 6, 4, 2, 0 and
       7, 5, 3, 1, then the rest ascending).
@@ -196,8 +196,10 @@ def schedule(mask_t, slot, order, bounds):
     for i in range(n):
         if mask_t[i + 1]:
             comp[i] = k
-            if seq:
-                slot[k] = 0
+            if seq:  # one sequential run in position order: all "tail", added last
+                slot[k] = 8
+                if bounds[0] < 0:
+                    bounds[0] = k
             elif i < full:
                 slot[k] = i % 8
             else:
