@@ -65,3 +65,39 @@ def test_a_failing_child_leaves_the_work_to_the_parent(monkeypatch):
     parent = os.getpid()
     _jit.warm_up_all([(lambda: calls.append("first"), [Cold()]), (boom, [Cold()])])
     assert calls == ["first", "boom"]  # the child's attempt is not this process's
+
+
+def test_a_kernel_cache_written_for_other_kernel_sources_is_dropped(tmp_path, monkeypatch):
+    """numba checks a cache only against the kernel's own file; a helper changed in another
+    kernel module must make the kernel compile again, not load its old machine code."""
+    from types import SimpleNamespace
+
+    index = tmp_path / "mod.kernel-10.py311.nbi"
+    index.write_bytes(b"old index")
+    kernel = SimpleNamespace(
+        _cache=SimpleNamespace(_cache_file=SimpleNamespace(_index_path=str(index)))
+    )
+    monkeypatch.setattr(_jit, "sources_digest", lambda: "digest-1")
+    _jit.drop_stale_caches({"kernel": kernel, "other": 3})
+    assert not index.exists()  # no record of the sources it was built from: dropped
+    assert (tmp_path / (index.name + ".sources")).read_text() == "digest-1"
+    index.write_bytes(b"new index")  # compiled again with these sources
+    _jit.drop_stale_caches({"kernel": kernel})
+    assert index.exists()  # same sources: kept
+    monkeypatch.setattr(_jit, "sources_digest", lambda: "digest-2")  # a helper changed
+    _jit.drop_stale_caches({"kernel": kernel})
+    assert not index.exists()
+
+
+def test_sources_digest_covers_every_kernel_module():
+    from pathlib import Path
+
+    import hexloc
+
+    root = Path(hexloc.__file__).parent
+    modules = {
+        p.relative_to(root).as_posix() for p in root.rglob("*.py") if "njit" in p.read_text()
+    }
+    modules.discard("_jit.py")
+    assert modules == set(_jit.KERNEL_SOURCES)
+    assert len(_jit.sources_digest()) == 64

@@ -16,6 +16,8 @@ import math
 import numpy as np
 from numba import njit
 
+from hexloc._jit import drop_stale_caches
+
 
 @njit(cache=True, error_model="numpy")
 def _inverse_trace(f, rcond_min, a, low, y, x):
@@ -172,3 +174,7 @@ def crlb_3d_kernel(anchors, position, range_std, masks, has_alt, alt_w, rcond_mi
             tr = _inverse_trace(f, rcond_min, a, low, y, x)
             out[s, t] = math.sqrt(tr) if tr >= 0 else np.nan
     return out
+
+
+# A kernel whose helpers changed must not load its old machine code.
+drop_stale_caches(globals())

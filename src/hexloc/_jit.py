@@ -13,6 +13,8 @@ and then loads the others from the cache. Kernels whose cache exists are loaded 
 from __future__ import annotations
 
 import contextlib
+import functools
+import hashlib
 import os
 import signal
 import sys
@@ -20,7 +22,17 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 
-__all__ = ["is_cached", "warm_up_all"]
+__all__ = ["drop_stale_caches", "is_cached", "sources_digest", "warm_up_all"]
+
+#: Every module of compiled kernels, relative to the package (see :func:`drop_stale_caches`).
+KERNEL_SOURCES = (
+    "_bounds_jit.py",
+    "solvers/_kernels.py",
+    "solvers/_gd_jit.py",
+    "solvers/_gn_jit.py",
+    "solvers/_robust_jit.py",
+    "flight/_ekf_jit.py",
+)
 
 
 def is_cached(dispatcher: object) -> bool:
@@ -33,6 +45,48 @@ def is_cached(dispatcher: object) -> bool:
 
 #: Longest wait for a compiling child before it is killed (the parent then compiles). [s]
 CHILD_TIMEOUT = 600.0
+
+
+@functools.cache
+def sources_digest() -> str:
+    """SHA-256 of the source of every kernel module (:data:`KERNEL_SOURCES`)."""
+    root = os.path.dirname(os.path.abspath(__file__))
+    h = hashlib.sha256()
+    for rel in KERNEL_SOURCES:
+        h.update(rel.encode())
+        with contextlib.suppress(OSError), open(os.path.join(root, rel), "rb") as f:
+            h.update(f.read())
+    return h.hexdigest()
+
+
+def drop_stale_caches(namespace: dict) -> None:
+    """Forget the on-disk cache of the kernels in ``namespace`` (a module's globals) when
+    any kernel module changed since it was written.
+
+    numba checks a cached kernel only against the file that defines it, so a kernel whose
+    helpers (in another module) changed would load its old machine code. Next to each
+    kernel's cache index this writes the digest of all kernel sources
+    (:func:`sources_digest`); an index without the current digest is removed, and the
+    kernel compiles again at its first call. Call it at the end of a kernel module."""
+    digest = sources_digest()
+    for obj in list(namespace.values()):
+        try:
+            index = obj._cache._cache_file._index_path
+        except AttributeError:
+            continue
+        marker = index + ".sources"
+        with contextlib.suppress(OSError):
+            with open(marker, encoding="ascii") as f:
+                if f.read() == digest:
+                    continue
+        with contextlib.suppress(OSError):
+            os.remove(index)
+        with contextlib.suppress(OSError):
+            os.makedirs(os.path.dirname(marker), exist_ok=True)
+            tmp = f"{marker}.{os.getpid()}.tmp"
+            with open(tmp, "w", encoding="ascii") as f:
+                f.write(digest)
+            os.replace(tmp, marker)
 
 
 def _fork_ok() -> bool:

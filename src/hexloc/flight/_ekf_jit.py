@@ -35,6 +35,8 @@ import math
 import numpy as np
 from numba import njit
 
+from hexloc._jit import drop_stale_caches
+
 _JIT = {"cache": True, "error_model": "numpy"}
 
 
@@ -316,3 +318,7 @@ def step_kernel(
             reset[t] = True
             mo[t] = 0
     return xo, po, mo, acc, nis, reset
+
+
+# A kernel whose helpers changed must not load its old machine code.
+drop_stale_caches(globals())

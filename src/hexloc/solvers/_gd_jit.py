@@ -14,6 +14,7 @@ import math
 import numpy as np
 from numba import njit
 
+from hexloc._jit import drop_stale_caches
 from hexloc.solvers._kernels import (
     SCHEDULE_BOUNDS,
     check,
@@ -150,3 +151,7 @@ def gd_kernel(
         normals[t] = normal
         checked[t] = check(m, a, x0[t], x, normal, runaway, rcond_min)
     return pos, converged, iterations, costs, normals, checked
+
+
+# A kernel whose helpers changed must not load its old machine code.
+drop_stale_caches(globals())

@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from hexloc._jit import drop_stale_caches
 from hexloc.solvers._kernels import (
     SCHEDULE_BOUNDS,
     check,
@@ -117,3 +118,7 @@ def gauss_newton_kernel(
         normals[t] = normal
         checked[t] = check(m, a, x0[t], x, normal, runaway, rcond_min)
     return pos, converged, iterations, costs, normals, checked
+
+
+# A kernel whose helpers changed must not load its old machine code.
+drop_stale_caches(globals())

@@ -30,6 +30,8 @@ import math
 import numpy as np
 from numba import njit
 
+from hexloc._jit import drop_stale_caches
+
 
 @njit(cache=True, error_model="numpy")
 def pairwise_sum(a, n):
@@ -442,3 +444,7 @@ def check(m, a, x0c, x, normal, runaway, rcond_min):
     if not norm3(x[0], x[1], x[2]) <= runaway * extent:
         return False
     return identifiable(normal, rcond_min)
+
+
+# A kernel whose helpers changed must not load its old machine code.
+drop_stale_caches(globals())

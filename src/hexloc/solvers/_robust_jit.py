@@ -27,6 +27,7 @@ import math
 import numpy as np
 from numba import njit
 
+from hexloc._jit import drop_stale_caches
 from hexloc.solvers._kernels import compact, identifiable, norm3
 
 #: Method codes of :func:`robust_kernel`.
@@ -432,3 +433,7 @@ def robust_kernel(
         costs[t] = cost
         checked[t] = ok
     return pos, converged, iterations, costs, checked, n_excluded
+
+
+# A kernel whose helpers changed must not load its old machine code.
+drop_stale_caches(globals())
