@@ -25,7 +25,9 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import resource
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -34,10 +36,12 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.parquet as pq
 
 from hexloc.experiment import RunStore, parse_config
 from hexloc.experiment.config import sweep_points
 from hexloc.experiment.runner import plan, run_task
+from hexloc.experiment.store import encode_table
 
 ROOT = Path(__file__).resolve().parent
 OUT = ROOT / "out"
@@ -80,10 +84,20 @@ def real_schema(cfg) -> pa.Schema:
 
 
 def synth_chunk(
-    schema: pa.Schema, rng: np.random.Generator, point, trial0: int, n_trials: int
+    schema: pa.Schema,
+    rng: np.random.Generator,
+    point,
+    trial0: int,
+    n_trials: int,
+    *,
+    experiment: str = "bench",
+    labels: list[tuple[str, int]] | None = None,
+    solvers: list[tuple[str, str]] = SOLVERS,
 ) -> pa.Table:
-    labels = [("fixed", n) for n in FIXED_N] + [("alg1", -1), ("oracle", -1)]
-    groups = [(sel, n, s, w) for s, w in SOLVERS for sel, n in labels]
+    """Rows of one chunk: ``n_trials`` trials of every (selector, n) label and solver."""
+    if labels is None:
+        labels = [("fixed", n) for n in FIXED_N] + [("alg1", -1), ("oracle", -1)]
+    groups = [(sel, n, s, w) for s, w in solvers for sel, n in labels]
     g = len(groups)
     rows = g * n_trials
     sel = np.repeat([x[0] for x in groups], n_trials)
@@ -94,7 +108,7 @@ def synth_chunk(
     frac = rng.random(rows)
     sc = point.scenario
     values = {
-        "experiment": np.full(rows, "bench"),
+        "experiment": np.full(rows, experiment),
         "point": np.full(rows, point.index),
         "h_uav": np.full(rows, sc.h_uav),
         "spacing": np.full(rows, sc.spacing),
@@ -196,6 +210,167 @@ def measure(root: Path, workers: int) -> dict:
     return {k: round(v, 2) if isinstance(v, float) else v for k, v in out.items()}
 
 
+# -- the final pass over a run of many small files ----------------------------------------
+
+#: The engine benchmark's selectors (one fixed N; five masks) and solver.
+CHEAP_LABELS = [("fixed", 8)]
+FIVE_LABELS = [("fixed", 4), ("fixed", 8), ("fixed", 12), ("alg1", -1), ("crlb_greedy", -1)]
+ENGINE_SOLVERS = [("gauss_newton", "rssi")]
+
+#: name -> (files, trials per file, selector labels, row groups per file); rows per file
+#: = trials x labels. ``b8`` is ``b`` with each file's eight 50-trial chunks in their own
+#: row groups (one file per worker submission written chunk by chunk).
+PASS_VARIANTS = {
+    "a_20000x50": (20_000, 50, CHEAP_LABELS, 1),
+    "b_2500x400": (2_500, 400, CHEAP_LABELS, 1),
+    "b8_2500x400_8rg": (2_500, 400, CHEAP_LABELS, 8),
+    "c_800x250_five": (800, 50, FIVE_LABELS, 1),
+}
+
+
+def engine_config(trials: int, chunk: int, labels: list[tuple[str, int]]) -> dict:
+    """bench_engine.py's config (h 30 m, R 90 m, gauss_newton with rssi weights)."""
+    fixed = [n for s, n in labels if s == "fixed"]
+    selectors = [{"name": "fixed", "n": fixed}] if fixed else []
+    selectors += [{"name": s} for s, _ in labels if s != "fixed"]
+    return {
+        "name": "bench",
+        "seed": 1,
+        "trials": trials,
+        "chunk_size": chunk,
+        "rng_block": 50,
+        "scenario": {"h_uav": 30.0, "spacing": 90.0, "n_max": 20},
+        "experiments": [
+            {
+                "name": "pipeline",
+                "selectors": selectors,
+                "solvers": [{"method": m, "weights": w} for m, w in ENGINE_SOLVERS],
+            }
+        ],
+    }
+
+
+def _encode(table: pa.Table, row_groups: int) -> bytes:
+    """The engine's chunk encoding (:func:`hexloc.experiment.store.encode_table`), with
+    ``row_groups`` row groups."""
+    if row_groups == 1:
+        return encode_table(table)
+    sink = pa.BufferOutputStream()
+    text = [f.name for f in table.schema if pa.types.is_string(f.type)]
+    pq.write_table(
+        table,
+        sink,
+        compression="lz4",
+        use_dictionary=text,
+        row_group_size=-(-table.num_rows // row_groups),
+    )
+    return sink.getvalue().to_pybytes()
+
+
+def build_pass(root: Path, files: int, tpf: int, labels, row_groups: int) -> dict:
+    """A finished run directory of ``files`` chunk files of ``tpf`` trials per label."""
+    cfg = parse_config(engine_config(files * tpf, tpf, labels))
+    schema = real_schema(cfg)
+    store = RunStore(root)
+    store.open(cfg, resume=False)
+    rng = np.random.default_rng(0)
+    e = cfg.experiments[0]
+    (p,) = sweep_points(cfg, e)
+    rows = 0
+    for c in range(files):
+        table = synth_chunk(
+            schema, rng, p, c * tpf, tpf, experiment=e.name, labels=labels, solvers=ENGINE_SOLVERS
+        )
+        data = _encode(table, row_groups)
+        key = f"{e.name}/{p.index:04d}/{c:05d}"
+        store.write_chunk(key, e.name, p.index, c, data, rows=table.num_rows, sync=False)
+        rows += table.num_rows
+    store.sync()
+    store.mark_complete()
+    store.close()
+    return {"files": files, "rows": rows, "rows_per_file": rows // files}
+
+
+CHILD_PASS = r"""
+import hashlib, json, resource, sys, time
+from pathlib import Path
+import hexloc
+from hexloc import results
+from hexloc.experiment import RunStore
+store = RunStore(sys.argv[1])
+cfg = store.read_config()
+c0, t0 = time.process_time(), time.perf_counter()
+summary = results.collect(store, cfg).summary()
+cpu, wall = time.process_time() - c0, time.perf_counter() - t0
+text = json.dumps(summary, indent=1)
+print(json.dumps({
+    "cpu_s": cpu, "wall_s": wall,
+    "maxrss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+    "summary_sha256": hashlib.sha256(text.encode()).hexdigest()[:16],
+    "hexloc": str(Path(hexloc.__file__).parent),
+}))
+"""
+
+
+def final_pass(base: Path | None, rounds: int, scale: float, keep: Path | None) -> dict:
+    """Parent CPU of the final pass (``collect`` + ``summary``, what the runner does when a
+    run ends) on each of :data:`PASS_VARIANTS`, in fresh processes, this checkout and
+    ``base/src`` alternately; medians over ``rounds``."""
+    here = ROOT.parent
+    codes = [("after", here)] + ([("before", base)] if base is not None else [])
+    out: dict[str, dict] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        top = keep or Path(tmp)
+        dirs = {}
+        for name, (files, tpf, labels, rgs) in PASS_VARIANTS.items():
+            files = max(1, round(files * scale))
+            d = top / name
+            if not (d / "manifest.json").exists():
+                t0 = time.perf_counter()
+                info = build_pass(d, files, tpf, labels, rgs)
+                info["build_s"] = round(time.perf_counter() - t0, 1)
+                print(f"built {name}: {info}", flush=True)
+            dirs[name] = d
+        runs: dict[tuple[str, str], list[dict]] = {}
+        for _ in range(rounds):
+            for name, d in dirs.items():
+                for label, src in codes:
+                    env = {**os.environ, "PYTHONPATH": str(src / "src")}
+                    proc = subprocess.run(
+                        [sys.executable, "-c", CHILD_PASS, str(d)],
+                        env=env,
+                        check=True,
+                        capture_output=True,
+                        text=True,
+                    )
+                    r = json.loads(proc.stdout.strip().splitlines()[-1])
+                    runs.setdefault((name, label), []).append(r)
+                    print(f"  {name:18s} {label:6s} cpu {r['cpu_s']:6.3f} s", flush=True)
+        for name, d in dirs.items():
+            files, tpf, labels, _ = PASS_VARIANTS[name]
+            rows = sum(m["rows"] for m in RunStore(d).read_manifest()["chunks"].values())
+            n_files = len(RunStore(d).files())
+            res: dict = {"files": n_files, "rows": rows}
+            for label, _ in codes:
+                rs = runs[(name, label)]
+                cpu = statistics.median(r["cpu_s"] for r in rs)
+                res[label] = {
+                    "cpu_s": round(cpu, 3),
+                    "wall_s": round(statistics.median(r["wall_s"] for r in rs), 3),
+                    "us_per_file": round(cpu / n_files * 1e6, 1),
+                    "us_per_row": round(cpu / rows * 1e6, 3),
+                    "maxrss_mb": round(max(r["maxrss_mb"] for r in rs), 1),
+                    "summary_sha256": sorted({r["summary_sha256"] for r in rs}),
+                }
+            if base is not None:
+                res["speedup"] = round(res["before"]["cpu_s"] / res["after"]["cpu_s"], 2)
+                res["same_summary"] = (
+                    res["before"]["summary_sha256"] == res["after"]["summary_sha256"]
+                )
+            out[name] = res
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--rows", type=int, default=1_000_000)
@@ -204,7 +379,22 @@ def main() -> None:
     ap.add_argument("--chunk-rows", type=int, default=2_500)
     ap.add_argument("--workers", type=int, default=2, help="figure worker processes")
     ap.add_argument("--keep", type=Path, help="build the run directory here and keep it")
+    ap.add_argument(
+        "--final-pass",
+        action="store_true",
+        help="parent CPU of the final pass on runs of many small chunk files",
+    )
+    ap.add_argument("--compare", type=Path, help="with --final-pass: a base tree with src/")
+    ap.add_argument("--rounds", type=int, default=3, help="with --final-pass: repetitions")
     args = ap.parse_args()
+    if args.final_pass:
+        res = final_pass(args.compare, args.rounds, 0.1 if args.quick else 1.0, args.keep)
+        print(json.dumps(res, indent=1))
+        OUT.mkdir(exist_ok=True)
+        (OUT / f"final_pass{'_quick' if args.quick else ''}.json").write_text(
+            json.dumps(res, indent=1)
+        )
+        return
     n = 200_000 if args.quick else args.rows
     with tempfile.TemporaryDirectory() as tmp:
         root = args.keep or Path(tmp) / "run"

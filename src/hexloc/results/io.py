@@ -91,6 +91,71 @@ def _point_of(path: Path) -> int | None:
     return None
 
 
+def _unique(files: Sequence[Path]) -> list[Path]:
+    """``files`` without repeats, in order (several chunk records may name one file)."""
+    return list(dict.fromkeys(files))
+
+
+def read_file(path: Path, columns: Sequence[str], schema: pa.Schema | None = None) -> pa.Table:
+    """One chunk file's ``columns`` (those it has), read whole and in one go.
+
+    A run's chunk files are small and many: a dataset scan costs about 1 ms of set-up per
+    file (and keeps every footer it has read), a plain read of the file's bytes and their
+    decoding about a quarter of that. With ``schema`` (the experiment's), a column the
+    file lacks comes back as nulls and the others are cast to its types, so that the
+    files of a point concatenate."""
+    with open(path, "rb") as fh:
+        data = fh.read()
+    reader = pq.ParquetFile(pa.BufferReader(data), pre_buffer=False)
+    table = reader.read(columns=list(columns), use_threads=False)
+    if schema is not None and table.schema != schema:
+        n = table.num_rows
+        table = pa.table(
+            {
+                f.name: (
+                    table.column(f.name).cast(f.type)
+                    if f.name in table.column_names
+                    else pa.nulls(n, f.type)
+                )
+                for f in schema
+            },
+            schema=schema,
+        )
+    return table
+
+
+def _pieces(table: pa.Table, batch_rows: int) -> Iterator[pa.Table]:
+    """A file's rows in slices of at most ``batch_rows`` (a chunk larger than a batch)."""
+    if table.num_rows <= batch_rows:
+        yield table
+        return
+    for start in range(0, table.num_rows, batch_rows):
+        yield table.slice(start, batch_rows)
+
+
+def pack_files(rows: Sequence[int], batch_rows: int) -> list[list[tuple[int, int, int]]]:
+    """How the files of a point make batches: per batch, ``(file index, first row, stop)``.
+
+    Files are taken in order and a batch is closed before the file (or slice of a file
+    larger than a batch) that would take it past ``batch_rows``; the batch a point's rows
+    are summed in is therefore fixed by the files' row counts alone, which makes the sums
+    (and the digits of every statistic) the same however the batches are read."""
+    out: list[list[tuple[int, int, int]]] = []
+    cur: list[tuple[int, int, int]] = []
+    n = 0
+    for i, r in enumerate(rows):
+        starts = range(0, r, batch_rows) if r > batch_rows else [0]
+        for a in starts:
+            b = min(r, a + batch_rows) if r > batch_rows else r
+            if n and n + (b - a) > batch_rows:
+                out.append(cur)
+                cur, n = [], 0
+            cur.append((i, a, b))
+            n += b - a
+    out.append(cur)
+    return out
+
+
 def iter_point_batches(
     store: RunStore,
     config: RunConfig,
@@ -100,6 +165,11 @@ def iter_point_batches(
     batch_rows: int = BATCH_ROWS,
 ) -> Iterator[PointBatch]:
     """Rows of every sweep point of every experiment, in batches of at most ``batch_rows``.
+
+    A batch is whole chunk files of one point (a file larger than a batch is cut into
+    slices of ``batch_rows``), closed before the file that would take it past
+    ``batch_rows`` rows (counted after ``row_filter``); every point ends with a batch
+    whose ``last`` is set (empty if the point has no rows left).
 
     Parameters
     ----------
@@ -115,52 +185,95 @@ def iter_point_batches(
     available = set(row_columns(store))
     cols = [c for c in dict.fromkeys(columns) if c in available]
     for e in config.experiments:
-        exp_files = store.files(e.name)
+        exp_files = _unique(store.files(e.name))
+        exp_cols: list[str] = []
+        schema = read_schema = None
         if exp_files:  # the sweep-axis columns this experiment's rows carry
-            have = set(pq.read_schema(exp_files[0]).names)
-            exp_cols = [c for c in cols if c in have]
+            full = pq.read_schema(exp_files[0])
+            exp_cols = [c for c in cols if c in full.names]
+            schema = read_schema = pa.schema([full.field(c) for c in exp_cols])
+            if row_filter is not None and not _applies(row_filter, schema):
+                read_schema = full  # the filter needs columns beyond those asked for
         by_point: dict[int | None, list[Path]] = {}
         for f in exp_files:
             by_point.setdefault(_point_of(f), []).append(f)
         for p in sweep_points(config, e):
-            where = row_filter
             if None in by_point:
-                # Files not in point-<i> folders: select the point by its column (the
-                # files' statistics let the scanner skip the other points' files).
-                files = exp_files
-                sel = pads.field("point") == p.index
-                where = sel if where is None else where & sel
-            else:
-                files = by_point.get(p.index, [])
+                yield from _dataset_batches(
+                    e.name, p.index, exp_files, exp_cols, row_filter, batch_rows
+                )
+                continue
+            files = by_point.get(p.index, [])
             if not files:
                 continue
-            ds = pads.dataset([str(f) for f in files], format="parquet")
-            # Record batches of at most batch_rows, few read ahead: memory stays bounded
-            # whether a point has many small chunk files or one large one.
-            pending: list[pa.RecordBatch] = []
+            pending: list[pa.Table] = []
             n = 0
-            for rb in ds.to_batches(
-                columns=exp_cols,
-                filter=where,
-                batch_size=batch_rows,
-                batch_readahead=1,
-                fragment_readahead=1,
-                # Threaded scans read ahead into Arrow's pool (150 MB at 100k-row
-                # batches); one thread keeps the buffers to about one batch, and the
-                # system allocator hands freed buffers back (mimalloc keeps its pages).
-                use_threads=False,
-                memory_pool=pa.system_memory_pool(),
-            ):
-                if n and n + rb.num_rows > batch_rows:
-                    yield PointBatch(e.name, p.index, pa.Table.from_batches(pending), False)
-                    pending, n = [], 0
-                    release_memory()
-                pending.append(rb)
-                n += rb.num_rows
-            table = (
-                pa.Table.from_batches(pending)
-                if pending
-                else ds.schema.empty_table().select(exp_cols)
-            )
-            yield PointBatch(e.name, p.index, table, True)
+            for f in files:
+                table = read_file(f, read_schema.names, read_schema)
+                for piece in _pieces(table, batch_rows):
+                    if row_filter is not None:
+                        piece = piece.filter(row_filter)
+                        if read_schema is not schema:
+                            piece = piece.select(exp_cols)
+                    if n and n + piece.num_rows > batch_rows:
+                        yield PointBatch(e.name, p.index, _concat(pending, schema), False)
+                        pending, n = [], 0
+                        release_memory()
+                    pending.append(piece)
+                    n += piece.num_rows
+            yield PointBatch(e.name, p.index, _concat(pending, schema), True)
             release_memory()
+
+
+def _applies(row_filter: Any, schema: pa.Schema) -> bool:
+    """Whether ``row_filter`` refers only to columns of ``schema``."""
+    try:
+        schema.empty_table().filter(row_filter)
+    except (pa.ArrowInvalid, KeyError):
+        return False
+    return True
+
+
+def _concat(tables: list[pa.Table], schema: pa.Schema | None) -> pa.Table:
+    if not tables:
+        assert schema is not None
+        return schema.empty_table()
+    return tables[0] if len(tables) == 1 else pa.concat_tables(tables)
+
+
+def _dataset_batches(
+    experiment: str,
+    point: int,
+    files: list[Path],
+    columns: list[str],
+    row_filter: Any,
+    batch_rows: int,
+) -> Iterator[PointBatch]:
+    """A point's rows from files that are not in ``point-<i>`` folders: the point is
+    selected by its column (the files' statistics let the scanner skip the other
+    points' files)."""
+    sel = pads.field("point") == point
+    where = sel if row_filter is None else row_filter & sel
+    ds = pads.dataset([str(f) for f in files], format="parquet")
+    pending: list[pa.RecordBatch] = []
+    n = 0
+    for rb in ds.to_batches(
+        columns=columns,
+        filter=where,
+        batch_size=batch_rows,
+        batch_readahead=1,
+        fragment_readahead=1,
+        # Threaded scans read ahead into Arrow's pool; one thread keeps the buffers to
+        # about one batch, and the system allocator hands freed buffers back.
+        use_threads=False,
+        memory_pool=pa.system_memory_pool(),
+    ):
+        if n and n + rb.num_rows > batch_rows:
+            yield PointBatch(experiment, point, pa.Table.from_batches(pending), False)
+            pending, n = [], 0
+            release_memory()
+        pending.append(rb)
+        n += rb.num_rows
+    table = pa.Table.from_batches(pending) if pending else ds.schema.empty_table().select(columns)
+    yield PointBatch(experiment, point, table, True)
+    release_memory()

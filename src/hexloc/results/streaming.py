@@ -183,19 +183,38 @@ class _Group:
         self.acc = {c: stats.QuantileAccumulator() for c in ("error_3d", "error_h", "error_v")}
 
 
-def _codes(col: pa.ChunkedArray) -> tuple[np.ndarray, int, pa.Array]:
-    """Dense integer codes of a key column, their count, and the dictionary."""
+def _codes(col: pa.ChunkedArray) -> tuple[np.ndarray | None, list[Any]]:
+    """Integer codes of a key column over one batch and the value of each code (a null
+    ``n_fixed`` as -1, a null text as ""); ``None`` codes: the column has one value.
+
+    A batch's key columns are nearly all constant (a chunk file holds one sweep point,
+    often one selector and solver): those are recognised with one comparison, the rest
+    hashed (text) or offset by their minimum (small integers)."""
+    n = len(col)
     if col.null_count:
         if pa.types.is_integer(col.type):
             col = pc.fill_null(col, -1)
         elif pa.types.is_string(col.type) or pa.types.is_large_string(col.type):
             col = pc.fill_null(col, "")
-    enc = pc.dictionary_encode(col).combine_chunks()
-    return (
-        enc.indices.to_numpy(zero_copy_only=False).astype(np.int64),
-        len(enc.dictionary),
-        enc.dictionary,
-    )
+    if pa.types.is_integer(col.type) or pa.types.is_floating(col.type):
+        v = col.to_numpy()
+        if n == 0 or (v == v[0]).all():
+            return None, [col[0].as_py()] if n else []
+        if pa.types.is_integer(col.type):
+            lo = int(v.min())
+            span = int(v.max()) - lo + 1
+            if span <= 4 * n + 1024:
+                present = np.bincount(v - lo, minlength=span)
+                values = np.flatnonzero(present)
+                remap = np.cumsum(present > 0) - 1
+                return remap[v - lo], [int(x) + lo for x in values]
+        uniq, inv = np.unique(v, return_inverse=True)
+        return inv.ravel(), [pa.scalar(x, type=col.type).as_py() for x in uniq]
+    first = col[0].as_py() if n else None
+    if n == 0 or pc.all(pc.equal(col, first)).as_py():
+        return None, [first] if n else []
+    enc = pc.dictionary_encode(col.combine_chunks())
+    return enc.indices.to_numpy(zero_copy_only=False).astype(np.int64), enc.dictionary.to_pylist()
 
 
 def _numpy(table: pa.Table, name: str) -> np.ndarray | None:
@@ -204,31 +223,61 @@ def _numpy(table: pa.Table, name: str) -> np.ndarray | None:
     return table.column(name).to_numpy()
 
 
+def _group_ids(table: pa.Table, keys: list[str]) -> tuple[np.ndarray | None, list[tuple]]:
+    """Each row's group (0 .. G-1; ``None``: one group) and each group's key."""
+    n = table.num_rows
+    combined: np.ndarray | None = None
+    cols: list[tuple[np.ndarray | None, list[Any]]] = []
+    for k in keys:
+        c, values = _codes(table.column(k))
+        cols.append((c, values))
+        if c is not None:
+            combined = c if combined is None else combined * len(values) + c
+    if combined is None:
+        return None, [tuple(values[0] for _, values in cols)]
+    top = int(combined.max()) + 1
+    if top <= 4 * n + 1024:
+        present = np.bincount(combined, minlength=top) > 0
+        uniq = np.flatnonzero(present)
+        inverse = (np.cumsum(present) - 1)[combined]
+    else:
+        uniq, inverse = np.unique(combined, return_inverse=True)
+        inverse = inverse.ravel()
+    # Each group's key from its code (the codes were combined in mixed radix).
+    digits = []
+    rest = uniq.copy()
+    for c, values in reversed(cols):
+        if c is None:
+            digits.append(np.zeros(uniq.size, dtype=np.int64))
+        else:
+            digits.append(rest % len(values))
+            rest //= len(values)
+    digits.reverse()
+    key_rows = [
+        tuple(values[int(d[i])] for (_, values), d in zip(cols, digits, strict=True))
+        for i in range(uniq.size)
+    ]
+    return inverse, key_rows
+
+
 def _reduce(table: pa.Table, keys: list[str], groups: dict[tuple, _Group]) -> None:
     """Add one batch of one point's rows into ``groups``."""
     n = table.num_rows
     if n == 0:
         return
-    combined = np.zeros(n, dtype=np.int64)
-    dicts = []
-    for k in keys:
-        c, m, d = _codes(table.column(k))
-        combined = combined * max(m, 1) + c
-        dicts.append((c, d))
-    uniq, first, inverse = np.unique(combined, return_index=True, return_inverse=True)
-    inverse = inverse.ravel()
-    g_n = uniq.size
-    key_rows = [tuple(d[int(c[i])].as_py() for c, d in dicts) for i in first]
+    inverse, key_rows = _group_ids(table, keys)
+    g_n = len(key_rows)
+    ids = np.zeros(n, dtype=np.int64) if inverse is None else inverse
     data = {
         c: v
         for c in [*schema.VALUE_COLUMNS, *schema.OPTIONAL_VALUE_COLUMNS]
         if (v := _numpy(table, c)) is not None
     }
-    sums = stats.group_sums(inverse, g_n, data, n)
+    sums = stats.group_sums(ids, g_n, data, n)
     if "n_used" in data:
         nu = np.asarray(data["n_used"], dtype=np.int64)
         width = int(nu.max()) + 1
-        hist = np.bincount(inverse * width + nu, minlength=g_n * width).reshape(g_n, width)
+        hist = np.bincount(ids * width + nu, minlength=g_n * width).reshape(g_n, width)
     else:
         width, hist = 0, np.zeros((g_n, 0), dtype=np.int64)
     extra = {}
@@ -240,19 +289,22 @@ def _reduce(table: pa.Table, keys: list[str], groups: dict[tuple, _Group]) -> No
         fin = np.isfinite(v)
         extra[name] = np.stack(
             [
-                np.bincount(inverse, weights=np.where(fin, v, 0.0), minlength=g_n),
-                np.bincount(inverse, weights=fin.astype(float), minlength=g_n),
+                np.bincount(ids, weights=np.where(fin, v, 0.0), minlength=g_n),
+                np.bincount(ids, weights=fin.astype(float), minlength=g_n),
             ],
             axis=1,
         )
-    order = np.argsort(inverse, kind="stable")
-    counts = np.bincount(inverse, minlength=g_n)
-    ends = np.cumsum(counts)
-    sorted_values = {
-        c: np.asarray(data[c], float)[order]
-        for c in ("error_3d", "error_h", "error_v")
-        if c in data
+    values = {
+        c: np.asarray(data[c], float) for c in ("error_3d", "error_h", "error_v") if c in data
     }
+    if g_n == 1:
+        ends = np.array([n])
+        counts = ends
+    else:
+        order = np.argsort(ids, kind="stable")
+        counts = np.bincount(ids, minlength=g_n)
+        ends = np.cumsum(counts)
+        values = {c: v[order] for c, v in values.items()}
     for gi, key in enumerate(key_rows):
         g = groups.get(key)
         if g is None:
@@ -265,7 +317,7 @@ def _reduce(table: pa.Table, keys: list[str], groups: dict[tuple, _Group]) -> No
                 g.hist = np.pad(g.hist, (0, width - g.hist.size))
             g.hist[:width] += hist[gi]
         s, e = ends[gi] - counts[gi], ends[gi]
-        for c, v in sorted_values.items():
+        for c, v in values.items():
             g.acc[c].add(v[s:e])
 
 
