@@ -405,7 +405,7 @@ def run(
                 store.sync()
                 if progress:
                     progress(done_trials, total)
-        summary = summarize(store, config)
+        summary = summarize(store, config, executor=ex)
         store.write_text("summary.json", json.dumps(summary, indent=1))
         store.mark_complete()
         if store.results is not None:  # kept for the figures and report: the final header
@@ -425,11 +425,14 @@ def run(
     return store
 
 
-def summarize(store: RunStore, config: RunConfig) -> dict[str, Any]:
-    """Statistics per sweep point, selector and solver (:func:`hexloc.results.summarize`)."""
+def summarize(
+    store: RunStore, config: RunConfig, executor: Executor | None = None
+) -> dict[str, Any]:
+    """Statistics per sweep point, selector and solver (:func:`hexloc.results.summarize`);
+    the rows are read and reduced by ``executor``'s workers where it has several."""
     # The results layer sits above the engine (it reads run directories), so it is
     # imported when a run ends, not when the engine is.
     from hexloc import results
 
-    store.results = results.collect(store, config)
+    store.results = results.collect(store, config, executor=executor)
     return store.results.summary()

@@ -7,6 +7,7 @@ memory is bounded by one batch (:data:`BATCH_ROWS`), never by the run.
 from __future__ import annotations
 
 import ctypes
+import os
 import sys
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -22,9 +23,14 @@ from hexloc.experiment.store import RunStore
 
 __all__ = [
     "BATCH_ROWS",
+    "FileBatch",
     "PointBatch",
     "iter_point_batches",
     "open_run",
+    "pack_files",
+    "plan_batches",
+    "read_batch",
+    "read_file",
     "release_memory",
     "row_columns",
 ]
@@ -51,13 +57,18 @@ def open_run(root: str | Path | RunStore) -> RunStore:
     return store
 
 
-def row_columns(store: RunStore) -> list[str]:
+def row_columns(store: RunStore, records: dict[str, Any] | None = None) -> list[str]:
     """The column names of the stored rows: the union of each experiment's first chunk's
-    schema (experiments differ in their sweep-axis columns); [] if there are none."""
-    first: dict[str, Path] = {}
-    for key, meta in sorted(store.records().items()):
-        first.setdefault(key.split("/")[0], store.root / meta["file"])
-    return list(dict.fromkeys(n for f in first.values() for n in pq.read_schema(f).names))
+    schema (experiments differ in their sweep-axis columns); [] if there are none.
+    ``records``: the store's chunk records, if already read."""
+    first: dict[str, str] = {}
+    for key, meta in sorted((store.records() if records is None else records).items()):
+        exp = key.split("/")[0]
+        if exp not in first:
+            first[exp] = meta["file"]
+    return list(
+        dict.fromkeys(n for f in first.values() for n in pq.read_schema(store.root / f).names)
+    )
 
 
 def _libc_trim():
@@ -81,8 +92,9 @@ def release_memory() -> None:
         _TRIM(0)
 
 
-def _point_of(path: Path) -> int | None:
-    name = path.parent.name
+def _point_of(path: Path | str) -> int | None:
+    parts = str(path).rsplit("/", 2)
+    name = parts[-2] if len(parts) > 1 else ""
     if name.startswith("point-"):
         try:
             return int(name[len("point-") :])
@@ -163,6 +175,7 @@ def iter_point_batches(
     *,
     row_filter: Any = None,
     batch_rows: int = BATCH_ROWS,
+    records: dict[str, Any] | None = None,
 ) -> Iterator[PointBatch]:
     """Rows of every sweep point of every experiment, in batches of at most ``batch_rows``.
 
@@ -181,11 +194,16 @@ def iter_point_batches(
         Rows to keep (e.g. ``pyarrow.dataset.field("t") >= 2.0``).
     batch_rows : int
         Rows per batch.
+    records : dict, optional
+        The store's chunk records, if already read (:meth:`RunStore.records`).
     """
-    available = set(row_columns(store))
+    recs = store.records() if records is None else records
+    available = set(row_columns(store, recs))
     cols = [c for c in dict.fromkeys(columns) if c in available]
     for e in config.experiments:
-        exp_files = _unique(store.files(e.name))
+        exp_files = _unique(
+            [store.root / m["file"] for k, m in sorted(recs.items()) if k.split("/")[0] == e.name]
+        )
         exp_cols: list[str] = []
         schema = read_schema = None
         if exp_files:  # the sweep-axis columns this experiment's rows carry
@@ -277,3 +295,115 @@ def _dataset_batches(
     table = pa.Table.from_batches(pending) if pending else ds.schema.empty_table().select(columns)
     yield PointBatch(experiment, point, table, True)
     release_memory()
+
+
+@dataclass(frozen=True)
+class FileBatch:
+    """A batch of one sweep point's rows named by its files, for a worker to read.
+
+    Attributes
+    ----------
+    experiment, point
+        Whose rows.
+    index : int
+        Position of the batch in the run's pass (batches are merged in this order).
+    files : tuple of str
+        Absolute paths of the chunk files.
+    slices : tuple of (int, int, int)
+        The batch's rows: (index into ``files``, first row, stop row), in order.
+    rows : tuple of int
+        Rows of each file according to the run's records (checked when read).
+    schema : pyarrow.Schema
+        The columns to read and their types.
+    last : bool
+        Whether this is the point's final batch.
+    """
+
+    experiment: str
+    point: int
+    index: int
+    files: tuple[str, ...]
+    slices: tuple[tuple[int, int, int], ...]
+    rows: tuple[int, ...]
+    schema: pa.Schema
+    last: bool
+
+    @property
+    def key(self) -> str:
+        return f"rows-{self.experiment}-{self.point:04d}-{self.index:05d}"
+
+
+def plan_batches(
+    store: RunStore,
+    config: RunConfig,
+    columns: Sequence[str],
+    *,
+    records: dict[str, Any] | None = None,
+    batch_rows: int = BATCH_ROWS,
+) -> list[FileBatch] | None:
+    """The batches :func:`iter_point_batches` makes without a row filter, planned from the
+    run's records (rows per file) without reading a row, so that workers can read them.
+
+    None if a record lacks its row count or the files are not in ``point-<i>`` folders.
+    """
+    recs = store.records() if records is None else records
+    available = set(row_columns(store, recs))
+    cols = [c for c in dict.fromkeys(columns) if c in available]
+    per_file: dict[str, dict[str, int]] = {}  # experiment -> file -> rows
+    root = os.fspath(store.root)
+    for key, meta in sorted(recs.items()):
+        if not isinstance(meta.get("rows"), int):
+            return None
+        files = per_file.setdefault(key.split("/")[0], {})
+        path = f"{root}/{meta['file']}"
+        files[path] = files.get(path, 0) + meta["rows"]
+    out: list[FileBatch] = []
+    for e in config.experiments:
+        files = per_file.get(e.name, {})
+        if not files:
+            continue
+        full = pq.read_schema(next(iter(files)))
+        schema = pa.schema([full.field(c) for c in cols if c in full.names])
+        by_point: dict[int | None, list[str]] = {}
+        for f in files:
+            by_point.setdefault(_point_of(f), []).append(f)
+        if None in by_point:
+            return None
+        for p in sweep_points(config, e):
+            names = by_point.get(p.index, [])
+            if not names:
+                continue
+            rows = [files[f] for f in names]
+            packed = pack_files(rows, batch_rows)
+            for j, batch in enumerate(packed):
+                used = sorted({i for i, _, _ in batch})
+                local = {i: k for k, i in enumerate(used)}
+                out.append(
+                    FileBatch(
+                        e.name,
+                        p.index,
+                        len(out),
+                        tuple(names[i] for i in used),
+                        tuple((local[i], a, b) for i, a, b in batch),
+                        tuple(rows[i] for i in used),
+                        schema,
+                        j == len(packed) - 1,
+                    )
+                )
+    return out
+
+
+def read_batch(batch: FileBatch) -> pa.Table | None:
+    """A planned batch's rows; None if a file's rows differ from the plan (the records
+    do not describe the files: the caller reads the run the plain way)."""
+    tables = []
+    for f, n in zip(batch.files, batch.rows, strict=True):
+        t = read_file(Path(f), batch.schema.names, batch.schema)
+        if t.num_rows != n:
+            return None
+        tables.append(t)
+    pieces = [
+        tables[i] if (a == 0 and b == tables[i].num_rows) else tables[i].slice(a, b - a)
+        for i, a, b in batch.slices
+    ]
+    return _concat(pieces, batch.schema)

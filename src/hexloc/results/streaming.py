@@ -23,6 +23,7 @@ Summaries (``summary.json``), every run figure and ``report.md`` are made from t
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -35,7 +36,16 @@ import pyarrow.compute as pc
 from hexloc.experiment.config import RunConfig, sweep_points
 from hexloc.experiment.store import RunStore
 from hexloc.results import schema, stats
-from hexloc.results.io import BATCH_ROWS, iter_point_batches, open_run, row_columns
+from hexloc.results.io import (
+    BATCH_ROWS,
+    FileBatch,
+    iter_point_batches,
+    open_run,
+    plan_batches,
+    read_batch,
+    release_memory,
+    row_columns,
+)
 
 __all__ = ["EXACT_ROWS_PER_POINT", "RunResults", "collect", "summarize"]
 
@@ -260,11 +270,27 @@ def _group_ids(table: pa.Table, keys: list[str]) -> tuple[np.ndarray | None, lis
     return inverse, key_rows
 
 
-def _reduce(table: pa.Table, keys: list[str], groups: dict[tuple, _Group]) -> None:
-    """Add one batch of one point's rows into ``groups``."""
+@dataclass
+class _Partial:
+    """One batch's rows reduced per group (what a worker sends back): each group's key,
+    moments, ``n_used`` histogram, mean-column sums and finite error values."""
+
+    keys: list[tuple]
+    sums: np.ndarray  # [G, len(MOMENT_COLUMNS)]
+    hist: np.ndarray  # [G, width]
+    extra: dict[str, np.ndarray]  # name -> [G, 2] (sum, count)
+    values: dict[str, list[np.ndarray]]  # column -> per group, its finite values
+    rows: int
+
+
+def _reduce_batch(
+    table: pa.Table, keys: list[str], mean_columns: list[str] | None = None
+) -> _Partial:
+    """One batch of one point's rows, reduced per group (``mean_columns``: default the
+    registered :data:`~hexloc.results.schema.MEAN_COLUMNS`)."""
     n = table.num_rows
     if n == 0:
-        return
+        return _Partial([], np.zeros((0, len(stats.MOMENT_COLUMNS))), np.zeros((0, 0)), {}, {}, 0)
     inverse, key_rows = _group_ids(table, keys)
     g_n = len(key_rows)
     ids = np.zeros(n, dtype=np.int64) if inverse is None else inverse
@@ -279,9 +305,9 @@ def _reduce(table: pa.Table, keys: list[str], groups: dict[tuple, _Group]) -> No
         width = int(nu.max()) + 1
         hist = np.bincount(ids * width + nu, minlength=g_n * width).reshape(g_n, width)
     else:
-        width, hist = 0, np.zeros((g_n, 0), dtype=np.int64)
+        hist = np.zeros((g_n, 0), dtype=np.int64)
     extra = {}
-    for name in schema.MEAN_COLUMNS:
+    for name in schema.MEAN_COLUMNS if mean_columns is None else mean_columns:
         v = _numpy(table, name)
         if v is None:
             continue
@@ -298,27 +324,111 @@ def _reduce(table: pa.Table, keys: list[str], groups: dict[tuple, _Group]) -> No
         c: np.asarray(data[c], float) for c in ("error_3d", "error_h", "error_v") if c in data
     }
     if g_n == 1:
-        ends = np.array([n])
-        counts = ends
+        per_group = {c: [v[np.isfinite(v)]] for c, v in values.items()}
     else:
         order = np.argsort(ids, kind="stable")
-        counts = np.bincount(ids, minlength=g_n)
-        ends = np.cumsum(counts)
-        values = {c: v[order] for c, v in values.items()}
-    for gi, key in enumerate(key_rows):
+        ends = np.cumsum(np.bincount(ids, minlength=g_n))
+        per_group = {}
+        for c, v in values.items():
+            parts = np.split(v[order], ends[:-1])
+            per_group[c] = [x[np.isfinite(x)] for x in parts]
+    return _Partial(key_rows, sums, hist, extra, per_group, n)
+
+
+def _merge(part: _Partial, groups: dict[tuple, _Group]) -> None:
+    """Add a batch's reduction into the point's ``groups``."""
+    width = part.hist.shape[1]
+    for gi, key in enumerate(part.keys):
         g = groups.get(key)
         if g is None:
             g = groups[key] = _Group(key)
-        g.moments += sums[gi]
-        for name, sc in extra.items():
+        g.moments += part.sums[gi]
+        for name, sc in part.extra.items():
             g.extra[name] = g.extra.get(name, np.zeros(2)) + sc[gi]
         if width:
             if g.hist.size < width:
                 g.hist = np.pad(g.hist, (0, width - g.hist.size))
-            g.hist[:width] += hist[gi]
-        s, e = ends[gi] - counts[gi], ends[gi]
-        for c, v in values.items():
-            g.acc[c].add(v[s:e])
+            g.hist[:width] += part.hist[gi]
+        for c, v in part.values.items():
+            g.acc[c].add(v[gi])
+
+
+def _reduce(table: pa.Table, keys: list[str], groups: dict[tuple, _Group]) -> None:
+    """Add one batch of one point's rows into ``groups``."""
+    _merge(_reduce_batch(table, keys), groups)
+
+
+def _reduce_task(task: tuple[FileBatch, list[str], list[str]]) -> tuple[int, _Partial | None]:
+    """A worker's share of the pass: read one planned batch and reduce it (None: its
+    files do not match the run's records)."""
+    batch, keys, mean_columns = task
+    table = read_batch(batch)
+    if table is None:
+        return batch.index, None
+    part = _reduce_batch(table, keys, mean_columns)
+    release_memory()
+    return batch.index, part
+
+
+class _Replan(Exception):
+    """The planned batches do not match the files: read the run the plain way."""
+
+
+def _serial_partials(
+    store: RunStore,
+    cfg: RunConfig,
+    cols: list[str],
+    keys: list[str],
+    row_filter: Any,
+    batch_rows: int,
+    records: dict[str, Any],
+) -> Iterator[tuple[_Partial, bool]]:
+    batches = iter_point_batches(
+        store, cfg, cols, row_filter=row_filter, batch_rows=batch_rows, records=records
+    )
+    for batch in batches:
+        yield _reduce_batch(batch.table, keys), batch.last
+
+
+def _parallel_partials(
+    plan: list[FileBatch], keys: list[str], executor: Any
+) -> Iterator[tuple[_Partial, bool]]:
+    """The planned batches reduced by ``executor``'s workers, in plan order (results that
+    come early wait for their turn)."""
+    means = list(schema.MEAN_COLUMNS)
+    waiting: dict[int, _Partial] = {}
+    nxt = 0
+    for index, part in executor.map_unordered(_reduce_task, ((b, keys, means) for b in plan)):
+        if part is None:
+            raise _Replan
+        waiting[index] = part
+        while nxt in waiting:
+            yield waiting.pop(nxt), plan[nxt].last
+            nxt += 1
+    if nxt != len(plan):  # an executor that lost results
+        raise _Replan
+
+
+def _accumulate(
+    partials: Iterator[tuple[_Partial, bool]], exact_rows_per_point: int
+) -> tuple[list[tuple], int]:
+    done: list[tuple] = []
+    groups: dict[tuple, _Group] = {}
+    rows_in_point = 0
+    n_rows = 0
+    for part, last in partials:
+        _merge(part, groups)
+        rows_in_point += part.rows
+        n_rows += part.rows
+        if rows_in_point > exact_rows_per_point:
+            for g in groups.values():
+                for acc in g.acc.values():
+                    acc.to_sketch()
+        if last:
+            done += _finish_point(groups)
+            groups = {}
+            rows_in_point = 0
+    return done, n_rows
 
 
 def _finish_point(
@@ -359,6 +469,7 @@ def collect(
     row_filter: Any = None,
     batch_rows: int = BATCH_ROWS,
     exact_rows_per_point: int = EXACT_ROWS_PER_POINT,
+    executor: Any = None,
 ) -> RunResults:
     """Read a run directory once into a :class:`RunResults`.
 
@@ -375,6 +486,13 @@ def collect(
         Rows read at once.
     exact_rows_per_point : int
         Rows of a sweep point up to which percentiles are exact (then a 0.1 % sketch).
+    executor : hexloc.experiment.executors.Executor, optional
+        With more than one worker (and no row filter), the workers read and reduce the
+        batches (planned from the run's records, :func:`~hexloc.results.io.plan_batches`)
+        and this process merges them in the plan's order: the same batches summed in the
+        same order as a pass in this process, so the same digits whatever the workers.
+        Workers must see the run directory; if the files do not match the records the
+        pass is made here.
 
     Raises
     ------
@@ -384,7 +502,8 @@ def collect(
     store = open_run(root)
     cfg = config if config is not None else store.read_config()
     manifest = store.read_manifest()
-    names = set(row_columns(store))
+    records = manifest["chunks"]
+    names = set(row_columns(store, records))
     keys = [k for k in [*schema.GROUP_COLUMNS, *schema.OPTIONAL_GROUP_COLUMNS] if k in names]
     if not keys:
         keys = list(schema.GROUP_COLUMNS)
@@ -394,22 +513,22 @@ def collect(
         parts = [p for p in parts if p is not None]
         for p in parts:
             row_filter = p if row_filter is None else row_filter & p
-    done: list[tuple] = []
-    groups: dict[tuple, _Group] = {}
-    rows_in_point = 0
-    n_rows = 0
-    for batch in iter_point_batches(store, cfg, cols, row_filter=row_filter, batch_rows=batch_rows):
-        _reduce(batch.table, keys, groups)
-        rows_in_point += batch.table.num_rows
-        n_rows += batch.table.num_rows
-        if rows_in_point > exact_rows_per_point:
-            for g in groups.values():
-                for acc in g.acc.values():
-                    acc.to_sketch()
-        if batch.last:
-            done += _finish_point(groups)
-            groups = {}
-            rows_in_point = 0
+    args = (store, cfg, cols, keys, row_filter, batch_rows, records)
+    plan = None
+    if row_filter is None and executor is not None and getattr(executor, "n_workers", 1) > 1:
+        plan = plan_batches(store, cfg, cols, records=records, batch_rows=batch_rows)
+    if plan:
+        try:
+            done, n_rows = _accumulate(
+                _parallel_partials(plan, keys, executor), exact_rows_per_point
+            )
+        except Exception:
+            # Files that do not match the records, workers that cannot see the run
+            # directory (a remote cluster) or went away: this process reads the rows
+            # (and meets any error of its own again).
+            done, n_rows = _accumulate(_serial_partials(*args), exact_rows_per_point)
+    else:
+        done, n_rows = _accumulate(_serial_partials(*args), exact_rows_per_point)
     axes: dict[tuple[str, int], dict[str, Any]] = {}
     extra: dict[tuple[str, int], dict[str, Any]] = {}
     for e in cfg.experiments:
