@@ -1,0 +1,175 @@
+"""The one pass over a run's rows: how chunk files make batches, the reader of one file,
+and the pass made by workers equal, digit for digit, to the pass made in one process."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.dataset as pads
+import pyarrow.parquet as pq
+import pytest
+
+from hexloc import results
+from hexloc.experiment import RunStore, parse_config
+from hexloc.experiment.executors import LocalExecutor
+from hexloc.experiment.runner import run
+from hexloc.results import io, streaming
+
+
+@pytest.fixture(scope="module")
+def small_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Two sweep points of four 18-row chunk files each (three groups per file)."""
+    cfg = {
+        "name": "pass",
+        "seed": 5,
+        "trials": 24,
+        "chunk_size": 6,
+        "rng_block": 6,
+        "experiments": [
+            {
+                "name": "grid",
+                "sweep": {"spacing": [60.0, 120.0]},
+                "selectors": [{"name": "fixed", "n": [3, 6]}, {"name": "alg1"}],
+                "solvers": [{"method": "gauss_newton", "weights": "rssi"}],
+            }
+        ],
+    }
+    root = tmp_path_factory.mktemp("pass") / "run"
+    run(parse_config(cfg), root, executor=LocalExecutor(1))
+    return root
+
+
+class InProcess:
+    """An executor that runs its tasks here, in a shuffled order (as workers finish)."""
+
+    name = "test"
+
+    def __init__(self, n_workers: int, seed: int) -> None:
+        self.n_workers = n_workers
+        self.seed = seed
+        self.calls = 0
+
+    def map_unordered(self, fn, tasks):
+        tasks = list(tasks)
+        self.calls += len(tasks)
+        order = np.random.default_rng(self.seed).permutation(len(tasks))
+        for i in order:
+            yield fn(tasks[int(i)])
+
+
+def _no_serial_pass(*args, **kwargs):
+    raise AssertionError("the pass was made in this process")
+
+
+def _assert_same(a: results.RunResults, b: results.RunResults) -> None:
+    pd.testing.assert_frame_equal(a.table, b.table, check_exact=True)
+    np.testing.assert_array_equal(a.cdf_h, b.cdf_h)
+    np.testing.assert_array_equal(a.cdf_v, b.cdf_v)
+    np.testing.assert_array_equal(a.n_hist, b.n_hist)
+    assert a.n_rows == b.n_rows
+    assert a.summary() == b.summary()
+
+
+# -- batches ----------------------------------------------------------------------------
+
+
+def test_files_pack_into_batches_by_hand() -> None:
+    # 3 | 4 | 2 | 12 rows cut into 5 + 5 + 2, the last slice shared with the 1-row file.
+    assert io.pack_files([3, 4, 2, 12, 1], 5) == [
+        [(0, 0, 3)],
+        [(1, 0, 4)],
+        [(2, 0, 2)],
+        [(3, 0, 5)],
+        [(3, 5, 10)],
+        [(3, 10, 12), (4, 0, 1)],
+    ]
+    assert io.pack_files([2, 3, 1], 5) == [[(0, 0, 2), (1, 0, 3)], [(2, 0, 1)]]
+    assert io.pack_files([0], 5) == [[(0, 0, 0)]]
+
+
+@pytest.mark.parametrize("batch_rows", [1, 7, 18, 40, 10**6])
+def test_planned_batches_are_the_batches_read_in_one_process(
+    small_run: Path, batch_rows: int
+) -> None:
+    store = RunStore(small_run)
+    cfg = store.read_config()
+    cols = ["point", "selector", "n_fixed", "error_3d", "trial"]
+    plan = io.plan_batches(store, cfg, cols, batch_rows=batch_rows)
+    read = list(io.iter_point_batches(store, cfg, cols, batch_rows=batch_rows))
+    assert plan is not None
+    assert [(b.experiment, b.point, b.last) for b in plan] == [
+        (b.experiment, b.point, b.last) for b in read
+    ]
+    for planned, batch in zip(plan, read, strict=True):
+        table = io.read_batch(planned)
+        assert table is not None
+        assert table.num_rows <= batch_rows or len(planned.slices) == 1
+        pd.testing.assert_frame_equal(table.to_pandas(), batch.table.to_pandas())
+    # Every row once, in file order.
+    rows = sum(b.table.num_rows for b in read)
+    assert rows == 2 * 4 * 18
+
+
+def test_read_file_fills_missing_columns_and_casts(tmp_path: Path) -> None:
+    path = tmp_path / "chunk.parquet"
+    pq.write_table(pa.table({"point": pa.array([1, 2], pa.int32()), "x": [0.5, 1.5]}), path)
+    want = pa.schema([("point", pa.int64()), ("x", pa.float64()), ("n_used", pa.int32())])
+    t = io.read_file(path, want.names, want)
+    assert t.schema == want
+    assert t.column("point").to_pylist() == [1, 2]
+    assert t.column("n_used").null_count == 2
+    assert io.read_file(path, ["x", "absent"]).column_names == ["x"]
+
+
+# -- the pass in workers -----------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("workers", "seed", "batch_rows"), [(2, 0, 7), (3, 1, 7), (5, 2, 40)])
+def test_pass_in_workers_equals_the_pass_here(
+    small_run: Path, monkeypatch: pytest.MonkeyPatch, workers: int, seed: int, batch_rows: int
+) -> None:
+    """Batches reduced out of order by any number of workers merge into the same digits."""
+    here = results.collect(small_run, batch_rows=batch_rows)
+    ex = InProcess(workers, seed)
+    monkeypatch.setattr(streaming, "_serial_partials", _no_serial_pass)
+    there = results.collect(small_run, batch_rows=batch_rows, executor=ex)
+    assert ex.calls == len(
+        io.plan_batches(RunStore(small_run), here.config, ["point"], batch_rows=batch_rows)
+    )
+    _assert_same(here, there)
+
+
+def test_pass_in_worker_processes_equals_the_pass_here(
+    small_run: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    here = results.collect(small_run, batch_rows=30)
+    monkeypatch.setattr(streaming, "_serial_partials", _no_serial_pass)
+    with LocalExecutor(2) as ex:
+        there = results.collect(small_run, batch_rows=30, executor=ex)
+    _assert_same(here, there)
+
+
+def test_one_worker_or_a_row_filter_reads_here(small_run: Path) -> None:
+    ex = InProcess(1, 0)
+    results.collect(small_run, executor=ex)
+    assert ex.calls == 0
+    ex = InProcess(2, 0)
+    results.collect(small_run, executor=ex, row_filter=pads.field("trial") < 3)
+    assert ex.calls == 0
+
+
+def test_pass_falls_back_to_this_process(small_run: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Files that do not match the records, or workers that cannot see the run directory:
+    the same results, read here."""
+    here = results.collect(small_run, batch_rows=7)
+    monkeypatch.setattr(streaming, "read_batch", lambda batch: None)
+    _assert_same(here, results.collect(small_run, batch_rows=7, executor=InProcess(2, 0)))
+
+    def unreadable(batch):
+        raise FileNotFoundError(batch.files[0])
+
+    monkeypatch.setattr(streaming, "read_batch", unreadable)
+    _assert_same(here, results.collect(small_run, batch_rows=7, executor=InProcess(2, 0)))
