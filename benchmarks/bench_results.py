@@ -18,6 +18,21 @@ Run::
     .venv/bin/python benchmarks/bench_results.py --rows 10000000  # 10 M (minutes)
 
 Results are printed and written to ``benchmarks/out/results_<rows>.json``.
+
+``--final-pass`` measures instead what a run's parent spends on its final pass (the
+summary, and the results kept for figures and report) on runs of many small chunk files,
+like a run of 50-trial chunks: (a) 20,000 files of 50 rows, (b) 2,500 files of 400 rows
+(eight 50-trial chunks per file), (b8) the same with each chunk its own row group, (c)
+800 files of 250 rows (five groups per file); 1 M, 1 M, 1 M and 200,000 rows. It times
+the pass of this checkout in one process and with 2 local workers, and with
+``--compare DIR`` that of another tree's ``src`` (e.g. ``git archive main src | tar -x
+-C DIR``), alternately, and checks that the summaries are the same bytes::
+
+    .venv/bin/python benchmarks/bench_results.py --final-pass --compare /tmp/base \
+        [--rounds 3] [--quick] [--keep DIR]
+
+``--quick`` builds a tenth of the files; ``--keep`` keeps (and reuses) the run
+directories. Output: ``benchmarks/out/final_pass.json``.
 """
 
 from __future__ import annotations
@@ -299,8 +314,13 @@ from hexloc import results
 from hexloc.experiment import RunStore
 store = RunStore(sys.argv[1])
 cfg = store.read_config()
+kw = {}
+if int(sys.argv[2]) > 1:  # the run's executor, started (as when a run ends)
+    from hexloc.experiment.executors import LocalExecutor
+    kw["executor"] = ex = LocalExecutor(int(sys.argv[2]))
+    list(ex.map_unordered(abs, [1, 2, 3]))
 c0, t0 = time.process_time(), time.perf_counter()
-summary = results.collect(store, cfg).summary()
+summary = results.collect(store, cfg, **kw).summary()
 cpu, wall = time.process_time() - c0, time.perf_counter() - t0
 text = json.dumps(summary, indent=1)
 print(json.dumps({
@@ -314,10 +334,14 @@ print(json.dumps({
 
 def final_pass(base: Path | None, rounds: int, scale: float, keep: Path | None) -> dict:
     """Parent CPU of the final pass (``collect`` + ``summary``, what the runner does when a
-    run ends) on each of :data:`PASS_VARIANTS`, in fresh processes, this checkout and
-    ``base/src`` alternately; medians over ``rounds``."""
+    run ends) on each of :data:`PASS_VARIANTS`, in fresh processes: this checkout in one
+    process and with 2 local workers, and ``base/src``, alternately; medians over
+    ``rounds``. The summary's SHA-256 must be the same for all."""
     here = ROOT.parent
-    codes = [("after", here)] + ([("before", base)] if base is not None else [])
+    # (label, source tree, workers of the pass: 1 = in this process)
+    codes = [("after", here, 1), ("after_2_workers", here, 2)]
+    if base is not None:
+        codes.append(("before", base, 1))
     out: dict[str, dict] = {}
     with tempfile.TemporaryDirectory() as tmp:
         top = keep or Path(tmp)
@@ -334,10 +358,10 @@ def final_pass(base: Path | None, rounds: int, scale: float, keep: Path | None) 
         runs: dict[tuple[str, str], list[dict]] = {}
         for _ in range(rounds):
             for name, d in dirs.items():
-                for label, src in codes:
+                for label, src, workers in codes:
                     env = {**os.environ, "PYTHONPATH": str(src / "src")}
                     proc = subprocess.run(
-                        [sys.executable, "-c", CHILD_PASS, str(d)],
+                        [sys.executable, "-c", CHILD_PASS, str(d), str(workers)],
                         env=env,
                         check=True,
                         capture_output=True,
@@ -351,7 +375,7 @@ def final_pass(base: Path | None, rounds: int, scale: float, keep: Path | None) 
             rows = sum(m["rows"] for m in RunStore(d).read_manifest()["chunks"].values())
             n_files = len(RunStore(d).files())
             res: dict = {"files": n_files, "rows": rows}
-            for label, _ in codes:
+            for label, _, _ in codes:
                 rs = runs[(name, label)]
                 cpu = statistics.median(r["cpu_s"] for r in rs)
                 res[label] = {
@@ -362,11 +386,11 @@ def final_pass(base: Path | None, rounds: int, scale: float, keep: Path | None) 
                     "maxrss_mb": round(max(r["maxrss_mb"] for r in rs), 1),
                     "summary_sha256": sorted({r["summary_sha256"] for r in rs}),
                 }
+            shas = {tuple(res[label]["summary_sha256"]) for label, _, _ in codes}
+            res["same_summary"] = len(shas) == 1 and len(next(iter(shas))) == 1
             if base is not None:
-                res["speedup"] = round(res["before"]["cpu_s"] / res["after"]["cpu_s"], 2)
-                res["same_summary"] = (
-                    res["before"]["summary_sha256"] == res["after"]["summary_sha256"]
-                )
+                for label in ("after", "after_2_workers"):
+                    res[f"speedup_{label}"] = round(res["before"]["cpu_s"] / res[label]["cpu_s"], 2)
             out[name] = res
     return out
 
