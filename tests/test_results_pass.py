@@ -173,3 +173,30 @@ def test_pass_falls_back_to_this_process(small_run: Path, monkeypatch: pytest.Mo
 
     monkeypatch.setattr(streaming, "read_batch", unreadable)
     _assert_same(here, results.collect(small_run, batch_rows=7, executor=InProcess(2, 0)))
+
+
+def test_key_texts_read_as_dictionaries_give_the_same_results(
+    small_run: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    plain = results.collect(small_run, batch_rows=30)
+    monkeypatch.setattr(streaming, "DICTIONARY_MIN_ROWS", 0)
+    _assert_same(plain, results.collect(small_run, batch_rows=30))
+    _assert_same(plain, results.collect(small_run, batch_rows=30, executor=InProcess(2, 3)))
+
+
+def test_codes_of_dictionary_texts_by_hand() -> None:
+    a = pa.array(["b", None, "a"]).dictionary_encode()
+    b = pa.DictionaryArray.from_arrays(pa.array([0, 0], pa.int32()), pa.array(["b", "c"]))
+    codes, values = streaming._dictionary_codes(pa.chunked_array([a, b]))
+    # A null is "", the unused "c" is dropped; every row's code names its value.
+    assert sorted(values) == ["", "a", "b"]
+    assert [values[i] for i in codes] == ["b", "", "a", "b", "b"]
+    one = pa.chunked_array([b.slice(0, 1), b.slice(1, 1)])
+    assert streaming._dictionary_codes(one) == (None, ["b"])
+    nulls = pa.chunked_array([pa.nulls(3, pa.dictionary(pa.int32(), pa.string()))])
+    assert streaming._dictionary_codes(nulls) == (None, [""])
+    # "" and null are one group, as when the text is read plain.
+    both = pa.array(["", None, "x"]).dictionary_encode()
+    codes, values = streaming._dictionary_codes(pa.chunked_array([both]))
+    assert [values[i] for i in codes] == ["", "", "x"]
+    assert codes[0] == codes[1]

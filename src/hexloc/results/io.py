@@ -118,7 +118,10 @@ def read_file(path: Path, columns: Sequence[str], schema: pa.Schema | None = Non
     files of a point concatenate."""
     with open(path, "rb") as fh:
         data = fh.read()
-    reader = pq.ParquetFile(pa.BufferReader(data), pre_buffer=False)
+    # Text columns the schema asks for as dictionaries come as the file stores them (each
+    # value once and an index per row), without a string per row.
+    text = [f.name for f in schema or [] if pa.types.is_dictionary(f.type)]
+    reader = pq.ParquetFile(pa.BufferReader(data), pre_buffer=False, read_dictionary=text or None)
     table = reader.read(columns=list(columns), use_threads=False)
     if schema is not None and table.schema != schema:
         n = table.num_rows
@@ -176,6 +179,7 @@ def iter_point_batches(
     row_filter: Any = None,
     batch_rows: int = BATCH_ROWS,
     records: dict[str, Any] | None = None,
+    dictionary: Sequence[str] = (),
 ) -> Iterator[PointBatch]:
     """Rows of every sweep point of every experiment, in batches of at most ``batch_rows``.
 
@@ -196,6 +200,9 @@ def iter_point_batches(
         Rows per batch.
     records : dict, optional
         The store's chunk records, if already read (:meth:`RunStore.records`).
+    dictionary : sequence of str
+        Text columns to read as dictionary arrays (index per row; not with a
+        ``row_filter``).
     """
     recs = store.records() if records is None else records
     available = set(row_columns(store, recs))
@@ -209,7 +216,9 @@ def iter_point_batches(
         if exp_files:  # the sweep-axis columns this experiment's rows carry
             full = pq.read_schema(exp_files[0])
             exp_cols = [c for c in cols if c in full.names]
-            schema = read_schema = pa.schema([full.field(c) for c in exp_cols])
+            schema = read_schema = _schema(
+                full, exp_cols, () if row_filter is not None else dictionary
+            )
             if row_filter is not None and not _applies(row_filter, schema):
                 read_schema = full  # the filter needs columns beyond those asked for
         by_point: dict[int | None, list[Path]] = {}
@@ -241,6 +250,17 @@ def iter_point_batches(
                     n += piece.num_rows
             yield PointBatch(e.name, p.index, _concat(pending, schema), True)
             release_memory()
+
+
+def _schema(full: pa.Schema, columns: Sequence[str], dictionary: Sequence[str]) -> pa.Schema:
+    """``columns`` of ``full``, the text ones named in ``dictionary`` as dictionaries."""
+    fields = []
+    for c in columns:
+        f = full.field(c)
+        if c in dictionary and pa.types.is_string(f.type):
+            f = f.with_type(pa.dictionary(pa.int32(), f.type))
+        fields.append(f)
+    return pa.schema(fields)
 
 
 def _applies(row_filter: Any, schema: pa.Schema) -> bool:
@@ -340,6 +360,7 @@ def plan_batches(
     *,
     records: dict[str, Any] | None = None,
     batch_rows: int = BATCH_ROWS,
+    dictionary: Sequence[str] = (),
 ) -> list[FileBatch] | None:
     """The batches :func:`iter_point_batches` makes without a row filter, planned from the
     run's records (rows per file) without reading a row, so that workers can read them.
@@ -363,7 +384,7 @@ def plan_batches(
         if not files:
             continue
         full = pq.read_schema(next(iter(files)))
-        schema = pa.schema([full.field(c) for c in cols if c in full.names])
+        schema = _schema(full, [c for c in cols if c in full.names], dictionary)
         by_point: dict[int | None, list[str]] = {}
         for f in files:
             by_point.setdefault(_point_of(f), []).append(f)

@@ -52,6 +52,9 @@ __all__ = ["EXACT_ROWS_PER_POINT", "RunResults", "collect", "summarize"]
 #: Rows of one sweep point up to which percentiles are exact; beyond, a sketch (0.1 %).
 EXACT_ROWS_PER_POINT = 3_000_000
 
+#: Mean rows per chunk file from which key texts are read as dictionaries.
+DICTIONARY_MIN_ROWS = 1000
+
 _Q_COLUMNS = ["median", "p90", *schema.percentile_keys()]
 
 
@@ -201,6 +204,8 @@ def _codes(col: pa.ChunkedArray) -> tuple[np.ndarray | None, list[Any]]:
     often one selector and solver): those are recognised with one comparison, the rest
     hashed (text) or offset by their minimum (small integers)."""
     n = len(col)
+    if pa.types.is_dictionary(col.type):
+        return _dictionary_codes(col)
     if col.null_count:
         if pa.types.is_integer(col.type):
             col = pc.fill_null(col, -1)
@@ -225,6 +230,33 @@ def _codes(col: pa.ChunkedArray) -> tuple[np.ndarray | None, list[Any]]:
         return None, [first] if n else []
     enc = pc.dictionary_encode(col.combine_chunks())
     return enc.indices.to_numpy(zero_copy_only=False).astype(np.int64), enc.dictionary.to_pylist()
+
+
+def _dictionary_codes(col: pa.ChunkedArray) -> tuple[np.ndarray | None, list[Any]]:
+    """:func:`_codes` of a text column read as a dictionary (a null as "")."""
+    n = len(col)
+    if n == 0:
+        return None, []
+    arr = col.unify_dictionaries().combine_chunks() if col.num_chunks > 1 else col.chunk(0)
+    values = arr.dictionary.to_pylist()
+    if arr.null_count == n:
+        return None, [""]
+    if len(values) == 1 and arr.null_count == 0:
+        return None, values
+    idx = arr.indices.to_numpy(zero_copy_only=False)
+    if arr.null_count:
+        if "" not in values:
+            values.append("")
+        idx = np.where(arr.is_null().to_numpy(zero_copy_only=False), values.index(""), idx)
+    idx = np.asarray(idx, dtype=np.int64)
+    # Only the values the rows use (a unified dictionary may hold more), first in order.
+    used = np.bincount(idx, minlength=len(values)) > 0
+    if used.sum() == 1:
+        return None, [values[int(np.argmax(used))]]
+    if used.all():
+        return idx, values
+    remap = np.cumsum(used) - 1
+    return remap[idx], [v for v, u in zip(values, used, strict=True) if u]
 
 
 def _numpy(table: pa.Table, name: str) -> np.ndarray | None:
@@ -382,9 +414,16 @@ def _serial_partials(
     row_filter: Any,
     batch_rows: int,
     records: dict[str, Any],
+    text: list[str],
 ) -> Iterator[tuple[_Partial, bool]]:
     batches = iter_point_batches(
-        store, cfg, cols, row_filter=row_filter, batch_rows=batch_rows, records=records
+        store,
+        cfg,
+        cols,
+        row_filter=row_filter,
+        batch_rows=batch_rows,
+        records=records,
+        dictionary=text,
     )
     for batch in batches:
         yield _reduce_batch(batch.table, keys), batch.last
@@ -513,10 +552,17 @@ def collect(
         parts = [p for p in parts if p is not None]
         for p in parts:
             row_filter = p if row_filter is None else row_filter & p
-    args = (store, cfg, cols, keys, row_filter, batch_rows, records)
+    # Key texts as dictionaries where chunk files are large: no string per row to make
+    # and hash (a tenth faster at 2,500 rows per file, a few % slower at 50).
+    n_files = len({m["file"] for m in records.values()})
+    n_stored = sum(m.get("rows", 0) for m in records.values())
+    text = keys if n_files and n_stored >= DICTIONARY_MIN_ROWS * n_files else []
+    args = (store, cfg, cols, keys, row_filter, batch_rows, records, text)
     plan = None
     if row_filter is None and executor is not None and getattr(executor, "n_workers", 1) > 1:
-        plan = plan_batches(store, cfg, cols, records=records, batch_rows=batch_rows)
+        plan = plan_batches(
+            store, cfg, cols, records=records, batch_rows=batch_rows, dictionary=text
+        )
     if plan:
         try:
             done, n_rows = _accumulate(
