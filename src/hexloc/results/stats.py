@@ -32,6 +32,7 @@ interval of a p-quantile is the distribution-free order-statistic interval
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from typing import Any
@@ -264,6 +265,7 @@ def rmse_summary(rows: pd.DataFrame, keys: Sequence[str]) -> pd.DataFrame:
 # -- order statistics ------------------------------------------------------------------
 
 
+@functools.lru_cache(maxsize=4096)  # groups of a run share their sizes
 def order_statistic_interval(n: int, p: float, conf: float = 0.95) -> tuple[int, int]:
     """1-based ranks (l, u) of the distribution-free interval of the p-quantile.
 
