@@ -23,6 +23,7 @@ Summaries (``summary.json``), every run figure and ``report.md`` are made from t
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -35,12 +36,24 @@ import pyarrow.compute as pc
 from hexloc.experiment.config import RunConfig, sweep_points
 from hexloc.experiment.store import RunStore
 from hexloc.results import schema, stats
-from hexloc.results.io import BATCH_ROWS, iter_point_batches, open_run, row_columns
+from hexloc.results.io import (
+    BATCH_ROWS,
+    FileBatch,
+    iter_point_batches,
+    open_run,
+    plan_batches,
+    read_batch,
+    release_memory,
+    row_columns,
+)
 
 __all__ = ["EXACT_ROWS_PER_POINT", "RunResults", "collect", "summarize"]
 
 #: Rows of one sweep point up to which percentiles are exact; beyond, a sketch (0.1 %).
 EXACT_ROWS_PER_POINT = 3_000_000
+
+#: Mean rows per chunk file from which key texts are read as dictionaries.
+DICTIONARY_MIN_ROWS = 1000
 
 _Q_COLUMNS = ["median", "p90", *schema.percentile_keys()]
 
@@ -183,19 +196,67 @@ class _Group:
         self.acc = {c: stats.QuantileAccumulator() for c in ("error_3d", "error_h", "error_v")}
 
 
-def _codes(col: pa.ChunkedArray) -> tuple[np.ndarray, int, pa.Array]:
-    """Dense integer codes of a key column, their count, and the dictionary."""
+def _codes(col: pa.ChunkedArray) -> tuple[np.ndarray | None, list[Any]]:
+    """Integer codes of a key column over one batch and the value of each code (a null
+    ``n_fixed`` as -1, a null text as ""); ``None`` codes: the column has one value.
+
+    A batch's key columns are nearly all constant (a chunk file holds one sweep point,
+    often one selector and solver): those are recognised with one comparison, the rest
+    hashed (text) or offset by their minimum (small integers)."""
+    n = len(col)
+    if pa.types.is_dictionary(col.type):
+        return _dictionary_codes(col)
     if col.null_count:
         if pa.types.is_integer(col.type):
             col = pc.fill_null(col, -1)
         elif pa.types.is_string(col.type) or pa.types.is_large_string(col.type):
             col = pc.fill_null(col, "")
-    enc = pc.dictionary_encode(col).combine_chunks()
-    return (
-        enc.indices.to_numpy(zero_copy_only=False).astype(np.int64),
-        len(enc.dictionary),
-        enc.dictionary,
-    )
+    if pa.types.is_integer(col.type) or pa.types.is_floating(col.type):
+        v = col.to_numpy()
+        if n == 0 or (v == v[0]).all():
+            return None, [col[0].as_py()] if n else []
+        if pa.types.is_integer(col.type):
+            lo = int(v.min())
+            span = int(v.max()) - lo + 1
+            if span <= 4 * n + 1024:
+                present = np.bincount(v - lo, minlength=span)
+                values = np.flatnonzero(present)
+                remap = np.cumsum(present > 0) - 1
+                return remap[v - lo], [int(x) + lo for x in values]
+        uniq, inv = np.unique(v, return_inverse=True)
+        return inv.ravel(), [pa.scalar(x, type=col.type).as_py() for x in uniq]
+    first = col[0].as_py() if n else None
+    if n == 0 or pc.all(pc.equal(col, first)).as_py():
+        return None, [first] if n else []
+    enc = pc.dictionary_encode(col.combine_chunks())
+    return enc.indices.to_numpy(zero_copy_only=False).astype(np.int64), enc.dictionary.to_pylist()
+
+
+def _dictionary_codes(col: pa.ChunkedArray) -> tuple[np.ndarray | None, list[Any]]:
+    """:func:`_codes` of a text column read as a dictionary (a null as "")."""
+    n = len(col)
+    if n == 0:
+        return None, []
+    arr = col.unify_dictionaries().combine_chunks() if col.num_chunks > 1 else col.chunk(0)
+    values = arr.dictionary.to_pylist()
+    if arr.null_count == n:
+        return None, [""]
+    if len(values) == 1 and arr.null_count == 0:
+        return None, values
+    idx = arr.indices.to_numpy(zero_copy_only=False)
+    if arr.null_count:
+        if "" not in values:
+            values.append("")
+        idx = np.where(arr.is_null().to_numpy(zero_copy_only=False), values.index(""), idx)
+    idx = np.asarray(idx, dtype=np.int64)
+    # Only the values the rows use (a unified dictionary may hold more), first in order.
+    used = np.bincount(idx, minlength=len(values)) > 0
+    if used.sum() == 1:
+        return None, [values[int(np.argmax(used))]]
+    if used.all():
+        return idx, values
+    remap = np.cumsum(used) - 1
+    return remap[idx], [v for v, u in zip(values, used, strict=True) if u]
 
 
 def _numpy(table: pa.Table, name: str) -> np.ndarray | None:
@@ -204,35 +265,81 @@ def _numpy(table: pa.Table, name: str) -> np.ndarray | None:
     return table.column(name).to_numpy()
 
 
-def _reduce(table: pa.Table, keys: list[str], groups: dict[tuple, _Group]) -> None:
-    """Add one batch of one point's rows into ``groups``."""
+def _group_ids(table: pa.Table, keys: list[str]) -> tuple[np.ndarray | None, list[tuple]]:
+    """Each row's group (0 .. G-1; ``None``: one group) and each group's key."""
+    n = table.num_rows
+    combined: np.ndarray | None = None
+    cols: list[tuple[np.ndarray | None, list[Any]]] = []
+    for k in keys:
+        c, values = _codes(table.column(k))
+        cols.append((c, values))
+        if c is not None:
+            combined = c if combined is None else combined * len(values) + c
+    if combined is None:
+        return None, [tuple(values[0] for _, values in cols)]
+    top = int(combined.max()) + 1
+    if top <= 4 * n + 1024:
+        present = np.bincount(combined, minlength=top) > 0
+        uniq = np.flatnonzero(present)
+        inverse = (np.cumsum(present) - 1)[combined]
+    else:
+        uniq, inverse = np.unique(combined, return_inverse=True)
+        inverse = inverse.ravel()
+    # Each group's key from its code (the codes were combined in mixed radix).
+    digits = []
+    rest = uniq.copy()
+    for c, values in reversed(cols):
+        if c is None:
+            digits.append(np.zeros(uniq.size, dtype=np.int64))
+        else:
+            digits.append(rest % len(values))
+            rest //= len(values)
+    digits.reverse()
+    key_rows = [
+        tuple(values[int(d[i])] for (_, values), d in zip(cols, digits, strict=True))
+        for i in range(uniq.size)
+    ]
+    return inverse, key_rows
+
+
+@dataclass
+class _Partial:
+    """One batch's rows reduced per group (what a worker sends back): each group's key,
+    moments, ``n_used`` histogram, mean-column sums and finite error values."""
+
+    keys: list[tuple]
+    sums: np.ndarray  # [G, len(MOMENT_COLUMNS)]
+    hist: np.ndarray  # [G, width]
+    extra: dict[str, np.ndarray]  # name -> [G, 2] (sum, count)
+    values: dict[str, list[np.ndarray]]  # column -> per group, its finite values
+    rows: int
+
+
+def _reduce_batch(
+    table: pa.Table, keys: list[str], mean_columns: list[str] | None = None
+) -> _Partial:
+    """One batch of one point's rows, reduced per group (``mean_columns``: default the
+    registered :data:`~hexloc.results.schema.MEAN_COLUMNS`)."""
     n = table.num_rows
     if n == 0:
-        return
-    combined = np.zeros(n, dtype=np.int64)
-    dicts = []
-    for k in keys:
-        c, m, d = _codes(table.column(k))
-        combined = combined * max(m, 1) + c
-        dicts.append((c, d))
-    uniq, first, inverse = np.unique(combined, return_index=True, return_inverse=True)
-    inverse = inverse.ravel()
-    g_n = uniq.size
-    key_rows = [tuple(d[int(c[i])].as_py() for c, d in dicts) for i in first]
+        return _Partial([], np.zeros((0, len(stats.MOMENT_COLUMNS))), np.zeros((0, 0)), {}, {}, 0)
+    inverse, key_rows = _group_ids(table, keys)
+    g_n = len(key_rows)
+    ids = np.zeros(n, dtype=np.int64) if inverse is None else inverse
     data = {
         c: v
         for c in [*schema.VALUE_COLUMNS, *schema.OPTIONAL_VALUE_COLUMNS]
         if (v := _numpy(table, c)) is not None
     }
-    sums = stats.group_sums(inverse, g_n, data, n)
+    sums = stats.group_sums(ids, g_n, data, n)
     if "n_used" in data:
         nu = np.asarray(data["n_used"], dtype=np.int64)
         width = int(nu.max()) + 1
-        hist = np.bincount(inverse * width + nu, minlength=g_n * width).reshape(g_n, width)
+        hist = np.bincount(ids * width + nu, minlength=g_n * width).reshape(g_n, width)
     else:
-        width, hist = 0, np.zeros((g_n, 0), dtype=np.int64)
+        hist = np.zeros((g_n, 0), dtype=np.int64)
     extra = {}
-    for name in schema.MEAN_COLUMNS:
+    for name in schema.MEAN_COLUMNS if mean_columns is None else mean_columns:
         v = _numpy(table, name)
         if v is None:
             continue
@@ -240,33 +347,127 @@ def _reduce(table: pa.Table, keys: list[str], groups: dict[tuple, _Group]) -> No
         fin = np.isfinite(v)
         extra[name] = np.stack(
             [
-                np.bincount(inverse, weights=np.where(fin, v, 0.0), minlength=g_n),
-                np.bincount(inverse, weights=fin.astype(float), minlength=g_n),
+                np.bincount(ids, weights=np.where(fin, v, 0.0), minlength=g_n),
+                np.bincount(ids, weights=fin.astype(float), minlength=g_n),
             ],
             axis=1,
         )
-    order = np.argsort(inverse, kind="stable")
-    counts = np.bincount(inverse, minlength=g_n)
-    ends = np.cumsum(counts)
-    sorted_values = {
-        c: np.asarray(data[c], float)[order]
-        for c in ("error_3d", "error_h", "error_v")
-        if c in data
+    values = {
+        c: np.asarray(data[c], float) for c in ("error_3d", "error_h", "error_v") if c in data
     }
-    for gi, key in enumerate(key_rows):
+    if g_n == 1:
+        per_group = {c: [v[np.isfinite(v)]] for c, v in values.items()}
+    else:
+        order = np.argsort(ids, kind="stable")
+        ends = np.cumsum(np.bincount(ids, minlength=g_n))
+        per_group = {}
+        for c, v in values.items():
+            parts = np.split(v[order], ends[:-1])
+            per_group[c] = [x[np.isfinite(x)] for x in parts]
+    return _Partial(key_rows, sums, hist, extra, per_group, n)
+
+
+def _merge(part: _Partial, groups: dict[tuple, _Group]) -> None:
+    """Add a batch's reduction into the point's ``groups``."""
+    width = part.hist.shape[1]
+    for gi, key in enumerate(part.keys):
         g = groups.get(key)
         if g is None:
             g = groups[key] = _Group(key)
-        g.moments += sums[gi]
-        for name, sc in extra.items():
+        g.moments += part.sums[gi]
+        for name, sc in part.extra.items():
             g.extra[name] = g.extra.get(name, np.zeros(2)) + sc[gi]
         if width:
             if g.hist.size < width:
                 g.hist = np.pad(g.hist, (0, width - g.hist.size))
-            g.hist[:width] += hist[gi]
-        s, e = ends[gi] - counts[gi], ends[gi]
-        for c, v in sorted_values.items():
-            g.acc[c].add(v[s:e])
+            g.hist[:width] += part.hist[gi]
+        for c, v in part.values.items():
+            g.acc[c].add(v[gi])
+
+
+def _reduce(table: pa.Table, keys: list[str], groups: dict[tuple, _Group]) -> None:
+    """Add one batch of one point's rows into ``groups``."""
+    _merge(_reduce_batch(table, keys), groups)
+
+
+def _reduce_task(task: tuple[FileBatch, list[str], list[str]]) -> tuple[int, _Partial | None]:
+    """A worker's share of the pass: read one planned batch and reduce it (None: its
+    files do not match the run's records)."""
+    batch, keys, mean_columns = task
+    table = read_batch(batch)
+    if table is None:
+        return batch.index, None
+    part = _reduce_batch(table, keys, mean_columns)
+    release_memory()
+    return batch.index, part
+
+
+class _Replan(Exception):
+    """The planned batches do not match the files: read the run the plain way."""
+
+
+def _serial_partials(
+    store: RunStore,
+    cfg: RunConfig,
+    cols: list[str],
+    keys: list[str],
+    row_filter: Any,
+    batch_rows: int,
+    records: dict[str, Any],
+    text: list[str],
+) -> Iterator[tuple[_Partial, bool]]:
+    batches = iter_point_batches(
+        store,
+        cfg,
+        cols,
+        row_filter=row_filter,
+        batch_rows=batch_rows,
+        records=records,
+        dictionary=text,
+    )
+    for batch in batches:
+        yield _reduce_batch(batch.table, keys), batch.last
+
+
+def _parallel_partials(
+    plan: list[FileBatch], keys: list[str], executor: Any
+) -> Iterator[tuple[_Partial, bool]]:
+    """The planned batches reduced by ``executor``'s workers, in plan order (results that
+    come early wait for their turn)."""
+    means = list(schema.MEAN_COLUMNS)
+    waiting: dict[int, _Partial] = {}
+    nxt = 0
+    for index, part in executor.map_unordered(_reduce_task, ((b, keys, means) for b in plan)):
+        if part is None:
+            raise _Replan
+        waiting[index] = part
+        while nxt in waiting:
+            yield waiting.pop(nxt), plan[nxt].last
+            nxt += 1
+    if nxt != len(plan):  # an executor that lost results
+        raise _Replan
+
+
+def _accumulate(
+    partials: Iterator[tuple[_Partial, bool]], exact_rows_per_point: int
+) -> tuple[list[tuple], int]:
+    done: list[tuple] = []
+    groups: dict[tuple, _Group] = {}
+    rows_in_point = 0
+    n_rows = 0
+    for part, last in partials:
+        _merge(part, groups)
+        rows_in_point += part.rows
+        n_rows += part.rows
+        if rows_in_point > exact_rows_per_point:
+            for g in groups.values():
+                for acc in g.acc.values():
+                    acc.to_sketch()
+        if last:
+            done += _finish_point(groups)
+            groups = {}
+            rows_in_point = 0
+    return done, n_rows
 
 
 def _finish_point(
@@ -307,6 +508,7 @@ def collect(
     row_filter: Any = None,
     batch_rows: int = BATCH_ROWS,
     exact_rows_per_point: int = EXACT_ROWS_PER_POINT,
+    executor: Any = None,
 ) -> RunResults:
     """Read a run directory once into a :class:`RunResults`.
 
@@ -323,6 +525,13 @@ def collect(
         Rows read at once.
     exact_rows_per_point : int
         Rows of a sweep point up to which percentiles are exact (then a 0.1 % sketch).
+    executor : hexloc.experiment.executors.Executor, optional
+        With more than one worker (and no row filter), the workers read and reduce the
+        batches (planned from the run's records, :func:`~hexloc.results.io.plan_batches`)
+        and this process merges them in the plan's order: the same batches summed in the
+        same order as a pass in this process, so the same digits whatever the workers.
+        Workers must see the run directory; if the files do not match the records the
+        pass is made here.
 
     Raises
     ------
@@ -332,7 +541,8 @@ def collect(
     store = open_run(root)
     cfg = config if config is not None else store.read_config()
     manifest = store.read_manifest()
-    names = set(row_columns(store))
+    records = manifest["chunks"]
+    names = set(row_columns(store, records))
     keys = [k for k in [*schema.GROUP_COLUMNS, *schema.OPTIONAL_GROUP_COLUMNS] if k in names]
     if not keys:
         keys = list(schema.GROUP_COLUMNS)
@@ -342,22 +552,29 @@ def collect(
         parts = [p for p in parts if p is not None]
         for p in parts:
             row_filter = p if row_filter is None else row_filter & p
-    done: list[tuple] = []
-    groups: dict[tuple, _Group] = {}
-    rows_in_point = 0
-    n_rows = 0
-    for batch in iter_point_batches(store, cfg, cols, row_filter=row_filter, batch_rows=batch_rows):
-        _reduce(batch.table, keys, groups)
-        rows_in_point += batch.table.num_rows
-        n_rows += batch.table.num_rows
-        if rows_in_point > exact_rows_per_point:
-            for g in groups.values():
-                for acc in g.acc.values():
-                    acc.to_sketch()
-        if batch.last:
-            done += _finish_point(groups)
-            groups = {}
-            rows_in_point = 0
+    # Key texts as dictionaries where chunk files are large: no string per row to make
+    # and hash (a tenth faster at 2,500 rows per file, a few % slower at 50).
+    n_files = len({m["file"] for m in records.values()})
+    n_stored = sum(m.get("rows", 0) for m in records.values())
+    text = keys if n_files and n_stored >= DICTIONARY_MIN_ROWS * n_files else []
+    args = (store, cfg, cols, keys, row_filter, batch_rows, records, text)
+    plan = None
+    if row_filter is None and executor is not None and getattr(executor, "n_workers", 1) > 1:
+        plan = plan_batches(
+            store, cfg, cols, records=records, batch_rows=batch_rows, dictionary=text
+        )
+    if plan:
+        try:
+            done, n_rows = _accumulate(
+                _parallel_partials(plan, keys, executor), exact_rows_per_point
+            )
+        except Exception:
+            # Files that do not match the records, workers that cannot see the run
+            # directory (a remote cluster) or went away: this process reads the rows
+            # (and meets any error of its own again).
+            done, n_rows = _accumulate(_serial_partials(*args), exact_rows_per_point)
+    else:
+        done, n_rows = _accumulate(_serial_partials(*args), exact_rows_per_point)
     axes: dict[tuple[str, int], dict[str, Any]] = {}
     extra: dict[tuple[str, int], dict[str, Any]] = {}
     for e in cfg.experiments:
