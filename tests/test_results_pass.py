@@ -77,17 +77,36 @@ def _assert_same(a: results.RunResults, b: results.RunResults) -> None:
 
 
 def test_files_pack_into_batches_by_hand() -> None:
-    # 3 | 4 | 2 | 12 rows cut into 5 + 5 + 2, the last slice shared with the 1-row file.
+    # 3 | 4 | 2 | 12 | 1 rows: a cut every 5 rows of the point, across files.
     assert io.pack_files([3, 4, 2, 12, 1], 5) == [
-        [(0, 0, 3)],
-        [(1, 0, 4)],
-        [(2, 0, 2)],
-        [(3, 0, 5)],
-        [(3, 5, 10)],
-        [(3, 10, 12), (4, 0, 1)],
+        [(0, 0, 3), (1, 0, 2)],
+        [(1, 2, 4), (2, 0, 2), (3, 0, 1)],
+        [(3, 1, 6)],
+        [(3, 6, 11)],
+        [(3, 11, 12), (4, 0, 1)],
     ]
     assert io.pack_files([2, 3, 1], 5) == [[(0, 0, 2), (1, 0, 3)], [(2, 0, 1)]]
+    assert io.pack_files([5, 5], 5) == [[(0, 0, 5)], [(1, 0, 5)]]  # no empty last batch
     assert io.pack_files([0], 5) == [[(0, 0, 0)]]
+
+
+def test_batches_do_not_depend_on_how_rows_are_split_into_files() -> None:
+    """The same row stream split into files differently (one file per chunk, or several
+    chunks per file) gives the same batches of rows."""
+    rows = np.arange(97)
+
+    def cut(sizes):
+        bounds = np.cumsum([0, *sizes])
+        batches = io.pack_files(list(sizes), 10)
+        return [
+            np.concatenate([rows[bounds[i] + a : bounds[i] + b] for i, a, b in bt])
+            for bt in batches
+        ]
+
+    one, other = cut([7] * 13 + [6]), cut([21, 35, 14, 27])
+    assert len(one) == len(other) == 10
+    for a, b in zip(one, other, strict=True):
+        np.testing.assert_array_equal(a, b)
 
 
 @pytest.mark.parametrize("batch_rows", [1, 7, 18, 40, 10**6])

@@ -151,22 +151,26 @@ def _pieces(table: pa.Table, batch_rows: int) -> Iterator[pa.Table]:
 def pack_files(rows: Sequence[int], batch_rows: int) -> list[list[tuple[int, int, int]]]:
     """How the files of a point make batches: per batch, ``(file index, first row, stop)``.
 
-    Files are taken in order and a batch is closed before the file (or slice of a file
-    larger than a batch) that would take it past ``batch_rows``; the batch a point's rows
-    are summed in is therefore fixed by the files' row counts alone, which makes the sums
-    (and the digits of every statistic) the same however the batches are read."""
+    The point's rows, file after file, are cut every ``batch_rows`` rows (a file may end
+    one batch and start the next): the batches a point's rows are summed in depend only on
+    the rows, not on how they are split into files (one per chunk, or several chunks
+    computed together), which makes the sums (and the digits of every statistic) the
+    same however the run was chunked into files and however the batches are read."""
     out: list[list[tuple[int, int, int]]] = []
     cur: list[tuple[int, int, int]] = []
     n = 0
     for i, r in enumerate(rows):
-        starts = range(0, r, batch_rows) if r > batch_rows else [0]
-        for a in starts:
-            b = min(r, a + batch_rows) if r > batch_rows else r
-            if n and n + (b - a) > batch_rows:
+        a = 0
+        while a < r or (r == 0 and a == 0):
+            if n == batch_rows:
                 out.append(cur)
                 cur, n = [], 0
+            b = min(r, a + batch_rows - n)
             cur.append((i, a, b))
             n += b - a
+            if r == 0:
+                break
+            a = b
     out.append(cur)
     return out
 
@@ -242,12 +246,18 @@ def iter_point_batches(
                         piece = piece.filter(row_filter)
                         if read_schema is not schema:
                             piece = piece.select(exp_cols)
-                    if n and n + piece.num_rows > batch_rows:
-                        yield PointBatch(e.name, p.index, _concat(pending, schema), False)
-                        pending, n = [], 0
-                        release_memory()
-                    pending.append(piece)
-                    n += piece.num_rows
+                    # Cut every batch_rows rows of the point, across files (as pack_files).
+                    while True:
+                        if n == batch_rows and piece.num_rows:
+                            yield PointBatch(e.name, p.index, _concat(pending, schema), False)
+                            pending, n = [], 0
+                            release_memory()
+                        take = min(piece.num_rows, batch_rows - n)
+                        pending.append(piece.slice(0, take))
+                        n += take
+                        piece = piece.slice(take)
+                        if not piece.num_rows:
+                            break
             yield PointBatch(e.name, p.index, _concat(pending, schema), True)
             release_memory()
 
