@@ -127,7 +127,9 @@ def test_read_file_fills_missing_columns_and_casts(tmp_path: Path) -> None:
 # -- the pass in workers -----------------------------------------------------------------
 
 
-@pytest.mark.parametrize(("workers", "seed", "batch_rows"), [(2, 0, 7), (3, 1, 7), (5, 2, 40)])
+@pytest.mark.parametrize(
+    ("workers", "seed", "batch_rows"), [(2, 0, 7), (3, 1, 7), (5, 2, 40), (2, 4, 10**6)]
+)
 def test_pass_in_workers_equals_the_pass_here(
     small_run: Path, monkeypatch: pytest.MonkeyPatch, workers: int, seed: int, batch_rows: int
 ) -> None:
@@ -136,9 +138,10 @@ def test_pass_in_workers_equals_the_pass_here(
     ex = InProcess(workers, seed)
     monkeypatch.setattr(streaming, "_serial_partials", _no_serial_pass)
     there = results.collect(small_run, batch_rows=batch_rows, executor=ex)
-    assert ex.calls == len(
-        io.plan_batches(RunStore(small_run), here.config, ["point"], batch_rows=batch_rows)
-    )
+    plan = io.plan_batches(RunStore(small_run), here.config, ["point"], batch_rows=batch_rows)
+    # Few batches (one per point at 10**6 rows) are read in parts: tasks for every worker.
+    want = streaming.TASKS_PER_WORKER * workers
+    assert ex.calls == len(plan) if len(plan) >= want else ex.calls >= min(want, 8)
     _assert_same(here, there)
 
 
@@ -200,3 +203,13 @@ def test_codes_of_dictionary_texts_by_hand() -> None:
     codes, values = streaming._dictionary_codes(pa.chunked_array([both]))
     assert [values[i] for i in codes] == ["", "", "x"]
     assert codes[0] == codes[1]
+
+
+def test_a_batch_in_parts_is_the_batch(small_run: Path) -> None:
+    store = RunStore(small_run)
+    (b, *_) = io.plan_batches(store, store.read_config(), ["trial", "selector"], batch_rows=10**6)
+    parts = [b.part(idx.tolist()) for idx in np.array_split(np.arange(len(b.slices)), 3)]
+    whole = io.read_batch(b)
+    joined = pa.concat_tables([io.read_batch(p) for p in parts])
+    assert whole is not None and len(b.slices) == 4
+    assert joined.equals(whole)

@@ -10,7 +10,7 @@ import ctypes
 import os
 import sys
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -351,6 +351,18 @@ class FileBatch:
     @property
     def key(self) -> str:
         return f"rows-{self.experiment}-{self.point:04d}-{self.index:05d}"
+
+    def part(self, slices: Sequence[int]) -> FileBatch:
+        """The batch of only the slices at positions ``slices`` (in order)."""
+        sel = [self.slices[i] for i in slices]
+        used = sorted({i for i, _, _ in sel})
+        local = {i: k for k, i in enumerate(used)}
+        return replace(
+            self,
+            files=tuple(self.files[i] for i in used),
+            slices=tuple((local[i], a, b) for i, a, b in sel),
+            rows=tuple(self.rows[i] for i in used),
+        )
 
 
 def plan_batches(

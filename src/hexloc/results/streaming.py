@@ -390,16 +390,24 @@ def _reduce(table: pa.Table, keys: list[str], groups: dict[tuple, _Group]) -> No
     _merge(_reduce_batch(table, keys), groups)
 
 
-def _reduce_task(task: tuple[FileBatch, list[str], list[str]]) -> tuple[int, _Partial | None]:
-    """A worker's share of the pass: read one planned batch and reduce it (None: its
-    files do not match the run's records)."""
-    batch, keys, mean_columns = task
+#: Tasks per worker the pass in workers aims at: with fewer batches than that, batches
+#: are read in parts (whose rows this process then reduces, a batch at a time).
+TASKS_PER_WORKER = 4
+
+
+def _pass_task(task: tuple[FileBatch, int, list[str], list[str]]) -> tuple[int, int, Any]:
+    """A worker's share of the pass: read a planned batch and reduce it (``part`` -1), or
+    read one part of a batch (its rows, as a table). None: the files do not match the
+    run's records."""
+    batch, part, keys, mean_columns = task
     table = read_batch(batch)
     if table is None:
-        return batch.index, None
-    part = _reduce_batch(table, keys, mean_columns)
+        return batch.index, part, None
+    if part >= 0:  # one buffer per column: cheap to send and to unpack
+        return batch.index, part, table.combine_chunks()
+    res = _reduce_batch(table, keys, mean_columns)
     release_memory()
-    return batch.index, part
+    return batch.index, part, res
 
 
 class _Replan(Exception):
@@ -433,14 +441,37 @@ def _parallel_partials(
     plan: list[FileBatch], keys: list[str], executor: Any
 ) -> Iterator[tuple[_Partial, bool]]:
     """The planned batches reduced by ``executor``'s workers, in plan order (results that
-    come early wait for their turn)."""
+    come early wait for their turn). With fewer batches than
+    :data:`TASKS_PER_WORKER` per worker, the workers read the batches in parts and this
+    process reduces each batch from its parts, in order: the same rows, the same sums."""
     means = list(schema.MEAN_COLUMNS)
+    want = TASKS_PER_WORKER * max(1, int(executor.n_workers))
+    per_batch = 1 if len(plan) >= want else -(-want // len(plan))
+    tasks: list[tuple[FileBatch, int, list[str], list[str]]] = []
+    n_parts: dict[int, int] = {}
+    for b in plan:
+        k = min(per_batch, len(b.slices))
+        if k <= 1:
+            tasks.append((b, -1, keys, means))
+            continue
+        n_parts[b.index] = k
+        for j, idx in enumerate(np.array_split(np.arange(len(b.slices)), k)):
+            tasks.append((b.part(idx.tolist()), j, keys, means))
     waiting: dict[int, _Partial] = {}
+    pieces: dict[int, dict[int, pa.Table]] = {}
     nxt = 0
-    for index, part in executor.map_unordered(_reduce_task, ((b, keys, means) for b in plan)):
-        if part is None:
+    for index, part, res in executor.map_unordered(_pass_task, tasks):
+        if res is None:
             raise _Replan
-        waiting[index] = part
+        if part < 0:
+            waiting[index] = res
+        else:
+            got = pieces.setdefault(index, {})
+            got[part] = res
+            if len(got) == n_parts[index]:
+                del pieces[index]
+                table = pa.concat_tables([got[j] for j in range(n_parts[index])])
+                waiting[index] = _reduce_batch(table, keys, means)
         while nxt in waiting:
             yield waiting.pop(nxt), plan[nxt].last
             nxt += 1
