@@ -38,7 +38,11 @@ def small_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
         ],
     }
     root = tmp_path_factory.mktemp("pass") / "run"
-    run(parse_config(cfg), root, executor=LocalExecutor(1))
+    from hexloc.experiment import runner
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(runner, "BATCH_CHUNKS", 1)  # one file per chunk (not grouped)
+        run(parse_config(cfg), root, executor=LocalExecutor(1))
     return root
 
 
@@ -158,9 +162,13 @@ def test_pass_in_workers_equals_the_pass_here(
     monkeypatch.setattr(streaming, "_serial_partials", _no_serial_pass)
     there = results.collect(small_run, batch_rows=batch_rows, executor=ex)
     plan = io.plan_batches(RunStore(small_run), here.config, ["point"], batch_rows=batch_rows)
-    # Few batches (one per point at 10**6 rows) are read in parts: tasks for every worker.
+    # Few batches (one per point at 10**6 rows) are read in parts, at most one per file
+    # slice of the batch: tasks for every worker.
     want = streaming.TASKS_PER_WORKER * workers
-    assert ex.calls == len(plan) if len(plan) >= want else ex.calls >= min(want, 8)
+    per_batch = 1 if len(plan) >= want else -(-want // len(plan))
+    assert ex.calls == sum(min(per_batch, len(b.slices)) for b in plan)
+    if len(plan) < want:
+        assert ex.calls > len(plan) or all(len(b.slices) == 1 for b in plan)
     _assert_same(here, there)
 
 
