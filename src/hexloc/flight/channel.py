@@ -58,7 +58,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.special import ndtri
 
 from hexloc import channel, link
 
@@ -213,6 +212,8 @@ class LinkProcess:
             if self._prev.shape != uav.shape:
                 raise ValueError(f"uav has shape {uav.shape}, earlier epochs {self._prev.shape}")
             moved = np.linalg.norm(uav - self._prev, axis=1)[:, None]
+
+        from scipy.special import ndtri  # imported when a flight runs (0.14 s to import)
 
         p_los = np.broadcast_to(
             channel.los_probability(d2d, h, delta_los=self.delta_los, mode=self.mode), shape

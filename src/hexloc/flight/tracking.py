@@ -63,7 +63,6 @@ from functools import lru_cache
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.stats import chi2
 
 __all__ = [
     "BACKENDS",
@@ -230,6 +229,8 @@ def gate_threshold(probability: float, max_dof: int) -> NDArray[np.float64]:
     (index 0 holds ``inf``: nothing to gate)."""
     out = np.full(max_dof + 1, np.inf)
     if max_dof >= 1:
+        from scipy.stats import chi2  # imported when needed: scipy.stats costs 0.4 s
+
         out[1:] = chi2.ppf(probability, np.arange(1, max_dof + 1))
     return out
 
