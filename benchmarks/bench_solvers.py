@@ -233,7 +233,7 @@ def padded(rng: np.random.Generator, n_trials: int, n_max: int = 20):
 def _pass_kernel():
     from numba import njit
 
-    from hexloc.solvers._kernels import compact, evaluate
+    from hexloc.solvers._kernels import SCHEDULE_BOUNDS, compact, evaluate, schedule
 
     @njit
     def one_pass(anchors, range_diff, weights, gamma, x0, valid, mask, has_alt, alt, alt_w):
@@ -241,12 +241,18 @@ def _pass_kernel():
         a, rd, w = np.empty((n_n, 3)), np.empty(n_n - 1), np.empty(n_n - 1)
         d, r, e = np.empty((n_n, 3)), np.empty(n_n), np.empty(n_n - 1)
         g, nm = np.empty(3), np.empty(6)
+        slot = np.empty(n_n, dtype=np.int64)
+        order = np.empty(2 * n_n, dtype=np.int64)
+        bounds = np.empty(SCHEDULE_BOUNDS, dtype=np.int64)
+        buf, acc = np.empty((7, n_n)), np.empty((4, 8))
         total = 0.0
         for t in range(t_n):
             m = compact(mask[t], anchors[t], range_diff[t], weights[t], a, rd, w)
+            schedule(mask[t], slot, order, bounds)
             total += evaluate(
-                m, a, rd, w, gamma[t], x0[t], has_alt, alt[t], alt_w[t], d, r, e, g, nm
-            )
+                m, a, rd, w, gamma[t], x0[t], has_alt, alt[t], alt_w[t], d, r, e, g, nm,
+                slot, order, bounds, buf, acc,
+            )  # fmt: skip
         return total
 
     return one_pass
