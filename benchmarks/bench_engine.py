@@ -218,13 +218,8 @@ def main() -> None:
     res["local_workers"] = {"one": one, "two": two, "speedup": one["seconds"] / two["seconds"]}
     # Beyond two workers the parent is the shared resource: its CPU per submission against
     # one worker's time per submission bounds how many workers it can keep busy.
-    subs = len(
-        list(
-            runner._batches(
-                runner.plan(c := parse_config(config(many, 50, FIVE)), c.experiments[0]), 2
-            )
-        )
-    )
+    many_cfg = parse_config(config(many, 50, FIVE))
+    subs = len(list(runner._batches(runner.plan(many_cfg, many_cfg.experiments[0]), 2)))
     parent_per_sub = (two["parent_cpu_seconds"] - two["parent_cpu_seconds_summary"]) / subs
     worker_per_sub = one["seconds"] / subs
     res["local_workers"]["submissions"] = subs

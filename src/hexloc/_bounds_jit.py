@@ -20,34 +20,43 @@ from hexloc._jit import drop_stale_caches
 
 
 @njit(cache=True, error_model="numpy")
-def _inverse_trace(f, rcond_min, a, low, y, x):
-    """Trace of the inverse of the symmetric 3x3 ``f`` (entries 00 11 22 01 02 12), NaN
-    if it fails :func:`hexloc.bounds.identifiable` or its Cholesky factorisation."""
-    d1, d2, d3 = f[0], f[1], f[2]
+def identifiable(n, rcond_min):
+    """:func:`hexloc.bounds.identifiable` of one packed matrix ``n`` (entries 00 01 02 11
+    12 22)."""
     for i in range(6):
-        if not math.isfinite(f[i]):
-            return np.nan
-    if not (d1 > 0 and d2 > 0 and d3 > 0):
-        return np.nan
-    s1, s2, s3 = 1.0 / math.sqrt(d1), 1.0 / math.sqrt(d2), 1.0 / math.sqrt(d3)
-    a12 = f[3] * s1 * s2
-    a13 = f[4] * s1 * s3
-    a23 = f[5] * s2 * s3
-    det = 1.0 + 2.0 * a12 * a13 * a23 - a12**2 - a13**2 - a23**2
-    cof = 3.0 - a12**2 - a13**2 - a23**2
+        if not math.isfinite(n[i]):
+            return False
+    if not (n[0] > 0 and n[3] > 0 and n[5] > 0):
+        return False
+    s0 = 1.0 / math.sqrt(n[0])
+    s1 = 1.0 / math.sqrt(n[3])
+    s2 = 1.0 / math.sqrt(n[5])
+    a12 = n[1] * s0 * s1
+    a13 = n[2] * s0 * s2
+    a23 = n[4] * s1 * s2
+    det = 1.0 + 2.0 * a12 * a13 * a23 - a12 * a12 - a13 * a13 - a23 * a23
+    cof = 3.0 - a12 * a12 - a13 * a13 - a23 * a23
     lam = det / cof
-    if not (math.isfinite(lam) and lam >= rcond_min):
+    return math.isfinite(lam) and lam >= rcond_min
+
+
+@njit(cache=True, error_model="numpy")
+def _inverse_trace(f, rcond_min, a, low, y, x):
+    """Trace of the inverse of the symmetric 3x3 ``f`` (packed: 00 01 02 11 12 22), NaN
+    if it fails :func:`identifiable` or its Cholesky factorisation."""
+    if not identifiable(f, rcond_min):
         return np.nan
+    s1, s2, s3 = 1.0 / math.sqrt(f[0]), 1.0 / math.sqrt(f[3]), 1.0 / math.sqrt(f[5])
     # spd_solve(f, I) in its order of operations: Jacobi scaling, Cholesky by columns,
     # forward and back substitution per right-hand side, then the scaling back.
     sc = y  # the scale factors, in the work vector the substitution overwrites later
     sc[0], sc[1], sc[2] = s1, s2, s3
     a[0, 0] = f[0] * s1 * s1
-    a[1, 1] = f[1] * s2 * s2
-    a[2, 2] = f[2] * s3 * s3
-    a[0, 1] = a[1, 0] = f[3] * s1 * s2
-    a[0, 2] = a[2, 0] = f[4] * s1 * s3
-    a[1, 2] = a[2, 1] = f[5] * s2 * s3
+    a[1, 1] = f[3] * s2 * s2
+    a[2, 2] = f[5] * s3 * s3
+    a[0, 1] = a[1, 0] = f[1] * s1 * s2
+    a[0, 2] = a[2, 0] = f[2] * s1 * s3
+    a[1, 2] = a[2, 1] = f[4] * s2 * s3
     for i in range(3):
         for j in range(3):
             low[i, j] = 0.0
@@ -156,21 +165,21 @@ def crlb_3d_kernel(anchors, position, range_std, masks, has_alt, alt_w, rcond_mi
                 rn = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
                 g0, g1, g2 = e0 / rn - u0, e1 / rn - u1, e2 / rn - u2
                 f[0] += w * g0 * g0
-                f[1] += w * g1 * g1
-                f[2] += w * g2 * g2
-                f[3] += w * g0 * g1
-                f[4] += w * g0 * g2
-                f[5] += w * g1 * g2
+                f[1] += w * g0 * g1
+                f[2] += w * g0 * g2
+                f[3] += w * g1 * g1
+                f[4] += w * g1 * g2
+                f[5] += w * g2 * g2
                 h0 += w * g0
                 h1 += w * g1
                 h2 += w * g2
             f[0] -= gamma * h0 * h0
-            f[1] -= gamma * h1 * h1
-            f[2] -= gamma * h2 * h2
-            f[3] -= gamma * h0 * h1
-            f[4] -= gamma * h0 * h2
-            f[5] -= gamma * h1 * h2
-            f[2] += aw
+            f[1] -= gamma * h0 * h1
+            f[2] -= gamma * h0 * h2
+            f[3] -= gamma * h1 * h1
+            f[4] -= gamma * h1 * h2
+            f[5] -= gamma * h2 * h2
+            f[5] += aw
             tr = _inverse_trace(f, rcond_min, a, low, y, x)
             out[s, t] = math.sqrt(tr) if tr >= 0 else np.nan
     return out

@@ -443,7 +443,7 @@ def warm_up() -> None:
     """Compile (or load from numba's on-disk cache) the compiled bound in this process, so
     that workers forked from it start with it ready."""
     a = np.array([[[0.0, 0, 0], [60, 0, 2], [30, 52, 1], [-30, 52, 3], [0, -60, 1]]])
-    tdoa_crlb_3d(a, np.array([[10.0, 10, 20]]), np.ones((1, 5)), np.ones((1, 1, 5), bool))
+    # With or without the altimeter the kernel has the same argument types: one version.
     tdoa_crlb_3d(
         a, np.array([[10.0, 10, 20]]), np.ones((1, 5)), np.ones((1, 1, 5), bool), altitude_std=1.0
     )

@@ -130,7 +130,8 @@ def run_task(task: Task, *, _key: tuple[int, ...] | None = None) -> TaskResult:
 
 def _mergeable(a: Task, b: Task) -> bool:
     """Whether ``b`` continues ``a``: the next chunk of the same sweep point (same
-    description but the trials), so both can be simulated as one batch."""
+    description but the trials), so both can be simulated as one batch. Flight chunks
+    (trials times epochs: heavy already) are computed one by one."""
     sa, sb = a.spec, b.spec
     return (
         sa.flight is None
@@ -154,25 +155,15 @@ def _run_group(tasks: tuple[Task, ...], key: tuple[int, ...] | None) -> TaskResu
     if key is None:
         key = scenario_key(spec.scenario.stream_data())
     n = sum(t.spec.n_trials for t in tasks)
-    if spec.flight is not None:  # heavy chunks: one at a time, stored together
-        parts = [
-            simulate(t.spec, _rng_of(t.seed, t.rng_block, key, t.spec.trial_start, t.spec.n_trials))
-            for t in tasks
-        ]
-        rows = [p.num_rows for p in parts]
-        table = pa.concat_tables(parts) if len(parts) > 1 else parts[0]
-    else:
-        merged = replace(spec, n_trials=n)
-        table = simulate(merged, _rng_of(first.seed, first.rng_block, key, spec.trial_start, n))
-        if len(tasks) > 1:
-            starts = np.array([t.spec.trial_start for t in tasks[1:]])
-            trial = table.column("trial").to_numpy()
-            which = np.searchsorted(starts, trial, side="right")
-            order = np.argsort(which, kind="stable")
-            table = table.take(pa.array(order))
-            rows = np.bincount(which, minlength=len(tasks)).tolist()
-        else:
-            rows = [table.num_rows]
+    table = simulate(
+        replace(spec, n_trials=n), _rng_of(first.seed, first.rng_block, key, spec.trial_start, n)
+    )
+    rows = [table.num_rows]
+    if len(tasks) > 1:
+        starts = np.array([t.spec.trial_start for t in tasks[1:]])
+        which = np.searchsorted(starts, table.column("trial").to_numpy(), side="right")
+        table = table.take(pa.array(np.argsort(which, kind="stable")))
+        rows = np.bincount(which, minlength=len(tasks)).tolist()
     data = encode_table(table)
     return TaskResult(
         first.key,
@@ -403,9 +394,8 @@ def _warm_up(config: RunConfig) -> None:
     options = {sv.method: sv.options for sv in chosen}
     jobs: list[tuple[Callable[[], object], list[object]]] = []
     for method in dict.fromkeys(sv.method for sv in chosen):
-        kernels = solvers.kernels(method)
-        numpy_only = solvers._backend(solvers.get(method), options[method]) == "numpy"
-        if kernels and not numpy_only:
+        kernels = solvers.kernels(method, options[method])
+        if kernels:
             jobs.append((lambda m=method: solvers.warm_up([m], options), kernels))
     from hexloc._bounds_jit import crlb_3d_kernel
 
@@ -486,8 +476,6 @@ def run(
 
     try:
         ex = executor or LocalExecutor()
-        # Compile (or load) the compiled solvers' kernels once here; forked workers
-        # inherit them, and a fresh environment compiles once, not once per worker.
         _warm_up(config)
         total = sum(config.trials_of(e) * len(sweep_points(config, e)) for e in config.experiments)
         done_keys: set[str] = set()

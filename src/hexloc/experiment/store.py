@@ -9,8 +9,7 @@ Layout of a run directory ``DIR``::
                              config hash, start and end time, ``complete``; at the end of a
                              run also the table of all stored chunks (compacted journal)
     DIR/chunks.jsonl         append-only journal while a run is going: one line per stored
-                             file (its chunk keys, file, rows per chunk, bytes, crc32),
-                             flushed to disk per worker submission
+                             file (its chunk keys, file, rows per chunk, bytes, crc32)
     DIR/.lock                lock file, held (``flock``) by the process running into DIR;
                              holds that process's pid
     DIR/rows/<experiment>/point-<i>/chunk-<c>.parquet   per-trial rows of chunk c
@@ -25,8 +24,8 @@ worker) go to a temporary file in the chunk's folder that is renamed into place,
 line is appended to the journal. Consecutive chunks of one sweep point that a worker
 computed together share one file and one journal line, so they are stored (and, if the
 file is damaged, computed again) together: a torn line or a lost file never leaves a
-chunk half-recorded. The journal is flushed (``fdatasync``) once per submission. Nothing
-is ever rewritten per chunk. When a run ends, the journal is compacted into
+chunk half-recorded. The runner flushes the journal (``fdatasync``) at most every half
+second. Nothing is ever rewritten per chunk. When a run ends, the journal is compacted into
 ``manifest.json`` and removed, and files no record names (left by a damaged run that was
 resumed) are deleted.
 

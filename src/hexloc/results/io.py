@@ -161,16 +161,16 @@ def pack_files(rows: Sequence[int], batch_rows: int) -> list[list[tuple[int, int
     n = 0
     for i, r in enumerate(rows):
         a = 0
-        while a < r or (r == 0 and a == 0):
+        while True:  # at least one slice per file, (i, 0, 0) for an empty one
             if n == batch_rows:
                 out.append(cur)
                 cur, n = [], 0
             b = min(r, a + batch_rows - n)
             cur.append((i, a, b))
             n += b - a
-            if r == 0:
-                break
             a = b
+            if a >= r:
+                break
     out.append(cur)
     return out
 

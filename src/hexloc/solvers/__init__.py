@@ -90,11 +90,14 @@ class Solution:
     n_excluded: NDArray[np.int_] | None = None
 
 
-def kernels(method: str) -> list[object]:
-    """The numba dispatchers a compiled solver runs (empty for the others): what
-    :func:`warm_up` compiles, and what :func:`hexloc._jit.is_cached` checks."""
+def kernels(method: str, options: dict | None = None) -> list[object]:
+    """The numba dispatchers a compiled solver runs with ``options`` (empty for the others
+    and for ``backend="numpy"``): what :func:`warm_up` compiles, and what
+    :func:`hexloc._jit.is_cached` checks."""
     func = SOLVERS.get(method)
     if func is None or not getattr(func, "compiled", False):
+        return []
+    if _backend(func, options or {}) == "numpy":
         return []
     module = getattr(func, "__module__", "")
     if module == "hexloc.solvers.gauss_newton":

@@ -30,6 +30,7 @@ import math
 import numpy as np
 from numba import njit
 
+from hexloc._bounds_jit import identifiable
 from hexloc._jit import drop_stale_caches
 
 
@@ -409,26 +410,6 @@ def solve3(p, b0, b1, b2, damping, out):
 def norm3(v0, v1, v2):
     """Euclidean norm in numpy's order (sequential sum of squares)."""
     return math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
-
-
-@njit(cache=True, error_model="numpy")
-def identifiable(n, rcond_min):
-    """:func:`hexloc.bounds.identifiable` of one packed matrix ``n [6]``."""
-    for i in range(6):
-        if not math.isfinite(n[i]):
-            return False
-    if not (n[0] > 0 and n[3] > 0 and n[5] > 0):
-        return False
-    s0 = 1.0 / math.sqrt(n[0])
-    s1 = 1.0 / math.sqrt(n[3])
-    s2 = 1.0 / math.sqrt(n[5])
-    a12 = n[1] * s0 * s1
-    a13 = n[2] * s0 * s2
-    a23 = n[4] * s1 * s2
-    det = 1.0 + 2.0 * a12 * a13 * a23 - a12 * a12 - a13 * a13 - a23 * a23
-    cof = 3.0 - a12 * a12 - a13 * a13 - a23 * a23
-    lam = det / cof
-    return math.isfinite(lam) and lam >= rcond_min
 
 
 @njit(cache=True, error_model="numpy")
