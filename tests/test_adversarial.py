@@ -542,9 +542,11 @@ def test_out_in_a_read_only_directory_chmod(hexloc, tmp_path):
 # Signals to a running `hexloc run` (subprocess): one line, resumable
 # -----------------------------------------------------------------------------------------
 
+# Long enough that the signal comes while chunks are still running (3,000 trials took
+# about 2 s once chunks were computed together, start-up included).
 _SIGNAL_CONFIG = (
     BASE.read_text()
-    .replace("trials = 4\n", "trials = 3000\n")
+    .replace("trials = 4\n", "trials = 10000\n")
     .replace("chunk_size = 4\n", "chunk_size = 50\n")
 )
 #: How long a signal test waits for the first stored chunk or for the process to exit. [s]

@@ -11,7 +11,6 @@ import ssl
 import subprocess
 import sys
 import time
-import tomllib
 import zlib
 from pathlib import Path
 
@@ -31,9 +30,8 @@ from hexloc.experiment.runner import (
     run_task,
     run_tasks,
 )
+from tiny_run import TINY, rows, tiny
 
-TINY = Path(__file__).parent / "data" / "tiny.toml"
-KEYS = ["experiment", "point", "selector", "n_fixed", "solver", "weights", "trial"]
 #: How long processes may take to go after their parent is killed [s] (the watchdog
 #: checks every 0.2 s; PR_SET_PDEATHSIG is immediate).
 GONE_WITHIN = 5.0
@@ -41,29 +39,12 @@ GONE_WITHIN = 5.0
 MAX_TASK_BYTES = 4096
 
 
-def tiny(**overrides) -> dict:
-    data = tomllib.loads(TINY.read_text())
-    data.update(overrides)
-    return data
-
-
-def rows(store: RunStore) -> pd.DataFrame:
-    df = store.read_rows()
-    df["n_fixed"] = df["n_fixed"].fillna(-1).astype(int)
-    return df.sort_values(KEYS).reset_index(drop=True)
-
-
-@pytest.fixture(scope="module")
-def reference(tmp_path_factory) -> pd.DataFrame:
-    out = tmp_path_factory.mktemp("ref") / "run"
-    run(parse_config(tiny()), out, executor=LocalExecutor(1))
-    return rows(RunStore(out))
-
-
 def _long_config(tmp_path: Path) -> Path:
-    """The tiny config with many small chunks: long enough to be interrupted."""
+    """The tiny config with many small chunks: long enough to be interrupted (tens of
+    seconds; 4,000 trials took under 3 s once chunks were computed together, and a
+    signal could come after the run had ended)."""
     path = tmp_path / "long.toml"
-    text = TINY.read_text().replace("trials = 60", "trials = 4000")
+    text = TINY.read_text().replace("trials = 60", "trials = 40000")
     path.write_text(text.replace("chunk_size = 20", "chunk_size = 10"))
     return path
 
@@ -201,16 +182,16 @@ def test_kill_9_of_the_parent_leaves_no_worker(tmp_path, executor):
     assert not store.read_manifest()["complete"] and store.done()
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
-def test_signal_to_the_process_group_gives_one_line(tmp_path, sig):
+def _group_interrupt_gives_one_line(tmp_path, sig, args, timeout):
+    """Send ``sig`` to the run's process group once chunks are stored: one error line,
+    exit 128 + sig, no worker left, the stored chunks kept."""
     out = tmp_path / "run"
-    proc = _start(tmp_path, out, "--workers", "2")
+    proc = _start(tmp_path, out, *args)
     try:
         _wait_for_chunks(proc, out)
         workers = [c.pid for c in psutil.Process(proc.pid).children(recursive=True)]
         os.killpg(proc.pid, sig)
-        _, err = proc.communicate(timeout=60)
+        _, err = proc.communicate(timeout=timeout)
     finally:
         _reap(proc)
     assert proc.returncode == 128 + sig, err
@@ -221,6 +202,12 @@ def test_signal_to_the_process_group_gives_one_line(tmp_path, sig):
     assert f"rerun with --resume --out {out}" in lines[0]
     assert _gone(workers) == []
     assert len(RunStore(out).done()) >= 2
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_signal_to_the_process_group_gives_one_line(tmp_path, sig):
+    _group_interrupt_gives_one_line(tmp_path, sig, ("--workers", "2"), timeout=60)
 
 
 def test_a_dead_local_worker_ends_the_run_in_one_line_and_resume_completes(reference, tmp_path):
@@ -300,23 +287,8 @@ def test_tls_scheduler_without_credentials_is_one_line(monkeypatch):
 @pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_interrupt_under_dask_gives_one_line_and_no_worker_traceback(tmp_path, sig):
-    out = tmp_path / "run"
-    proc = _start(tmp_path, out, "--executor", "dask", "--workers", "2")
-    try:
-        _wait_for_chunks(proc, out)
-        workers = [c.pid for c in psutil.Process(proc.pid).children(recursive=True)]
-        os.killpg(proc.pid, sig)
-        _, err = proc.communicate(timeout=90)
-    finally:
-        _reap(proc)
-    assert proc.returncode == 128 + sig, err
-    assert "Traceback" not in err
-    lines = _error_lines(err)
-    assert len(lines) == 1, err
-    assert lines[0].startswith(f"hexloc: error: interrupted by {signal.Signals(sig).name}; ")
-    assert f"rerun with --resume --out {out}" in lines[0]
-    assert _gone(workers) == []
-    assert len(RunStore(out).done()) >= 2
+    args = ("--executor", "dask", "--workers", "2")
+    _group_interrupt_gives_one_line(tmp_path, sig, args, timeout=90)
 
 
 @pytest.mark.slow

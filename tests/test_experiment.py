@@ -8,7 +8,6 @@ import signal
 import subprocess
 import sys
 import time
-import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -22,30 +21,7 @@ from hexloc.experiment.config import config_hash, sweep_points
 from hexloc.experiment.executors import DaskExecutor, LocalExecutor
 from hexloc.experiment.rng import BlockGenerator, block_seed
 from hexloc.experiment.runner import plan
-
-TINY = Path(__file__).parent / "data" / "tiny.toml"
-KEYS = ["experiment", "point", "selector", "n_fixed", "solver", "weights", "trial"]
-
-
-def tiny(**overrides) -> dict:
-    data = tomllib.loads(TINY.read_text())
-    data.update(overrides)
-    return data
-
-
-def rows(store: RunStore) -> pd.DataFrame:
-    df = store.read_rows()
-    df["n_fixed"] = df["n_fixed"].fillna(-1).astype(int)
-    return df.sort_values(KEYS).reset_index(drop=True)
-
-
-@pytest.fixture(scope="module")
-def reference(tmp_path_factory) -> pd.DataFrame:
-    """The tiny run, in-process, chunks of 20 trials."""
-    out = tmp_path_factory.mktemp("ref") / "run"
-    run(parse_config(tiny()), out, executor=LocalExecutor(1))
-    return rows(RunStore(out))
-
+from tiny_run import KEYS, TINY, rows, tiny
 
 # -- random streams ----------------------------------------------------------------------
 

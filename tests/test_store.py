@@ -8,7 +8,6 @@ import json
 import os
 import subprocess
 import sys
-import tomllib
 from pathlib import Path
 
 import pandas as pd
@@ -20,29 +19,9 @@ from hexloc.experiment import store as store_mod
 from hexloc.experiment.executors import LocalExecutor
 from hexloc.experiment.runner import RunWarning
 from hexloc.experiment.store import StoreError, encode_table
+from tiny_run import TINY, rows, tiny
 
-TINY = Path(__file__).parent / "data" / "tiny.toml"
-KEYS = ["experiment", "point", "selector", "n_fixed", "solver", "weights", "trial"]
 N_CHUNKS = 2 * 3 + 2 * 2  # tiny.toml: points x chunks of experiments a and b
-
-
-def tiny(**overrides) -> dict:
-    data = tomllib.loads(TINY.read_text())
-    data.update(overrides)
-    return data
-
-
-def rows(store: RunStore) -> pd.DataFrame:
-    df = store.read_rows()
-    df["n_fixed"] = df["n_fixed"].fillna(-1).astype(int)
-    return df.sort_values(KEYS).reset_index(drop=True)
-
-
-@pytest.fixture(scope="module")
-def reference(tmp_path_factory) -> pd.DataFrame:
-    out = tmp_path_factory.mktemp("ref") / "run"
-    run(parse_config(tiny()), out, executor=LocalExecutor(1))
-    return rows(RunStore(out))
 
 
 @pytest.fixture(scope="module")
