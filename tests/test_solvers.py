@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from hexloc.bounds import tdoa_crlb
+from hexloc.deployment import hex_grid
 from hexloc.solvers import Solution, available, solve
 
 METHODS = ["gauss_newton", "gd", "chan"]
@@ -266,6 +269,139 @@ def test_gd_matches_gauss_newton(efficiency_data):
     assert np.max(np.linalg.norm(gd.position[both] - gn.position[both], axis=1)) <= GD_GN_MAX_DIST
     # the minimiser: gd's cost is not below GN's by more than rounding
     assert np.all(gd.cost[both] >= gn.cost[both] - 1e-8 * (1 + gn.cost[both]))
+
+
+# --- chan in a 3-D anchor set and on the ground grid ----------------------------------------
+#: A synthetic 8-anchor room (non-coplanar: near the corners of a 7 x 8 x 3 m box, heights
+#: alternating low and high, the reference at a low corner). [m]
+ROOM_ANCHORS = np.array(
+    [
+        [-3.1, -4.0, 0.2],
+        [-3.2, 3.8, 2.9],
+        [3.7, 3.6, 0.2],
+        [4.0, -4.3, 3.2],
+        [-3.1, -4.4, 3.0],
+        [3.9, -3.9, 0.2],
+        [4.1, 3.8, 3.2],
+        [-3.1, 3.4, 0.2],
+    ]
+)
+#: The anchors of a recorded UWB pilot in such a room (id, x, y, z); the tests using it are
+#: skipped where the recording is not present.
+RECORDED_ANCHORS = Path("/work/shared/data/uwb/pilot-tdoa2/anchors.csv")
+#: Room box the UAV positions are drawn in. [m]
+ROOM_BOX = (np.array([-2.5, -3.5, 0.5]), np.array([3.5, 3.0, 2.5]))
+#: Required chan RMSE over gauss_newton's on the room, per range noise sigma [m].
+CHAN_OVER_GN_MAX = {0.03: 1.10, 0.1: 1.25, 0.3: 1.50}
+#: Allowance for chan's excess over the CRLB at small noise (measured: 0.1 % at 0.01 m on
+#: the room, within 1 % with the altimeter on the ground grid). [-]
+CHAN_SMALL_NOISE_ALLOWANCE = 0.02
+
+
+def room_anchors(which):
+    if which == "synthetic":
+        return ROOM_ANCHORS
+    if not RECORDED_ANCHORS.exists():
+        pytest.skip(f"recorded anchors not present ({RECORDED_ANCHORS})")
+    return np.loadtxt(RECORDED_ANCHORS, delimiter=",", skiprows=1)[:, 1:]
+
+
+def room_case(anchors, sigma, n_trials, seed):
+    """Star TDoA in the room, independent range noise ``sigma`` [m], no altimeter, x0 the
+    truth plus 1 m noise."""
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(*ROOM_BOX, (n_trials, 3))
+    an = np.broadcast_to(anchors, (n_trials, *anchors.shape))
+    r = np.linalg.norm(x[:, None] - an, axis=2) + sigma * rng.standard_normal(an.shape[:2])
+    kw = dict(
+        anchors=an,
+        range_diff=r[:, 1:] - r[:, :1],
+        range_std=np.full(an.shape[:2], sigma),
+        x0=x + rng.standard_normal((n_trials, 3)),
+    )
+    return kw, x
+
+
+def efficiency_ratio(position, truth, crlb):
+    """RMSE / sqrt(mean trace CRLB) and the sampling std of that ratio (see N_SIGMA)."""
+    err2 = np.sum((position - truth) ** 2, axis=1)
+    tr = np.trace(crlb, axis1=1, axis2=2)
+    tr2 = np.trace(crlb @ crlb, axis1=1, axis2=2)
+    return np.sqrt(np.mean(err2) / np.mean(tr)), np.sqrt(np.sum(2 * tr2)) / (2 * np.sum(tr))
+
+
+@pytest.mark.parametrize("which", ["synthetic", "recorded"])
+def test_chan_attains_the_bound_at_small_noise_in_3d(which):
+    """Chan & Ho is efficient at small noise in a non-coplanar anchor set without an
+    altimeter (its squared-coordinate stage 2 alone was 1.15-6 times the bound here)."""
+    kw, x = room_case(room_anchors(which), 0.01, N_EFFICIENCY, seed=21)
+    sol = solve("chan", **kw)
+    assert sol.converged.all()
+    ratio, sampling_std = efficiency_ratio(
+        sol.position, x, tdoa_crlb(kw["anchors"], x, kw["range_std"])
+    )
+    lo = 1.0 - N_SIGMA * sampling_std - 0.01
+    hi = 1.0 + N_SIGMA * sampling_std + CHAN_SMALL_NOISE_ALLOWANCE
+    assert lo <= ratio <= hi, (ratio, lo, hi)
+
+
+@pytest.mark.parametrize("which", ["synthetic", "recorded"])
+@pytest.mark.parametrize("sigma", list(CHAN_OVER_GN_MAX))
+def test_chan_near_gauss_newton_in_the_room(which, sigma):
+    kw, x = room_case(room_anchors(which), sigma, N_EFFICIENCY, seed=22)
+    gn = solve("gauss_newton", **kw)
+    ch = solve("chan", **kw)
+    assert ch.converged.all() and gn.converged.all()
+    ratio = np.sqrt(
+        np.mean(np.sum((ch.position - x) ** 2, 1)) / np.mean(np.sum((gn.position - x) ** 2, 1))
+    )
+    assert ratio <= CHAN_OVER_GN_MAX[sigma], ratio
+
+
+def test_chan_attains_the_bound_on_the_ground_grid_with_the_altimeter():
+    """Coplanar-ish ground nodes (the package's hex grid, heights 0-5 m), altitude-aided:
+    efficient at small noise (range std 0.2 m, altimeter 0.2 m)."""
+    rng = np.random.default_rng(23)
+    n, std, alt_std = N_EFFICIENCY, 0.2, 0.2
+    xy = hex_grid(90.0, 2)
+    nodes = np.concatenate(
+        [np.broadcast_to(xy, (n, *xy.shape)), rng.uniform(0, 5, (n, xy.shape[0], 1))], axis=2
+    )
+    rho, phi = 45.0 * np.sqrt(rng.uniform(0, 1, n)), rng.uniform(0, 2 * np.pi, n)
+    uav = np.stack([rho * np.cos(phi), rho * np.sin(phi), rng.uniform(20, 30, n)], axis=1)
+    dist = np.linalg.norm(nodes - uav[:, None], axis=2)
+    order = np.argsort(dist, axis=1)[:, :8]
+    anchors = np.take_along_axis(nodes, order[..., None], axis=1)
+    r = np.take_along_axis(dist, order, axis=1) + std * rng.standard_normal((n, 8))
+    kw = dict(
+        anchors=anchors,
+        range_diff=r[:, 1:] - r[:, :1],
+        range_std=np.full((n, 8), std),
+        x0=uav + rng.standard_normal((n, 3)),
+        altitude=uav[:, 2] + alt_std * rng.standard_normal(n),
+        altitude_std=alt_std,
+    )
+    sol = solve("chan", **kw)
+    assert sol.converged.all()
+    crlb = tdoa_crlb(anchors, uav, kw["range_std"], altitude_std=alt_std)
+    ratio, sampling_std = efficiency_ratio(sol.position, uav, crlb)
+    lo = 1.0 - N_SIGMA * sampling_std - 0.01
+    hi = 1.0 + N_SIGMA * sampling_std + CHAN_SMALL_NOISE_ALLOWANCE
+    assert lo <= ratio <= hi, (ratio, lo, hi)
+
+
+def test_chan_best_stage2_is_the_lower_cost_form():
+    """``stage2="best"`` returns, per trial, the linear or the squared form, whichever has
+    the smaller cost; without the altimeter it is the default."""
+    kw, _ = room_case(ROOM_ANCHORS, 0.3, 200, seed=24)
+    lin = solve("chan", **kw, stage2="linear", stage2_iter=3)
+    sq = solve("chan", **kw, stage2="squares")
+    best = solve("chan", **kw, stage2="best", stage2_iter=3)
+    want = np.where((sq.cost < lin.cost)[:, None], sq.position, lin.position)
+    np.testing.assert_array_equal(best.position, want)
+    np.testing.assert_array_equal(solve("chan", **kw).position, best.position)
+    assert np.all(best.cost <= np.minimum(lin.cost, sq.cost))
+    assert 0 < np.mean(sq.cost < lin.cost) < 1  # both forms win somewhere
 
 
 def test_altimeter_std_as_array_equals_scalar():

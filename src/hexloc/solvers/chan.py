@@ -27,30 +27,51 @@ exact. ``"chan"`` uses this path whenever an altimeter reading is given and the 
 form otherwise; ``"chan_altitude"`` requires the reading.
 
 **Stage 2** imposes the dependence :math:`r_0 = \lVert\mathbf{x}\rVert` by weighted least
-squares with the stage-1 covariance :math:`F_1^{-1}`. Two forms are provided:
+squares with the stage-1 covariance :math:`F_1^{-1}`, in one of two forms or the better of both:
 
 ``stage2="linear"`` (default with the altimeter)
     :math:`\boldsymbol\theta_1 \approx (\mathbf{x}, \lVert\mathbf{x}\rVert)`, linearised
     about :math:`\mathbf{x}_1`: :math:`\mathbf{x} = \mathbf{x}_1 + (J^T F_1 J)^{-1} J^T F_1
     (0, 0, 0, r_{0,1} - \lVert\mathbf{x}_1\rVert)^T` with :math:`J = [I;\ \mathbf{v}^T]`,
-    :math:`\mathbf{v} = \mathbf{x}_1/\lVert\mathbf{x}_1\rVert`. To first order in the noise
-    this is the same estimator as Chan & Ho's (both attain the CRLB at small noise), but it
-    does not divide by the coordinates, so it has no singularity when a coordinate of
-    :math:`\mathbf{x} - \mathbf{a}_0` is near zero (here common: the reference is the nearest
-    node, often almost below the UAV), and it is exactly rotation equivariant.
-``stage2="squares"`` (default without the altimeter)
+    :math:`\mathbf{v} = \mathbf{x}_1/\lVert\mathbf{x}_1\rVert`; ``stage2_iter`` > 1
+    relinearises about the new estimate (Gauss-Newton on the stage-2 cost). To first order in
+    the noise this is the same estimator as Chan & Ho's (both attain the CRLB at small
+    noise), but it does not divide by the coordinates, so it has no singularity when a
+    coordinate of :math:`\mathbf{x} - \mathbf{a}_0` is near zero (here common: the
+    reference is the nearest node, often almost below the UAV), and it is exactly rotation
+    equivariant.
+``stage2="squares"``
     Chan & Ho's own Eq. (19)-(22): unknowns :math:`\mathbf{x}^{\circ 2}`,
     :math:`h' = (\mathbf{x}_1^{\circ 2}, r_{0,1}^2)`, :math:`G' = [I;\ \mathbf{1}^T]`,
     :math:`W_2 = (4 B' F_1^{-1} B')^{-1}`, :math:`B' = \operatorname{diag}(\mathbf{x}_1,
     r_{0,1})`, :math:`\mathbf{x} = \operatorname{sign}(\mathbf{x}_1)\sqrt{|\boldsymbol\phi|}`
     (entries of :math:`B'` are floored at 1e-6 of :math:`\lVert\mathbf{x}_1\rVert`).
+``stage2="best"`` (default without the altimeter)
+    Both of the above (the linear form relinearised ``stage2_iter`` times), and of the two
+    the one with the smaller weighted least-squares cost (the cost every solver minimises,
+    :mod:`hexloc.solvers._core`).
 
-The default (``stage2="auto"``) follows the benchmark (``benchmarks/bench_solvers.py``):
-with the altimeter stage 1 is accurate, both forms are within 2 % of the bound, and the
-linear form is preferred for its robustness and exact rotation equivariance; without it the
-stage-1 height error is tens of metres, the linearisation is poor, and the squared form is
-clearly better (about 3.4 versus 4.2 times the bound). The squared form is tied to the
-coordinate axes (it is not rotation equivariant), as in [1]_.
+The default (``stage2="auto"``) is ``"linear"`` with the altimeter (stage 1 is then
+accurate; both forms are within 2 % of the bound, and the linear one is exactly rotation
+equivariant) and ``"best"`` without it. The squared form is tied to the coordinate axes (it
+is not rotation equivariant), as in [1]_.
+
+**Why the squared form alone is not efficient.** Its first-order error is Chan & Ho's, but
+squaring the stage-1 estimate adds :math:`(\delta x_{1,i})^2`, a second-order term that is
+negligible only while the stage-1 error is small against the coordinate itself,
+:math:`|\delta x_{1,i}| \ll |x_i - a_{0,i}|`. Stage 1 ignores the dependence of
+:math:`r_0` on :math:`\mathbf{x}`, and when the reference is at a corner of the anchor set
+:math:`r_0` and :math:`\mathbf{x}` are nearly collinear, so the stage-1 error is several
+times the final one (3 to 9 times per coordinate on an 8-anchor room with a corner
+reference); stage 2 removes it to first order only. With UAV positions less than a metre
+from a coordinate plane of the reference, the squared form's RMSE there was 2.2 times the
+CRLB at 0.03 m range noise and 7 times at 0.1 m (wrong signs, and square roots of negative
+estimates, where the stage-1 error exceeds the coordinate). The linear form's second-order
+term is relative to the distance to the reference, not to a coordinate: it stays within
+0.5 % of the bound up to 0.05 m there. Where the stage-1 height error is tens of metres
+(coplanar ground nodes without an altimeter) neither form is near the bound and the squared
+one is the better on average (about 3.4 against 3.7 times the bound); choosing per trial
+by the cost keeps the better of both (``benchmarks/bench_estimation.py chan``).
 
 **Minimal case** (exactly three equations: 4 nodes without, 3 with the altimeter): stage 1
 is underdetermined, so, as in Sec. IV of [1]_, :math:`\mathbf{x}` is solved as a linear
@@ -70,7 +91,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hexloc.bounds import spd_solve, weighted_gram
-from hexloc.solvers._core import TdoaProblem
+from hexloc.solvers._core import TdoaProblem, evaluate
 from hexloc.solvers._registry import RawResult, register
 
 __all__ = ["chan", "chan_altitude"]
@@ -152,11 +173,13 @@ def _minimal(p: TdoaProblem, fim: NDArray[np.float64], rhs: NDArray[np.float64])
     return np.where(np.isfinite(dist.min(axis=1))[:, None], x, np.nan)
 
 
-def _chan(p: TdoaProblem, n_reweight: int, stage2: str, stage2_iter: int) -> RawResult:
-    if stage2 not in ("auto", "linear", "squares"):
-        raise ValueError(f"stage2 must be 'auto', 'linear' or 'squares', got {stage2!r}")
+def _chan(p: TdoaProblem, n_reweight: int, stage2: str, stage2_iter: int | None) -> RawResult:
+    if stage2 not in STAGE2:
+        raise ValueError(f"stage2 must be one of {', '.join(map(repr, STAGE2))}, got {stage2!r}")
     if stage2 == "auto":
-        stage2 = "linear" if p.has_altitude else "squares"
+        stage2 = "linear" if p.has_altitude else "best"
+    if stage2_iter is None:
+        stage2_iter = 1 if p.has_altitude else 3
     n_eq = p.mask[:, 1:].sum(axis=1) + (1 if p.has_altitude else 0)
     minimal = n_eq == 3
     ranges = np.ones_like(p.range_diff)
@@ -174,16 +197,38 @@ def _chan(p: TdoaProblem, n_reweight: int, stage2: str, stage2_iter: int) -> Raw
                 ranges = r
         if stage2 == "linear":
             x = _stage2_linear(theta, fim, stage2_iter)
-        else:
+        elif stage2 == "squares":
             x = _stage2_squares(theta, fim)
+        else:
+            x = _lower_cost(p, _stage2_linear(theta, fim, stage2_iter), _stage2_squares(theta, fim))
     x = np.where(minimal[:, None], x_min, x)
     ok = p.valid & np.all(np.isfinite(x), axis=1)
     return RawResult(position=x, converged=ok, iterations=np.where(p.valid, 2, 0))
 
 
+def _lower_cost(p: TdoaProblem, a: NDArray[np.float64], b: NDArray[np.float64]):
+    """Per trial, whichever of the positions ``a``, ``b`` [T, 3] has the smaller weighted
+    least-squares cost (a non-finite position or cost never wins). [m]"""
+    idx = np.arange(p.n_trials)
+    costs = []
+    for x in (a, b):
+        finite = np.all(np.isfinite(x), axis=1)
+        c = evaluate(p, idx, np.where(finite[:, None], x, 1.0)).cost
+        costs.append(np.where(finite & np.isfinite(c), c, np.inf))
+    return np.where((costs[1] < costs[0])[:, None], b, a)
+
+
+#: Accepted values of the ``stage2`` option.
+STAGE2 = ("auto", "linear", "squares", "best")
+
+
 @register("chan")
 def chan(
-    p: TdoaProblem, *, n_reweight: int = 3, stage2: str = "auto", stage2_iter: int = 1
+    p: TdoaProblem,
+    *,
+    n_reweight: int = 3,
+    stage2: str = "auto",
+    stage2_iter: int | None = None,
 ) -> RawResult:
     """Chan & Ho two-stage estimator; altitude-aided when an altimeter reading is given.
 
@@ -192,11 +237,13 @@ def chan(
     p : TdoaProblem
     n_reweight : int
         Stage-1 re-solves with :math:`B` from the previous estimate.
-    stage2 : {"auto", "linear", "squares"}
+    stage2 : {"auto", "linear", "squares", "best"}
         Stage-2 form, see the module docstring; ``"auto"`` is ``"linear"`` with the
-        altimeter and ``"squares"`` without.
-    stage2_iter : int
-        Relinearisations of the ``"linear"`` stage 2 (1 is the closed form).
+        altimeter and ``"best"`` (the linear or the squared form, whichever has the smaller
+        cost) without.
+    stage2_iter : int, optional
+        Linearisations of the ``"linear"`` stage 2 (1 is the closed form); default 1 with
+        the altimeter and 3 without (where the stage-1 estimate is farther off).
 
     Returns
     -------
@@ -207,7 +254,11 @@ def chan(
 
 @register("chan_altitude")
 def chan_altitude(
-    p: TdoaProblem, *, n_reweight: int = 3, stage2: str = "auto", stage2_iter: int = 1
+    p: TdoaProblem,
+    *,
+    n_reweight: int = 3,
+    stage2: str = "auto",
+    stage2_iter: int | None = None,
 ) -> RawResult:
     """Altitude-aided Chan & Ho (the altimeter as an extra stage-1 equation).
 
