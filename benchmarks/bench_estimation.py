@@ -101,6 +101,43 @@ def bench_chan(args) -> None:
         print(" ".join(f"{v:9.3f}" for v in row), " ".join(f"{v:9.4f}" for v in nan))
 
 
+def fde_stats(sol, truth, n_alg1: int) -> dict:
+    """RMSE and p90 of the 3-D error, per selector block (Algorithm 1's rows first). [m]"""
+    err = np.linalg.norm(sol.position - truth, axis=1)
+    out = {}
+    for name, sl in (
+        ("alg1", slice(0, n_alg1)),
+        ("fixed20", slice(n_alg1, None)),
+        ("all", slice(None)),
+    ):
+        e = err[sl]
+        e = e[np.isfinite(e)]
+        out[name] = (float(np.sqrt(np.mean(e**2))), float(np.percentile(e, 90)))
+    out["nan"] = float(np.mean(~np.isfinite(err)))
+    out["excluded"] = float(np.mean(sol.n_excluded)) if sol.n_excluded is not None else 0.0
+    return out
+
+
+def bench_fde(args) -> None:
+    from bench_robust import pipeline_case
+
+    for bias in (0.0, 10.0):
+        kw, truth = pipeline_case(args.trials, args.seed, bias=bias)
+        n_alg1 = truth.shape[0] // 2
+        gn = fde_stats(solve("gauss_newton", **kw), truth, n_alg1)
+        rows = {"gauss_newton": gn}
+        for method in ("fde", "huber", "tukey"):
+            rows[method] = fde_stats(solve(method, **kw), truth, n_alg1)
+        print(f"NLOS bias mean {bias} m (h = 30 m, R = 90 m, delta_los = -0.4)")
+        for method, st in rows.items():
+            cells = " ".join(
+                f"{blk}: rmse {st[blk][0]:7.3f} ({st[blk][0] / gn[blk][0]:5.3f}x) "
+                f"p90 {st[blk][1]:7.3f} ({st[blk][1] / gn[blk][1]:5.3f}x)"
+                for blk in ("alg1", "fixed20")
+            )
+            print(f"  {method:12s} {cells} nan {st['nan']:.4f} excl {st['excluded']:.2f}")
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="what", required=True)
@@ -111,8 +148,11 @@ def main(argv=None) -> None:
     c.add_argument(
         "--sigmas", type=float, nargs="+", default=[0.01, 0.03, 0.05, 0.1, 0.2, 0.3, 0.5, 1.0]
     )
+    f = sub.add_parser("fde")
+    f.add_argument("--trials", type=int, default=4000)
+    f.add_argument("--seed", type=int, default=20240602)
     args = ap.parse_args(argv)
-    {"chan": bench_chan}[args.what](args)
+    {"chan": bench_chan, "fde": bench_fde}[args.what](args)
 
 
 if __name__ == "__main__":

@@ -282,3 +282,78 @@ def test_bad_robust_options(method, options, message):
     kw, _ = hex_scenario(np.random.default_rng(2), 2)
     with pytest.raises(ValueError, match=message):
         solve(method, **kw, **options)
+
+
+# --- fde with few nodes: no cost without bias, its gain under bias ---------------------------
+#: fde's RMSE without bias at most this fraction above the plain solution's, on the
+#: pipeline's selections (Algorithm 1's N, often 5-8 nodes, and fixed N = 20). [-]
+FDE_CLEAN_LOSS = 0.03
+#: Under NLOS bias (mean 10 m) fde's p90 must stay at most this fraction of the plain
+#: solution's (measured 0.60-0.64 with the dilution limit, 0.60-0.64 without). [-]
+FDE_BIASED_P90 = 0.75
+#: Monte-Carlo size of the pipeline-shaped fde comparisons (trials per selector).
+N_PIPELINE = 2000
+
+
+def pipeline_inputs(bias, seed):
+    """The solve step's inputs of the NLOS study at h = 30 m, R = 90 m, delta_los = -0.4:
+    Algorithm 1's selection and fixed N = 20 stacked, rssi weights; and the truth."""
+    from hexloc.experiment import pipeline
+    from hexloc.experiment.config import ScenarioConfig, SelectorConfig
+
+    sc = ScenarioConfig.model_validate(
+        {"h_uav": 30.0, "spacing": 90.0, "delta_los": -0.4, "measurement": {"nlos_bias_mean": bias}}
+    )
+    rng = np.random.default_rng(seed)
+    st = pipeline.prepare_links(sc, N_PIPELINE, rng)
+    cand = pipeline.rank_candidates(sc, st)
+    meas = pipeline.measure(sc, cand, rng)
+    sel = (SelectorConfig(name="alg1"), SelectorConfig(name="fixed", n=20))
+    masks = pipeline.select(sel, pipeline.selection_inputs(sc, st, cand, meas))
+
+    def tile(a):
+        return np.concatenate([a] * len(masks), axis=0)
+
+    kw = dict(
+        anchors=tile(cand.positions),
+        range_diff=tile(meas.range_diff),
+        range_std=tile(meas.rssi_std),
+        x0=tile(st.x0),
+        altitude=tile(st.h_meas),
+        altitude_std=sc.altitude_std,
+        mask=np.concatenate([m.mask for m in masks], axis=0),
+    )
+    return kw, tile(st.uav)
+
+
+@pytest.mark.parametrize("seed", [20240602, 7])
+def test_fde_costs_nothing_without_bias_and_keeps_its_gain_under_bias(seed):
+    """With few nodes a chance failure of the chi-square test used to exclude a node from
+    an already weak geometry (RMSE 1.16 times the plain one's for seed 20240602); the
+    dilution limit undoes such exclusions, and under bias fde still cuts the tail."""
+    for bias in (0.0, 10.0):
+        kw, uav = pipeline_inputs(bias, seed)
+        gn, fd = solve("gauss_newton", **kw), solve("fde", **kw)
+        assert fd.converged.mean() >= gn.converged.mean() - 1e-3
+        e_gn = np.linalg.norm(gn.position - uav, axis=1)
+        e_fd = np.linalg.norm(fd.position - uav, axis=1)
+        for block in (slice(0, N_PIPELINE), slice(N_PIPELINE, None)):  # alg1, fixed 20
+            r_gn, r_fd = rmse(gn.position[block], uav[block]), rmse(fd.position[block], uav[block])
+            p_gn, p_fd = np.nanpercentile(e_gn[block], 90), np.nanpercentile(e_fd[block], 90)
+            if bias == 0.0:
+                assert r_fd <= (1.0 + FDE_CLEAN_LOSS) * r_gn, (block, r_fd / r_gn)
+            else:
+                assert p_fd <= FDE_BIASED_P90 * p_gn, (block, p_fd / p_gn)
+                assert r_fd < r_gn, (block, r_fd / r_gn)
+
+
+def test_fde_dilution_limit_bounds_the_error_bound_of_the_subset():
+    """The tighter the limit, the fewer exclusions survive (removing a node nearly always
+    loosens the bound); a limit below 1 is refused."""
+    kw, _ = pipeline_inputs(10.0, 11)
+    strict = solve("fde", **kw, dilution=1.0)
+    free = solve("fde", **kw, dilution=np.inf)
+    default = solve("fde", **kw)
+    assert np.mean(free.n_excluded) > np.mean(default.n_excluded) > np.mean(strict.n_excluded)
+    with pytest.raises(ValueError, match=r"dilution = 0\.5"):
+        solve("fde", **kw, dilution=0.5)

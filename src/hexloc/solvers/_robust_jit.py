@@ -241,10 +241,32 @@ def _fit(kind, tune, m, a, rho, wn, sn, active, x, has_alt, alt, aw, max_iter, x
 
 
 @njit(cache=True, error_model="numpy")
+def _position_trace(big):
+    """Trace of the position block of big^-1 [m^2]: tr((A_xx - a_xb a_xb^T / a_bb)^-1),
+    the common offset eliminated; inf where that matrix is not positive definite."""
+    bb = big[3, 3]
+    if not bb > 0:
+        return np.inf
+    n00 = big[0, 0] - big[0, 3] * big[0, 3] / bb
+    n01 = big[0, 1] - big[0, 3] * big[1, 3] / bb
+    n02 = big[0, 2] - big[0, 3] * big[2, 3] / bb
+    n11 = big[1, 1] - big[1, 3] * big[1, 3] / bb
+    n12 = big[1, 2] - big[1, 3] * big[2, 3] / bb
+    n22 = big[2, 2] - big[2, 3] * big[2, 3] / bb
+    c00 = n11 * n22 - n12 * n12
+    c11 = n00 * n22 - n02 * n02
+    c22 = n00 * n11 - n01 * n01
+    det = n00 * c00 - n01 * (n01 * n22 - n12 * n02) + n02 * (n01 * n12 - n11 * n02)
+    if not (det > 0 and math.isfinite(det)):
+        return np.inf
+    return (c00 + c11 + c22) / det
+
+
+@njit(cache=True, error_model="numpy")
 def robust_kernel(
     kind, anchors, range_diff, weights, ref_weight, x0, valid, mask, has_alt, altitude,
     alt_w, max_iter, xtol, start_tol, lambda_max, k_huber, c_tukey, chi2_thr, weight_tol,
-    runaway, rcond_min,
+    runaway, rcond_min, dilution_max,
 ):  # fmt: skip
     """Pseudo-range solves of a reference-centred batch.
 
@@ -261,6 +283,9 @@ def robust_kernel(
     weight_tol : float
         A node counts as down-weighted when its final standardised residual exceeds
         ``k_huber / (1 - weight_tol)`` (Huber's weight below 1 - weight_tol).
+    dilution_max : float
+        FDE: an exclusion is undone when the trace of the position covariance of the nodes
+        left exceeds ``dilution_max**2`` times that of all nodes (at the plain solution).
 
     Returns
     -------
@@ -291,6 +316,7 @@ def robust_kernel(
     ww, g, big = bufs[6], bufs[7], bufs[8]
     x = np.empty(4)
     x_keep = np.empty(4)
+    last = -1
     final, tune = PLAIN, 0.0
     normal = np.empty(6)
     for t in range(t_n):
@@ -356,9 +382,21 @@ def robust_kernel(
             n_excluded[t] = n_down
         elif kind == FDE:
             n_act = m
+            trace_all = -1.0
             while True:
                 _weights(PLAIN, m, e, wn, sn, active, 0.0, ww)
                 _sums(m, d, r, e, ww, x, has_alt, alt, aw, g, big)
+                trace_now = _position_trace(big)
+                if trace_all < 0.0:
+                    trace_all = trace_now
+                elif not trace_now <= dilution_max * dilution_max * trace_all:
+                    # The nodes left fix the position far worse than all of them: an
+                    # exclusion there trades a suspected fault for a wild estimate. Undo.
+                    active[last] = True
+                    n_act += 1
+                    x[:] = x_keep
+                    _ranges(m, a, rho, x, d, r, e)
+                    break
                 low, sc = bufs[9], bufs[13]
                 fit_ok = _factor4(big, 0.0, low, sc)
                 stat = 0.0
@@ -391,6 +429,7 @@ def robust_kernel(
                 if n_act <= min_nodes:
                     break
                 active[worst] = False
+                last = worst
                 n_act -= 1
                 x_keep[:] = x
                 its, status = _fit(PLAIN, 0.0, m, a, rho, wn, sn, active, x, has_alt, alt, aw,

@@ -39,7 +39,15 @@ covariance (minimising over :math:`b_0` leaves the TDoA cost; registered as
     weighted node (the reference is usually the nearest, best one) would hide its own
     bias: the fit follows it, and its plain residual is small. An exclusion after which
     the remaining nodes give no converged fix (too few, or a degenerate geometry) is undone,
-    and the last converged solution is kept.
+    and the last converged solution is kept. So is one after which the nodes left fix the
+    position much worse than all of them: when :math:`\sqrt{\operatorname{tr} P}` (the
+    position block of the inverse Gauss-Newton matrix, the offset eliminated) exceeds
+    ``dilution`` = 1.5 times that of all nodes at the plain solution. With few nodes
+    (Algorithm 1 often picks 5-8) the chi-square test fails by chance in about ``alpha``
+    of the clean trials, and an exclusion there left ill-conditioned subsets with errors
+    of tens of metres: fde's RMSE without bias was 1.03-1.16 times the plain solution's on
+    Algorithm 1's selections at delta_los = -0.4 (by seed); with the limit it is within 1.03 times,
+    and its gain under NLOS bias is kept (``benchmarks/bench_estimation.py fde``).
 
 **Scale.** The residuals are standardised by the given per-node std :math:`s_n` (the
 weights the experiment chose, see ``docs/architecture.md``), not by a scale estimated from
@@ -83,12 +91,24 @@ from hexloc.bounds import RCOND_MIN
 from hexloc.solvers._core import RUNAWAY_FACTOR, TdoaProblem, compiled_arrays
 from hexloc.solvers._registry import RawResult, register
 
-__all__ = ["HUBER_K", "TUKEY_C", "check_options", "fde", "huber", "pseudorange", "tukey"]
+__all__ = [
+    "FDE_DILUTION",
+    "HUBER_K",
+    "TUKEY_C",
+    "check_options",
+    "fde",
+    "huber",
+    "pseudorange",
+    "tukey",
+]
 
 #: Huber's tuning constant (95 % efficiency at the Gaussian). [-]
 HUBER_K = 1.345
 #: Tukey's biweight tuning constant (95 % efficiency at the Gaussian). [-]
 TUKEY_C = 4.685
+#: fde's default limit on the growth of the position's error bound by exclusions
+#: (:math:`\sqrt{\operatorname{tr} P}` of the nodes left over that of all nodes). [-]
+FDE_DILUTION = 1.5
 #: Relative step tolerance of a fit that only starts the next one (the plain fit before
 #: Huber's, Huber's before Tukey's): ~0.1 m at 100 m. Huber's loss is convex, so its answer
 #: does not depend on the start; Tukey's basin around the right fit is metres wide (c times
@@ -109,7 +129,8 @@ def _chi2_thresholds(alpha: float, n_max: int) -> NDArray[np.float64]:
 def check_options(options: dict[str, object]) -> None:
     """The ranges of the robust solvers' own options (a one-line ValueError naming the
     option and its value): ``k`` and ``c`` finite and > 0, ``alpha`` in (0, 1),
-    ``weight_tol`` in [0, 1). Options not given are not checked."""
+    ``weight_tol`` in [0, 1), ``dilution`` >= 1 (``inf`` allowed). Options not given are
+    not checked."""
     for name in ("k", "c"):
         if name in options:
             value = options[name]
@@ -117,6 +138,8 @@ def check_options(options: dict[str, object]) -> None:
                 raise ValueError(f"solver option {name} = {value!r} must be a finite number > 0")
     if "alpha" in options and not 0.0 < options["alpha"] < 1.0:
         raise ValueError(f"solver option alpha = {options['alpha']!r} must be in (0, 1)")
+    if "dilution" in options and not options["dilution"] >= 1.0:
+        raise ValueError(f"solver option dilution = {options['dilution']!r} must be >= 1")
     if "weight_tol" in options and not 0.0 <= options["weight_tol"] < 1.0:
         raise ValueError(f"solver option weight_tol = {options['weight_tol']!r} must be in [0, 1)")
 
@@ -132,10 +155,11 @@ def _run(
     c: float = TUKEY_C,
     alpha: float = 0.01,
     weight_tol: float = 1e-6,
+    dilution: float = np.inf,
 ) -> RawResult:
     from hexloc.solvers._robust_jit import robust_kernel
 
-    check_options({"k": k, "c": c, "alpha": alpha, "weight_tol": weight_tol})
+    check_options({"k": k, "c": c, "alpha": alpha, "weight_tol": weight_tol, "dilution": dilution})
     arrays = compiled_arrays(p)
     ref_weight = p.ref_weight
     if ref_weight is None:  # a problem built by hand; 1/s_0^2 from the Sherman-Morrison factor
@@ -157,6 +181,7 @@ def _run(
         float(weight_tol),
         RUNAWAY_FACTOR,
         RCOND_MIN,
+        float(dilution),
     )
     return RawResult(pos, conv, its, cost=cost, checked=checked, n_excluded=n_excl)
 
@@ -253,8 +278,9 @@ def fde(
     xtol: float = 1e-8,
     lambda_max: float = 1e10,
     alpha: float = 0.01,
+    dilution: float = FDE_DILUTION,
 ) -> RawResult:
-    """Chi-square fault detection and exclusion; see the module docstring.
+    r"""Chi-square fault detection and exclusion; see the module docstring.
 
     Parameters
     ----------
@@ -263,8 +289,20 @@ def fde(
         Per fit, as for :func:`pseudorange`.
     alpha : float
         False-alarm probability of the chi-square test. [-]
+    dilution : float
+        Largest growth of the position's error bound an exclusion may cost: an exclusion
+        after which :math:`\sqrt{\operatorname{tr} P}` of the nodes left exceeds
+        ``dilution`` times that of all nodes is undone (``inf``: no limit). [-]
     """
-    return _run(3, p, max_iter=max_iter, xtol=xtol, lambda_max=lambda_max, alpha=alpha)
+    return _run(
+        3,
+        p,
+        max_iter=max_iter,
+        xtol=xtol,
+        lambda_max=lambda_max,
+        alpha=alpha,
+        dilution=dilution,
+    )
 
 
 # Compiled kernels (see :func:`hexloc.solvers.warm_up`).
