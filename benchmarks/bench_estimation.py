@@ -138,6 +138,41 @@ def bench_fde(args) -> None:
             print(f"  {method:12s} {cells} nan {st['nan']:.4f} excl {st['excluded']:.2f}")
 
 
+#: Solvers of the far-start example.
+FAR_METHODS = ("gd", "gauss_newton", "chan", "pseudorange", "huber", "tukey", "fde")
+
+
+def far_case(n_trials: int, seed: int):
+    """100 sensors uniform in [0, 10]^3 m per trial, emitter (3, 1, 5), 1 m range noise,
+    start (9, 8, 2): solver inputs and the truth."""
+    rng = np.random.default_rng(seed)
+    sensors = rng.uniform(0.0, 10.0, (n_trials, 100, 3))
+    truth = np.broadcast_to(np.array([3.0, 1.0, 5.0]), (n_trials, 3))
+    r = np.linalg.norm(sensors - truth[:, None], axis=2) + rng.standard_normal((n_trials, 100))
+    kw = dict(
+        anchors=sensors,
+        range_diff=r[:, 1:] - r[:, :1],
+        range_std=np.ones((n_trials, 100)),
+        x0=np.broadcast_to(np.array([9.0, 8.0, 2.0]), (n_trials, 3)),
+    )
+    return kw, truth
+
+
+def bench_far(args) -> None:
+    kw, truth = far_case(args.trials, args.seed)
+    sols = {m: solve(m, **kw) for m in FAR_METHODS}
+    med_gn = np.nanmedian(np.linalg.norm(sols["gauss_newton"].position - truth, axis=1))
+    for m, sol in sols.items():
+        err = np.linalg.norm(sol.position - truth, axis=1)
+        bad = sol.converged & ~np.isfinite(sol.position).all(axis=1)
+        print(
+            f"{m:12s} not converged {np.mean(~sol.converged):6.2%}"
+            f"  NaN {np.mean(np.isnan(err)):6.2%}"
+            f"  non-finite flagged converged {int(bad.sum())}"
+            f"  median error / GN {np.nanmedian(err) / med_gn:6.3f}"
+        )
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="what", required=True)
@@ -151,8 +186,11 @@ def main(argv=None) -> None:
     f = sub.add_parser("fde")
     f.add_argument("--trials", type=int, default=4000)
     f.add_argument("--seed", type=int, default=20240602)
+    g = sub.add_parser("far")
+    g.add_argument("--trials", type=int, default=1000)
+    g.add_argument("--seed", type=int, default=3)
     args = ap.parse_args(argv)
-    {"chan": bench_chan, "fde": bench_fde}[args.what](args)
+    {"chan": bench_chan, "fde": bench_fde, "far": bench_far}[args.what](args)
 
 
 if __name__ == "__main__":

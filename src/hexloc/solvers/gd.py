@@ -27,6 +27,15 @@ Stopping: converged when the scaled gradient is small,
 \mathrm{m})` (this is the length of the unit step, in metres); unconverged on ``max_iter``
 passes or when backtracking shrinks the step below 1e-14 of the position.
 
+**Restart.** From a far start the descent can follow a valley of the cost outwards, towards
+its asymptotes, instead of into the minimum (on 100 sensors in a 10 m cube started 10 m
+from the emitter, 3.4 % of the trials ended unconverged tens to thousands of metres away).
+A trial that ends unconverged *outside* the region the problem spans (farther from the used
+nodes' centroid than their spread plus the start's distance from it; converged fixes there
+stay within half of that) is rerun from Chan & Ho's closed form, which needs no start, and
+the rerun is kept if it converges. Converged trials and trials that stop inside the region
+are untouched, so the paper's geometry (where no descent leaves it) gives the same numbers.
+
 Two implementations of exactly these rules: a compiled per-trial loop over the used nodes
 (:mod:`hexloc.solvers._gd_jit`, ``backend="numba"``, the default) and the vectorised numpy
 one below (``backend="numpy"``, the reference the tests compare the compiled one against),
@@ -57,8 +66,75 @@ from hexloc.solvers._core import (
     merge,
 )
 from hexloc.solvers._registry import RawResult, register
+from hexloc.solvers.chan import chan as _chan_solver
 
 __all__ = ["gradient_descent"]
+
+
+def _walked_away(p: TdoaProblem, raw: RawResult) -> np.ndarray:
+    """Trials [T] that ended unconverged outside the region the problem spans: not finite,
+    or farther from the used nodes' centroid than their spread plus the start's distance
+    from it (converged fixes stay well inside; a descent from a far start can follow a
+    valley of the cost outwards, towards its asymptotes)."""
+    m = p.mask[:, :, None]
+    count = np.maximum(p.mask.sum(axis=1), 1)[:, None]
+    centre = np.sum(np.where(m, p.anchors, 0.0), axis=1) / count
+    spread = np.max(np.where(p.mask, np.linalg.norm(p.anchors - centre[:, None], axis=2), 0.0), 1)
+    extent = spread + np.linalg.norm(p.x0 - centre, axis=1)
+    with np.errstate(invalid="ignore"):
+        far = ~(np.linalg.norm(raw.position - centre, axis=1) <= extent)
+    return p.valid & ~np.asarray(raw.converged, dtype=bool) & far
+
+
+def _subset(p: TdoaProblem, idx: np.ndarray, x0: np.ndarray) -> TdoaProblem:
+    """Trials ``idx`` of ``p`` with the start ``x0`` [K, 3] (reference-centred)."""
+
+    def take(a):
+        return None if a is None else np.ascontiguousarray(a[idx])
+
+    return TdoaProblem(
+        anchors=take(p.anchors),
+        range_diff=take(p.range_diff),
+        weights=take(p.weights),
+        gamma=take(p.gamma),
+        x0=np.ascontiguousarray(x0),
+        altitude=take(p.altitude),
+        altitude_weight=take(p.altitude_weight),
+        origin=take(p.origin),
+        mask=take(p.mask),
+        valid=take(p.valid),
+        ref_weight=take(p.ref_weight),
+    )
+
+
+def _restart(p: TdoaProblem, raw: RawResult, run) -> RawResult:
+    """Rerun ``run`` (a problem to a RawResult) from Chan & Ho's closed form (which needs
+    no start) on the trials that walked away (:func:`_walked_away`); keep a rerun that
+    converged. Iterations of both runs are counted."""
+    idx = np.flatnonzero(_walked_away(p, raw))
+    if idx.size == 0:
+        return raw
+    start = _chan_solver(_subset(p, idx, p.x0[idx])).position
+    ok = np.all(np.isfinite(start), axis=1)
+    idx, start = idx[ok], start[ok]
+    if idx.size == 0:
+        return raw
+    again = run(_subset(p, idx, start))
+    take = np.asarray(again.converged, dtype=bool)
+    rows, new = idx[take], np.flatnonzero(take)
+    fields = {}
+    for name in ("position", "converged", "iterations", "cost", "normal", "checked"):
+        old_v, new_v = getattr(raw, name), getattr(again, name)
+        if old_v is None:
+            fields[name] = None
+            continue
+        out = np.array(old_v, copy=True)
+        out[rows] = new_v[new]
+        fields[name] = out
+    its = np.array(raw.iterations, copy=True)
+    its[idx] += np.asarray(again.iterations)
+    fields["iterations"] = its
+    return RawResult(**fields)
 
 
 @register("gd")
@@ -98,6 +174,15 @@ def gradient_descent(
     lo, hi = (float(v) for v in alpha_range)
     if not (0.0 < lo <= hi and np.isfinite(hi)):
         raise ValueError(f"alpha_range = {alpha_range!r} must be finite with 0 < low <= high")
+
+    def run(q: TdoaProblem) -> RawResult:
+        return _descend(q, max_iter, gtol, c1, lo, hi, backend)
+
+    return _restart(p, run(p), run)
+
+
+def _descend(p: TdoaProblem, max_iter, gtol, c1, lo, hi, backend) -> RawResult:
+    """One descent from ``p.x0`` (the rules of :func:`gradient_descent`)."""
     if backend == "numba":
         from hexloc.solvers._gd_jit import gd_kernel
 
