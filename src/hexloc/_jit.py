@@ -31,6 +31,7 @@ KERNEL_SOURCES = (
     "solvers/_gd_jit.py",
     "solvers/_gn_jit.py",
     "solvers/_robust_jit.py",
+    "solvers/_pairs_jit.py",
     "flight/_ekf_jit.py",
 )
 

@@ -38,6 +38,7 @@ __all__ = [
     "fisher_information",
     "tdoa_crlb",
     "tdoa_crlb_3d",
+    "tdoa_crlb_pairs",
     "tdoa_crlb_trace",
     "warm_up",
 ]
@@ -360,6 +361,93 @@ def tdoa_crlb(
     eye = np.broadcast_to(np.eye(3), fim.shape).copy()
     crlb = spd_solve(np.where(valid[:, None, None], fim, np.eye(3)), eye)
     crlb[~valid] = np.nan
+    return 0.5 * (crlb + np.swapaxes(crlb, -1, -2))
+
+
+def tdoa_crlb_pairs(
+    anchors: ArrayLike,
+    pairs: ArrayLike,
+    position: ArrayLike,
+    *,
+    range_std: ArrayLike | None = None,
+    pair_std: ArrayLike | None = None,
+    altitude_std: float | ArrayLike | None = None,
+    mask: ArrayLike | None = None,
+) -> NDArray[np.float64]:
+    r"""Position CRLB from range differences between arbitrary anchor pairs.
+
+    .. math:: \operatorname{CRLB} = \big(G^T C^+ G + \mathbf{e}_z\mathbf{e}_z^T/\sigma_h^2\big)^{-1}
+
+    with :math:`G` the rows :math:`(\mathbf{u}_{j_k} - \mathbf{u}_{i_k})^T` and :math:`C`
+    either :math:`B\operatorname{diag}(s^2)B^T` (independent per-anchor errors, singular for a
+    redundant pair set, hence the pseudo-inverse) or :math:`\operatorname{diag}(s_k^2)`
+    (independent per-row errors).
+
+    Parameters
+    ----------
+    anchors : array_like, [T, M, 3]
+        Anchor positions. [m]
+    pairs : array_like of int, [T, K, 2] or [K, 2]
+        ``(i, j)`` per row: ``d = |p - a_j| - |p - a_i|``.
+    position : array_like, [T, 3]
+        True position. [m]
+    range_std : array_like, [T, M], optional
+        Per-anchor range-error std. [m]
+    pair_std : array_like, [T, K], optional
+        Per-row error std (the default: all 1 m). [m]
+    altitude_std : float or array_like [T], optional
+        Altimeter std. [m]
+    mask : array_like of bool, [T, K], optional
+        Used rows.
+
+    Returns
+    -------
+    ndarray, [T, 3, 3]
+        Covariance bound [m^2]; NaN where the information is not numerically full rank.
+    """
+    from hexloc.solvers.pairs import _batch, _inputs, _model
+
+    anchors = np.asarray(anchors, dtype=float)
+    if anchors.ndim == 2:
+        one = tdoa_crlb_pairs(
+            anchors[None],
+            np.asarray(pairs)[None] if np.ndim(pairs) == 2 else pairs,
+            np.asarray(position, dtype=float)[None],
+            range_std=None if range_std is None else np.asarray(range_std, dtype=float)[None],
+            pair_std=None if pair_std is None else np.asarray(pair_std, dtype=float)[None],
+            altitude_std=altitude_std,
+            mask=None if mask is None else np.asarray(mask, dtype=bool)[None],
+        )
+        return one[0]
+    if range_std is not None and pair_std is not None:
+        raise ValueError("give range_std (per-anchor errors) or pair_std (per-row), not both")
+    anchors, pi, pj, _, used = _inputs(anchors, pairs, np.zeros(np.shape(pairs)[-2]), mask)
+    t_n, m_n, _ = anchors.shape
+    k_n = pi.shape[1]
+    position = _as_batch("position", position, (t_n, 3))
+    _, g = _model(anchors, pi, pj, position)
+    used = used & np.all(np.isfinite(g), axis=-1)
+    g = np.where(used[..., None], g, 0.0)
+    if range_std is not None:
+        s2 = _batch("range_std", range_std, (t_n, m_n)) ** 2
+        rows = np.arange(t_n)[:, None]
+        kk = np.arange(k_n)[None, :]
+        b = np.zeros((t_n, k_n, m_n))
+        b[rows, kk, pj] += used
+        b[rows, kk, pi] -= used
+        cov = (b * s2[:, None, :]) @ np.swapaxes(b, 1, 2)
+        fim = np.swapaxes(g, 1, 2) @ np.linalg.pinv(cov, hermitian=True) @ g
+    else:
+        std = np.ones((t_n, k_n)) if pair_std is None else _batch("pair_std", pair_std, (t_n, k_n))
+        w = np.where(used, 1.0 / np.where(used, std, 1.0) ** 2, 0.0)
+        fim = np.einsum("tk,tki,tkj->tij", w, g, g)
+    if altitude_std is not None:
+        sh = _as_altitude_std(altitude_std, t_n)
+        fim[:, 2, 2] += np.where(np.isfinite(sh) & (sh > 0), 1.0 / sh**2, 0.0)
+    valid = identifiable(fim) & np.all(np.isfinite(position), axis=1)
+    crlb = np.full((t_n, 3, 3), np.nan)
+    if valid.any():
+        crlb[valid] = np.linalg.inv(fim[valid])
     return 0.5 * (crlb + np.swapaxes(crlb, -1, -2))
 
 

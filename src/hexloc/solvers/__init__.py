@@ -307,5 +307,6 @@ def _finish(p: TdoaProblem, raw: RawResult) -> Solution:
 # Registration happens on import of the solver modules (they import only _registry and
 # _core, never this module, so there is no import cycle).
 from hexloc.solvers import chan, gauss_newton, gd, robust  # noqa: E402
+from hexloc.solvers.pairs import PairSolution, solve_pairs  # noqa: E402
 
-__all__ += ["chan", "gauss_newton", "gd", "robust"]
+__all__ += ["PairSolution", "chan", "gauss_newton", "gd", "robust", "solve_pairs"]
