@@ -214,12 +214,13 @@ def test_clock_aware_weights():
 
 def test_track_reset_recovers_a_filter_locked_out_by_the_gate():
     """Clocks drifting unknown to the filter: the gate rejects the biased updates and the
-    filter coasts away; restarting it from the snapshot fix after 5 misses bounds that."""
+    filter without the recovery (no reset, no manoeuvre model) coasts away; restarting it
+    from the snapshot fix after 5 misses bounds that."""
     nodes, traj, _ = _flight(30, duration=4.0, seed=4)
     sc = FlightScenario(clock=ClockParams(sync_interval=1.0, frequency_error_std=1e-8))
     key = ("alg1", "gauss_newton", "rssi")
     rmse, n_reset = [], []
-    for params in (EkfParams(), EkfParams(reset_after=5)):
+    for params in (EkfParams(reset_after=None, manoeuvre_psd=0.0), EkfParams(reset_after=5)):
         res = simulate_flight(np.random.default_rng(8), nodes, traj, sc, trackers={"ekf": params})
         e = res.errors(key, "ekf")[0][:, res.times >= 2.0]
         rmse.append(np.sqrt(np.nanmean(e**2)))

@@ -221,6 +221,9 @@ def test_from_position_prior_and_errors():
         EkfParams(accel_psd=0.0)
     with pytest.raises(ValueError, match="gate_probability"):
         EkfParams(gate_probability=1.0)
+    with pytest.raises(ValueError, match="manoeuvre_psd"):
+        EkfParams(manoeuvre_psd=-1.0)
+    assert EkfParams().reset_after == 2 and EkfParams(manoeuvre_psd=0).manoeuvre_psd == 0
 
 
 def test_reset_restarts_only_the_chosen_trials():
@@ -288,8 +291,9 @@ def _assert_same(fa, fb):
         EkfParams(reset_after=2),
         EkfParams(gate_probability=None),
         EkfParams(accel_psd=5.0, position_std=2.0, gate_probability=0.9, reset_after=1),
+        EkfParams(manoeuvre_psd=0.0, reset_after=None),
     ],
-    ids=["gate-reset", "no-gate", "tight-gate-position-std"],
+    ids=["gate-reset", "no-gate", "tight-gate-position-std", "no-manoeuvre-no-reset"],
 )
 def test_compiled_step_equals_the_numpy_reference(params):
     """Epoch after epoch on random batches: the same gate decisions, resets and miss
@@ -299,19 +303,23 @@ def test_compiled_step_equals_the_numpy_reference(params):
     n_t, n = 120, 9
     fa, fb = _pair(params, n_t, rng)
     assert fa.compiled and not fb.compiled
-    seen = dict(rejected=0, reset=0, no_nis=0, no_alt=0)
+    seen = dict(rejected=0, reset=0, no_nis=0, no_alt=0, manoeuvre=0)
     for dt, a, rd, std, mask, h, fix in _random_epochs(rng, n_t, n, 30):
         ra, na, sa = fa.step(dt, a, rd, std, mask, h, 1.5, fix, 3.0)
         rb, nb, sb = fb.step(dt, a, rd, std, mask, h, 1.5, fix, 3.0)
         np.testing.assert_array_equal(ra, rb)
         np.testing.assert_array_equal(sa, sb)
         np.testing.assert_array_equal(fa.misses, fb.misses)
+        np.testing.assert_array_equal(fa.manoeuvre, fb.manoeuvre)
         np.testing.assert_array_equal(na, nb)  # NaN where NaN
         _assert_same(fa, fb)
         seen["rejected"] += int(np.sum(~ra & np.isfinite(na)))
         seen["reset"] += int(sa.sum())
         seen["no_nis"] += int(np.isnan(na).sum())
         seen["no_alt"] += int(np.isnan(h).sum())
+        seen["manoeuvre"] += int(fa.manoeuvre.sum())
+    gated = params.gate_probability is not None
+    assert (seen["manoeuvre"] > 0) == (gated and params.manoeuvre_psd > 0), seen
     assert seen["no_nis"] > 0 and seen["no_alt"] > 0, seen
     assert (seen["rejected"] > 0) == (params.gate_probability is not None), seen
     assert (seen["reset"] > 0) == (params.reset_after is not None), seen
@@ -413,22 +421,42 @@ def test_padding_changes_no_bit(backend):
         np.testing.assert_array_equal(f_a.P, f_b.P)
 
 
-def test_numpy_step_is_the_composition_of_the_methods():
+@pytest.mark.parametrize("manoeuvre_psd", [0.0, 100.0], ids=["cruise-only", "manoeuvre"])
+def test_numpy_step_is_the_composition_of_the_methods(manoeuvre_psd):
+    """step = predict, update_tdoa, and where the gate refused a formed update the
+    manoeuvre retry (predict from the previous state with the manoeuvre PSD, update
+    again; its prediction stands if refused), update_altitude, reset."""
     rng = np.random.default_rng(34)
-    params = EkfParams(reset_after=1, backend="numpy")
+    params = EkfParams(reset_after=1, manoeuvre_psd=manoeuvre_psd, backend="numpy")
     start = rng.uniform(-50, 50, (30, 3))
     f, g = (TdoaEkf.from_position(start, 3.0, params) for _ in range(2))
+    retried = 0
     for dt, a, rd, std, mask, h, fix in _random_epochs(rng, 30, 6, 6):
         acc, nis, reset = f.step(dt, a, rd, std, mask, h, 1.0, fix, 3.0)
+        x0, p0 = g.x.copy(), g.P.copy()
         g.predict(dt)
         acc_g, nis_g = g.update_tdoa(a, rd, std, mask)
+        man = ~acc_g & np.isfinite(nis_g) & (manoeuvre_psd > 0)
+        for t in np.flatnonzero(man):
+            h1 = TdoaEkf(x0[t : t + 1], p0[t : t + 1], params)
+            h1.predict(dt[t], manoeuvre_psd)
+            acc_g[t], nis_g[t] = (
+                v[0]
+                for v in h1.update_tdoa(
+                    a[t : t + 1], rd[t : t + 1], std[t : t + 1], mask[t : t + 1]
+                )
+            )
+            g.x[t], g.P[t] = h1.x[0], h1.P[0]
+        retried += man.sum()
         g.update_altitude(h, 1.0)
+        np.testing.assert_array_equal(f.manoeuvre, man)
         np.testing.assert_array_equal(acc, acc_g)
         np.testing.assert_array_equal(nis, nis_g)
         np.testing.assert_array_equal(reset, ~acc & np.all(np.isfinite(fix), axis=1))
         g.reset(reset, fix, 3.0)
         np.testing.assert_array_equal(f.x, g.x)
         np.testing.assert_array_equal(f.P, g.P)
+    assert (retried > 0) == (manoeuvre_psd > 0)
 
 
 def test_backend_default_errors_and_warm_up():

@@ -14,8 +14,13 @@ its own used nodes only (no padded rows, no identity blocks):
   (X^T R X) P_{:,p}^T` with :math:`R = \operatorname{diag}(s_n^2) + s_0^2 \mathbf{1}
   \mathbf{1}^T` applied through its structure, and Joseph's form;
 * :func:`altitude_kernel` - the scalar altimeter update, in the numpy path's operation order;
-* :func:`step_kernel` - one epoch of a tracker: predict, TDoA update, altimeter, the count
-  of epochs without an accepted TDoA update and the optional reset, fused in one pass.
+* :func:`step_kernel` - one epoch of a tracker: predict and TDoA update with the manoeuvre
+  fallback (:func:`_predict_tdoa1`), altimeter, the count of epochs without an accepted
+  TDoA update and the reset, fused in one pass.
+
+The per-trial pieces (:func:`_predict1`, :func:`_tdoa1`, :func:`_predict_tdoa1`,
+:func:`_altitude1`, :func:`_reset1`) work in place on one trial's state and covariance and
+take their scratch arrays from the caller, so that other filters can call them.
 
 The numpy path does the same operations in the same order, batched over trials, with each
 trial's used rows packed to the front of the block and exact zeros (an identity in
@@ -210,6 +215,43 @@ def _tdoa1(x, p, anchors, z, s, mask, has_gate, thr, idx, g, y, dd, ls, rhs, c, 
 
 
 @njit(**_JIT)
+def _predict_tdoa1(
+    x, p, dt, q, qm, anchors, z, s, mask, has_gate, thr,
+    idx, g, y, dd, ls, rhs, c, cw, cv, m, xs, ps,
+):  # fmt: skip
+    """One trial's prediction and gated TDoA update with the manoeuvre fallback, in place;
+    returns (accepted, nis, manoeuvre).
+
+    The cruise model (PSD ``q``) first; if the gate refuses its update and ``qm > 0``, the
+    prediction is redone from the previous state with the manoeuvre PSD ``qm`` and the
+    update tried again. The manoeuvre prediction stands if that one is refused too (its
+    wider covariance lets the next epoch's update in). ``manoeuvre``: the manoeuvre model
+    was used. ``xs`` [6] and ``ps`` [6, 6] are scratch (the state before the step); the
+    others are :func:`_tdoa1`'s.
+    """
+    if qm > 0.0:
+        for i in range(6):
+            xs[i] = x[i]
+            for j in range(6):
+                ps[i, j] = p[i, j]
+    _predict1(x, p, dt, q)
+    acc, nis = _tdoa1(
+        x, p, anchors, z, s, mask, has_gate, thr, idx, g, y, dd, ls, rhs, c, cw, cv, m
+    )
+    if acc or not qm > 0.0 or not np.isfinite(nis):
+        return acc, nis, False
+    for i in range(6):
+        x[i] = xs[i]
+        for j in range(6):
+            p[i, j] = ps[i, j]
+    _predict1(x, p, dt, qm)
+    acc, nis = _tdoa1(
+        x, p, anchors, z, s, mask, has_gate, thr, idx, g, y, dd, ls, rhs, c, cw, cv, m
+    )
+    return acc, nis, True
+
+
+@njit(**_JIT)
 def _altitude1(x, p, z, sd, k, row):
     """One trial's altimeter update, in place, in the numpy path's operation order."""
     if not (np.isfinite(z) and _finite_row(x, 6)):
@@ -285,31 +327,33 @@ def altitude_kernel(x, p, z, sd):
 
 @njit(**_JIT)
 def step_kernel(
-    x, p, misses, dt, q, anchors, z, s, mask, has_gate, thr, alt, alt_sd,
+    x, p, misses, dt, q, qm, anchors, z, s, mask, has_gate, thr, alt, alt_sd,
     reset_after, fix, sp, sv,
 ):  # fmt: skip
-    """One epoch of every trial: predict, gated TDoA update, altimeter update, then the
-    count of consecutive epochs without an accepted TDoA update and, if ``reset_after``
-    > 0, the restart at ``fix`` [T, 3] of the trials that reached it (a finite fix only).
+    """One epoch of every trial: predict and gated TDoA update with the manoeuvre fallback
+    (PSD ``qm``, 0: none; :func:`_predict_tdoa1`), altimeter update, then the count of
+    consecutive epochs without an accepted TDoA update and, if ``reset_after`` > 0, the
+    restart at ``fix`` [T, 3] of the trials that reached it (a finite fix only).
 
-    Returns new (x, p, misses), accepted [T], nis [T], reset [T].
+    Returns new (x, p, misses), accepted [T], nis [T], reset [T], manoeuvre [T].
     """
     t_n, n = anchors.shape[0], anchors.shape[1]
     xo, po, mo = x.copy(), p.copy(), misses.copy()
     acc = np.zeros(t_n, dtype=np.bool_)
     reset = np.zeros(t_n, dtype=np.bool_)
+    man = np.zeros(t_n, dtype=np.bool_)
     nis = np.full(t_n, np.nan)
     idx = np.empty(n, dtype=np.int64)
     g, y, dd = np.empty((n, 3)), np.empty(n), np.empty(n)
     ls, rhs = np.empty((n, n)), np.empty((n, 4))
     c, cw, cv, m = np.empty((6, 3)), np.empty((6, 3)), np.empty((6, 3)), np.empty((6, 6))
     k, row = np.empty(6), np.empty(6)
+    xs, ps = np.empty(6), np.empty((6, 6))
     for t in range(t_n):
         xt, pt = xo[t], po[t]
-        _predict1(xt, pt, dt[t], q)
-        acc[t], nis[t] = _tdoa1(
-            xt, pt, anchors[t], z[t], s[t], mask[t], has_gate, thr,
-            idx, g, y, dd, ls, rhs, c, cw, cv, m,
+        acc[t], nis[t], man[t] = _predict_tdoa1(
+            xt, pt, dt[t], q, qm, anchors[t], z[t], s[t], mask[t], has_gate, thr,
+            idx, g, y, dd, ls, rhs, c, cw, cv, m, xs, ps,
         )  # fmt: skip
         _altitude1(xt, pt, alt[t], alt_sd[t], k, row)
         mo[t] = 0 if acc[t] else mo[t] + 1
@@ -317,7 +361,7 @@ def step_kernel(
             _reset1(xt, pt, fix[t], sp, sv)
             reset[t] = True
             mo[t] = 0
-    return xo, po, mo, acc, nis, reset
+    return xo, po, mo, acc, nis, reset, man
 
 
 # A kernel whose helpers changed must not load its old machine code.

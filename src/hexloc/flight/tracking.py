@@ -33,8 +33,28 @@ skipped for that epoch (the prediction stands) rather than absorbing an outlier.
 
 Altimeter update: :math:`h_{meas} = z + \mathcal{N}(0, \sigma_h^2)`, linear, never gated.
 
-One epoch of a tracker (:meth:`TdoaEkf.step`) is the prediction, the gated TDoA update,
-the altimeter update and, with ``reset_after``, the track reset.
+Manoeuvres. The cruise PSD :math:`q` describes a UAV holding its velocity against gusts
+(default 1 m²/s³: velocity changes of about 1 m/s within a second, 0.1 g). A turn is far
+outside it: a constant-velocity prediction falls metres behind within a few epochs, the
+gate refuses the update, the prediction coasts on along the old heading while its
+covariance grows far slower than its error, and the gate never lets a measurement in
+again. Two mechanisms keep the track:
+
+* manoeuvre fallback (``manoeuvre_psd`` :math:`q_m`, default 100 m²/s³: velocity changes
+  of about 10 m/s within a second, a 1 g manoeuvre): when the gate refuses the cruise
+  model's update, the epoch's prediction is redone from the previous state with
+  :math:`q_m` and the update tried again (a two-model filter whose model is chosen by the
+  innovation: the cruise model while its NIS passes the gate, the manoeuvre model when it
+  does not). If that update is refused too, the manoeuvre prediction stands: a refused
+  epoch widens the covariance as a manoeuvre would, so the next one can be accepted;
+* track reset (``reset_after``, default 2): after that many consecutive epochs without an
+  accepted TDoA update a trial restarts from the epoch's snapshot fix, zero velocity and
+  the initial prior (a turn sharper than any manoeuvre model, e.g. a waypoint path's
+  instantaneous change of heading, or a model error such as an unknown clock drift). One
+  refused epoch alone (an outlier) does not reset.
+
+One epoch of a tracker (:meth:`TdoaEkf.step`) is the prediction and gated TDoA update with
+the manoeuvre fallback, the altimeter update and the track reset.
 
 Two implementations of exactly this filter: compiled per-trial kernels that loop over each
 trial's used nodes only (:mod:`hexloc.flight._ekf_jit`, ``backend="numba"``, the default;
@@ -98,11 +118,16 @@ class EkfParams:
         [m]
     gate_probability : float or None
         Probability of the :math:`\\chi^2` innovation gate, in (0, 1); None: no gate. [-]
+    manoeuvre_psd : float
+        :math:`q_m`, white-acceleration PSD per axis of the manoeuvre model tried when the
+        gate refuses the cruise model's update (see the module docstring), ``>= 0``; 0:
+        no manoeuvre model. Default 100 (a 1 g manoeuvre: about 10 m/s of velocity
+        change within a second). [m^2/s^3]
     reset_after : int or None
         Track reset: after this many consecutive epochs without an accepted TDoA update
         a trial's filter restarts from the current snapshot fix (as at initialisation),
-        so a filter that the gate has locked out of its measurements recovers. None (the
-        default): never.
+        so a filter that the gate has locked out of its measurements recovers. Default 2
+        (one refused epoch, an outlier, does not reset); None: never.
     backend : {"numba", "numpy"}
         ``"numba"`` (the default): the compiled per-trial kernels (the first use in a new
         environment compiles them, a few seconds, then numba's on-disk cache serves
@@ -114,7 +139,8 @@ class EkfParams:
     velocity_std: float = 10.0
     position_std: float | None = None
     gate_probability: float | None = 0.999
-    reset_after: int | None = None
+    reset_after: int | None = 2
+    manoeuvre_psd: float = 100.0
     backend: str = "numba"
 
     def __post_init__(self) -> None:
@@ -133,6 +159,13 @@ class EkfParams:
                 or not (math.isfinite(v) and v > 0)
             ):
                 raise ValueError(f"EkfParams.{name} = {v!r} must be a positive number")
+        qm = self.manoeuvre_psd
+        if (
+            isinstance(qm, bool)
+            or not isinstance(qm, int | float)
+            or not (math.isfinite(qm) and qm >= 0)
+        ):
+            raise ValueError(f"EkfParams.manoeuvre_psd = {qm!r} must be a number >= 0")
         g = self.gate_probability
         if g is not None and (
             isinstance(g, bool) or not isinstance(g, int | float) or not 0 < g < 1
@@ -256,6 +289,9 @@ class TdoaEkf:
     misses : ndarray of int, [T]
         Consecutive epochs of :meth:`step` without an accepted TDoA update (0 after a
         reset).
+    manoeuvre : ndarray of bool, [T]
+        The last :meth:`step` used the manoeuvre model (the cruise model's update was
+        refused).
     """
 
     def __init__(
@@ -269,6 +305,7 @@ class TdoaEkf:
             raise ValueError(f"covariance must have shape {(self.x.shape[0], 6, 6)}")
         self.params = EkfParams() if params is None else params
         self.misses = np.zeros(self.x.shape[0], dtype=np.int64)
+        self.manoeuvre = np.zeros(self.x.shape[0], dtype=bool)
 
     @classmethod
     def from_position(
@@ -316,18 +353,20 @@ class TdoaEkf:
         return self.params.backend == "numba"
 
     # ----------------------------------------------------------------- the steps
-    def predict(self, dt: ArrayLike) -> None:
-        """Advance by ``dt`` (a float or ``[T]``) [s]."""
+    def predict(self, dt: ArrayLike, accel_psd: float | None = None) -> None:
+        """Advance by ``dt`` (a float or ``[T]``) [s] with the PSD ``accel_psd``
+        [m^2/s^3] (default: the cruise PSD ``params.accel_psd``)."""
         n = self.n_trials
+        q = float(self.params.accel_psd if accel_psd is None else accel_psd)
         if self.compiled:
             from hexloc.flight._ekf_jit import predict_kernel
 
             d = _kernel_array(_dt(dt, n), (n,))
-            self.x, self.P = predict_kernel(*self._state(), d, float(self.params.accel_psd))
+            self.x, self.P = predict_kernel(*self._state(), d, q)
             return
         # F x, F P F^T + Q written out (the kernel's operations, in its order).
         d = _dt(dt, n)
-        x, p, q = self.x.copy(), self.P.copy(), float(self.params.accel_psd)
+        x, p = self.x.copy(), self.P.copy()
         x[:, :3] = x[:, :3] + d[:, None] * x[:, 3:]
         p[:, :3, :] = p[:, :3, :] + d[:, None, None] * p[:, 3:, :]
         p[:, :, :3] = p[:, :, :3] + d[:, None, None] * p[:, :, 3:]
@@ -544,8 +583,12 @@ class TdoaEkf:
         fix: ArrayLike,
         fix_std: float,
     ) -> tuple[NDArray[np.bool_], NDArray[np.float64], NDArray[np.bool_]]:
-        """One epoch: :meth:`predict`, :meth:`update_tdoa`, :meth:`update_altitude`, then
-        the track reset (``params.reset_after``).
+        """One epoch: :meth:`predict` and :meth:`update_tdoa`, with the manoeuvre fallback
+        (``params.manoeuvre_psd``: if the gate refuses the update, predict again from the
+        previous state with that PSD and retry; that prediction stands if the retry is
+        refused too), :meth:`update_altitude`, then the track reset
+        (``params.reset_after``). :attr:`manoeuvre` says which trials used the manoeuvre
+        model.
 
         Parameters
         ----------
@@ -573,9 +616,22 @@ class TdoaEkf:
             without an accepted TDoA update (:attr:`misses`).
         """
         ra = self.params.reset_after
+        qm = float(self.params.manoeuvre_psd)
         if not self.compiled:
+            x0, p0 = self.x, self.P
             self.predict(dt)
             acc, nis = self.update_tdoa(anchors, range_diff, range_std, mask)
+            man = ~acc & np.isfinite(nis) & (qm > 0.0)
+            if np.any(man):  # every trial retried (batched), the others' results dropped
+                xc, pc = self.x, self.P
+                self.x, self.P = x0, p0
+                self.predict(dt, qm)
+                acc_m, nis_m = self.update_tdoa(anchors, range_diff, range_std, mask)
+                self.x = np.where(man[:, None], self.x, xc)
+                self.P = np.where(man[:, None, None], self.P, pc)
+                acc = np.where(man, acc_m, acc)
+                nis = np.where(man, nis_m, nis)
+            self.manoeuvre = man
             self.update_altitude(altitude, altitude_std)
             self.misses = np.where(acc, 0, self.misses + 1)
             reset = np.zeros(acc.shape, dtype=bool)
@@ -592,9 +648,9 @@ class TdoaEkf:
         gated, thr = self._gate(a.shape[1])
         p = self.params
         sp = p.position_std if p.position_std is not None else float(fix_std)
-        self.x, self.P, self.misses, acc, nis, reset = step_kernel(
+        self.x, self.P, self.misses, acc, nis, reset, self.manoeuvre = step_kernel(
             *self._state(), k(self.misses, (n_t,), np.int64), k(_dt(dt, n_t), (n_t,)),
-            float(p.accel_psd), a, z, s, m, gated, thr, k(altitude, (n_t,)),
+            float(p.accel_psd), qm, a, z, s, m, gated, thr, k(altitude, (n_t,)),
             k(altitude_std, (n_t,)), 0 if ra is None else int(ra), k(fix, (n_t, 3)),
             float(sp), float(p.velocity_std),
         )  # fmt: skip
