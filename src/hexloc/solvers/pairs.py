@@ -1,0 +1,483 @@
+r"""Pairwise TDoA: range differences between arbitrary anchor pairs.
+
+A deployed system measures range differences between whatever anchor pairs its protocol
+pairs up, not a star against one reference: consecutive anchors (UWB "TDoA2"), arbitrary
+ordered pairs ("TDoA3"), several values of one pair in a window. For :math:`K` pairs
+:math:`(i_k, j_k)` among :math:`M` anchors,
+
+.. math:: \mathbf{d} = B\,\mathbf{r} + \mathbf{e}, \qquad
+          d_k = \lVert\mathbf{p} - \mathbf{a}_{j_k}\rVert
+              - \lVert\mathbf{p} - \mathbf{a}_{i_k}\rVert,
+
+with :math:`B` the :math:`K \times M` incidence matrix (+1 at :math:`j_k`, -1 at :math:`i_k`).
+Two error models, as the data say:
+
+*Per-node errors* (``range_std``, :math:`s_m`): each anchor's arrival time carries its own
+error, so :math:`\operatorname{cov}\mathbf{d} = B\,\operatorname{diag}(s^2)B^T`; pairs that share
+an anchor are correlated and a redundant set (more pairs than independent ones) has a
+singular covariance. The weighted least-squares cost with the pseudo-inverse depends on the
+data only through the least-squares star differences :math:`\hat{\mathbf{s}} = A^+\mathbf{d}`
+(:math:`A` is :math:`B` without the reference's column): the component of :math:`\mathbf{d}`
+outside the column space of :math:`B` is invisible to :math:`C^+`, and
+:math:`A^T (A C_\star A^T)^+ A = C_\star^{-1}` for the star covariance :math:`C_\star`. So a
+connected pair set is *exactly* the star problem of its anchors with the values
+:math:`\hat{\mathbf{s}}`, and every registered star solver (compiled or a plugin) solves it.
+
+*Per-pair errors* (``pair_std``, :math:`s_k`): each value comes from its own packets, so
+:math:`\operatorname{cov}\mathbf{d} = \operatorname{diag}(s_k^2)`. The compiled pairwise kernel
+(:mod:`hexloc.solvers._pairs_jit`) solves it: least squares (``gauss_newton``/``lm``), the
+M-estimators ``huber`` and ``tukey`` (each row its own residual, so one multipath row is
+down-weighted alone), and fault detection and exclusion (``fde``) on the rows.
+
+The Jacobian row of pair :math:`k` is :math:`(\mathbf{u}_{j_k} - \mathbf{u}_{i_k})^T`, the
+bound :func:`hexloc.bounds.tdoa_crlb_pairs`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = ["PAIR_METHODS", "PairSolution", "reduce_to_star", "solve_pairs"]
+
+#: Methods of the per-pair-error kernel and their loss codes.
+PAIR_METHODS = {"gauss_newton": 0, "lm": 0, "huber": 1, "tukey": 2, "fde": 3}
+
+#: Options of the per-pair kernel and their defaults.
+PAIR_OPTIONS = {
+    "max_iter": 100,
+    "xtol": 1e-9,
+    "huber_k": 1.345,
+    "tukey_c": 4.685,
+    "alpha": 0.01,
+    "lambda_max": 1e10,
+}
+
+
+@dataclass(frozen=True)
+class PairSolution:
+    """Result of :func:`solve_pairs`: the fields of :class:`hexloc.solvers.Solution` and
+    what a localizer reports per fix.
+
+    Attributes
+    ----------
+    position : ndarray, [T, 3]
+        Estimate; NaN where there is none. [m]
+    converged : ndarray of bool, [T]
+        Stopping rule met and the problem identifiable at the estimate.
+    iterations : ndarray of int, [T]
+    cost : ndarray, [T]
+        The objective at ``position`` (the final loss for robust methods). [-]
+    n_excluded : ndarray of int, [T]
+        Rows excluded (``fde``) or down-weighted below one half (``huber``, ``tukey``).
+    covariance : ndarray, [T, 3, 3]
+        Gauss-Newton covariance at the estimate, the inverse of :math:`J^T W J` with the
+        final robust weights (refused rows carry no information). [m^2]
+    row_weight : ndarray, [T, K]
+        Final weight of each row in [0, 1] (1 for least squares, 0 for unused or excluded
+        rows).
+    residual : ndarray, [T, K]
+        Measured minus modelled range difference at the estimate (NaN for unused rows). [m]
+    """
+
+    position: NDArray[np.float64]
+    converged: NDArray[np.bool_]
+    iterations: NDArray[np.int_]
+    cost: NDArray[np.float64]
+    n_excluded: NDArray[np.int_]
+    covariance: NDArray[np.float64]
+    row_weight: NDArray[np.float64]
+    residual: NDArray[np.float64]
+
+
+def _batch(name: str, value: ArrayLike | None, shape: tuple[int, ...]) -> NDArray[np.float64]:
+    arr = np.asarray(value, dtype=float)
+    try:
+        return np.broadcast_to(arr, shape).copy()
+    except ValueError:
+        raise ValueError(f"{name} must broadcast to shape {shape}, got {arr.shape}") from None
+
+
+def _inputs(anchors, pairs, range_diff, mask):
+    anchors = np.asarray(anchors, dtype=float)
+    if anchors.ndim != 3 or anchors.shape[-1] != 3 or anchors.shape[1] < 2:
+        raise ValueError(f"anchors must have shape (T, M, 3) with M >= 2, got {anchors.shape}")
+    t_n, m_n, _ = anchors.shape
+    pairs = np.asarray(pairs)
+    if pairs.ndim not in (2, 3) or pairs.shape[-1] != 2:
+        raise ValueError(f"pairs must have shape (T, K, 2) or (K, 2), got {pairs.shape}")
+    if pairs.size and not np.issubdtype(pairs.dtype, np.integer):
+        if not np.all(np.isfinite(pairs)) or np.any(pairs != np.round(pairs)):
+            raise ValueError("pairs must hold integer anchor indices")
+    pairs = pairs.astype(np.int64)
+    if pairs.ndim == 2:
+        pairs = np.broadcast_to(pairs, (t_n, *pairs.shape))
+    if pairs.shape[0] != t_n:
+        raise ValueError(f"pairs has {pairs.shape[0]} trials, anchors {t_n}")
+    k_n = pairs.shape[1]
+    if k_n < 1:
+        raise ValueError("pairs must hold at least one pair")
+    range_diff = _batch("range_diff", range_diff, (t_n, k_n))
+    used = (
+        np.ones((t_n, k_n), dtype=bool)
+        if mask is None
+        else np.broadcast_to(np.asarray(mask, dtype=bool), (t_n, k_n)).copy()
+    )
+    pi, pj = pairs[..., 0], pairs[..., 1]
+    bad = used & ((pi < 0) | (pi >= m_n) | (pj < 0) | (pj >= m_n))
+    if bad.any():
+        t, k = np.argwhere(bad)[0]
+        raise ValueError(
+            f"pairs[{t}, {k}] = ({pi[t, k]}, {pj[t, k]}) names an anchor outside 0..{m_n - 1}"
+        )
+    same = used & (pi == pj)
+    if same.any():
+        t, k = np.argwhere(same)[0]
+        raise ValueError(f"pairs[{t}, {k}] = ({pi[t, k]}, {pj[t, k]}) pairs an anchor with itself")
+    pi = np.where(used, pi, 0)
+    pj = np.where(used, pj, 1)
+    return anchors, pi, pj, range_diff, used
+
+
+def reduce_to_star(
+    anchors: ArrayLike,
+    pairs: ArrayLike,
+    range_diff: ArrayLike,
+    range_std: ArrayLike,
+    mask: ArrayLike | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_],
+           NDArray[np.int_], NDArray[np.int_]]:  # fmt: skip
+    r"""The star problem that a pair set with independent per-node errors is equal to.
+
+    Each trial's used pairs must connect their anchors (one group); the reference is the
+    anchor in the most pairs, and the star values are the least-squares solution
+    :math:`\hat{\mathbf{s}} = A^+\mathbf{d}` of the pair equations
+    :math:`d_k = s_{j_k} - s_{i_k}`, :math:`s_{ref} = 0`.
+
+    Parameters
+    ----------
+    anchors : array_like, [T, M, 3]
+        Anchor positions. [m]
+    pairs : array_like of int, [T, K, 2] or [K, 2]
+        ``(i, j)`` per row: ``range_diff = |p - a_j| - |p - a_i|``.
+    range_diff : array_like, [T, K]
+        Measured range differences. [m]
+    range_std : array_like, [T, M]
+        Each anchor's own range-error std. [m]
+    mask : array_like of bool, [T, K], optional
+        Used rows.
+
+    Returns
+    -------
+    anchors_star : ndarray, [T, M, 3]
+        Anchors reordered, the reference first; unused anchors last (masked). [m]
+    range_diff_star : ndarray, [T, M-1]
+        :math:`r_n - r_{ref}` of the reordered anchors 1..M-1. [m]
+    range_std_star : ndarray, [T, M]
+        ``range_std`` reordered. [m]
+    mask_star : ndarray of bool, [T, M]
+        Anchors in at least one used pair.
+    order : ndarray of int, [T, M]
+        ``anchors_star[t] = anchors[t, order[t]]``.
+    groups : ndarray of int, [T]
+        Number of unconnected groups among each trial's used anchors (1 is required for the
+        reduction to be exact; 0 for a trial without used rows).
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    anchors, pi, pj, d, used = _inputs(anchors, pairs, range_diff, mask)
+    t_n, m_n, _ = anchors.shape
+    range_std = _batch("range_std", range_std, (t_n, m_n))
+    rows = np.arange(t_n)[:, None]
+    deg = np.zeros((t_n, m_n))
+    np.add.at(deg, (np.broadcast_to(rows, pi.shape)[used], pi[used]), 1.0)
+    np.add.at(deg, (np.broadcast_to(rows, pj.shape)[used], pj[used]), 1.0)
+    node_used = deg > 0
+    # groups: connected components of the block-diagonal graph of all trials
+    off = (np.arange(t_n) * m_n)[:, None]
+    gi, gj = (pi + off)[used], (pj + off)[used]
+    graph = coo_matrix((np.ones(gi.size), (gi, gj)), shape=(t_n * m_n, t_n * m_n))
+    _, labels = connected_components(graph, directed=False)
+    labels = labels.reshape(t_n, m_n)
+    groups = np.zeros(t_n, dtype=np.int64)
+    for_count = np.where(node_used, labels, -1)
+    srt = np.sort(for_count, axis=1)
+    new = (srt[:, 1:] != srt[:, :-1]) & (srt[:, 1:] >= 0)
+    groups = new.sum(axis=1) + (srt[:, 0] >= 0)
+    ref = np.argmax(deg, axis=1)
+    # Laplacian L = B^T B and B^T d over the used rows
+    b = np.zeros((t_n, pi.shape[1], m_n))
+    kk = np.arange(pi.shape[1])[None, :]
+    b[rows, kk, pj] += used
+    b[rows, kk, pi] -= used
+    lap = np.swapaxes(b, 1, 2) @ b
+    rhs = np.einsum("tkm,tk->tm", b, np.where(used, d, 0.0))
+    fix = ~node_used.copy()
+    fix[np.arange(t_n), ref] = True
+    lap = np.where(fix[:, :, None] | fix[:, None, :], 0.0, lap)
+    lap[:, np.arange(m_n), np.arange(m_n)] += fix
+    rhs = np.where(fix, 0.0, rhs)
+    ok = groups == 1
+    lap[~ok] = np.eye(m_n)
+    s = np.linalg.solve(lap, rhs[..., None])[..., 0]
+    key = np.where(node_used, 1, 2)
+    key[np.arange(t_n), ref] = 0
+    order = np.argsort(key, axis=1, kind="stable")
+    a_star = np.take_along_axis(anchors, order[..., None], axis=1)
+    s_star = np.take_along_axis(s, order, axis=1)
+    std_star = np.take_along_axis(range_std, order, axis=1)
+    mask_star = np.take_along_axis(node_used, order, axis=1)
+    return a_star, s_star[:, 1:], std_star, mask_star, order, groups
+
+
+def solve_pairs(
+    method: str,
+    anchors: ArrayLike,
+    pairs: ArrayLike,
+    range_diff: ArrayLike,
+    *,
+    range_std: ArrayLike | None = None,
+    pair_std: ArrayLike | None = None,
+    x0: ArrayLike,
+    altitude: ArrayLike | None = None,
+    altitude_std: float | ArrayLike | None = None,
+    mask: ArrayLike | None = None,
+    **options: object,
+) -> PairSolution:
+    r"""Estimate positions from range differences between arbitrary anchor pairs.
+
+    Parameters
+    ----------
+    method : str
+        With ``range_std``: any registered solver (the pair set is reduced exactly to its
+        star problem, see :func:`reduce_to_star`). With ``pair_std`` (or neither, which
+        means equal per-pair errors): ``"gauss_newton"`` (``"lm"``), ``"huber"``,
+        ``"tukey"`` (least squares, then Huber, then Tukey from the Huber estimate) or
+        ``"fde"``.
+    anchors : array_like, [T, M, 3] or [M, 3]
+        Anchor positions. [m]
+    pairs : array_like of int, [T, K, 2] or [K, 2]
+        ``(i, j)`` per row, meaning ``range_diff = |p - a_j| - |p - a_i|``.
+    range_diff : array_like, [T, K]
+        Measured range differences. [m]
+    range_std : array_like, [T, M], optional
+        Independent per-anchor range errors (pairs sharing an anchor are correlated). [m]
+    pair_std : array_like, [T, K], optional
+        Independent per-row errors. [m]
+    x0 : array_like, [T, 3]
+        Start point. [m]
+    altitude : array_like, [T], optional
+        Height prior :math:`(z - h)^2/\sigma_h^2` (under the robust loss for ``huber`` and
+        ``tukey``). [m]
+    altitude_std : float or array_like [T], optional
+        Its std; required with ``altitude``. [m]
+    mask : array_like of bool, [T, K], optional
+        Used rows.
+    **options
+        Star solvers: their own options. Per-pair kernel: ``max_iter`` (100, per stage),
+        ``xtol`` (1e-9, relative step), ``huber_k`` (1.345), ``tukey_c`` (4.685, both in
+        units of the row's std), ``alpha`` (0.01, the fault test's false-alarm
+        probability), ``lambda_max``.
+
+    Returns
+    -------
+    PairSolution
+        Without a trial axis if ``anchors`` had none.
+
+    Raises
+    ------
+    ValueError
+        On a wrong shape, an anchor index out of range or ``i == j`` in a used row, both or
+        a non-positive error std, a method the error model cannot use, or (with
+        ``range_std``) a trial whose used pairs fall into unconnected groups.
+    """
+    single = np.ndim(anchors) == 2
+    if single:
+        anchors = np.asarray(anchors, dtype=float)[None]
+        pairs = np.asarray(pairs)[None] if np.ndim(pairs) == 2 else pairs
+        range_diff = np.asarray(range_diff, dtype=float)[None]
+        x0 = np.asarray(x0, dtype=float)[None]
+        range_std = None if range_std is None else np.asarray(range_std, dtype=float)[None]
+        pair_std = None if pair_std is None else np.asarray(pair_std, dtype=float)[None]
+        mask = None if mask is None else np.asarray(mask, dtype=bool)[None]
+        altitude = None if altitude is None else np.atleast_1d(np.asarray(altitude, float))
+    if range_std is not None and pair_std is not None:
+        raise ValueError("give range_std (per-anchor errors) or pair_std (per-row), not both")
+    if (altitude is None) != (altitude_std is None):
+        raise ValueError("altitude and altitude_std must be given together")
+    if range_std is not None:
+        sol = _solve_node_errors(method, anchors, pairs, range_diff, range_std, x0, altitude,
+                                 altitude_std, mask, options)  # fmt: skip
+    else:
+        sol = _solve_pair_errors(method, anchors, pairs, range_diff, pair_std, x0, altitude,
+                                 altitude_std, mask, options)  # fmt: skip
+    if single:
+        sol = PairSolution(*(np.asarray(getattr(sol, f))[0] for f in sol.__dataclass_fields__))
+    return sol
+
+
+def _model(anchors, pi, pj, position):
+    """Modelled range differences [T, K] and Jacobian rows [T, K, 3]."""
+    t = np.arange(anchors.shape[0])[:, None]
+    ai, aj = anchors[t, pi], anchors[t, pj]
+    vi, vj = position[:, None, :] - ai, position[:, None, :] - aj
+    ri, rj = np.linalg.norm(vi, axis=-1), np.linalg.norm(vj, axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        g = vj / rj[..., None] - vi / ri[..., None]
+    return rj - ri, g
+
+
+def _solve_node_errors(method, anchors, pairs, range_diff, range_std, x0, altitude, altitude_std,
+                       mask, options):  # fmt: skip
+    from hexloc.bounds import tdoa_crlb
+    from hexloc.solvers import solve
+
+    a_star, rd_star, std_star, mask_star, _, groups = reduce_to_star(
+        anchors, pairs, range_diff, range_std, mask
+    )
+    split = np.flatnonzero(groups > 1)
+    if split.size:
+        raise ValueError(
+            f"the used pairs of trial {split[0]} fall into {groups[split[0]]} unconnected "
+            "groups of anchors; with per-anchor errors (range_std) every pair must connect "
+            "to the others (or give per-row errors, pair_std)"
+        )
+    sol = solve(method, a_star, rd_star, range_std=std_star, x0=x0, altitude=altitude,
+                altitude_std=altitude_std, mask=mask_star, **options)  # fmt: skip
+    anchors_, pi, pj, d, used = _inputs(anchors, pairs, range_diff, mask)
+    pos = np.where(np.isfinite(sol.position), sol.position, 0.0)
+    # the star problem's bound at the estimate: the same information as the pairs'
+    cov = tdoa_crlb(a_star, pos, std_star, altitude_std=altitude_std, mask=mask_star)
+    cov[~np.all(np.isfinite(sol.position), axis=1)] = np.nan
+    h, _ = _model(anchors_, pi, pj, pos)
+    resid = np.where(used & np.isfinite(sol.position[:, :1]), d - h, np.nan)
+    n_ex = sol.n_excluded if sol.n_excluded is not None else np.zeros(len(pos), dtype=int)
+    return PairSolution(
+        position=sol.position,
+        converged=sol.converged,
+        iterations=sol.iterations,
+        cost=sol.cost,
+        n_excluded=np.asarray(n_ex, dtype=int),
+        covariance=cov,
+        row_weight=used.astype(float),
+        residual=resid,
+    )
+
+
+def _solve_pair_errors(method, anchors, pairs, range_diff, pair_std, x0, altitude, altitude_std,
+                       mask, options):  # fmt: skip
+    from scipy.stats import chi2
+
+    from hexloc.solvers._core import RUNAWAY_FACTOR
+    from hexloc.solvers._pairs_jit import pairs_kernel
+
+    if method not in PAIR_METHODS:
+        raise ValueError(
+            f"solver {method!r} takes pairs with per-anchor errors (range_std) only; with "
+            f"per-row errors use one of {sorted(PAIR_METHODS)}"
+        )
+    for key in options:
+        if key not in PAIR_OPTIONS:
+            raise ValueError(
+                f"solver {method!r} on pairs has no option {key!r} (it takes {list(PAIR_OPTIONS)})"
+            )
+    opt = {**PAIR_OPTIONS, **options}
+    if isinstance(opt["max_iter"], bool) or int(opt["max_iter"]) < 1:  # type: ignore[arg-type]
+        raise ValueError(f"solver option max_iter = {opt['max_iter']!r} must be an integer >= 1")
+    anchors, pi, pj, d, used = _inputs(anchors, pairs, range_diff, mask)
+    t_n, k_n = d.shape
+    std = np.ones((t_n, k_n)) if pair_std is None else _batch("pair_std", pair_std, (t_n, k_n))
+    if np.any(used & ~(std > 0)):
+        raise ValueError("pair_std must be positive and finite in every used row")
+    x0 = _batch("x0", x0, (t_n, 3))
+    t = np.arange(t_n)[:, None]
+    used &= np.isfinite(d) & np.isfinite(std)
+    used &= np.all(np.isfinite(anchors[t, pi]), -1) & np.all(np.isfinite(anchors[t, pj]), -1)
+    has_alt = altitude is not None
+    if has_alt:
+        h = _batch("altitude", altitude, (t_n,))
+        sh = _batch("altitude_std", altitude_std, (t_n,))
+        alt_ok = np.isfinite(h) & np.isfinite(sh) & (sh > 0)
+    # centre each trial on its used anchors, for conditioning
+    w_a = np.zeros(anchors.shape[:2])
+    np.add.at(w_a, (np.broadcast_to(t, pi.shape)[used], pi[used]), 1.0)
+    np.add.at(w_a, (np.broadcast_to(t, pj.shape)[used], pj[used]), 1.0)
+    clean = np.where(np.isfinite(anchors), anchors, 0.0)
+    n_w = np.maximum(w_a.sum(1, keepdims=True), 1.0)
+    origin = (clean * w_a[..., None]).sum(1) / n_w
+    origin[:, 2] = 0.0  # heights stay as they are (the altimeter's frame)
+    good_x0 = np.all(np.isfinite(x0), axis=1)
+    c = np.ascontiguousarray
+    dof_max = k_n + 2
+    thr = chi2.isf(float(opt["alpha"]), np.maximum(np.arange(dof_max), 1))  # type: ignore[arg-type]
+    wts = np.where(used, 1.0 / np.where(used, std, 1.0) ** 2, 0.0)
+    alt_in = np.where(alt_ok, h, 0.0) if has_alt else np.zeros(t_n)
+    alt_w = np.where(alt_ok, 1.0 / np.where(alt_ok, sh, 1.0) ** 2, 0.0) if has_alt else alt_in
+
+    def run(rows: NDArray[np.int_], start: NDArray[np.float64]) -> tuple:
+        return pairs_kernel(
+            c((clean - origin[:, None, :])[rows]),
+            c(pi[rows]),
+            c(pj[rows]),
+            c(np.where(used, d, 0.0)[rows]),
+            c(wts[rows]),
+            c((used & good_x0[:, None])[rows]),
+            c(start),
+            has_alt,
+            c(alt_in[rows]),
+            c(alt_w[rows]),
+            PAIR_METHODS[method],
+            float(opt["huber_k"]),  # type: ignore[arg-type]
+            float(opt["tukey_c"]),  # type: ignore[arg-type]
+            thr,
+            3 if has_alt else 4,
+            int(opt["max_iter"]),  # type: ignore[call-overload]
+            float(opt["xtol"]),  # type: ignore[arg-type]
+            float(opt["lambda_max"]),  # type: ignore[arg-type]
+            RUNAWAY_FACTOR,
+            1e-10,
+        )
+
+    every = np.arange(t_n)
+    out = list(run(every, np.where(good_x0[:, None], x0 - origin, 0.0)))
+    # A start far from the anchors can leave a solve in a valley that runs outwards (a
+    # misweighted or inconsistent problem): such trials start again from the centre of
+    # their anchors (at the altimeter's height) and keep whichever answer is better.
+    again = np.flatnonzero(good_x0 & ~(out[0 + 7] & out[1]))
+    if again.size:
+        centre = np.zeros((again.size, 3))
+        centre[:, 2] = (clean[again] * w_a[again, :, None]).sum(1)[:, 2] / n_w[again, 0]
+        if has_alt:
+            centre[:, 2] = np.where(alt_ok[again], alt_in[again], centre[:, 2])
+        retry = run(again, centre)
+        better = (retry[7] & retry[1]) | (~out[7][again] & retry[7])
+        better |= retry[7] & out[7][again] & (retry[3] < out[3][again])
+        take = again[better]
+        for n in range(len(out)):
+            out[n][take] = retry[n][better]
+        out[2][again] += retry[2]
+    pos, conv, iters, cost, normal, row_w, resid, checked = out
+    ok = checked & good_x0
+    position = np.where(ok[:, None], pos + origin, np.nan)
+    n_info = np.empty((t_n, 3, 3))
+    idx = [(0, 1, 2), (1, 3, 4), (2, 4, 5)]
+    for r in range(3):
+        for q in range(3):
+            n_info[:, r, q] = normal[:, idx[r][q]]
+    cov = np.full((t_n, 3, 3), np.nan)
+    if ok.any():
+        cov[ok] = np.linalg.inv(n_info[ok])
+    excluded = (row_w < 0.5) & used if method != "gauss_newton" and method != "lm" else used & False
+    return PairSolution(
+        position=position,
+        converged=ok & conv,
+        iterations=iters.astype(int),
+        cost=np.where(ok, cost, np.nan),
+        n_excluded=excluded.sum(axis=1).astype(int),
+        covariance=cov,
+        row_weight=np.where(ok[:, None], row_w, 0.0),
+        residual=np.where(ok[:, None], resid, np.nan),
+    )
