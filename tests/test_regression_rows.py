@@ -4,11 +4,11 @@
 ``configs/quick.toml`` as the release that made them computed them (see
 ``make_reference.py`` there). Floating-point columns are compared on the rows whose solve
 converged in the reference, to 1e-6 m / relative 1e-6: numba compiles for the host CPU, so
-the last bits of a solve differ between machines, and an iterative solve carries them to its stopping tolerance. A solve that
-did not converge stops wherever its iteration limit or a safeguard left it, which rounding
-and any change of a safeguard move freely; those rows must keep their count and keys, not
-their numbers. Every other column must be equal. Columns added since the reference are
-ignored; none may be missing.
+the last bits of a solve differ between machines, and an iterative solve carries them to its
+stopping tolerance. A solve that did not converge stops wherever its iteration limit or a
+safeguard left it, which rounding and any change of a safeguard move freely; those rows must
+keep their count and keys, not their numbers. Every other column must be equal. Columns
+added since the reference are ignored; none may be missing.
 """
 
 from __future__ import annotations
