@@ -31,6 +31,8 @@ from hexloc.solvers._kernels import solve3
 
 #: Loss codes of :func:`pairs_kernel`.
 LS, HUBER, TUKEY, FDE = 0, 1, 2, 3
+#: Huber constant of the height prior under a robust loss (in units of its std).
+ALT_HUBER = 1.345
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -99,10 +101,14 @@ def _evaluate(x, a, pi, pj, d, w, use, has_alt, alt, aw, loss, c, grad, nrm, e):
         nrm[4] += om * g1 * g2
         nrm[5] += om * g2 * g2
     if has_alt:
+        # the height prior is never refused outright: under a robust loss it takes
+        # Huber's (convex) loss, so a window whose rows fit a mirror image far from the
+        # altimeter's height cannot simply discard the altimeter
         ez = alt - x[2]
         z = ez * math.sqrt(aw)
-        cost += _rho(z, loss, c)
-        om = _psi_weight(z, loss, c) * aw
+        la = LS if loss == LS else HUBER
+        cost += _rho(z, la, ALT_HUBER)
+        om = _psi_weight(z, la, ALT_HUBER) * aw
         grad[2] += om * ez
         nrm[5] += om
     return cost

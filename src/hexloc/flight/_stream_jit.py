@@ -1,0 +1,244 @@
+"""Compiled kernel of :mod:`hexloc.flight.stream`: one scalar update per measurement.
+
+The state is ``[x, y, z, vx, vy, vz]`` with a constant-velocity model driven by white
+acceleration; each event is predicted to its own time and then
+
+* kind 0, a range difference ``|p - a_j| - |p - a_i|`` with its std;
+* kind 1, a height reading ``z`` with its std;
+* kind 2, an output time (no information; the state is recorded there).
+
+A normalised-innovation gate refuses a measurement whose squared innovation exceeds the
+threshold in units of its predicted variance. A run of refusals that lasts longer than
+``recover_time`` while at least ``recover_rows`` range differences were refused means the
+filter has drifted, not the measurements: the state is re-initialised from the nearest
+good snapshot fix (or, if none is near, the position covariance is inflated) and the
+smoother treats the re-initialisation as the start of a new segment.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from hexloc._jit import drop_stale_caches
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _predict(x, p, dt, q):
+    """x <- F x, P <- F P F^T + Q for the constant-velocity model."""
+    for i in range(3):
+        x[i] += dt * x[i + 3]
+    # blocks: P11 += dt (P12 + P21) + dt^2 P22; P12 += dt P22; P21 += dt P22
+    for i in range(3):
+        for j in range(3):
+            p[i, j] += dt * (p[i, j + 3] + p[i + 3, j]) + dt * dt * p[i + 3, j + 3]
+    for i in range(3):
+        for j in range(3):
+            p[i, j + 3] += dt * p[i + 3, j + 3]
+            p[i + 3, j] += dt * p[i + 3, j + 3]
+    q3, q2, q1 = q * dt * dt * dt / 3.0, q * dt * dt / 2.0, q * dt
+    for i in range(3):
+        p[i, i] += q3
+        p[i, i + 3] += q2
+        p[i + 3, i] += q2
+        p[i + 3, i + 3] += q1
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _update(x, p, g, nu, r2, gate, ph):
+    """Scalar update with H = [g, 0]; returns (accepted, normalised innovation squared)."""
+    for i in range(6):
+        ph[i] = p[i, 0] * g[0] + p[i, 1] * g[1] + p[i, 2] * g[2]
+    s = g[0] * ph[0] + g[1] * ph[1] + g[2] * ph[2] + r2
+    if not (s > 0.0):
+        return False, np.inf
+    nis = nu * nu / s
+    if nis > gate:
+        return False, nis
+    for i in range(6):
+        x[i] += ph[i] * nu / s
+    for i in range(6):
+        for j in range(i, 6):
+            v = p[i, j] - ph[i] * ph[j] / s
+            p[i, j] = v
+            p[j, i] = v
+    return True, nis
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _reset(x, p, pos, var, vel_var):
+    for i in range(3):
+        x[i] = pos[i]
+        x[i + 3] = 0.0
+    for i in range(6):
+        for j in range(6):
+            p[i, j] = 0.0
+    for i in range(3):
+        p[i, i] = var[i]
+        p[i + 3, i + 3] = vel_var
+
+
+@njit(cache=True, error_model="numpy")
+def stream_kernel(
+    kind, t, ii, jj, value, std, anchors, x_init, p_init, accel_psd, gate, recover_time,
+    recover_rows, fix_t, fix_pos, fix_var, vel_var, inflate_var, store,
+):  # fmt: skip
+    """Run the filter over time-sorted events.
+
+    Parameters
+    ----------
+    kind, t, ii, jj, value, std : [E]
+        Events (see the module docstring), times [s], anchor indices, measured value [m]
+        and its std [m].
+    anchors : [M, 3]
+    x_init : [6], p_init : [6, 6]
+        State at the first event.
+    accel_psd : float
+        White-acceleration PSD q. [m^2/s^3]
+    gate : float
+        NIS threshold (chi-square, one degree of freedom).
+    recover_time : float, recover_rows : int
+        The re-initialisation rule.
+    fix_t [F], fix_pos [F, 3], fix_var [F, 3]
+        Good snapshot fixes to re-initialise from (sorted by time).
+    vel_var, inflate_var : float
+        Velocity variance after a re-initialisation; position variance added when no fix
+        is near.
+    store : bool
+        Keep what the smoother needs (per-event predicted and filtered moments).
+
+    Returns
+    -------
+    xf [E, 6], pf [E, 6, 6] or empty, xp, pp (the same before each update), accepted [E]
+    bool, nis [E], segment_start [E] bool, resets int.
+    """
+    e_n = kind.shape[0]
+    x = x_init.copy()
+    p = p_init.copy()
+    n_store = e_n if store else 0
+    xf = np.empty((e_n, 6))
+    pdiag = np.empty((e_n, 6))
+    pf = np.empty((n_store, 6, 6))
+    xp = np.empty((n_store, 6))
+    pp = np.empty((n_store, 6, 6))
+    accepted = np.zeros(e_n, dtype=np.bool_)
+    nis_out = np.full(e_n, np.nan)
+    seg = np.zeros(e_n, dtype=np.bool_)
+    g = np.empty(3)
+    ph = np.empty(6)
+    t_prev = t[0] if e_n else 0.0
+    last_ok = t_prev
+    refused = 0
+    resets = 0
+    f_ptr = 0
+    f_n = fix_t.shape[0]
+    for k in range(e_n):
+        dt = t[k] - t_prev
+        if dt > 0.0:
+            _predict(x, p, dt, accel_psd)
+        t_prev = t[k]
+        if store:
+            for i in range(6):
+                xp[k, i] = x[i]
+                for j in range(6):
+                    pp[k, i, j] = p[i, j]
+        kd = kind[k]
+        if kd == 0:
+            a_i = anchors[ii[k]]
+            a_j = anchors[jj[k]]
+            di0, di1, di2 = x[0] - a_i[0], x[1] - a_i[1], x[2] - a_i[2]
+            dj0, dj1, dj2 = x[0] - a_j[0], x[1] - a_j[1], x[2] - a_j[2]
+            ri = math.sqrt(di0 * di0 + di1 * di1 + di2 * di2)
+            rj = math.sqrt(dj0 * dj0 + dj1 * dj1 + dj2 * dj2)
+            if ri > 0.0 and rj > 0.0:
+                g[0] = dj0 / rj - di0 / ri
+                g[1] = dj1 / rj - di1 / ri
+                g[2] = dj2 / rj - di2 / ri
+                ok, nis = _update(x, p, g, value[k] - (rj - ri), std[k] * std[k], gate, ph)
+                accepted[k] = ok
+                nis_out[k] = nis
+                if ok:
+                    refused = 0
+                    last_ok = t[k]
+                else:
+                    refused += 1
+            if refused >= recover_rows and t[k] - last_ok >= recover_time:
+                # the nearest good fix in time
+                while f_ptr + 1 < f_n and abs(fix_t[f_ptr + 1] - t[k]) <= abs(fix_t[f_ptr] - t[k]):
+                    f_ptr += 1
+                if f_n > 0 and abs(fix_t[f_ptr] - t[k]) <= recover_time:
+                    _reset(x, p, fix_pos[f_ptr], fix_var[f_ptr], vel_var)
+                else:
+                    for i in range(3):
+                        p[i, i] += inflate_var
+                refused = 0
+                last_ok = t[k]
+                resets += 1
+                seg[k] = True
+                if store:  # the segment starts here, from the re-initialised state
+                    for i in range(6):
+                        xp[k, i] = x[i]
+                        for j in range(6):
+                            pp[k, i, j] = p[i, j]
+        elif kd == 1:
+            g[0] = 0.0
+            g[1] = 0.0
+            g[2] = 1.0
+            ok, nis = _update(x, p, g, value[k] - x[2], std[k] * std[k], gate, ph)
+            accepted[k] = ok
+            nis_out[k] = nis
+        for i in range(6):
+            xf[k, i] = x[i]
+            pdiag[k, i] = p[i, i]
+        if store:
+            for i in range(6):
+                for j in range(6):
+                    pf[k, i, j] = p[i, j]
+    return xf, pdiag, pf, xp, pp, accepted, nis_out, seg, resets
+
+
+@njit(cache=True, error_model="numpy")
+def smooth_kernel(t, xf, pf, xp, pp, seg):
+    """Rauch-Tung-Striebel pass over the stored moments; a segment start ends the pass
+    backwards (the state there was re-initialised, not predicted). Returns the smoothed
+    states [E, 6] and covariance diagonals [E, 6]."""
+    e_n = t.shape[0]
+    xs = np.empty((e_n, 6))
+    ps = np.empty((e_n, 6, 6))
+    dg = np.empty((e_n, 6))
+    if e_n == 0:
+        return xs, dg
+    xs[e_n - 1] = xf[e_n - 1]
+    ps[e_n - 1] = pf[e_n - 1]
+    f = np.eye(6)
+    c = np.empty((6, 6))
+    tmp = np.empty((6, 6))
+    for k in range(e_n - 2, -1, -1):
+        if seg[k + 1]:
+            xs[k] = xf[k]
+            ps[k] = pf[k]
+            continue
+        dt = t[k + 1] - t[k]
+        for i in range(3):
+            f[i, i + 3] = dt
+        # C = Pf F^T Pp^-1
+        pft = pf[k] @ f.T
+        inv = np.linalg.inv(pp[k + 1])
+        c[:, :] = pft @ inv
+        for i in range(6):
+            acc = 0.0
+            for j in range(6):
+                acc += c[i, j] * (xs[k + 1, j] - xp[k + 1, j])
+            xs[k, i] = xf[k, i] + acc
+        tmp[:, :] = ps[k + 1] - pp[k + 1]
+        ps[k] = pf[k] + c @ tmp @ c.T
+    for k in range(e_n):
+        for i in range(6):
+            dg[k, i] = ps[k, i, i]
+    return xs, dg
+
+
+# A kernel whose helpers changed must not load its old machine code.
+drop_stale_caches(globals())

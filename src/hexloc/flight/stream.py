@@ -1,0 +1,221 @@
+r"""An asynchronous tracker: one scalar update per measurement, at its own time.
+
+A deployed receiver sees a stream: range differences between whatever anchor pairs arrive,
+each at its own timestamp, and an altimeter at another rate. The filter predicts its
+constant-velocity state :math:`[\mathbf{p}, \mathbf{v}]` (white acceleration of PSD
+:math:`q`) to each measurement's time and updates with that measurement alone:
+
+.. math::
+    h(\mathbf{x}) = \lVert\mathbf{p} - \mathbf{a}_j\rVert - \lVert\mathbf{p} - \mathbf{a}_i\rVert,
+    \qquad H = [(\mathbf{u}_j - \mathbf{u}_i)^T, \mathbf{0}^T]
+
+for a range difference and :math:`h = z`, :math:`H = [\mathbf{e}_z^T, \mathbf{0}^T]` for a
+height reading. A scalar update needs no matrix inverse, so a stream of a million rows
+takes about a second.
+
+Outliers (multipath, NLOS: metres off in a few percent of rows) are refused by a
+normalised-innovation gate, :math:`\nu^2 / S > \chi^2_{1}(P_g)`. A gate alone can lock a
+filter out: once the state has drifted (a burst of outliers that got through, a manoeuvre
+the model did not foresee), every good row looks like an outlier and the prediction coasts
+on. So the gate has a way back: when range differences have been refused for longer than
+``recover_time`` (and at least ``recover_rows`` of them), the state is re-initialised from
+the nearest good snapshot fix, or, without one, the position covariance is inflated until
+rows pass again.
+
+Offline, a Rauch-Tung-Striebel pass smooths the track; a re-initialisation starts a new
+segment (nothing is smoothed across it).
+
+The same filter serves recorded logs (:func:`hexloc.locate.locate`) and any stream built
+from simulated measurements.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = ["EVENT_ALTITUDE", "EVENT_OUTPUT", "EVENT_TDOA", "StreamParams", "StreamTrack", "track"]
+
+#: Event kinds of a stream.
+EVENT_TDOA, EVENT_ALTITUDE, EVENT_OUTPUT = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class StreamParams:
+    """Settings of the asynchronous tracker.
+
+    Attributes
+    ----------
+    accel_psd : float
+        White-acceleration PSD :math:`q`; the velocity wanders by :math:`\\sqrt{q}` m/s in
+        one second. Default 2 m²/s³: a small multirotor's manoeuvres of 1-2 m/s² held for
+        about a second (:math:`q \\approx \\sigma_a^2 \\tau`). [m^2/s^3]
+    gate_probability : float
+        Probability of the chi-square (one degree of freedom) gate: 0.999 refuses a good
+        row once in a thousand and anything beyond 3.3 predicted standard deviations. [-]
+    recover_time : float
+        Refusals lasting longer than this re-initialise the filter. Default 0.25 s: at
+        1-2 m/s the track has drifted by tens of centimetres, several times the rows'
+        error, while a burst of outliers from one blocked anchor leaves other pairs to
+        pass. [s]
+    recover_rows : int
+        ... and at least this many refused range differences in a row.
+    velocity_std : float
+        Velocity std after an initialisation from a fix (a vehicle in slow flight). [m/s]
+    inflate_std : float
+        Position std added when no fix is near to re-initialise from. [m]
+    """
+
+    accel_psd: float = 2.0
+    gate_probability: float = 0.999
+    recover_time: float = 0.25
+    recover_rows: int = 10
+    velocity_std: float = 1.0
+    inflate_std: float = 1.0
+
+    def __post_init__(self) -> None:
+        checks = {
+            "accel_psd": (self.accel_psd, 1e-6, 1e6),
+            "gate_probability": (self.gate_probability, 0.5, 1 - 1e-12),
+            "recover_time": (self.recover_time, 1e-3, 1e3),
+            "recover_rows": (self.recover_rows, 1, 1e6),
+            "velocity_std": (self.velocity_std, 1e-6, 1e3),
+            "inflate_std": (self.inflate_std, 1e-6, 1e4),
+        }
+        for key, (value, lo, hi) in checks.items():
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise ValueError(f"tracker.{key} must be a number (got {value!r})")
+            if not (lo <= value <= hi):
+                raise ValueError(f"tracker.{key} = {value!r} is outside [{lo:g}, {hi:g}]")
+
+
+@dataclass(frozen=True)
+class StreamTrack:
+    """The tracker's output at the output events.
+
+    Attributes
+    ----------
+    t : ndarray, [N]
+        Output times. [s]
+    state, std : ndarray, [N, 6]
+        Filtered (causal) state and per-component std. [m, m/s]
+    smoothed, smoothed_std : ndarray, [N, 6] or None
+        The same after the backward pass (offline).
+    accepted : ndarray of bool, [E]
+        Per input event (time-sorted), whether its update passed the gate.
+    nis : ndarray, [E]
+        Normalised innovation squared of each measurement.
+    resets : int
+        Re-initialisations (lock-outs recovered from).
+    """
+
+    t: NDArray[np.float64]
+    state: NDArray[np.float64]
+    std: NDArray[np.float64]
+    smoothed: NDArray[np.float64] | None
+    smoothed_std: NDArray[np.float64] | None
+    accepted: NDArray[np.bool_]
+    nis: NDArray[np.float64]
+    resets: int
+
+
+def track(
+    anchors: ArrayLike,
+    kind: ArrayLike,
+    t: ArrayLike,
+    i: ArrayLike,
+    j: ArrayLike,
+    value: ArrayLike,
+    std: ArrayLike,
+    *,
+    x_init: ArrayLike,
+    position_std: ArrayLike,
+    params: StreamParams = StreamParams(),
+    fixes: tuple[ArrayLike, ArrayLike, ArrayLike] | None = None,
+    smooth: bool = True,
+) -> StreamTrack:
+    """Track through a time-sorted stream of events.
+
+    Parameters
+    ----------
+    anchors : array_like, [M, 3]
+        Anchor positions. [m]
+    kind : array_like of int, [E]
+        :data:`EVENT_TDOA`, :data:`EVENT_ALTITUDE` or :data:`EVENT_OUTPUT` per event.
+    t : array_like, [E]
+        Event times, non-decreasing. [s]
+    i, j : array_like of int, [E]
+        Anchor indices of a range difference (ignored for other kinds).
+    value, std : array_like, [E]
+        The measurement (range difference or height) and its std. [m]
+    x_init : array_like, [3] or [6]
+        Initial position (and velocity). [m, m/s]
+    position_std : array_like, [3]
+        Its std. [m]
+    params : StreamParams
+    fixes : (t [F], position [F, 3], variance [F, 3]), optional
+        Good snapshot fixes to re-initialise from.
+    smooth : bool
+        Also run the backward (Rauch-Tung-Striebel) pass.
+
+    Returns
+    -------
+    StreamTrack
+    """
+    from scipy.stats import chi2
+
+    from hexloc.flight._stream_jit import smooth_kernel, stream_kernel
+
+    kind = np.ascontiguousarray(kind, dtype=np.int64)
+    t = np.ascontiguousarray(t, dtype=float)
+    if t.size and np.any(np.diff(t) < 0):
+        raise ValueError("stream times must be non-decreasing")
+    x0 = np.zeros(6)
+    xi = np.asarray(x_init, dtype=float)
+    x0[: xi.size] = xi
+    p0 = np.zeros((6, 6))
+    p0[:3, :3] = np.diag(np.asarray(position_std, dtype=float) ** 2)
+    p0[3:, 3:] = np.eye(3) * params.velocity_std**2
+    if fixes is None:
+        fixes = (np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)))
+    f_t, f_p, f_v = (np.ascontiguousarray(a, dtype=float) for a in fixes)
+    c = np.ascontiguousarray
+    out = stream_kernel(
+        kind,
+        t,
+        c(i, dtype=np.int64),
+        c(j, dtype=np.int64),
+        c(value, dtype=float),
+        c(std, dtype=float),
+        c(anchors, dtype=float),
+        x0,
+        p0,
+        float(params.accel_psd),
+        float(chi2.isf(1.0 - params.gate_probability, 1)),
+        float(params.recover_time),
+        int(params.recover_rows),
+        f_t,
+        c(f_p.reshape(-1, 3)),
+        c(f_v.reshape(-1, 3)),
+        float(params.velocity_std**2),
+        float(params.inflate_std**2),
+        bool(smooth),
+    )
+    xf, pdiag, pf, xp, pp, accepted, nis, seg, resets = out
+    sel = kind == EVENT_OUTPUT
+    xs = ps = None
+    if smooth:
+        xs_all, ps_all = smooth_kernel(t, xf, pf, xp, pp, seg)
+        xs, ps = xs_all[sel], np.sqrt(np.maximum(ps_all[sel], 0.0))
+    return StreamTrack(
+        t=t[sel],
+        state=xf[sel],
+        std=np.sqrt(np.maximum(pdiag[sel], 0.0)),
+        smoothed=xs,
+        smoothed_std=ps,
+        accepted=accepted,
+        nis=nis,
+        resets=int(resets),
+    )

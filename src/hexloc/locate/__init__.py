@@ -1,0 +1,226 @@
+"""Localizing from a recorded (or simulated) measurement log.
+
+``hexloc.locate(folder)`` (or :func:`locate`) reads a flight's log (:mod:`hexloc.locate.log`),
+computes robust windowed snapshot fixes (:mod:`hexloc.locate.fixes`), tracks through the
+stream of measurements with the asynchronous filter (:mod:`hexloc.flight.stream`), smooths
+the track offline and, where the log holds reference positions, evaluates both
+(:mod:`hexloc.locate.evaluate`). :func:`write` stores the result: ``fixes.parquet``,
+``track.parquet`` and, with truth, ``summary.json``, ``report.md`` and figures.
+
+The estimators never see ``truth``: :func:`locate` strips it before anything is computed.
+"""
+
+from __future__ import annotations
+
+import sys
+import types
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from hexloc.locate.fixes import Fixes, FixOptions, snapshot_fixes
+from hexloc.locate.log import FlightLog, LogError, read_log
+
+__all__ = [
+    "FixOptions",
+    "Fixes",
+    "FlightLog",
+    "LocateResult",
+    "LogError",
+    "TrackOptions",
+    "locate",
+    "read_log",
+    "write",
+]
+
+
+@dataclass(frozen=True)
+class TrackOptions:
+    """Settings of the track (see :class:`hexloc.flight.stream.StreamParams` for the
+    filter's own).
+
+    Attributes
+    ----------
+    enabled : bool
+        Track at all.
+    smooth : bool
+        Report the smoothed (offline, forward-backward) track; ``False`` the causal one.
+    accel_psd, gate_probability, recover_time : float
+        The filter's process noise [m^2/s^3], gate probability [-] and lock-out recovery
+        time [s].
+    """
+
+    enabled: bool = True
+    smooth: bool = True
+    accel_psd: float = 2.0
+    gate_probability: float = 0.999
+    recover_time: float = 0.25
+
+
+@dataclass(frozen=True)
+class LocateResult:
+    """What :func:`locate` returns.
+
+    Attributes
+    ----------
+    log : FlightLog
+        The log as read (truth included, if it had one).
+    fixes : Fixes
+    track : dict of arrays or None
+        ``t`` [N], ``position`` [N, 3], ``velocity`` [N, 3], ``std`` [N, 3] and the causal
+        ``filtered`` position [N, 3]; ``resets``, ``accepted_share``.
+    summary : dict or None
+        The evaluation against the truth (see :func:`hexloc.locate.evaluate.evaluate`).
+    options : dict
+    """
+
+    log: FlightLog
+    fixes: Fixes
+    track: dict | None
+    summary: dict | None
+    options: dict = field(default_factory=dict)
+
+
+def _events(log: FlightLog, fixes: Fixes, fix_opt: FixOptions):
+    """The time-sorted event stream of a log (TDoA rows, altimeter readings, outputs)."""
+    from hexloc.flight.stream import EVENT_ALTITUDE, EVENT_OUTPUT, EVENT_TDOA
+
+    parts_t = [log.t, fixes.t]
+    parts_k = [np.full(log.t.size, EVENT_TDOA), np.full(fixes.t.size, EVENT_OUTPUT)]
+    parts_i = [log.i, np.zeros(fixes.t.size, dtype=np.int64)]
+    parts_j = [log.j, np.zeros(fixes.t.size, dtype=np.int64)]
+    parts_v = [log.tdoa, np.zeros(fixes.t.size)]
+    parts_s = [np.full(log.t.size, fix_opt.tdoa_std), np.ones(fixes.t.size)]
+    if log.altimeter is not None and fix_opt.use_altimeter:
+        ta, ra = log.altimeter
+        th2 = np.deg2rad(fix_opt.altimeter_tilt) ** 2
+        parts_t.append(ta)
+        parts_k.append(np.full(ta.size, EVENT_ALTITUDE))
+        parts_i.append(np.zeros(ta.size, dtype=np.int64))
+        parts_j.append(np.zeros(ta.size, dtype=np.int64))
+        parts_v.append(fix_opt.floor_z + fix_opt.altimeter_bias + ra * (1 - th2 / 2))
+        parts_s.append(np.hypot(fix_opt.altimeter_std, ra * th2 / 2))
+    t = np.concatenate(parts_t)
+    # outputs after the measurements of the same instant
+    kind = np.concatenate(parts_k)
+    order = np.lexsort((kind == EVENT_OUTPUT, t))
+    cat = [np.concatenate(p)[order] for p in (parts_i, parts_j, parts_v, parts_s)]
+    return kind[order], t[order], *cat
+
+
+def _track(log: FlightLog, fixes: Fixes, fix_opt: FixOptions, opt: TrackOptions) -> dict | None:
+    from hexloc.flight.stream import EVENT_OUTPUT, EVENT_TDOA, StreamParams, track
+
+    good = np.flatnonzero(fixes.converged)
+    if good.size == 0:
+        return None
+    first = good[0]
+    kind, t, i, j, v, s = _events(log, fixes, fix_opt)
+    start = np.searchsorted(t, fixes.t[first], side="left")
+    sl = slice(start, None)
+    params = StreamParams(
+        accel_psd=opt.accel_psd,
+        gate_probability=opt.gate_probability,
+        recover_time=opt.recover_time,
+    )
+    var = fixes.std[good] ** 2
+    res = track(
+        log.anchors,
+        kind[sl],
+        t[sl],
+        i[sl],
+        j[sl],
+        v[sl],
+        s[sl],
+        x_init=fixes.position[first],
+        position_std=np.maximum(fixes.std[first], 0.05),
+        params=params,
+        fixes=(fixes.t[good], fixes.position[good], var),
+        smooth=opt.smooth,
+    )
+    state = res.smoothed if opt.smooth else res.state
+    std = res.smoothed_std if opt.smooth else res.std
+    is_tdoa = kind[sl] == EVENT_TDOA
+    acc = res.accepted[is_tdoa]
+    n_out = int(np.sum(kind[sl] == EVENT_OUTPUT))
+    return {
+        "t": res.t[:n_out],
+        "position": state[:, :3],
+        "velocity": state[:, 3:],
+        "std": std[:, :3],
+        "filtered": res.state[:, :3],
+        "resets": res.resets,
+        "accepted_share": float(acc.mean()) if acc.size else float("nan"),
+    }
+
+
+def locate(
+    flight: str | Path | FlightLog,
+    *,
+    fix_options: FixOptions | None = None,
+    track_options: TrackOptions | None = None,
+    sort_time: bool = False,
+    airborne_above: float = 0.3,
+) -> LocateResult:
+    """Fixes and a track from a flight's measurement log.
+
+    Parameters
+    ----------
+    flight : str, Path or FlightLog
+        The log folder (or a log already read).
+    fix_options : FixOptions, optional
+        Window, robust loss, measurement std, altimeter model.
+    track_options : TrackOptions, optional
+        The tracker's settings.
+    sort_time : bool
+        Sort rows whose times go backwards instead of refusing the log.
+    airborne_above : float
+        The evaluation counts the times when the reference height exceeds this (flights
+        start and end on the floor, where an altimeter reads nothing useful). [m]
+
+    Returns
+    -------
+    LocateResult
+
+    Raises
+    ------
+    LogError
+        A log that cannot be used (one line naming file, line and field).
+    """
+    from hexloc.locate.evaluate import evaluate
+
+    fix_options = FixOptions() if fix_options is None else fix_options
+    track_options = TrackOptions() if track_options is None else track_options
+    log = flight if isinstance(flight, FlightLog) else read_log(flight, sort_time=sort_time)
+    blind = log.without_truth()
+    fixes = snapshot_fixes(blind, fix_options)
+    trk = _track(blind, fixes, fix_options, track_options) if track_options.enabled else None
+    summary = None
+    if log.truth is not None:
+        summary = evaluate(log, fixes, trk, airborne_above=airborne_above)
+        summary["options"] = {
+            "fix": dict(fix_options.__dict__),
+            "track": dict(track_options.__dict__),
+        }
+    options = {"fix": dict(fix_options.__dict__), "track": dict(track_options.__dict__)}
+    return LocateResult(log=log, fixes=fixes, track=trk, summary=summary, options=options)
+
+
+def write(result: LocateResult, out: str | Path, *, figures: bool = True) -> list[Path]:
+    """Store a :class:`LocateResult` in ``out`` (created; existing outputs replaced).
+
+    Returns the paths written."""
+    from hexloc.locate.output import write_result
+
+    return write_result(result, Path(out), figures=figures)
+
+
+class _CallableModule(types.ModuleType):
+    """``hexloc.locate(...)`` calls :func:`locate`; the module's names stay reachable."""
+
+    def __call__(self, *args: object, **kwargs: object) -> LocateResult:
+        return locate(*args, **kwargs)  # type: ignore[arg-type]
+
+
+sys.modules[__name__].__class__ = _CallableModule

@@ -1,0 +1,89 @@
+"""Evaluating fixes and a track against a log's reference positions.
+
+The rule: the reference is interpolated linearly to each estimate's time (motion capture
+runs at hundreds of hertz, so the interpolation error is far below a centimetre); only
+times inside the reference's span and with the reference height above ``airborne_above``
+count. Fixes are scored over the ones reported good (``converged``), and the share of the
+airborne windows that were flagged is reported beside them, as is the error over every
+airborne window that has a position. The track is scored at every output time. For each:
+the median, 90th percentile and RMSE of the 3-D, horizontal and vertical errors, and the
+share of errors above 1 m.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hexloc.locate.fixes import Fixes
+from hexloc.locate.log import FlightLog
+
+__all__ = ["errors", "evaluate", "statistics", "truth_at"]
+
+
+def truth_at(log: FlightLog, t: NDArray[np.float64]) -> tuple[NDArray, NDArray[np.bool_]]:
+    """Reference positions at times ``t`` [N, 3] and whether each time is inside its span."""
+    tt, tp = log.truth  # type: ignore[misc]
+    pos = np.stack([np.interp(t, tt, tp[:, k]) for k in range(3)], axis=1)
+    return pos, (t >= tt[0]) & (t <= tt[-1])
+
+
+def errors(est: NDArray, ref: NDArray) -> dict[str, NDArray]:
+    """3-D, horizontal and vertical errors [m]."""
+    d = est - ref
+    return {
+        "3d": np.linalg.norm(d, axis=1),
+        "h": np.linalg.norm(d[:, :2], axis=1),
+        "v": np.abs(d[:, 2]),
+    }
+
+
+def statistics(e: NDArray) -> dict[str, float | int]:
+    """Median, p90, RMSE and share above 1 m of the finite errors ``e`` (NaN counts as
+    above 1 m in the share)."""
+    ok = np.isfinite(e)
+    if not ok.any():
+        return {"n": int(e.size), "median": None, "p90": None, "rmse": None, "over_1m": None}
+    f = e[ok]
+    return {
+        "n": int(e.size),
+        "median": float(np.median(f)),
+        "p90": float(np.percentile(f, 90)),
+        "rmse": float(np.sqrt(np.mean(f**2))),
+        "over_1m": float(np.mean(~(e <= 1.0))),
+    }
+
+
+def evaluate(
+    log: FlightLog, fixes: Fixes, track: dict | None, *, airborne_above: float = 0.3
+) -> dict:
+    """The summary of a located flight against its truth (see the module docstring)."""
+    ref, inside = truth_at(log, fixes.t)
+    air = inside & (ref[:, 2] > airborne_above)
+    e_all = errors(fixes.position, ref)
+    good = air & fixes.converged
+    out: dict = {
+        "rule": (
+            f"reference interpolated to each estimate's time; times with reference height "
+            f"above {airborne_above:g} m; fixes scored where reported good"
+        ),
+        "airborne_above": airborne_above,
+        "windows": int(fixes.t.size),
+        "airborne_windows": int(air.sum()),
+        "fixes": {k: statistics(v[good]) for k, v in e_all.items()},
+        "fixes_flagged_share": float(1.0 - good.sum() / max(air.sum(), 1)),
+        "fixes_all": {k: statistics(v[air]) for k, v in e_all.items()},
+        "flagged_over_1m_share": float(np.mean(~(e_all["3d"][air & ~fixes.converged] <= 1.0)))
+        if (air & ~fixes.converged).any()
+        else None,
+    }
+    if track is not None:
+        rt, ins = truth_at(log, track["t"])
+        air_t = ins & (rt[:, 2] > airborne_above)
+        e_t = errors(track["position"], rt)
+        out["track"] = {k: statistics(v[air_t]) for k, v in e_t.items()}
+        e_f = errors(track["filtered"], rt)
+        out["track_filtered"] = {k: statistics(v[air_t]) for k, v in e_f.items()}
+        out["track_resets"] = int(track["resets"])
+        out["track_accepted_share"] = track["accepted_share"]
+    return out

@@ -1,0 +1,250 @@
+"""Snapshot fixes from windows of a measurement log.
+
+Rows are grouped into consecutive windows of ``window`` seconds; each window is one trial
+of :func:`hexloc.solvers.solve_pairs` with independent per-row errors (each row of a UWB
+TDoA log comes from its own packets), under a robust loss, with the altimeter as a height
+prior. All windows are solved together (the trial axis), twice: from the start point
+(GNSS if logged, else the anchors' centroid at the altimeter's height), and from the
+previous window's good fix; each window keeps the answer with the lower robust cost.
+
+A fix the data cannot support is flagged (``converged = False``), not reported as good:
+the solve did not converge or is not identifiable; fewer anchors remain among the rows it
+kept than the unknowns need (4, or 3 with the altimeter), or fewer than two rows beyond
+the unknowns (then a bad row cannot be told from a good one); the solve refused more than
+half of the window's rows (it may have locked onto the outliers); or its 1-sigma 3-D
+uncertainty exceeds ``max_fix_std``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hexloc.locate.log import FlightLog
+
+__all__ = ["FixOptions", "Fixes", "altimeter_prior", "snapshot_fixes", "window_rows"]
+
+
+@dataclass(frozen=True)
+class FixOptions:
+    """Settings of the snapshot fixes (defaults from the sensors, see the localizer docs).
+
+    Attributes
+    ----------
+    window : float
+        Window length; default 0.1 s (the tag moves 10 cm at 1 m/s, less than the rows'
+        error, while 20-40 rows of a 200-400 Hz log fall in it). [s]
+    loss : {"tukey", "huber", "fde", "gauss_newton"}
+        Robust loss of the solve (Tukey: least squares, then Huber, then Tukey's biweight,
+        which gives a row beyond 4.685 standard deviations no weight at all).
+    tdoa_std : float
+        Std of one range difference. Default 0.15 m: a UWB timestamp is good to about
+        10 cm (DW1000-class transceivers), a difference of two to about 0.14 m. [m]
+    use_altimeter : bool
+        Use ``altimeter`` as a height prior when the log has it.
+    altimeter_std : float
+        Sensor noise of one reading (a time-of-flight laser: 1-2 cm indoors). [m]
+    altimeter_tilt : float
+        RMS tilt of the vehicle, which the reading is not corrected for: a tilt theta
+        lengthens the slant range by 1/cos theta. Default 10 deg. [deg]
+    altimeter_bias : float
+        Constant offset added to the reading (mounting, sensor bias). [m]
+    floor_z : float
+        Height of the floor the altimeter sees, in the anchors' frame. [m]
+    max_fix_std : float
+        Largest 1-sigma 3-D uncertainty of a good fix. [m]
+    """
+
+    window: float = 0.1
+    loss: str = "tukey"
+    tdoa_std: float = 0.25
+    use_altimeter: bool = True
+    altimeter_std: float = 0.02
+    altimeter_tilt: float = 10.0
+    altimeter_bias: float = 0.0
+    floor_z: float = 0.0
+    max_fix_std: float = 0.5
+
+    def __post_init__(self) -> None:
+        bounds = {
+            "window": (self.window, 1e-3, 60.0, "s"),
+            "tdoa_std": (self.tdoa_std, 1e-4, 100.0, "m"),
+            "altimeter_std": (self.altimeter_std, 1e-4, 10.0, "m"),
+            "altimeter_tilt": (self.altimeter_tilt, 0.0, 60.0, "deg"),
+            "altimeter_bias": (self.altimeter_bias, -10.0, 10.0, "m"),
+            "floor_z": (self.floor_z, -1e4, 1e4, "m"),
+            "max_fix_std": (self.max_fix_std, 1e-3, 1e4, "m"),
+        }
+        for key, (value, lo, hi, unit) in bounds.items():
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise ValueError(f"{key} must be a number (got {value!r})")
+            if not (lo <= value <= hi):
+                raise ValueError(f"{key} = {value!r} is outside [{lo:g}, {hi:g}] {unit}")
+        if self.loss not in ("tukey", "huber", "fde", "gauss_newton"):
+            raise ValueError(f"loss = {self.loss!r} is not one of tukey, huber, fde, gauss_newton")
+
+
+@dataclass(frozen=True)
+class Fixes:
+    """One row per window.
+
+    Attributes
+    ----------
+    t : [W] window centre [s]; position [W, 3] [m] (NaN where no solve); std [W, 3] [m];
+    n_meas [W] rows in the window; n_used [W] rows kept (weight >= 0.5); n_anchors [W]
+    anchors among the kept rows; residual_rms [W] RMS of the kept rows' residuals [m];
+    converged [W] bool, the fix is good (see the module docstring); cost [W].
+    """
+
+    t: NDArray[np.float64]
+    position: NDArray[np.float64]
+    std: NDArray[np.float64]
+    n_meas: NDArray[np.int64]
+    n_used: NDArray[np.int64]
+    n_anchors: NDArray[np.int64]
+    residual_rms: NDArray[np.float64]
+    converged: NDArray[np.bool_]
+    cost: NDArray[np.float64]
+    row_weight: NDArray[np.float64]
+    residual: NDArray[np.float64]
+    row_index: NDArray[np.int64]
+
+
+def window_rows(t: NDArray[np.float64], window: float, t0: float | None = None) -> tuple:
+    """Pack time-sorted rows into windows.
+
+    Returns
+    -------
+    centre [W] [s], row_index [W, K] (index into the rows, -1 for padding), counts [W].
+    """
+    t0 = float(t[0]) if t0 is None else t0
+    w = np.floor((t - t0) / window).astype(np.int64)
+    n_w = int(w[-1]) + 1 if t.size else 0
+    counts = np.bincount(w, minlength=n_w)
+    k_max = max(int(counts.max()) if counts.size else 0, 1)
+    start = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    slot = np.arange(t.size) - start[w]
+    index = np.full((n_w, k_max), -1, dtype=np.int64)
+    index[w, slot] = np.arange(t.size)
+    centre = t0 + (np.arange(n_w) + 0.5) * window
+    return centre, index, counts
+
+
+def altimeter_prior(
+    log: FlightLog, t_centre: NDArray[np.float64], window: float, opt: FixOptions
+) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+    """Height prior (mean [W], std [W]; NaN where no reading falls in the window).
+
+    The reading r is a slant range to the floor; with the vehicle tilted by theta the
+    height is r cos theta ~ r (1 - theta^2 / 2). With an RMS tilt theta_r the prior is
+    h = floor + bias + r (1 - theta_r^2 / 2) with std sqrt(s^2 + (r theta_r^2 / 2)^2)."""
+    if log.altimeter is None or not opt.use_altimeter:
+        return None
+    ta, ra = log.altimeter
+    lo = np.searchsorted(ta, t_centre - window / 2)
+    hi = np.searchsorted(ta, t_centre + window / 2)
+    csum = np.concatenate([[0.0], np.cumsum(ra)])
+    n = hi - lo
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r = (csum[hi] - csum[lo]) / n
+    # a window without a reading takes the nearest one within a window's length
+    near = np.clip(np.searchsorted(ta, t_centre), 1, len(ta) - 1) if len(ta) > 1 else None
+    if near is not None:
+        prev, nxt = near - 1, near
+        pick = np.where(np.abs(ta[prev] - t_centre) <= np.abs(ta[nxt] - t_centre), prev, nxt)
+        close = np.abs(ta[pick] - t_centre) <= window
+        r = np.where((n == 0) & close, ra[pick], r)
+    th2 = np.deg2rad(opt.altimeter_tilt) ** 2
+    h = opt.floor_z + opt.altimeter_bias + r * (1.0 - th2 / 2.0)
+    std = np.hypot(opt.altimeter_std, r * th2 / 2.0)
+    return h, np.where(np.isfinite(h), std, np.nan)
+
+
+def snapshot_fixes(log: FlightLog, opt: FixOptions = FixOptions()) -> Fixes:
+    """Robust windowed fixes of a log (see the module docstring)."""
+    from hexloc.solvers import solve_pairs
+
+    centre, index, counts = window_rows(log.t, opt.window)
+    keep = counts > 0
+    centre, index, counts = centre[keep], index[keep], counts[keep]
+    n_w, k_n = index.shape
+    used = index >= 0
+    safe = np.where(used, index, 0)
+    pairs = np.stack([log.i[safe], log.j[safe]], axis=-1)
+    pairs = np.where(used[..., None], pairs, np.array([0, 1]))
+    d = np.where(used, log.tdoa[safe], 0.0)
+    anchors = np.broadcast_to(log.anchors, (n_w, *log.anchors.shape))
+    prior = altimeter_prior(log, centre, opt.window, opt)
+    kw: dict[str, object] = {}
+    z0 = np.full(n_w, float(np.mean(log.anchors[:, 2])))
+    if prior is not None:
+        kw = {"altitude": prior[0], "altitude_std": prior[1]}
+        z0 = np.where(np.isfinite(prior[0]), prior[0], z0)
+    x0 = np.empty((n_w, 3))
+    x0[:, :2] = log.anchors[:, :2].mean(axis=0)
+    x0[:, 2] = z0
+    if log.gnss is not None:
+        tg, pg, _ = log.gnss
+        k = np.clip(np.searchsorted(tg, centre), 0, len(tg) - 1)
+        x0 = np.where((np.abs(tg[k] - centre) <= 1.0)[:, None], pg[k], x0)
+    std = np.full((n_w, k_n), opt.tdoa_std)
+
+    def run(start: NDArray[np.float64]):
+        return solve_pairs(opt.loss, anchors, pairs, d, pair_std=std, x0=start, mask=used, **kw)
+
+    sol = run(x0)
+    # second start: the previous window's converged fix (carried forward)
+    good = sol.converged
+    last = np.where(good, np.arange(n_w), -1)
+    last = np.maximum.accumulate(last)
+    prev = np.concatenate([[-1], last[:-1]])
+    has_prev = prev >= 0
+    if has_prev.any():
+        start2 = np.where(has_prev[:, None], sol.position[np.maximum(prev, 0)], x0)
+        sol2 = run(start2)
+        c1 = np.where(sol.converged, sol.cost, np.inf)
+        c2 = np.where(sol2.converged & has_prev, sol2.cost, np.inf)
+        take = (c2 < c1) | (~sol.converged & sol2.converged & has_prev)
+        fields = {}
+        for f in sol.__dataclass_fields__:
+            a, b = getattr(sol, f), getattr(sol2, f)
+            shape = (-1,) + (1,) * (np.ndim(a) - 1)
+            fields[f] = np.where(take.reshape(shape), b, a)
+        sol = type(sol)(**fields)
+
+    kept = (sol.row_weight >= 0.5) & used
+    n_used = kept.sum(axis=1)
+    m = log.anchors.shape[0]
+    seen = np.zeros((n_w, m), dtype=bool)
+    w_idx = np.broadcast_to(np.arange(n_w)[:, None], kept.shape)
+    seen[w_idx[kept], pairs[..., 0][kept]] = True
+    seen[w_idx[kept], pairs[..., 1][kept]] = True
+    n_anchors = seen.sum(axis=1)
+    has_alt = np.zeros(n_w, dtype=bool) if prior is None else np.isfinite(prior[0])
+    unknowns = np.where(has_alt, 2, 3)  # the altimeter carries the height
+    with np.errstate(invalid="ignore"):
+        rms = np.sqrt(np.nansum(np.where(kept, sol.residual**2, 0.0), 1) / np.maximum(n_used, 1))
+    var = np.diagonal(sol.covariance, axis1=1, axis2=2)
+    sd = np.sqrt(np.where(var >= 0, var, np.nan))
+    total = np.sqrt(np.nansum(var, axis=1))
+    ok = sol.converged.copy()
+    ok &= n_anchors >= np.where(has_alt, 3, 4)
+    ok &= n_used >= unknowns + 2
+    ok &= n_used >= 0.5 * counts
+    ok &= total <= opt.max_fix_std
+    return Fixes(
+        t=centre,
+        position=sol.position,
+        std=sd,
+        n_meas=counts.astype(np.int64),
+        n_used=n_used.astype(np.int64),
+        n_anchors=n_anchors.astype(np.int64),
+        residual_rms=np.where(np.isfinite(sol.position[:, 0]), rms, np.nan),
+        converged=ok,
+        cost=sol.cost,
+        row_weight=sol.row_weight,
+        residual=sol.residual,
+        row_index=index,
+    )
