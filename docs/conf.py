@@ -1,6 +1,9 @@
 """Sphinx configuration of the hexloc documentation (``make docs``).
 
-The build runs offline: no intersphinx mapping is configured, so nothing is fetched. Warnings
+The build runs offline: no intersphinx mapping is configured, so nothing is fetched. The built
+site loads nothing from another host either: MathJax comes from the ``sphinx-mathjax-offline``
+package (copied into ``_static/mathjax``), the theme's scripts and styles are its own, and the
+gallery's timing page keeps its table without the CDN scripts that would sort it. Warnings
 are errors (``sphinx-build -W``); the worked examples in ``docs/examples`` are executed by
 sphinx-gallery at build time and a failing example fails the build.
 """
@@ -42,6 +45,9 @@ extensions = [
     "sphinx.ext.autodoc",
     "sphinx.ext.autosummary",
     "sphinx.ext.mathjax",
+    # MathJax 3 from a PyPI package, served from the site itself (no CDN): formulas render
+    # offline. Its files are copied into _static/mathjax when the build succeeds.
+    "sphinx-mathjax-offline",
     "sphinx.ext.viewcode",
     "numpydoc",
     "sphinx_gallery.gen_gallery",
@@ -497,8 +503,26 @@ def _self_contained_page(app, docname, source) -> None:
             )
 
 
+def _strip_gallery_cdn(app, docname, source) -> None:
+    """Drop the raw HTML block of sphinx-gallery's timing pages (``sg_execution_times``).
+
+    The block loads jQuery, DataTables and Bootstrap from CDNs to make the table sortable;
+    offline it would only fail. The table itself stays.
+    """
+    if not docname.endswith("sg_execution_times"):
+        return
+    lines = source[0].splitlines(keepends=True)
+    try:
+        start = next(i for i, line in enumerate(lines) if line.strip() == ".. raw:: html")
+        end = next(i for i in range(start, len(lines)) if lines[i].strip() == ".. list-table::")
+    except StopIteration:
+        return
+    source[0] = "".join(lines[:start] + lines[end:])
+
+
 def setup(app):
     app.connect("source-read", _self_contained_page)
+    app.connect("source-read", _strip_gallery_cdn)
     # Before numpydoc (priority 500), which parses and renames the References section.
     app.connect("autodoc-process-docstring", _module_references, priority=100)
     app.connect("autodoc-process-docstring", _self_contained, priority=100)
@@ -537,4 +561,6 @@ html_theme_options = {
     "footer_end": ["sphinx-version"],
 }
 html_show_sourcelink = False
+# Set by sphinx-mathjax-offline too; stated here so that no default CDN address can return.
+mathjax_path = "mathjax/tex-chtml.js"
 html_last_updated_fmt = None
