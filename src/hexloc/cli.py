@@ -280,19 +280,73 @@ def _summary_table(summary: dict, *, max_rows: int = 24, percentiles: bool = Fal
     return table
 
 
+_VERDICT_STYLE = {"supported": "green", "not supported": "red", "not resolved": "yellow"}
+
+
 def _claims_table(summary: dict) -> Table:
+    """Per claim: the verdict (supported, not supported, not resolved at this trial count,
+    not evaluated), the deciding margin and its 95 % noise half-width [m], the evidence."""
+    from hexloc.results.claims import deciding_margin, verdict
+
     table = Table(title="The paper's claims (gd, equal weights, crb)", title_justify="left")
     table.add_column("claim")
-    table.add_column("supported")
-    table.add_column("evidence", overflow="fold")
+    table.add_column("verdict")
+    table.add_column(Text("margin [m]"), justify="right")
+    table.add_column(Text("noise +- [m]"), justify="right")
+    table.add_column("evidence")
     for c in summary.get("claims", []):
-        ok = c.get("supported")
-        mark = Text("yes", style="green") if ok else Text("no", style="red")
-        if not c.get("evidence", {}).get("evaluated", True):
-            mark = Text("not evaluated")
-        evidence = c.get("evidence", {}).get("summary", c.get("statement", ""))
-        table.add_row(Text(str(c.get("id", ""))), mark, Text(str(evidence)))
+        ev = c.get("evidence") or {}
+        what = verdict(c)
+        style = next((v for k, v in _VERDICT_STYLE.items() if what.startswith(k)), "")
+        margin, noise = deciding_margin(ev)
+        evidence = ev.get("summary", c.get("statement", ""))
+        table.add_row(
+            Text(str(c.get("id", ""))),
+            Text(what, style=style),
+            "-" if _finite(margin) is None else f"{margin:+.3f}",
+            "-" if _finite(noise) is None else f"{noise:.3f}",
+            Text(str(evidence)),
+        )
+    table.caption = Text(
+        "margin: C1 the interior best N's RMSE gain over the largest N (positive holds); "
+        "C2-C4 the worst RMSE difference (negative holds)"
+    )
+    table.caption_justify = "left"
     return table
+
+
+def _claims_note(summary: dict, *, trials: int | None, quick: bool) -> str:
+    """What the verdicts rest on, and where to get the ones this run leaves open."""
+    from hexloc.results.claims import VERDICTS, verdict
+
+    open_ = [str(c.get("id")) for c in summary.get("claims", []) if verdict(c) == VERDICTS[2]]
+    per = f"{trials:,} trials per point" if trials else "this run's trials"
+    text = (
+        "A verdict is 'not resolved' when its margin lies inside the 95 % noise half-width "
+        f"of {per}: another seed could flip it."
+    )
+    if open_:
+        text += f" Not resolved here: {', '.join(open_)}."
+    if quick:
+        full = _config_trials("paper")
+        text += (
+            " This is the quick run; the full run, hexloc reproduce without --quick"
+            + (f" ({full:,} trials per point)" if full else "")
+            + ", narrows the noise."
+        )
+    elif open_:
+        text += " More trials per point (--trials) narrow the noise."
+    return text
+
+
+def _config_trials(name: str) -> int | None:
+    """Trials per point of a packaged config (None if it cannot be read)."""
+    import tomllib
+
+    try:
+        return int(tomllib.loads(packaged_config(name).read_text(encoding="utf-8"))["trials"])
+    except (OSError, KeyError, ValueError, TypeError, tomllib.TOMLDecodeError):
+        return None
 
 
 def _print_version(value: bool) -> None:
@@ -368,7 +422,7 @@ def run(
                 cfg, out, executor=ex, resume=resume, allow_version_change=allow_version_change
             )
         figs, rep = _plot(store.root, figures=not no_figures, results=store.results, pool=pool)
-    _finish(store.root, elapsed, figs, rep, total=total, percentiles=percentiles)
+    _finish(store.root, elapsed, figs, rep, total=total, percentiles=percentiles, trials=cfg.trials)
 
 
 def _figure_workers(figures: bool = True):
@@ -404,12 +458,15 @@ def _finish(
     total: int = 0,
     *,
     percentiles: bool = False,
+    trials: int | None = None,
+    quick: bool = False,
 ) -> None:
     import json
 
     summary = json.loads((root / "summary.json").read_text())
     if report is not None and summary.get("claims"):
         out_console.print(_claims_table(summary))
+        out_console.print(Text(_claims_note(summary, trials=trials, quick=quick)))
     if percentiles or not (report is not None and summary.get("claims")):
         out_console.print(_summary_table(summary, percentiles=percentiles))
     out_console.print(f"Run directory: {root}  ({elapsed:.1f} s)", markup=False)
@@ -477,7 +534,7 @@ def reproduce(
         with _executor(executor, workers, scheduler) as ex:
             store, elapsed, total = _run(cfg, out, executor=ex, resume=resume)
         figs, rep = _plot(store.root, results=store.results, pool=pool)
-    _finish(store.root, elapsed, figs, rep, total=total)
+    _finish(store.root, elapsed, figs, rep, total=total, trials=cfg.trials, quick=quick)
 
 
 @app.command()

@@ -38,6 +38,7 @@ from hexloc.results import stats
 
 __all__ = [
     "CLAIM_STATEMENTS",
+    "VERDICTS",
     "Alg1VsEmpirical",
     "Alg1VsLargestN",
     "BestFixedN",
@@ -55,10 +56,16 @@ __all__ = [
     "Variant",
     "WeightingBest",
     "compute_claims",
+    "deciding_margin",
     "moments_of_rows",
     "optimum_under_weighting",
     "robustness",
+    "verdict",
 ]
+
+#: The verdicts a claim can get: the last but one when the deciding margin lies inside its
+#: 95 % Monte-Carlo noise half-width (another seed could flip it; more trials settle it).
+VERDICTS = ("supported", "not supported", "not resolved at this trial count", "not evaluated")
 
 CLAIM_STATEMENTS = {
     "C1": (
@@ -326,6 +333,12 @@ class Claim:
         """Whether the deciding margin exceeds its Monte-Carlo noise."""
         return bool(self.evidence is not None and self.evidence.resolved)
 
+    @property
+    def verdict(self) -> str:
+        """One of :data:`VERDICTS`: ``status``, or *not resolved at this trial count* for an
+        evaluated claim whose deciding margin lies inside its noise half-width."""
+        return verdict(self.to_dict())
+
     def to_dict(self) -> dict[str, Any]:
         """``{id, statement, supported, evidence}`` as in ``summary.json``."""
         ev: dict[str, Any] = {"evaluated": self.evaluated, "summary": self.summary}
@@ -340,6 +353,49 @@ class Claim:
             "supported": self.supported,
             "evidence": ev,
         }
+
+
+def deciding_margin(evidence: dict[str, Any]) -> tuple[float | None, float | None]:
+    """The margin that decides a claim and its 95 % noise half-width, from the evidence of
+    the claim's JSON form (``summary.json``). [m]
+
+    C2 and C4: the worst margin (the higher height's, or Algorithm 1's, RMSE minus the
+    other's; negative supports the claim). C3: the worst RMSE margin of Algorithm 1 over the
+    largest fixed N. C1: the interior best N's RMSE gain over the largest N where it stands
+    out most from its noise. ``(None, None)`` where the evidence has no such margin (C1
+    without an interior best N, a claim not evaluated).
+    """
+    if "worst_rmse_margin" in evidence:
+        return evidence["worst_rmse_margin"], evidence.get("worst_noise")
+    if "worst_margin" in evidence:
+        return evidence["worst_margin"], evidence.get("worst_noise")
+    best: tuple[float | None, float | None] = (None, None)
+    score = -math.inf
+    for p in evidence.get("per_config") or []:
+        gain = next((v for k, v in p.items() if k.startswith("gain_vs_n")), None)
+        if not p.get("interior") or gain is None:
+            continue
+        noise = p.get("noise")
+        s = gain - (noise if noise is not None else math.inf)
+        if s > score or best[0] is None:
+            best, score = (gain, noise), s
+    return best
+
+
+def verdict(claim: dict[str, Any]) -> str:
+    """One of :data:`VERDICTS` for a claim in its JSON form (``summary.json``).
+
+    *not evaluated* when the statistics lack what the claim needs; *not resolved at this
+    trial count* when the claim's deciding margin lies inside its 95 % noise half-width
+    (the evidence's ``resolved`` is false); otherwise *supported* or *not supported*.
+    A summary written before the evidence carried ``resolved`` gets a plain verdict.
+    """
+    ev = claim.get("evidence") or {}
+    if not ev.get("evaluated", True):
+        return VERDICTS[3]
+    if not ev.get("resolved", True):
+        return VERDICTS[2]
+    return VERDICTS[0] if claim.get("supported") else VERDICTS[1]
 
 
 def _not_evaluated(cid: str, why: str) -> Claim:
