@@ -67,9 +67,8 @@ def test_plot_run_fixed_only(tmp_path: Path) -> None:
     )
     paths = figures.plot_run(root, d2d_draws=200, workers=1)
     _check_files(paths)
+    # No Algorithm 1 nor objective: the model figures, which explain them, do not belong.
     assert _names(paths) == {
-        "eta_surface",
-        "d2d_differences_R120",
         "error_vs_n_grid",
         "error_cdf_grid",
         "rmse_vs_crlb_grid",
@@ -85,7 +84,7 @@ def test_plot_run_dynamic_only_with_delta_sweep(tmp_path: Path) -> None:
         [
             {
                 "name": "los",
-                "scenario": {"h_uav": 30.0},
+                "scenario": {"h_uav": 30.0, "spacing": 150.0},
                 "sweep": {"delta_los": [-0.2, 0.0], "link.bandwidth": [10e6, 20e6]},
                 "selectors": [{"name": "alg1"}, {"name": "objective"}],
                 "solvers": [{"method": "gd", "weights": "equal"}],
@@ -94,13 +93,44 @@ def test_plot_run_dynamic_only_with_delta_sweep(tmp_path: Path) -> None:
     )
     paths = figures.plot_run(root, d2d_draws=200, workers=1)
     _check_files(paths)
+    # The d2d figure of the run's own grid (R = 150 m), not the paper's R = 120 m.
     assert _names(paths) == {
         "eta_surface",
-        "d2d_differences_R120",
+        "d2d_differences_R150",
         "error_vs_delta_los_los_gd_equal",
         "error_cdf_los",
         "alg1_n_distribution_los",
     }
+
+
+def _model_figures(experiments: list[dict], **scenario) -> tuple[list[str], list[float]]:
+    from hexloc.render._jobs import model_figures
+
+    data = _config(experiments)
+    if scenario:
+        data["scenario"] = scenario
+    return model_figures(parse_config(data))
+
+
+def test_model_figures_follow_the_config(tmp_path: Path) -> None:
+    alg1 = {"selectors": [{"name": "alg1"}], "solvers": [{"method": "gd", "weights": "equal"}]}
+    fixed = {"selectors": [{"name": "fixed", "n": [4, 8]}], "solvers": alg1["solvers"]}
+    # One study at R = 150 m: its own grid only.
+    assert _model_figures([{"name": "a", **alg1}], spacing=150.0) == (["paper"], [150.0])
+    # A spacing sweep and a second channel mode; the fixed-N experiment adds nothing.
+    got = _model_figures(
+        [
+            {"name": "a", "sweep": {"spacing": [60.0, 90.0]}, **alg1},
+            {"name": "b", "scenario": {"channel_mode": "3gpp"}, **alg1},
+            {"name": "c", "sweep": {"spacing": [500.0]}, **fixed},
+        ]
+    )
+    assert got == (["3gpp", "paper"], [60.0, 90.0])
+    assert _model_figures([{"name": "c", **fixed}]) == ([], [])
+    # A custom layout has no grid spacing: an eta surface, no d2d figure.
+    layout = tmp_path / "nodes.csv"
+    layout.write_text("x,y\n" + "".join(f"{30 * i},{17 * (i % 3)}\n" for i in range(25)))
+    assert _model_figures([{"name": "a", **alg1}], layout=str(layout)) == (["paper"], [])
 
 
 def test_plot_run_rejects_non_run(tmp_path: Path) -> None:

@@ -18,7 +18,7 @@ import pytest
 from PIL import Image
 
 from hexloc import cli, figures, render
-from hexloc.experiment import load_config
+from hexloc.experiment import RunStore, load_config
 from hexloc.experiment.executors import LocalExecutor
 from hexloc.experiment.runner import run
 from hexloc.render import _jobs, _pool, _sink, figures_run
@@ -102,12 +102,16 @@ def test_report_draft_finishes_to_the_one_piece_report(tiny_run, tmp_path):
 def test_figure_workers_started_early_draw_the_model_figures_once(tiny_run, tmp_path):
     """The model figures drawn before the results exist are the ones written."""
     root = _copy(tiny_run, tmp_path)
-    with render.figure_workers(2, d2d_draws=200) as pool:
+    config = RunStore(root).read_config()
+    with render.figure_workers(2, d2d_draws=200, config=config) as pool:
         out = render.render_run(root, d2d_draws=200, pool=pool)
     names = [p.name for p in out.figures]
-    assert names[:4] == [
+    # The tiny run's grids: R = 60 and 120 m.
+    assert names[:6] == [
         "eta_surface.png",
         "eta_surface.pdf",
+        "d2d_differences_R60.png",
+        "d2d_differences_R60.pdf",
         "d2d_differences_R120.png",
         "d2d_differences_R120.pdf",
     ]

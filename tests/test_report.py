@@ -239,3 +239,33 @@ def test_rmse_summary_keeps_null_group_keys() -> None:
     assert len(st) == 2
     assert st["n_fixed"].isna().sum() == 1
     assert sorted(st["rmse"]) == pytest.approx([1.0, 2.0], abs=TOL)
+
+
+def test_experiments_table_lists_the_configs_fixed_n() -> None:
+    """The report's "Experiments run" table says what the config ran, not a range."""
+    from hexloc.experiment import parse_config
+    from hexloc.render.markdown import _experiments_table
+
+    solvers = [{"method": "gd", "weights": "equal"}]
+    cfg = parse_config(
+        {
+            "name": "n-values",
+            "experiments": [
+                {
+                    "name": "sparse",
+                    "selectors": [{"name": "fixed", "n": [6, 12, 20]}],
+                    "solvers": solvers,
+                },
+                {
+                    "name": "dense",
+                    "selectors": [{"name": "fixed", "n": list(range(3, 21))}],
+                    "solvers": solvers,
+                },
+                {"name": "pair", "selectors": [{"name": "fixed", "n": [4, 8]}], "solvers": solvers},
+            ],
+        }
+    )
+    rows = {line.split("|")[1].strip(): line for line in _experiments_table(cfg)[2:]}
+    assert "fixed N = 6, 12, 20 " in rows["sparse"] and ".." not in rows["sparse"]
+    assert "fixed N = 3..20 " in rows["dense"]
+    assert "fixed N = 4, 8 " in rows["pair"] and "[" not in rows["pair"]

@@ -416,7 +416,7 @@ def run(
     # Refused before any worker or cluster starts.
     RunStore(out).check(cfg, resume=resume, allow_version_change=allow_version_change)
     _start(out)
-    with _figure_workers(not no_figures) as pool:
+    with _figure_workers(not no_figures, cfg) as pool:
         with _executor(executor, workers, scheduler) as ex:
             store, elapsed, total = _run(
                 cfg, out, executor=ex, resume=resume, allow_version_change=allow_version_change
@@ -425,14 +425,15 @@ def run(
     _finish(store.root, elapsed, figs, rep, total=total, percentiles=percentiles, trials=cfg.trials)
 
 
-def _figure_workers(figures: bool = True):
+def _figure_workers(figures: bool = True, config=None):
     """The figure workers, started before the simulation so that they load the drawing
-    code and draw the model figures meanwhile (a no-op context without figures)."""
+    code and draw the model figures of ``config`` meanwhile (a no-op context without
+    figures)."""
     if not figures:
         return contextlib.nullcontext()
     from hexloc import render
 
-    return render.figure_workers()
+    return render.figure_workers(config=config)
 
 
 def _plot(
@@ -530,7 +531,7 @@ def reproduce(
     _check_out_dir(out)
     RunStore(out).check(cfg, resume=resume)  # before any worker or cluster starts
     _start(out)
-    with _figure_workers() as pool:
+    with _figure_workers(True, cfg) as pool:
         with _executor(executor, workers, scheduler) as ex:
             store, elapsed, total = _run(cfg, out, executor=ex, resume=resume)
         figs, rep = _plot(store.root, results=store.results, pool=pool)

@@ -40,6 +40,7 @@ from hexloc.render._pool import SHARED, Call, FigureWorkers, RenderError
 from hexloc.render._sink import write_files
 
 if TYPE_CHECKING:
+    from hexloc.experiment.config import RunConfig
     from hexloc.results import RunResults
 
 __all__ = [
@@ -82,10 +83,13 @@ class Rendered:
     results: RunResults
 
 
-def figure_workers(workers: int | None = None, *, d2d_draws: int = 5000) -> FigureWorkers:
+def figure_workers(
+    workers: int | None = None, *, d2d_draws: int = 5000, config: RunConfig | None = None
+) -> FigureWorkers:
     """Figure workers for :func:`render_run`, started now (where workers are forked): they
-    import the drawing code and draw the model figures at once, e.g. while a simulation
-    runs (on the cores it leaves idle between its phases and while it summarises).
+    import the drawing code and draw the model figures of ``config`` at once, e.g. while a
+    simulation runs (on the cores it leaves idle between its phases and while it
+    summarises).
 
     Parameters
     ----------
@@ -94,9 +98,12 @@ def figure_workers(workers: int | None = None, *, d2d_draws: int = 5000) -> Figu
         calling process.
     d2d_draws : int
         UAV draws for the :math:`d_{2D}` figure (as :func:`render_run`'s).
+    config : RunConfig, optional
+        The run's config, whose model figures (:func:`hexloc.render._jobs.model_figures`)
+        are drawn early; without it they are drawn with the run figures.
     """
     pool = FigureWorkers(workers, warm_up=Call(_jobs.warm_up, (), 0.0, "warm-up"))
-    return pool.start(_jobs.model_calls(d2d_draws))
+    return pool.start(_jobs.model_calls(config, d2d_draws))
 
 
 def _collect(root: Path) -> RunResults:
@@ -119,7 +126,7 @@ def _draw(
     fig_dir = root / "figures"
     pool.share(res)
     plan = pool.run([Call(_jobs.plan, (SHARED, report), 0.0, "the figures' plan")])[0]
-    calls = [*_jobs.model_calls(d2d_draws), *plan]
+    calls = [*_jobs.model_calls(res.config, d2d_draws), *plan]
     drafts: list[Any] = []
 
     def done(i: int, value: Any, files: list[tuple[str, bytes]]) -> None:
@@ -166,9 +173,11 @@ def plot_run(
     results: RunResults | None = None,
     pool: FigureWorkers | None = None,
 ) -> list[Path]:
-    r"""Draw every figure of a run directory into ``root/figures``: the model figures
-    (:math:`\eta` surface, :math:`d'_{2D}`, :math:`d''_{2D}` at R = 120 m) and every run
-    figure its results allow (:mod:`hexloc.render.figures_run`).
+    r"""Draw every figure of a run directory into ``root/figures``: the model figures that
+    belong to its config (the :math:`\eta` surface in each channel mode and
+    :math:`d'_{2D}`, :math:`d''_{2D}` at each grid spacing R of the experiments with
+    Algorithm 1 or the ``objective`` selector) and every run figure its results allow
+    (:mod:`hexloc.render.figures_run`).
 
     Parameters
     ----------

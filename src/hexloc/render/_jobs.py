@@ -15,12 +15,23 @@ from hexloc.render import _sink
 from hexloc.render._pool import SHARED, Call
 
 if TYPE_CHECKING:
+    from hexloc.experiment.config import RunConfig
     from hexloc.results import RunResults
 
-__all__ = ["D2D_SPACING", "jsonable", "load", "model_calls", "plan", "report_draft", "warm_up"]
+__all__ = [
+    "MODEL_SELECTORS",
+    "jsonable",
+    "load",
+    "model_calls",
+    "model_figures",
+    "plan",
+    "report_draft",
+    "warm_up",
+]
 
-#: Grid spacing R of the model figure of d'_2D and d''_2D. [m]
-D2D_SPACING = 120.0
+#: Selectors whose rule the model figures explain: they evaluate the path-loss exponent
+#: eta and the discrete differences d'_2D(N), d''_2D(N) of the node distances.
+MODEL_SELECTORS = frozenset({"alg1", "objective"})
 #: Relative costs (see :data:`hexloc.render.figures_run.FIGURE_COSTS`).
 _MODEL_COST = 2.0
 _REPORT_COST = 3.0
@@ -63,28 +74,62 @@ def _names(paths: list[Path]) -> list[str]:
     return [p.name for p in paths]
 
 
-def eta_surface() -> list[str]:
-    """The model figure of the path-loss exponent (names of its files)."""
-    from hexloc.render import figures_model
-
-    return _names(figures_model.plot_eta_surface(_sink.captured_dir()))
+def _eta_stem(mode: str) -> str:
+    return "eta_surface" if mode == "paper" else f"eta_surface_{mode}"
 
 
-def d2d_differences(n_draws: int) -> list[str]:
-    """The model figure of d'_2D and d''_2D at R = :data:`D2D_SPACING` (names of its
+def eta_surface(mode: str = "paper") -> list[str]:
+    """The model figure of the path-loss exponent in channel mode ``mode`` (names of its
     files)."""
     from hexloc.render import figures_model
 
     out = _sink.captured_dir()
-    return _names(figures_model.plot_d2d_curves(out, spacing=D2D_SPACING, n_draws=n_draws))
+    return _names(figures_model.plot_eta_surface(out, mode=mode, name=_eta_stem(mode)))
 
 
-def model_calls(d2d_draws: int) -> list[Call]:
-    """The model figures (they need no run)."""
-    return [
-        Call(eta_surface, (), _MODEL_COST, "eta_surface"),
-        Call(d2d_differences, (d2d_draws,), _MODEL_COST, f"d2d_differences_R{D2D_SPACING:g}"),
+def d2d_differences(spacing: float, n_draws: int) -> list[str]:
+    """The model figure of d'_2D and d''_2D on the hexagonal grid of spacing R (names of
+    its files)."""
+    from hexloc.render import figures_model
+
+    out = _sink.captured_dir()
+    return _names(figures_model.plot_d2d_curves(out, spacing=spacing, n_draws=n_draws))
+
+
+def model_figures(config: RunConfig) -> tuple[list[str], list[float]]:
+    """What model figures belong to a run: the channel modes of its eta surfaces and the
+    grid spacings R [m] of its d'_2D, d''_2D figures.
+
+    Only sweep points of experiments with a selector of :data:`MODEL_SELECTORS` count (a
+    fixed-N study gets neither figure), and only points on the hexagonal grid get a d2d
+    figure (a custom layout has no grid spacing to draw).
+    """
+    from hexloc.experiment.config import sweep_points
+
+    modes: set[str] = set()
+    spacings: set[float] = set()
+    for exp in config.experiments:
+        if not any(s.name in MODEL_SELECTORS for s in exp.selectors):
+            continue
+        for point in sweep_points(config, exp):
+            modes.add(point.scenario.channel_mode)
+            if point.scenario.layout is None:
+                spacings.add(float(point.scenario.spacing))
+    return sorted(modes), sorted(spacings)
+
+
+def model_calls(config: RunConfig | None, d2d_draws: int) -> list[Call]:
+    """The calls of the model figures that belong to ``config`` (none without one); they
+    need no results, so figure workers can draw them while the run goes on."""
+    if config is None:
+        return []
+    modes, spacings = model_figures(config)
+    calls = [Call(eta_surface, (m,), _MODEL_COST, _eta_stem(m)) for m in modes]
+    calls += [
+        Call(d2d_differences, (r, d2d_draws), _MODEL_COST, f"d2d_differences_R{r:g}")
+        for r in spacings
     ]
+    return calls
 
 
 def plan(res: RunResults, report: bool) -> list[Call]:

@@ -24,11 +24,12 @@ def plot_eta_surface(
     mode: str = "paper",
     d2d_max: float = 1000.0,
     h_range: tuple[float, float] = (20.0, 120.0),
+    name: str = "eta_surface",
 ) -> list[Path]:
     r"""The paper's Fig. "Path loss component :math:`\eta`" over :math:`d_{2D}` and h.
 
     Area A1 (:math:`d_{2D} \le d_1`, all LOS) is drawn black, area A2 as a coloured
-    surface, as in the paper.
+    surface, as in the paper. ``name`` is the files' stem (``name.png``, ``name.pdf``).
     """
     d = np.linspace(0.0, d2d_max, 126)
     h = np.linspace(*h_range, 61)
@@ -50,7 +51,7 @@ def plot_eta_surface(
     ax.set_title(r"Path loss component $\eta$ (A1 black, A2 surface), TR 36.777 UMi-AV")
     fig.colorbar(surf, ax=ax, shrink=0.6, pad=0.1, label=r"$\eta$ in A2 [-]")
     ax.view_init(elev=25, azim=-130)
-    return save(fig, out_dir, "eta_surface")
+    return save(fig, out_dir, name)
 
 
 @styled

@@ -130,6 +130,15 @@ def _setup_table(cfg: Any) -> list[str]:
     return out
 
 
+def _n_values(ns: Sequence[int]) -> str:
+    """The fixed N of a selector as the config lists them: ``3..20`` for a run of 3 or more
+    consecutive values, else each value (``6, 12, 20``)."""
+    ns = list(ns)
+    if len(ns) > 2 and ns == list(range(ns[0], ns[-1] + 1)):
+        return f"{ns[0]}..{ns[-1]}"
+    return ", ".join(str(n) for n in ns)
+
+
 def _experiments_table(cfg: Any) -> list[str]:
     out = ["| Experiment | Sweep | Selectors | Solvers (weights) |", "|---|---|---|---|"]
     for e in cfg.experiments:
@@ -138,7 +147,7 @@ def _experiments_table(cfg: Any) -> list[str]:
         for s in e.selectors:
             if s.name == "fixed":
                 ns = s.fixed_ns
-                sels.append(f"fixed N = {ns[0]}..{ns[-1]}" if len(ns) > 2 else f"fixed N = {ns}")
+                sels.append(f"fixed N = {_n_values(ns)}")
             elif s.name == "empirical":
                 how = (
                     f"{s.source_solver}/{s.source_weights}"
