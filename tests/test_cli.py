@@ -3,11 +3,15 @@
 from __future__ import annotations
 
 import io
+from pathlib import Path
 
+import pytest
 from rich.console import Console
 
 from hexloc import cli
 from hexloc.results.claims import VERDICTS, deciding_margin, verdict
+
+TINY = Path(__file__).parent / "data" / "tiny.toml"
 
 
 def _claim(cid: str, supported: bool, *, resolved: bool = True, evaluated: bool = True, **ev):
@@ -81,7 +85,7 @@ def test_claims_table_shows_verdict_margin_and_noise() -> None:
         assert needle in flat, needle
     # Every word whole: the long verdict wraps between words.
     sources = [*VERDICTS, "The paper's claims (gd, equal weights, crb)"]
-    sources += ["claim verdict margin [m] noise +- [m] evidence", "- +0.050 0.010 +0.012 0.034"]
+    sources += ["claim verdict margin [m] noise [m] evidence", "- +0.050 0.010 +0.012 0.034"]
     sources += ["-0.200 0.050", str(table.caption)]
     sources += [f"{c['id']} evidence text" for c in CLAIMS]
     assert not _broken_words(text, sources)
@@ -97,3 +101,138 @@ def test_claims_note_points_a_quick_run_to_the_full_one() -> None:
     assert "--quick" not in full and "--trials" in full
     settled = cli._claims_note({"claims": [CLAIMS[0]]}, trials=1000, quick=False)
     assert "Not resolved here" not in settled and "--trials" not in settled
+
+
+# -- the command line ----------------------------------------------------------------------
+
+
+@pytest.fixture
+def hexloc(capsys):
+    """Run ``hexloc ARGS`` in-process; return (exit code, stdout, stderr)."""
+
+    def call(*args: object) -> tuple[int, str, str]:
+        capsys.readouterr()
+        try:
+            cli.main([str(a) for a in args])
+            code = 0
+        except SystemExit as e:
+            code = int(e.code or 0)
+        cap = capsys.readouterr()
+        return code, cap.out, cap.err
+
+    return call
+
+
+@pytest.mark.parametrize("command", [[], ["run"], ["reproduce"], ["plot"], ["figure"]])
+def test_h_is_help_and_fits_80_columns(hexloc, command) -> None:
+    code, out, err = hexloc(*command, "-h")
+    assert code == 0 and err == ""
+    assert out == hexloc(*command, "--help")[1]
+    assert out.startswith("Usage: hexloc")
+    assert "{" not in out.splitlines()[0]  # "hexloc run [OPTIONS] CONFIG", no "{CONFIG}"
+    assert max(len(line) for line in out.splitlines()) <= 80
+    if command:
+        assert "-q, --quiet" in out and "-v, --verbose" in out
+
+
+def test_usage_lines_name_the_arguments(hexloc) -> None:
+    assert hexloc("run", "-h")[1].startswith("Usage: hexloc run [OPTIONS] CONFIG\n")
+    assert hexloc("plot", "-h")[1].startswith("Usage: hexloc plot [OPTIONS] RUN_DIR\n")
+    assert hexloc("figure", "-h")[1].startswith("Usage: hexloc figure [OPTIONS] NAME\n")
+
+
+def test_reproduce_help_shows_the_default_out(hexloc) -> None:
+    flat = " ".join(hexloc("reproduce", "-h")[1].split())
+    assert "results/paper" in flat and "results/paper-quick" in flat
+
+
+def test_quiet_and_verbose_together_is_one_line_error(hexloc, tmp_path) -> None:
+    code, out, err = hexloc("figure", "eta", "--out", tmp_path, "-q", "-v")
+    assert code == 2 and out == ""
+    assert err.count("\n") == 1 and err.startswith("hexloc: error: -q/--quiet and -v/--verbose")
+    assert not any(tmp_path.iterdir())
+
+
+def _tiny_config(tmp_path: Path, name: str, seed: int = 7) -> Path:
+    text = TINY.read_text().replace("trials = 60", "trials = 20").replace("trials = 40", "")
+    path = tmp_path / f"{name}.toml"
+    path.write_text(
+        text.replace('name = "tiny"', f'name = "{name}"').replace("seed = 7", f"seed = {seed}")
+    )
+    return path
+
+
+def test_quiet_verbose_and_a_true_hint_for_a_run_directory(hexloc, tmp_path) -> None:
+    cfg = _tiny_config(tmp_path, "tiny")
+    out = tmp_path / "run"
+    common = ("--no-figures", "--workers", "1")
+    code, stdout, err = hexloc("run", cfg, "--out", out, *common, "-q")
+    assert (code, stdout) == (0, ""), err
+    # The same config again: complete, so --resume would compute nothing; say so.
+    code, _, err = hexloc("run", cfg, "--out", out, *common)
+    assert code == 2 and "of this config, complete" in err and f"hexloc plot {out}" in err
+    assert "--resume computes nothing more" in err
+    # Another config: --resume is refused for it, so the hint must not suggest it.
+    other = _tiny_config(tmp_path, "other", seed=8)
+    code, _, err = hexloc("run", other, "--out", out, *common)
+    assert code == 2 and "different config" in err and "--resume" not in err
+    code, _, err = hexloc("run", other, "--out", out, *common, "--resume")
+    assert code == 2 and "different config" in err and "choose another --out" in err
+    # -v: every file written, one per line, after the count.
+    code, stdout, err = hexloc("plot", out, "-v")
+    assert code == 0, err
+    lines = stdout.splitlines()
+    assert lines[0].endswith(f"figure files in {out / 'figures'}")
+    assert f"{out / 'figures' / 'eta_surface.png'}" in {line.strip() for line in lines[1:]}
+
+
+def test_progress_line_fits_80_columns() -> None:
+    from rich.progress import Progress
+
+    buf = io.StringIO()
+    con = Console(file=buf, width=80, force_terminal=True, color_system=None)
+    bar = Progress(*cli._progress_columns(), console=con, expand=True)
+    task = bar.add_task("a-study-with-a-rather-long-descriptive-name", total=12_345_678)
+    bar.update(task, completed=2_345_678)
+    con.print(bar.make_tasks_table(bar.tasks))
+    lines = buf.getvalue().splitlines()
+    assert len(lines) == 1 and len(lines[0]) <= 80, lines
+    assert "2345678/12345678" in lines[0] and "ETA" in lines[0]
+
+
+def test_summary_tables_keep_words_whole_at_80_columns(tmp_path) -> None:
+    groups = []
+    for exp, sels in (
+        ("setup1", ["fixed", "alg1", "objective", "crlb_greedy", "oracle"]),
+        ("setup2", ["empirical", "alg1"]),
+    ):
+        for point, (h, r, d) in enumerate([(20.0, 60.0, 0.0), (30.0, 120.0, -0.4)]):
+            for solver, weights in (("gauss_newton", "rssi"), ("gd", "equal")):
+                for sel in sels:
+                    for n in [3, 20] if sel == "fixed" else [None]:
+                        groups.append(
+                            {
+                                "experiment": exp,
+                                "point": point,
+                                "h_uav": h,
+                                "spacing": r,
+                                "delta_los": d,
+                                "selector": sel,
+                                "n_fixed": n,
+                                "solver": solver,
+                                "weights": weights,
+                                "measurement": "crb",
+                                "rmse": 1.234 + (n or 0),
+                                "mean_n_used": 11.6,
+                                "p90_h": 0.64,
+                                "p90_v": 1.18,
+                            }
+                        )
+    summary = {"groups": groups}
+    for pct in (False, True):
+        text = _render(cli._summary_table(summary, percentiles=pct, max_rows=None), width=80)
+        assert max(len(line) for line in text.splitlines()) <= 80
+        flat = text.translate(_BOX)
+        for word in ("gauss_newton/rssi", "setup1:", "h=30", "R=120", "dLOS=-0.4", "(N=3)"):
+            assert word in flat.split(), word
+        assert "…" not in text

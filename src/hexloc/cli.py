@@ -37,7 +37,7 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
-from rich.console import Console
+from rich.console import Console, Group
 from rich.progress import (
     BarColumn,
     MofNCompleteColumn,
@@ -46,7 +46,7 @@ from rich.progress import (
     TextColumn,
     TimeRemainingColumn,
 )
-from rich.table import Table
+from rich.table import Column, Table
 from rich.text import Text
 
 #: Largest ``figure d2d --draws``: the draws are held in memory at once (1e6 draws take
@@ -65,15 +65,19 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
     # Plain help: rich markup would swallow the units in brackets ("[m]") of help texts.
     rich_markup_mode=None,
+    context_settings={"help_option_names": ["-h", "--help"]},
 )
 # Neither console interprets emoji codes (":x:" in a path stays ":x:"); user data is printed
 # as rich Text or with markup=False, so brackets in it are kept.
 console = Console(stderr=True, emoji=False, highlight=False)
-# Tables are meant for a wide terminal; piped output gets a fixed, readable width.
-out_console = Console(width=None if sys.stdout.isatty() else 150, emoji=False, highlight=False)
+# Tables fit the terminal (80 columns and up); piped output gets a fixed, readable width
+# unless COLUMNS says otherwise.
+_PIPE_WIDTH = None if sys.stdout.isatty() or os.environ.get("COLUMNS", "").isdigit() else 150
+out_console = Console(width=_PIPE_WIDTH, emoji=False, highlight=False)
 
-# What main() needs to word an error: has work started, on which path, which signal.
-_state: dict[str, object] = {"running": False, "path": None, "signal": None}
+# What main() needs to word an error: has work started, on which path, which signal; and
+# how much to print (-1 quiet, 0 normal, 1 verbose).
+_state: dict[str, object] = {"running": False, "path": None, "signal": None, "verbosity": 0}
 
 
 class ExecutorKind(StrEnum):
@@ -92,10 +96,45 @@ class ChannelMode(StrEnum):
 
 
 class _Rate(ProgressColumn):
+    """Trial-points per second, short enough for one 80-column line."""
+
     def render(self, task) -> Text:
         speed = task.finished_speed or task.speed
-        unit = "trial-points/s"
-        return Text(f"{speed:,.0f} {unit}" if speed else f"- {unit}", style="cyan")
+        return Text(f"{speed:,.0f}/s" if speed else "-/s", style="cyan")
+
+
+#: Widest run name the progress line shows (longer ones end in an ellipsis).
+_NAME_WIDTH = 24
+
+
+def _progress_columns() -> tuple[ProgressColumn, ...]:
+    """The progress line: name, bar (the space left), done/total trial-points, rate, ETA.
+
+    Everything but the bar has a bounded width, so the line fits 80 columns and never
+    wraps (a wrapped live line is redrawn as a pile of repeated lines)."""
+    return (
+        TextColumn(
+            "{task.description}",
+            markup=False,
+            table_column=Column(no_wrap=True, overflow="ellipsis", max_width=_NAME_WIDTH),
+        ),
+        BarColumn(bar_width=None),
+        MofNCompleteColumn(),
+        _Rate(),
+        TextColumn("ETA"),
+        TimeRemainingColumn(),
+    )
+
+
+class _Command(typer.core.TyperCommand):
+    """A command whose usage line names its arguments plainly (``hexloc run [OPTIONS]
+    CONFIG``; typer would write ``{config}``)."""
+
+    def collect_usage_pieces(self, ctx) -> list[str]:
+        return [
+            p[1:-1].upper() if p.startswith("{") and p.endswith("}") else p
+            for p in super().collect_usage_pieces(ctx)
+        ]
 
 
 class UserError(ValueError):
@@ -135,21 +174,15 @@ def _run(
 ):
     from hexloc.experiment import runner
 
-    columns = (
-        TextColumn("{task.description}", markup=False),
-        BarColumn(),
-        MofNCompleteColumn(),
-        _Rate(),
-        TextColumn("ETA"),
-        TimeRemainingColumn(),
-    )
     # The bar is for a terminal; a log (stderr not a terminal) gets the count on stdout.
-    show = not quiet and console.is_terminal
+    show = not quiet and int(_state.get("verbosity") or 0) >= 0 and console.is_terminal
     counted = {"done": 0, "total": 0}
-    with Progress(*columns, console=console, disable=not show, transient=False) as bar:
+    with Progress(
+        *_progress_columns(), console=console, disable=not show, transient=False, expand=True
+    ) as bar:
         # It counts what the runner counts: trials x sweep points (each makes one row per
         # selector and solver).
-        task = bar.add_task(f"{config.name} (trials x points)", total=None)
+        task = bar.add_task(config.name, total=None)
 
         def progress(done: int, total: int, skipped: bool = False) -> None:
             counted.update(done=done, total=total)
@@ -206,20 +239,23 @@ def _axis_keys(groups: list[dict]) -> list[str]:
     return keys[keys.index("crlb_rms") + 1 : keys.index("p50_h")]
 
 
-def _summary_table(summary: dict, *, max_rows: int = 24, percentiles: bool = False) -> Table:
-    """One screen: per sweep point and solver, the best fixed N and every other selector
-    as RMSE of error_3d [m] with the mean N used in brackets ("no fix" where every solve
-    of a group failed); with ``percentiles`` also the 90 % points of the horizontal and
-    vertical error [m] (``p90_h/p90_v``)."""
+def _summary_table(summary: dict, *, max_rows: int | None = 24, percentiles: bool = False) -> Group:
+    """One screen: a table per experiment and solver/weights with, per sweep point, the
+    best fixed N and every other selector of those rows as RMSE of error_3d [m] with the
+    mean N used in brackets ("no fix" where every solve of a group failed); with
+    ``percentiles`` also the 90 % points of the horizontal and vertical error [m]
+    (``p90_h/p90_v``). Each table has only its own selectors, so that it fits 80 columns
+    without breaking a word (cells wrap between numbers). ``max_rows`` caps the rows over
+    all tables (``None``: every row)."""
     import pandas as pd
 
     df = pd.DataFrame(summary.get("groups") or [])
     title = "RMSE of the 3-D error [m] (mean N used)"
     if percentiles:
         title += " p90_h/p90_v [m]"
-    table = Table(title=Text(title), title_justify="left")
+    parts: list[Any] = [Text(title)]
     if df.empty:
-        return table
+        return Group(*parts)
     axes = _axis_keys(summary.get("groups") or [])
     show_p = percentiles and "p90_h" in df and "p90_v" in df
 
@@ -230,54 +266,64 @@ def _summary_table(summary: dict, *, max_rows: int = 24, percentiles: bool = Fal
         return " " + "/".join("-" if x is None else f"{x:.2f}" for x in (h, v))
 
     df["rmse"] = pd.to_numeric(df["rmse"], errors="coerce")
-    selectors = [s for s in dict.fromkeys(df["selector"]) if s != "fixed"]
-    has_fixed = (df["selector"] == "fixed").any()
-    for c in ("experiment", "point", "solver"):
-        table.add_column(c, overflow="fold")
     # Flight rows: one group per estimate (the snapshot fix and each tracker).
     has_tracker = "tracker" in df and df["tracker"].notna().any()
-    if has_tracker:
-        table.add_column("tracker")
-    if has_fixed:
-        table.add_column("best fixed", justify="right")
-    for sel in selectors:
-        table.add_column(Text(_SHORT.get(sel, sel)), justify="right")
     keys = ["experiment", "point", "solver", "weights", *(["tracker"] if has_tracker else [])]
-    groups = list(df.groupby(keys, sort=False, dropna=False))
-    for key, g in groups[:max_rows]:
-        exp, _, solver, weights = key[:4]
-        r0 = g.iloc[0]
-        where = f"h={r0['h_uav']:g} R={r0['spacing']:g}"
-        if _finite(r0.get("delta_los")) not in (None, 0.0):
-            where += f" dLOS={r0['delta_los']:+g}"
-        if "measurement" in df and len(set(df.loc[df["experiment"] == exp, "measurement"])) > 1:
-            where += f" {r0['measurement']}"
-        for k in axes:
-            if r0.get(k) is not None and not (isinstance(r0[k], float) and math.isnan(r0[k])):
-                where += f" {k}={r0[k]:g}" if isinstance(r0[k], float) else f" {k}={r0[k]}"
-        cells: list[str | Text] = [Text(str(exp)), Text(where), Text(f"{solver}/{weights}")]
+    shown = 0
+    n_groups = len(df.groupby(keys, sort=False, dropna=False))
+    for (exp, solver, weights), part in df.groupby(
+        ["experiment", "solver", "weights"], sort=False, dropna=False
+    ):
+        if max_rows is not None and shown >= max_rows:
+            break
+        selectors = [s for s in dict.fromkeys(part["selector"]) if s != "fixed"]
+        has_fixed = (part["selector"] == "fixed").any()
+        table = Table(title=Text(f"{exp}: {solver}/{weights}"), title_justify="left")
+        table.add_column("point")
         if has_tracker:
-            cells.append(Text(str(key[4])))
+            table.add_column("tracker")
         if has_fixed:
-            fx = g[g["selector"] == "fixed"]
-            if len(fx) and fx["rmse"].notna().any():
-                b = fx.loc[fx["rmse"].idxmin()]
-                n_fixed = _finite(b.get("n_fixed"))
-                label = "?" if n_fixed is None else f"{n_fixed:.0f}"
-                cells.append(f"{b['rmse']:.2f} (N={label}){p90(b)}")
-            else:
-                cells.append("no fix" if len(fx) else "")
+            table.add_column("best fixed", justify="right")
         for sel in selectors:
-            r = g[g["selector"] == sel]
-            cells.append(
-                _cell(r["rmse"].iloc[0], r["mean_n_used"].iloc[0]) + p90(r.iloc[0])
-                if len(r)
-                else ""
-            )
-        table.add_row(*cells)
-    if len(groups) > max_rows:
-        table.caption = f"... {len(groups) - max_rows} more rows in summary.json"
-    return table
+            table.add_column(Text(_SHORT.get(sel, sel)), justify="right")
+        for key, g in part.groupby(keys, sort=False, dropna=False):
+            if max_rows is not None and shown >= max_rows:
+                break
+            shown += 1
+            r0 = g.iloc[0]
+            where = f"h={r0['h_uav']:g} R={r0['spacing']:g}"
+            if _finite(r0.get("delta_los")) not in (None, 0.0):
+                where += f" dLOS={r0['delta_los']:+g}"
+            if "measurement" in df and len(set(df.loc[df["experiment"] == exp, "measurement"])) > 1:
+                where += f" {r0['measurement']}"
+            for k in axes:
+                v = r0.get(k)
+                if v is not None and not (isinstance(v, float) and math.isnan(v)):
+                    where += f" {k}={v:g}" if isinstance(v, float) else f" {k}={v}"
+            cells: list[str | Text] = [Text(where)]
+            if has_tracker:
+                cells.append(Text(str(key[4])))
+            if has_fixed:
+                fx = g[g["selector"] == "fixed"]
+                if len(fx) and fx["rmse"].notna().any():
+                    b = fx.loc[fx["rmse"].idxmin()]
+                    n_fixed = _finite(b.get("n_fixed"))
+                    label = "?" if n_fixed is None else f"{n_fixed:.0f}"
+                    cells.append(f"{b['rmse']:.2f} (N={label}){p90(b)}")
+                else:
+                    cells.append("no fix" if len(fx) else "")
+            for sel in selectors:
+                r = g[g["selector"] == sel]
+                cells.append(
+                    _cell(r["rmse"].iloc[0], r["mean_n_used"].iloc[0]) + p90(r.iloc[0])
+                    if len(r)
+                    else ""
+                )
+            table.add_row(*cells)
+        parts.append(table)
+    if n_groups > shown:
+        parts.append(Text(f"... {n_groups - shown} more rows in summary.json"))
+    return Group(*parts)
 
 
 _VERDICT_STYLE = {"supported": "green", "not supported": "red", "not resolved": "yellow"}
@@ -292,7 +338,7 @@ def _claims_table(summary: dict) -> Table:
     table.add_column("claim")
     table.add_column("verdict")
     table.add_column(Text("margin [m]"), justify="right")
-    table.add_column(Text("noise +- [m]"), justify="right")
+    table.add_column(Text("noise [m]"), justify="right")
     table.add_column("evidence")
     for c in summary.get("claims", []):
         ev = c.get("evidence") or {}
@@ -309,7 +355,7 @@ def _claims_table(summary: dict) -> Table:
         )
     table.caption = Text(
         "margin: C1 the interior best N's RMSE gain over the largest N (positive holds); "
-        "C2-C4 the worst RMSE difference (negative holds)"
+        "C2-C4 the worst RMSE difference (negative holds). noise: its 95 % half-width."
     )
     table.caption_justify = "left"
     return table
@@ -378,10 +424,36 @@ def _root(
 
 
 _WORKERS_HELP = "Worker processes (default: all cores)."
+
+Quiet = Annotated[
+    bool,
+    typer.Option("-q", "--quiet", help="Print only errors and warnings: no progress, no tables."),
+]
+Verbose = Annotated[
+    bool,
+    typer.Option("-v", "--verbose", help="Also print every summary row and every file written."),
+]
+
+
+def _verbosity(quiet: bool, verbose: bool) -> int:
+    """Record -q/-v for the printing below (-1, 0 or 1); both at once is a mistake."""
+    if quiet and verbose:
+        raise UserError("-q/--quiet and -v/--verbose: choose one")
+    level = -1 if quiet else 1 if verbose else 0
+    _state["verbosity"] = level
+    return level
+
+
+def _say(renderable: object) -> None:
+    """Print to stdout unless -q."""
+    if int(_state.get("verbosity") or 0) >= 0:
+        out_console.print(renderable)
+
+
 _PERCENTILES_HELP = "Show the 90 % points of the horizontal and vertical error in the summary."
 
 
-@app.command()
+@app.command(cls=_Command)
 def run(
     config: Annotated[Path, typer.Argument(help="Run configuration (TOML).")],
     out: Annotated[Path, typer.Option("--out", help="Run directory to create.")],
@@ -407,10 +479,13 @@ def run(
             "--allow-version-change", help="With --resume: continue a run of another version."
         ),
     ] = False,
+    quiet: Quiet = False,
+    verbose: Verbose = False,
 ) -> None:
     """Run a sweep from CONFIG into --out: per-trial rows, summary.json, figures."""
     from hexloc.experiment import RunStore, load_config
 
+    _verbosity(quiet, verbose)
     cfg = load_config(config, trials=trials)
     _check_out_dir(out)
     # Refused before any worker or cluster starts.
@@ -448,7 +523,8 @@ def _plot(
 
 
 def _print_path(label: str, path: object) -> None:
-    out_console.print(f"  {label:<18}{path}", markup=False)
+    if int(_state.get("verbosity") or 0) >= 0:
+        out_console.print(f"  {label:<18}{path}", markup=False)
 
 
 def _finish(
@@ -464,31 +540,39 @@ def _finish(
 ) -> None:
     import json
 
+    verbose = int(_state.get("verbosity") or 0) > 0
     summary = json.loads((root / "summary.json").read_text())
-    if report is not None and summary.get("claims"):
-        out_console.print(_claims_table(summary))
-        out_console.print(Text(_claims_note(summary, trials=trials, quick=quick)))
-    if percentiles or not (report is not None and summary.get("claims")):
-        out_console.print(_summary_table(summary, percentiles=percentiles))
-    out_console.print(f"Run directory: {root}  ({elapsed:.1f} s)", markup=False)
+    claims = report is not None and summary.get("claims")
+    if claims:
+        _say(_claims_table(summary))
+        _say(Text(_claims_note(summary, trials=trials, quick=quick)))
+    if percentiles or verbose or not claims:
+        _say(_summary_table(summary, percentiles=percentiles, max_rows=None if verbose else 24))
+    _say(Text(f"Run directory: {root}  ({elapsed:.1f} s)"))
     if total:
         _print_path("trials x points:", f"{total:,}")
     _print_path("per-trial rows:", root / "rows")
     _print_path("summary:", root / "summary.json")
     if figs:
         _print_path("figures:", f"{root / 'figures'} ({len(figs)} files)")
+        if verbose:
+            for f in figs:
+                _print_path("", f)
     if report is not None:
         _print_path("report:", report)
 
 
-@app.command()
+@app.command(cls=_Command)
 def plot(
     run_dir: Annotated[Path, typer.Argument(help="A run directory.")],
     percentiles: Annotated[bool, typer.Option("--percentiles", help=_PERCENTILES_HELP)] = False,
+    quiet: Quiet = False,
+    verbose: Verbose = False,
 ) -> None:
     """Redraw the figures and report.md of a run directory from its stored results."""
     from hexloc.experiment.store import RunStore
 
+    _verbosity(quiet, verbose)
     store = RunStore(run_dir)
     if not store.exists():
         raise UserError(f"{run_dir}: not a hexloc run directory (no manifest.json)")
@@ -508,24 +592,37 @@ def plot(
         import json
 
         summary = json.loads((store.root / "summary.json").read_text())
-        out_console.print(_summary_table(summary, percentiles=True))
-    out_console.print(f"{len(figs)} figure files in {store.root / 'figures'}", markup=False)
+        _say(_summary_table(summary, percentiles=True, max_rows=None if verbose else 24))
+    _say(Text(f"{len(figs)} figure files in {store.root / 'figures'}"))
+    if verbose:
+        for f in figs:
+            _print_path("", f)
 
 
-@app.command()
+@app.command(cls=_Command)
 def reproduce(
     quick: Annotated[
         bool, typer.Option("--quick", help="Fewer trials (configs/quick.toml).")
     ] = False,
-    out: Annotated[Path | None, typer.Option("--out", help="Run directory.")] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out",
+            help="Run directory.",
+            show_default="results/paper, with --quick results/paper-quick",
+        ),
+    ] = None,
     executor: Annotated[ExecutorKind, typer.Option(help="Where chunks run.")] = ExecutorKind.local,
     scheduler: Annotated[str | None, typer.Option(help="Dask scheduler address.")] = None,
     workers: Annotated[int | None, typer.Option(help=_WORKERS_HELP, min=1, max=MAX_WORKERS)] = None,
     resume: Annotated[bool, typer.Option("--resume", help="Continue a killed run.")] = False,
+    quiet: Quiet = False,
+    verbose: Verbose = False,
 ) -> None:
     """Reproduce the paper: its sweeps, figures, and report.md with the claims table."""
     from hexloc.experiment import RunStore, load_config
 
+    _verbosity(quiet, verbose)
     cfg = load_config(packaged_config("quick" if quick else "paper"))
     out = out or Path("results") / ("paper-quick" if quick else "paper")
     _check_out_dir(out)
@@ -538,9 +635,12 @@ def reproduce(
     _finish(store.root, elapsed, figs, rep, total=total, trials=cfg.trials, quick=quick)
 
 
-@app.command()
+@app.command(cls=_Command)
 def figure(
-    name: Annotated[FigureName, typer.Argument(help="eta: eta surface; d2d: d'_2D, d''_2D.")],
+    name: Annotated[
+        FigureName,
+        typer.Argument(help="eta: eta surface; d2d: d'_2D, d''_2D."),
+    ],
     out: Annotated[Path, typer.Option("--out", help="Folder for the PNG and PDF.")] = Path(
         "results/figures"
     ),
@@ -552,10 +652,13 @@ def figure(
         typer.Option(help="UAV draws for d2d.", min=10, max=MAX_FIGURE_DRAWS),
     ] = 5000,
     mode: Annotated[ChannelMode, typer.Option(help="Channel mode for eta.")] = ChannelMode.paper,
+    quiet: Quiet = False,
+    verbose: Verbose = False,
 ) -> None:
     """Draw one of the paper's model figures (no simulation run needed)."""
     from hexloc import figures
 
+    _verbosity(quiet, verbose)
     _check_out_dir(out)
     _start(out)
     if name is FigureName.eta:
@@ -563,7 +666,7 @@ def figure(
     else:
         paths = figures.plot_d2d_curves(out, spacing=spacing, n_draws=draws)
     for p in paths:
-        out_console.print(str(p), markup=False)
+        _say(Text(str(p)))
 
 
 def _on_sigterm(signum: int, frame: object) -> None:
@@ -689,7 +792,7 @@ def main(argv: list[str] | None = None) -> None:
     argv : list of str, optional
         Arguments after the program name (default: ``sys.argv[1:]``).
     """
-    _state.update(running=False, path=None, signal=None, pid=os.getpid())
+    _state.update(running=False, path=None, signal=None, verbosity=0, pid=os.getpid())
     previous = None
     try:
         previous = signal.signal(signal.SIGTERM, _on_sigterm)

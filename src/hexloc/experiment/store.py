@@ -484,15 +484,31 @@ class RunStore:
                 raise ConfigError(f"{self.root}: {parent} is not a directory")
         if self.exists():
             manifest = self._read_header()
+            other = manifest["config_hash"] != h
             if not resume:
-                raise ConfigError(
-                    f"{self.root} already holds a run (config {manifest['config_hash']}); "
-                    "pass --resume to continue it or choose another --out"
-                )
-            if manifest["config_hash"] != h:
+                # The hint must be one that works: --resume continues only the same config.
+                if other:
+                    hint = (
+                        f"of a different config ({manifest['config_hash']} != {h}); choose "
+                        "another --out, or delete that directory to start it anew"
+                    )
+                elif manifest.get("complete"):
+                    hint = (
+                        "of this config, complete (--resume computes nothing more, it only "
+                        f"redraws the figures and report, as hexloc plot {self.root} does); "
+                        "choose another --out for a new run"
+                    )
+                else:
+                    hint = (
+                        "of this config, unfinished; pass --resume to continue it or choose "
+                        "another --out"
+                    )
+                raise ConfigError(f"{self.root} already holds a run {hint}")
+            if other:
                 raise ConfigError(
                     f"{self.root} holds a run of a different config ({manifest['config_hash']} "
-                    f"!= {h}); refusing to resume into it"
+                    f"!= {h}); refusing to resume into it: --resume continues only the same "
+                    "config, choose another --out"
                 )
             if manifest.get("hexloc_version") != hexloc.__version__ and not allow_version_change:
                 raise ConfigError(
