@@ -233,3 +233,20 @@ def test_crlb_3d_bad_arguments_are_one_line(kwargs, match):
     with pytest.raises(ValueError, match=match) as info:
         tdoa_crlb_3d(anchors, position, std, args.pop("masks"), **args)
     assert "\n" not in str(info.value)
+
+
+@pytest.mark.parametrize("altitude_std", [None, 1.5])
+def test_one_problem_without_a_trial_axis(altitude_std):
+    rng = np.random.default_rng(26)
+    anchors, position, std = random_geometry(rng, 3, 6)
+    mask = np.ones((3, 6), dtype=bool)
+    mask[1, 4:] = False
+    batch = tdoa_crlb(anchors, position, std, altitude_std=altitude_std, mask=mask)
+    for t in range(3):
+        one = tdoa_crlb(anchors[t], position[t], std[t], altitude_std=altitude_std, mask=mask[t])
+        assert one.shape == (3, 3)
+        np.testing.assert_array_equal(one, batch[t])
+    with pytest.raises(ValueError, match=r"position must have shape \(3,\) for one problem"):
+        tdoa_crlb(anchors[0], position, std[0])
+    with pytest.raises(ValueError, match=r"range_std must have shape \(6,\)"):
+        tdoa_crlb(anchors[0], position[0], std[0, :4])

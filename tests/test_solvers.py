@@ -646,3 +646,43 @@ def test_bad_option_is_a_one_line_value_error(method, options, message):
         solve(method, **kw, **options)
     assert "\n" not in str(info.value)
     assert method in str(info.value) or next(iter(options)) in str(info.value)
+
+
+@pytest.mark.parametrize("method", ["gauss_newton", "gd", "chan", "huber"])
+@pytest.mark.parametrize("altimeter", [False, True])
+def test_one_problem_without_a_trial_axis(method, altimeter):
+    """anchors (N, 3), range_diff (N-1,), range_std (N,), x0 (3,): the batch of one's answer,
+    without the trial axis."""
+    rng = np.random.default_rng(31)
+    kw, _ = hex_scenario(rng, 3)
+    kw = kw if altimeter else without_altitude(kw)
+    mask = np.ones((3, 12), dtype=bool)
+    mask[:, 9:] = False
+    batch = solve(method, **kw, mask=mask)
+    for t in range(3):
+        one = {k: (v[t] if isinstance(v, np.ndarray) else v) for k, v in kw.items()}
+        if altimeter:
+            one["altitude"] = float(one["altitude"])
+        sol = solve(method, **one, mask=mask[t])
+        assert sol.position.shape == (3,)
+        assert isinstance(sol.converged, bool) and isinstance(sol.iterations, int)
+        assert isinstance(sol.cost, float)
+        np.testing.assert_array_equal(sol.position, batch.position[t])
+        assert sol.converged == bool(batch.converged[t])
+        assert sol.iterations == int(batch.iterations[t])
+        if batch.n_excluded is None:
+            assert sol.n_excluded is None
+        else:
+            assert sol.n_excluded == int(batch.n_excluded[t])
+
+
+def test_one_problem_shape_errors_name_the_field():
+    rng = np.random.default_rng(32)
+    kw, _ = hex_scenario(rng, 1)
+    one = {k: (v[0] if isinstance(v, np.ndarray) else v) for k, v in without_altitude(kw).items()}
+    with pytest.raises(ValueError, match=r"range_diff must have shape \(11,\) for one problem"):
+        solve("gd", **{**one, "range_diff": one["range_diff"][:-1]})
+    with pytest.raises(ValueError, match=r"x0 must have shape \(3,\)"):
+        solve("gd", **{**one, "x0": kw["x0"]})  # a batch's x0 with one problem's anchors
+    with pytest.raises(ValueError, match="altitude must have shape"):
+        solve("gd", **one, altitude=np.array([20.0]), altitude_std=1.0)

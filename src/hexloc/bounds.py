@@ -56,6 +56,28 @@ def _as_batch(name: str, value: ArrayLike, shape: tuple[int, ...]) -> NDArray[np
     return arr
 
 
+def _add_trial_axis(
+    name: str, value: ArrayLike | None, shape: tuple[int, ...]
+) -> np.ndarray | None:
+    """One problem's input, checked against its unbatched ``shape``, with a trial axis of
+    length 1 in front (``None`` stays ``None``).
+
+    Raises
+    ------
+    ValueError
+        If ``value`` does not have ``shape``.
+    """
+    if value is None:
+        return None
+    arr = np.asarray(value)
+    if arr.shape != shape:
+        raise ValueError(
+            f"{name} must have shape {shape} for one problem (anchors of shape (N, 3)), "
+            f"got {arr.shape}"
+        )
+    return arr[None]
+
+
 def _as_mask(mask: ArrayLike | None, shape: tuple[int, int]) -> NDArray[np.bool_]:
     if mask is None:
         return np.ones(shape, dtype=bool)
@@ -305,22 +327,26 @@ def tdoa_crlb(
     strictly this is the Bayesian information of a flat-prior-in-x, y problem; it is the bound
     every solver in :mod:`hexloc.solvers` is measured against.
 
+    One problem needs no trial axis: with ``anchors`` of shape [N, 3] the other arguments
+    drop theirs too (``position`` [3], ``range_std`` [N], ``altitude_std`` a float,
+    ``mask`` [N]) and so does the result ([3, 3]).
+
     Parameters
     ----------
-    anchors : array_like, [T, N, 3]
+    anchors : array_like, [T, N, 3] or [N, 3]
         Node positions; node 0 is the reference (must be used). [m]
-    position : array_like, [T, 3]
+    position : array_like, [T, 3] or [3]
         True UAV position. [m]
-    range_std : array_like, [T, N]
+    range_std : array_like, [T, N] or [N]
         Each node's own, independent range-error std. [m]
     altitude_std : float or array_like [T], optional
         Altimeter std :math:`\sigma_h`; ``None`` for no altimeter. [m]
-    mask : array_like of bool, [T, N], optional
+    mask : array_like of bool, [T, N] or [N], optional
         Used nodes (``None``: all). Masked entries may hold anything, NaN included.
 
     Returns
     -------
-    ndarray, [T, 3, 3]
+    ndarray, [T, 3, 3] or [3, 3]
         Covariance bound. [m^2] Trials whose information matrix is not numerically full rank
         (too few nodes, duplicate or collinear nodes, non-finite or non-positive inputs in
         used entries, a masked reference, the position on a node) are NaN.
@@ -336,8 +362,21 @@ def tdoa_crlb(
     .. [2] Y. T. Chan and K. C. Ho, IEEE Trans. Signal Processing, 42(8), 1994.
     """
     anchors = np.asarray(anchors, dtype=float)
+    if anchors.ndim == 2 and anchors.shape[-1] == 3:  # one problem, no trial axis
+        n = anchors.shape[0]
+        alt = None if altitude_std is None or np.ndim(altitude_std) == 0 else altitude_std
+        return tdoa_crlb(
+            anchors[None],
+            _add_trial_axis("position", position, (3,)),
+            _add_trial_axis("range_std", range_std, (n,)),
+            altitude_std=altitude_std if alt is None else _add_trial_axis("altitude_std", alt, ()),
+            mask=_add_trial_axis("mask", mask, (n,)),
+        )[0]
     if anchors.ndim != 3 or anchors.shape[-1] != 3 or anchors.shape[1] < 2:
-        raise ValueError(f"anchors must have shape (T, N, 3) with N >= 2, got {anchors.shape}")
+        raise ValueError(
+            f"anchors must have shape (T, N, 3) or, for one problem, (N, 3), with N >= 2; "
+            f"got {anchors.shape}"
+        )
     n_trials, n_nodes, _ = anchors.shape
     position = _as_batch("position", position, (n_trials, 3))
     range_std = _as_batch("range_std", range_std, (n_trials, n_nodes))

@@ -44,7 +44,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hexloc.bounds import identifiable
+from hexloc.bounds import _add_trial_axis, identifiable
 from hexloc.solvers._core import RUNAWAY_FACTOR, TdoaProblem, evaluate, prepare, unpack
 from hexloc.solvers._registry import SOLVERS, RawResult, SolverFunc, available, get, register
 
@@ -66,28 +66,28 @@ __all__ = [
 
 @dataclass(frozen=True)
 class Solution:
-    """Result of a batched solve.
+    """Result of a batched solve (of one problem: a position [3] and plain scalars).
 
     Attributes
     ----------
-    position : ndarray, [T, 3]
+    position : ndarray, [T, 3] or [3]
         Estimated position; NaN for trials that could not be solved. [m]
-    converged : ndarray of bool, [T]
+    converged : ndarray of bool, [T], or bool
         The solver's stopping rule was met and the problem is identifiable at the solution.
-    iterations : ndarray of int, [T]
+    iterations : ndarray of int, [T], or int
         Iterations used (cost/gradient evaluations for ``gd``, stages for ``chan``).
-    cost : ndarray, [T]
+    cost : ndarray, [T], or float
         Weighted least-squares cost at ``position`` (NaN where the position is). [-]
-    n_excluded : ndarray of int, [T], optional
+    n_excluded : ndarray of int, [T], or int, optional
         Robust solvers only (``None`` otherwise): nodes the solver down-weighted or
         excluded in each trial.
     """
 
     position: NDArray[np.float64]
-    converged: NDArray[np.bool_]
-    iterations: NDArray[np.int_]
-    cost: NDArray[np.float64]
-    n_excluded: NDArray[np.int_] | None = None
+    converged: NDArray[np.bool_] | bool
+    iterations: NDArray[np.int_] | int
+    cost: NDArray[np.float64] | float
+    n_excluded: NDArray[np.int_] | int | None = None
 
 
 def kernels(method: str, options: dict | None = None) -> list[object]:
@@ -200,27 +200,32 @@ def solve(
 ) -> Solution:
     r"""Estimate UAV positions from TDoA range differences, batched over trials.
 
+    One problem needs no trial axis: with ``anchors`` of shape [N, 3] the other arguments
+    drop theirs too (``range_diff`` [N-1], ``range_std`` [N], ``x0`` [3], ``altitude`` and
+    ``altitude_std`` floats, ``mask`` [N]), and so does the :class:`Solution` (a position
+    [3], ``converged`` a bool, ``iterations`` an int, ``cost`` a float).
+
     Parameters
     ----------
     method : str
         Registry name: ``"gd"``, ``"gauss_newton"`` (``"lm"``), ``"chan"``,
         ``"chan_altitude"``, ``"pseudorange"``, ``"huber"``, ``"tukey"``, ``"fde"``, or one
         registered with :func:`register`.
-    anchors : array_like, [T, N, 3]
+    anchors : array_like, [T, N, 3] or [N, 3]
         Node positions; node 0 is the reference and must be used. [m]
-    range_diff : array_like, [T, N-1]
+    range_diff : array_like, [T, N-1] or [N-1]
         Measured range differences :math:`r_n - r_0`, :math:`n = 1..N-1`. [m]
-    range_std : array_like, [T, N]
+    range_std : array_like, [T, N] or [N]
         Each node's own, independent range-error std used for weighting; the range-difference
         covariance is :math:`C = \operatorname{diag}(s_1^2..s_{N-1}^2) + s_0^2
         \mathbf{1}\mathbf{1}^T`. [m]
-    x0 : array_like, [T, 3]
+    x0 : array_like, [T, 3] or [3]
         Initial guess (GPS); also disambiguates the minimal-case roots of ``chan``. [m]
-    altitude : array_like, [T], optional
+    altitude : array_like, [T], or float, optional
         Altimeter reading, a prior :math:`(z - h)^2/\sigma_h^2` in the cost. [m]
     altitude_std : float or array_like [T], optional
         Altimeter std :math:`\sigma_h`; required with ``altitude``. [m]
-    mask : array_like of bool, [T, N], optional
+    mask : array_like of bool, [T, N] or [N], optional
         Used nodes (``None``: all). Masked entries may hold anything, NaN included; a padded
         batch gives the same answers as each trial solved alone.
     **options
@@ -230,6 +235,7 @@ def solve(
     -------
     Solution
         Unusable or unidentifiable trials have a NaN position and ``converged=False``.
+        Without a trial axis in, none out.
 
     Raises
     ------
@@ -240,6 +246,27 @@ def solve(
     """
     func = get(method)
     check_options(method, func, options)
+    a = np.asarray(anchors, dtype=float)
+    if a.ndim == 2 and a.shape[-1] == 3:  # one problem, no trial axis
+        n = a.shape[0]
+        one = solve(
+            method,
+            a[None],
+            _add_trial_axis("range_diff", range_diff, (n - 1,)),
+            range_std=_add_trial_axis("range_std", range_std, (n,)),
+            x0=_add_trial_axis("x0", x0, (3,)),
+            altitude=_add_trial_axis("altitude", altitude, ()),
+            altitude_std=_add_trial_axis("altitude_std", altitude_std, ()),
+            mask=_add_trial_axis("mask", mask, (n,)),
+            **options,
+        )
+        return Solution(
+            position=one.position[0],
+            converged=bool(one.converged[0]),
+            iterations=int(one.iterations[0]),
+            cost=float(one.cost[0]),
+            n_excluded=None if one.n_excluded is None else int(one.n_excluded[0]),
+        )
     problem = prepare(
         anchors,
         range_diff,
