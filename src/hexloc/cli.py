@@ -669,6 +669,92 @@ def figure(
         _say(Text(str(p)))
 
 
+class LossName(StrEnum):
+    tukey = "tukey"
+    huber = "huber"
+    fde = "fde"
+    gauss_newton = "gauss_newton"
+
+
+@app.command(cls=_Command)
+def locate(
+    flight: Annotated[
+        Path,
+        typer.Argument(
+            help="Log folder: anchors, tdoa and optional altimeter, rssi, gnss, truth "
+            "(.csv or .parquet).",
+            show_default=False,
+        ),
+    ],
+    out: Annotated[Path, typer.Option("--out", help="Folder for the fixes, track, report.")],
+    window: Annotated[float, typer.Option(help="Window of a snapshot fix [s].")] = 0.1,
+    loss: Annotated[LossName, typer.Option(help="Robust loss of the fixes.")] = LossName.tukey,
+    tdoa_std: Annotated[float, typer.Option(help="Std of one range difference [m].")] = 0.25,
+    no_altimeter: Annotated[
+        bool, typer.Option("--no-altimeter", help="Ignore altimeter.csv.")
+    ] = False,
+    altimeter_std: Annotated[float, typer.Option(help="Altimeter reading noise [m].")] = 0.02,
+    altimeter_bias: Annotated[float, typer.Option(help="Added to each reading [m].")] = 0.0,
+    accel_psd: Annotated[
+        float, typer.Option(help="Tracker's white-acceleration PSD [m^2/s^3].")
+    ] = 2.0,
+    no_smooth: Annotated[
+        bool, typer.Option("--no-smooth", help="Causal track (no backward pass).")
+    ] = False,
+    no_track: Annotated[bool, typer.Option("--no-track", help="Fixes only.")] = False,
+    no_figures: Annotated[bool, typer.Option("--no-figures", help="Skip figures.")] = False,
+    sort_time: Annotated[
+        bool, typer.Option("--sort-time", help="Sort rows whose time goes backwards.")
+    ] = False,
+    quiet: Quiet = False,
+    verbose: Verbose = False,
+) -> None:
+    """Locate a flight from its measurement log: fixes, a track and, with truth, a report."""
+    import time
+
+    from hexloc.locate import FixOptions, TrackOptions, read_log, write
+    from hexloc.locate import locate as run_locate
+
+    _verbosity(quiet, verbose)
+    _check_out_dir(out)
+    fix_opt = FixOptions(
+        window=window,
+        loss=loss.value,
+        tdoa_std=tdoa_std,
+        use_altimeter=not no_altimeter,
+        altimeter_std=altimeter_std,
+        altimeter_bias=altimeter_bias,
+    )
+    track_opt = TrackOptions(enabled=not no_track, smooth=not no_smooth, accel_psd=accel_psd)
+    t0 = time.perf_counter()
+    log = read_log(flight, sort_time=sort_time)
+    with console.status(f"locating {log.t.size} rows of {flight}", spinner="line"):
+        result = run_locate(log, fix_options=fix_opt, track_options=track_opt)
+        _start(out)
+        paths = write(result, out, figures=not no_figures)
+    s = result.summary
+    good = int(result.fixes.converged.sum())
+    _say(
+        Text(
+            f"{len(result.fixes.t)} fixes ({good} good), "
+            f"{0 if result.track is None else len(result.track['t'])} track points "
+            f"in {time.perf_counter() - t0:.1f} s"
+        )
+    )
+    if s is not None:
+        for key, label in (("fixes", "fixes (good)"), ("track", "track")):
+            if key in s and s[key]["3d"]["median"] is not None:
+                st = s[key]["3d"]
+                _say(
+                    Text(
+                        f"{label}: 3-D error median {st['median']:.3f} m, p90 {st['p90']:.3f} m, "
+                        f"{st['over_1m']:.1%} over 1 m"
+                    )
+                )
+    for p in paths:
+        _say(Text(str(p)))
+
+
 def _on_sigterm(signum: int, frame: object) -> None:
     if os.getpid() != _state.get("pid"):
         # A forked worker inherited this handler: die quietly, as SIGTERM means.

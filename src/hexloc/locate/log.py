@@ -169,7 +169,8 @@ def _check_time(path: Path, t: NDArray[np.float64], sort_time: bool) -> NDArray[
         return np.argsort(t, kind="stable")
     row = int(back[0]) + 1
     raise LogError(
-        f"{path}: {_where(path, row)}: t: goes backwards (got {t[row]!r} after {t[row - 1]!r}; "
+        f"{path}: {_where(path, row)}: t: goes backwards (got {float(t[row])!r} after "
+        f"{float(t[row - 1])!r}; "
         f"{back.size} such rows; sort the file by t, or pass sort_time / --sort-time to sort it)"
     )
 
@@ -234,7 +235,6 @@ def read_log(folder: str | Path, *, sort_time: bool = False) -> FlightLog:
 
     p = paths["tdoa"]
     td = _read_table(p, "tdoa")
-    order = _check_time(p, td["t"], sort_time)
     i = _index(p, "i", td["i"], seen)
     j = _index(p, "j", td["j"], seen)
     same = np.flatnonzero(i == j)
@@ -244,6 +244,7 @@ def read_log(folder: str | Path, *, sort_time: bool = False) -> FlightLog:
             f"{p}: {_where(p, k)}: j: pairs anchor {int(td['i'][k])} with itself (i == j)"
         )
     t, value = td["t"], td["tdoa"]
+    order = _check_time(p, t, sort_time)
     if order is not None:
         t, i, j, value = t[order], i[order], j[order], value[order]
 
@@ -264,7 +265,7 @@ def read_log(folder: str | Path, *, sort_time: bool = False) -> FlightLog:
             k = int(neg[0])
             raise LogError(
                 f"{paths['altimeter']}: {_where(paths['altimeter'], k)}: range: is negative "
-                f"(got {alt['range'][k]!r})"
+                f"(got {float(alt['range'][k])!r})"
             )
         altimeter = (alt["t"], alt["range"])
     rs = timed("rssi", ("t", "node", "rssi_dbm"))
@@ -279,7 +280,7 @@ def read_log(folder: str | Path, *, sort_time: bool = False) -> FlightLog:
             k = int(bad[0])
             raise LogError(
                 f"{paths['gnss']}: {_where(paths['gnss'], k)}: std: must be positive "
-                f"(got {gn['std'][k]!r})"
+                f"(got {float(gn['std'][k])!r})"
             )
         gnss = (gn["t"], np.stack([gn["x"], gn["y"], gn["z"]], 1), gn["std"])
     tr = timed("truth", ("t", "x", "y", "z"))

@@ -1,0 +1,234 @@
+"""The localizer: log checks, fixes, the asynchronous tracker, outputs, the real flights."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import hexloc.locate as loc
+from hexloc.bounds import tdoa_crlb_pairs
+from hexloc.flight.stream import EVENT_OUTPUT, EVENT_TDOA, StreamParams, track
+from hexloc.locate import FixOptions, LogError, TrackOptions, read_log
+from hexloc.locate.synthetic import ROOM_ANCHORS, simulate_log
+
+UWB = Path(__file__).resolve().parents[2] / "shared" / "data" / "uwb"
+
+#: RMSE of the fixes over root-mean trace of the pairwise CRLB of their windows, clean rows.
+FIX_EFFICIENCY_MAX = 1.25
+#: The smoothed track is at least this much better than the fixes (RMSE ratio).
+TRACK_GAIN_MAX = 0.8
+
+
+@pytest.fixture(scope="module")
+def flight(tmp_path_factory):
+    return simulate_log(tmp_path_factory.mktemp("log"), np.random.default_rng(11), duration=20.0)
+
+
+def _copy(src: Path, dst: Path) -> Path:
+    dst.mkdir()
+    for p in src.iterdir():
+        (dst / p.name).write_bytes(p.read_bytes())
+    return dst
+
+
+@pytest.mark.parametrize(
+    ("table", "edit", "match"),
+    [
+        ("tdoa", lambda s: s.replace("\n", "\n0.0,0,9,0.5\n", 1), "anchor 9 is not in anchors"),
+        ("tdoa", lambda s: s.replace("\n", "\n0.0,3,3,0.5\n", 1), r"line 2: j: pairs anchor 3"),
+        ("tdoa", lambda s: s.replace("\n", "\n0.0,0,1,abc\n", 1), r"line 2: tdoa: is not a fin"),
+        ("tdoa", lambda s: s.replace("\n", "\n0.0,0,1,nan\n", 1), r"line 2: tdoa: is not a fin"),
+        ("tdoa", lambda s: s.split("\n")[0] + "\n", "no rows after the header"),
+        ("anchors", lambda s: s + "3,0,0,0\n", r"anchor 3 appears twice"),
+        ("tdoa", lambda s: s.replace("\n", "\n99999.0,0,1,0.5\n", 1), "t: goes backwards"),
+        ("tdoa", lambda s: s.replace("t,i,j,tdoa", "t,i,j,diff"), "header lacks tdoa"),
+    ],
+)
+def test_bad_logs_get_one_line_naming_file_line_and_field(flight, tmp_path, table, edit, match):
+    bad = _copy(flight, tmp_path / "bad")
+    f = bad / f"{table}.csv"
+    f.write_text(edit(f.read_text()))
+    with pytest.raises(LogError, match=match) as err:
+        read_log(bad)
+    assert str(f) in str(err.value) and "\n" not in str(err.value)
+
+
+def test_backwards_time_can_be_sorted(flight, tmp_path):
+    bad = _copy(flight, tmp_path / "bad")
+    f = bad / "tdoa.csv"
+    lines = f.read_text().splitlines()
+    lines[5], lines[6] = lines[6], lines[5]
+    f.write_text("\n".join(lines) + "\n")
+    log = read_log(bad, sort_time=True)
+    assert np.all(np.diff(log.t) >= 0)
+
+
+def test_parquet_log_equals_csv(flight, tmp_path):
+    pq = tmp_path / "pq"
+    pq.mkdir()
+    for p in flight.glob("*.csv"):
+        pd.read_csv(p).to_parquet(pq / f"{p.stem}.parquet")
+    a, b = read_log(flight), read_log(pq)
+    np.testing.assert_array_equal(a.tdoa, b.tdoa)
+    np.testing.assert_array_equal(a.i, b.i)
+
+
+def test_estimators_never_read_truth(flight, tmp_path):
+    """The same log without truth.csv gives the same fixes and track."""
+    bare = _copy(flight, tmp_path / "bare")
+    (bare / "truth.csv").unlink()
+    a, b = loc.locate(flight), loc.locate(bare)
+    np.testing.assert_array_equal(a.fixes.position, b.fixes.position)
+    np.testing.assert_array_equal(a.track["position"], b.track["position"])
+    assert b.summary is None
+
+
+def test_fixes_efficient_on_a_clean_log_and_robust_with_outliers(tmp_path):
+    rng = np.random.default_rng(3)
+    clean = simulate_log(tmp_path / "clean", rng, duration=15.0, outlier_share=0.0)
+    dirty = simulate_log(tmp_path / "dirty", np.random.default_rng(3), duration=15.0,
+                         outlier_share=0.08)  # fmt: skip
+    opt = FixOptions(tdoa_std=0.1, use_altimeter=False)
+    rc = loc.locate(clean, fix_options=opt, track_options=TrackOptions(enabled=False))
+    log = rc.log
+    from hexloc.locate.evaluate import truth_at
+
+    ref, _ = truth_at(log, rc.fixes.t)
+    err = np.linalg.norm(rc.fixes.position - ref, axis=1)
+    # the bound of each window's own rows (pairs and per-row std as the solve saw them)
+    idx = rc.fixes.row_index
+    used = idx >= 0
+    pairs = np.stack([log.i[np.maximum(idx, 0)], log.j[np.maximum(idx, 0)]], -1)
+    crlb = tdoa_crlb_pairs(np.broadcast_to(log.anchors, (len(idx), 8, 3)), pairs, ref,
+                           pair_std=0.1, mask=used)  # fmt: skip
+    ratio = np.sqrt(np.mean(err**2) / np.mean(np.trace(crlb, axis1=1, axis2=2)))
+    assert 0.8 < ratio < FIX_EFFICIENCY_MAX
+    rd = loc.locate(dirty, fix_options=opt, track_options=TrackOptions(enabled=False))
+    e_d = np.linalg.norm(rd.fixes.position - ref, axis=1)
+    assert np.sqrt(np.mean(e_d[rd.fixes.converged] ** 2)) < 1.3 * np.sqrt(np.mean(err**2))
+    assert rd.fixes.converged.mean() > 0.97
+
+
+def test_track_beats_fixes_and_smoother_beats_filter(flight):
+    r = loc.locate(flight)
+    s = r.summary
+    assert s["track"]["3d"]["rmse"] < TRACK_GAIN_MAX * s["fixes"]["3d"]["rmse"]
+    assert s["track"]["3d"]["rmse"] < s["track_filtered"]["3d"]["rmse"]
+    assert s["track_resets"] == 0
+    assert s["fixes"]["3d"]["over_1m"] == 0.0
+
+
+def test_tracker_recovers_from_a_lockout():
+    """Started 5 m off with a tight covariance, the gate refuses every row: the filter must
+    re-initialise from the fixes instead of coasting away."""
+    rng = np.random.default_rng(5)
+    n = 3000
+    t = np.sort(rng.uniform(0, 10, n))
+    p = np.stack([np.cos(0.5 * t), np.sin(0.5 * t), np.full(n, 1.2)], 1)
+    i = rng.integers(0, 8, n)
+    j = (i + rng.integers(1, 8, n)) % 8
+    a = ROOM_ANCHORS
+    d = np.linalg.norm(p - a[j], 1) - np.linalg.norm(p - a[i], 1) + 0.1 * rng.normal(size=n)
+    tf = np.arange(0.05, 10, 0.1)
+    pf = np.stack([np.cos(0.5 * tf), np.sin(0.5 * tf), np.full(tf.size, 1.2)], 1)
+    kind = np.concatenate([np.full(n, EVENT_TDOA), np.full(tf.size, EVENT_OUTPUT)])
+    tt = np.concatenate([t, tf])
+    o = np.argsort(tt, kind="stable")
+    args = [kind[o], tt[o], np.concatenate([i, 0 * tf])[o].astype(int),
+            np.concatenate([j, 0 * tf])[o].astype(int), np.concatenate([d, 0 * tf])[o],
+            np.full(tt.size, 0.1)]  # fmt: skip
+    fixes = (tf, pf + 0.05 * rng.normal(size=pf.shape), np.full(pf.shape, 0.05**2))
+    kw = dict(x_init=[6.0, 0.0, 1.2], position_std=[0.05] * 3)
+    ok = track(a, *args, **kw, fixes=fixes)
+    e = np.linalg.norm(ok.smoothed[:, :3] - pf, axis=1)
+    assert ok.resets >= 1 and np.median(e[tf > 1.0]) < 0.1
+    stuck = track(a, *args, **kw, params=StreamParams(recover_time=1e3), fixes=fixes)
+    assert np.median(np.linalg.norm(stuck.state[:, :3] - pf, axis=1)) > 1.0
+
+
+def test_scalar_update_matches_filterpy():
+    """One predict and one scalar range-difference update against filterpy's EKF."""
+    filterpy = pytest.importorskip("filterpy.kalman")
+    from filterpy.common import Q_continuous_white_noise
+
+    a = ROOM_ANCHORS
+    x0 = np.array([0.3, -0.2, 1.1, 0.5, 0.1, 0.0])
+    ekf = filterpy.ExtendedKalmanFilter(dim_x=6, dim_z=1)
+    ekf.x = x0.copy()
+    ekf.P = np.diag([0.2, 0.3, 0.1, 0.5, 0.5, 0.2]) ** 2
+    dt = 0.02
+    ekf.F = np.eye(6) + np.eye(6, k=3) * dt
+    q1 = Q_continuous_white_noise(dim=2, dt=dt, spectral_density=2.0)
+    ekf.Q = np.kron(q1, np.eye(3))
+    ekf.R = np.array([[0.1**2]])
+    ekf.predict()
+
+    def hx(x):
+        return np.array([np.linalg.norm(x[:3] - a[4]) - np.linalg.norm(x[:3] - a[1])])
+
+    def jac(x):
+        g = (x[:3] - a[4]) / np.linalg.norm(x[:3] - a[4]) - (x[:3] - a[1]) / np.linalg.norm(
+            x[:3] - a[1]
+        )
+        return np.concatenate([g, np.zeros(3)])[None]
+
+    z = hx(ekf.x)[0] + 0.05  # inside the gate
+    ekf.update(np.array([z]), jac, hx)
+    out = track(a, [EVENT_OUTPUT, EVENT_TDOA, EVENT_OUTPUT], [0.0, dt, dt], [0, 1, 0],
+                [0, 4, 0], [0, z, 0], [1, 0.1, 1], x_init=x0,
+                position_std=[0.2, 0.3, 0.1], params=StreamParams(velocity_std=0.5),
+                smooth=False)  # fmt: skip
+    # filterpy's P had velocity stds 0.5, 0.5, 0.2; redo with the same initial covariance
+    assert out.state.shape == (2, 6)
+    ekf2 = filterpy.ExtendedKalmanFilter(dim_x=6, dim_z=1)
+    ekf2.x, ekf2.F, ekf2.Q, ekf2.R = x0.copy(), ekf.F, ekf.Q, ekf.R
+    ekf2.P = np.diag([0.2, 0.3, 0.1, 0.5, 0.5, 0.5]) ** 2
+    ekf2.predict()
+    ekf2.update(np.array([z]), jac, hx)
+    np.testing.assert_allclose(out.state[1], ekf2.x, atol=1e-12)
+    np.testing.assert_allclose(out.std[1], np.sqrt(np.diag(ekf2.P)), rtol=1e-9)
+
+
+def test_cli_writes_the_outputs(flight, tmp_path):
+    out = tmp_path / "out"
+    res = subprocess.run([sys.executable, "-m", "hexloc", "locate", str(flight), "--out",
+                          str(out)], capture_output=True, text=True)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    for name in ("fixes.parquet", "track.parquet", "summary.json", "report.md", "top_view.png",
+                 "error_time.png", "error_cdf.png", "residuals.png"):  # fmt: skip
+        assert (out / name).is_file(), name
+    fx = pd.read_parquet(out / "fixes.parquet")
+    assert {"t", "x", "y", "z", "std_x", "n_meas", "converged", "residual_rms"} <= set(fx)
+    tr = pd.read_parquet(out / "track.parquet")
+    assert {"t", "x", "y", "z", "vx", "vy", "vz", "std_x", "std_y", "std_z"} <= set(tr)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["fixes"]["3d"]["median"] < 0.2
+    cmd = [sys.executable, "-m", "hexloc", "locate", str(tmp_path / "none"), "--out"]
+    bad = subprocess.run([*cmd, str(tmp_path / "o2")], capture_output=True, text=True)
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "hexloc: error:" in bad.stderr
+    assert not (tmp_path / "o2").exists()
+
+
+@pytest.mark.parametrize("name", ["pilot-tdoa2", "pilot-tdoa3"])
+def test_real_uwb_flights(name):
+    """Recorded flights: beat a plain unweighted Gauss-Newton fix on the same windows, keep
+    the good fixes' share over 1 m small and the track locked."""
+    folder = UWB / name
+    if not folder.is_dir():
+        pytest.skip(f"the real UWB flights are not here ({folder})")
+    r = loc.locate(folder)
+    plain = loc.locate(folder, fix_options=FixOptions(loss="gauss_newton"),
+                       track_options=TrackOptions(enabled=False))  # fmt: skip
+    s, p = r.summary, plain.summary
+    assert s["fixes"]["3d"]["median"] < 0.25
+    assert s["fixes"]["3d"]["over_1m"] < 0.01
+    assert s["fixes_all"]["3d"]["over_1m"] <= p["fixes_all"]["3d"]["over_1m"]
+    assert s["track"]["3d"]["median"] < 0.25
+    assert s["track"]["3d"]["over_1m"] < 0.01
+    assert s["track"]["3d"]["p90"] <= s["fixes"]["3d"]["p90"]
