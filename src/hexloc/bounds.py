@@ -444,7 +444,7 @@ def tdoa_crlb_pairs(
     ndarray, [T, 3, 3]
         Covariance bound [m^2]; NaN where the information is not numerically full rank.
     """
-    from hexloc.solvers.pairs import _batch, _inputs, _model
+    from hexloc._pairs import _batch, _inputs, _model
 
     anchors = np.asarray(anchors, dtype=float)
     if anchors.ndim == 2:

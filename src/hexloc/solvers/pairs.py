@@ -35,10 +35,13 @@ bound :func:`hexloc.bounds.tdoa_crlb_pairs`.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from hexloc._pairs import _batch, _inputs, _model
 
 __all__ = ["PAIR_METHODS", "PairSolution", "reduce_to_star", "solve_pairs"]
 
@@ -90,55 +93,6 @@ class PairSolution:
     covariance: NDArray[np.float64]
     row_weight: NDArray[np.float64]
     residual: NDArray[np.float64]
-
-
-def _batch(name: str, value: ArrayLike | None, shape: tuple[int, ...]) -> NDArray[np.float64]:
-    arr = np.asarray(value, dtype=float)
-    try:
-        return np.broadcast_to(arr, shape).copy()
-    except ValueError:
-        raise ValueError(f"{name} must broadcast to shape {shape}, got {arr.shape}") from None
-
-
-def _inputs(anchors, pairs, range_diff, mask):
-    anchors = np.asarray(anchors, dtype=float)
-    if anchors.ndim != 3 or anchors.shape[-1] != 3 or anchors.shape[1] < 2:
-        raise ValueError(f"anchors must have shape (T, M, 3) with M >= 2, got {anchors.shape}")
-    t_n, m_n, _ = anchors.shape
-    pairs = np.asarray(pairs)
-    if pairs.ndim not in (2, 3) or pairs.shape[-1] != 2:
-        raise ValueError(f"pairs must have shape (T, K, 2) or (K, 2), got {pairs.shape}")
-    if pairs.size and not np.issubdtype(pairs.dtype, np.integer):
-        if not np.all(np.isfinite(pairs)) or np.any(pairs != np.round(pairs)):
-            raise ValueError("pairs must hold integer anchor indices")
-    pairs = pairs.astype(np.int64)
-    if pairs.ndim == 2:
-        pairs = np.broadcast_to(pairs, (t_n, *pairs.shape))
-    if pairs.shape[0] != t_n:
-        raise ValueError(f"pairs has {pairs.shape[0]} trials, anchors {t_n}")
-    k_n = pairs.shape[1]
-    if k_n < 1:
-        raise ValueError("pairs must hold at least one pair")
-    range_diff = _batch("range_diff", range_diff, (t_n, k_n))
-    used = (
-        np.ones((t_n, k_n), dtype=bool)
-        if mask is None
-        else np.broadcast_to(np.asarray(mask, dtype=bool), (t_n, k_n)).copy()
-    )
-    pi, pj = pairs[..., 0], pairs[..., 1]
-    bad = used & ((pi < 0) | (pi >= m_n) | (pj < 0) | (pj >= m_n))
-    if bad.any():
-        t, k = np.argwhere(bad)[0]
-        raise ValueError(
-            f"pairs[{t}, {k}] = ({pi[t, k]}, {pj[t, k]}) names an anchor outside 0..{m_n - 1}"
-        )
-    same = used & (pi == pj)
-    if same.any():
-        t, k = np.argwhere(same)[0]
-        raise ValueError(f"pairs[{t}, {k}] = ({pi[t, k]}, {pj[t, k]}) pairs an anchor with itself")
-    pi = np.where(used, pi, 0)
-    pj = np.where(used, pj, 1)
-    return anchors, pi, pj, range_diff, used
 
 
 def reduce_to_star(
@@ -245,9 +199,12 @@ def solve_pairs(
     altitude: ArrayLike | None = None,
     altitude_std: float | ArrayLike | None = None,
     mask: ArrayLike | None = None,
+    star_solve: Callable[..., object],
     **options: object,
 ) -> PairSolution:
     r"""Estimate positions from range differences between arbitrary anchor pairs.
+
+    Called as :func:`hexloc.solvers.solve_pairs`, which passes ``star_solve``.
 
     Parameters
     ----------
@@ -309,8 +266,8 @@ def solve_pairs(
     if (altitude is None) != (altitude_std is None):
         raise ValueError("altitude and altitude_std must be given together")
     if range_std is not None:
-        sol = _solve_node_errors(method, anchors, pairs, range_diff, range_std, x0, altitude,
-                                 altitude_std, mask, options)  # fmt: skip
+        sol = _solve_node_errors(star_solve, method, anchors, pairs, range_diff, range_std, x0,
+                                 altitude, altitude_std, mask, options)  # fmt: skip
     else:
         sol = _solve_pair_errors(method, anchors, pairs, range_diff, pair_std, x0, altitude,
                                  altitude_std, mask, options)  # fmt: skip
@@ -319,21 +276,9 @@ def solve_pairs(
     return sol
 
 
-def _model(anchors, pi, pj, position):
-    """Modelled range differences [T, K] and Jacobian rows [T, K, 3]."""
-    t = np.arange(anchors.shape[0])[:, None]
-    ai, aj = anchors[t, pi], anchors[t, pj]
-    vi, vj = position[:, None, :] - ai, position[:, None, :] - aj
-    ri, rj = np.linalg.norm(vi, axis=-1), np.linalg.norm(vj, axis=-1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        g = vj / rj[..., None] - vi / ri[..., None]
-    return rj - ri, g
-
-
-def _solve_node_errors(method, anchors, pairs, range_diff, range_std, x0, altitude, altitude_std,
-                       mask, options):  # fmt: skip
+def _solve_node_errors(solve, method, anchors, pairs, range_diff, range_std, x0, altitude,
+                       altitude_std, mask, options):  # fmt: skip
     from hexloc.bounds import tdoa_crlb
-    from hexloc.solvers import solve
 
     a_star, rd_star, std_star, mask_star, _, groups = reduce_to_star(
         anchors, pairs, range_diff, range_std, mask
