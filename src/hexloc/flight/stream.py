@@ -164,7 +164,7 @@ def track(
     -------
     StreamTrack
     """
-    from scipy.stats import chi2
+    from scipy.special import gammainccinv
 
     from hexloc.flight._stream_jit import smooth_kernel, stream_kernel
 
@@ -193,7 +193,7 @@ def track(
         x0,
         p0,
         float(params.accel_psd),
-        float(chi2.isf(1.0 - params.gate_probability, 1)),
+        float(2.0 * gammainccinv(0.5, 1.0 - params.gate_probability)),
         float(params.recover_time),
         int(params.recover_rows),
         f_t,

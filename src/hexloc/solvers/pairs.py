@@ -314,7 +314,7 @@ def _solve_node_errors(solve, method, anchors, pairs, range_diff, range_std, x0,
 
 def _solve_pair_errors(method, anchors, pairs, range_diff, pair_std, x0, altitude, altitude_std,
                        mask, options):  # fmt: skip
-    from scipy.stats import chi2
+    from scipy.special import gammainccinv
 
     from hexloc.solvers._core import RUNAWAY_FACTOR
     from hexloc.solvers._pairs_jit import pairs_kernel
@@ -357,7 +357,7 @@ def _solve_pair_errors(method, anchors, pairs, range_diff, pair_std, x0, altitud
     good_x0 = np.all(np.isfinite(x0), axis=1)
     c = np.ascontiguousarray
     dof_max = k_n + 2
-    thr = chi2.isf(float(opt["alpha"]), np.maximum(np.arange(dof_max), 1))  # type: ignore[arg-type]
+    thr = 2.0 * gammainccinv(np.maximum(np.arange(dof_max), 1) / 2.0, float(opt["alpha"]))  # type: ignore[arg-type]
     wts = np.where(used, 1.0 / np.where(used, std, 1.0) ** 2, 0.0)
     alt_in = np.where(alt_ok, h, 0.0) if has_alt else np.zeros(t_n)
     alt_w = np.where(alt_ok, 1.0 / np.where(alt_ok, sh, 1.0) ** 2, 0.0) if has_alt else alt_in
