@@ -232,3 +232,33 @@ def test_real_uwb_flights(name):
     assert s["track"]["3d"]["median"] < 0.25
     assert s["track"]["3d"]["over_1m"] < 0.01
     assert s["track"]["3d"]["p90"] <= s["fixes"]["3d"]["p90"]
+
+
+def test_round_trip_simulated_flight_of_the_paper_system(tmp_path):
+    """A flight simulated with the snapshot stages (RSSI, Algorithm 1, RSSI weights) and
+    written as a log is located with the same selection and weights: the fixes are the
+    simulation's own, to the solver's tolerance."""
+    from hexloc.experiment.config import ScenarioConfig
+    from hexloc.locate.export import export_snapshot_flight
+
+    rng = np.random.default_rng(4)
+    e_n = 120
+    t = np.arange(e_n) / 10.0
+    path = np.stack([-40 + 8 * t, 5 * np.sin(t / 3), np.full(e_n, 20.0)], 1)
+    sc = ScenarioConfig()
+    ref = export_snapshot_flight(tmp_path / "sim", rng, path, t, scenario=sc)
+    opt = FixOptions(window=0.1, loss="gauss_newton", altimeter_std=sc.altitude_std,
+                     altimeter_tilt=0.0, scenario=sc, max_fix_std=1e3)  # fmt: skip
+    r = loc.locate(tmp_path / "sim", fix_options=opt, track_options=TrackOptions(enabled=False))
+    assert len(r.fixes.t) == e_n
+    np.testing.assert_allclose(r.fixes.position, ref["position"], atol=1e-5)
+    e_sim = np.linalg.norm(ref["position"] - path, axis=1)
+    assert r.summary["fixes_all"]["3d"]["rmse"] == pytest.approx(np.sqrt(np.mean(e_sim**2)))
+    # every anchor used is one Algorithm 1 chose from the RSSI
+    assert np.mean(r.fixes.converged == ref["converged"]) > 0.95
+    # without the selection every candidate is used: another answer
+    every = FixOptions(**{**opt.__dict__, "selector": None})
+    allc = loc.locate(
+        tmp_path / "sim", fix_options=every, track_options=TrackOptions(enabled=False)
+    )
+    assert np.nanmax(np.abs(allc.fixes.position - ref["position"])) > 1e-3

@@ -55,6 +55,17 @@ class FixOptions:
         Height of the floor the altimeter sees, in the anchors' frame. [m]
     max_fix_std : float
         Largest 1-sigma 3-D uncertainty of a good fix. [m]
+    selector : str or None
+        With RSSI in the log: the registered node selector that picks each window's anchors
+        from their RSSI (Algorithm 1, ``"alg1"``, by default; ``None`` uses every anchor).
+    weights : {"rssi", "equal"}
+        With RSSI: each anchor's range std predicted from its RSSI by the measurement
+        model (the rows then carry per-anchor errors), or one common std.
+    scenario : hexloc.experiment.config.ScenarioConfig, optional
+        With RSSI: the link budget and measurement model that turn RSSI into a distance and
+        a predicted std, the grid spacing and the nominal height Algorithm 1 uses (default:
+        the paper's link and model, the spacing estimated as the median distance between
+        neighbouring anchors, the height the altimeter's median).
     """
 
     window: float = 0.1
@@ -66,6 +77,9 @@ class FixOptions:
     altimeter_bias: float = 0.0
     floor_z: float = 0.0
     max_fix_std: float = 0.5
+    selector: str | None = "alg1"
+    weights: str = "rssi"
+    scenario: object | None = None
 
     def __post_init__(self) -> None:
         bounds = {
@@ -82,6 +96,8 @@ class FixOptions:
                 raise ValueError(f"{key} must be a number (got {value!r})")
             if not (lo <= value <= hi):
                 raise ValueError(f"{key} = {value!r} is outside [{lo:g}, {hi:g}] {unit}")
+        if self.weights not in ("rssi", "equal"):
+            raise ValueError(f"weights = {self.weights!r} is not one of rssi, equal")
         if self.loss not in ("tukey", "huber", "fde", "gauss_newton"):
             raise ValueError(f"loss = {self.loss!r} is not one of tukey, huber, fde, gauss_newton")
 
@@ -162,11 +178,81 @@ def altimeter_prior(
     return h, np.where(np.isfinite(h), std, np.nan)
 
 
+def _select_by_rssi(
+    log: FlightLog,
+    centre: NDArray[np.float64],
+    opt: FixOptions,
+    h_meas: NDArray[np.float64],
+    x0: NDArray[np.float64],
+) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
+    """Each window's anchors chosen by ``opt.selector`` from their RSSI, and each anchor's
+    RSSI-predicted range std ([W, M] each; NaN where an anchor has no RSSI)."""
+    from hexloc import link, measurement, selection
+    from hexloc.experiment.config import ScenarioConfig
+
+    sc = ScenarioConfig() if opt.scenario is None else opt.scenario
+    lp, mp = sc.link_params(), sc.measurement_params()
+    tr, node, val = log.rssi  # type: ignore[misc]
+    n_w, m = centre.size, log.anchors.shape[0]
+    lo = np.searchsorted(tr, centre - opt.window / 2)
+    hi = np.searchsorted(tr, centre + opt.window / 2)
+    w_of = np.repeat(np.arange(n_w), hi - lo)
+    rows = np.concatenate([np.arange(a, b) for a, b in zip(lo, hi, strict=True)])
+    total = np.zeros((n_w, m))
+    count = np.zeros((n_w, m))
+    np.add.at(total, (w_of, node[rows]), val[rows])
+    np.add.at(count, (w_of, node[rows]), 1.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rssi = total / count  # [W, M], NaN without a reading
+    seen = np.isfinite(rssi)
+    c = int(min(sc.n_max, max(seen.sum(axis=1).min(), 1)))
+    order = np.argsort(np.where(seen, -rssi, np.inf), axis=1, kind="stable")[:, :c]
+    r_c = np.take_along_axis(rssi, order, axis=1)
+    ok_w = np.all(np.isfinite(r_c), axis=1) & np.isfinite(h_meas)
+    r_c = np.where(ok_w[:, None], r_c, -50.0)
+    h = np.where(ok_w, h_meas, sc.h_uav)
+    d_rssi = link.rssi_ranging(r_c, h, lp, mode=sc.channel_mode)
+    d_rssi = np.maximum.accumulate(d_rssi, axis=1)
+    lk = measurement.link_kwargs(lp)
+    kw = {"bandwidth": lk["bandwidth"], "max_excess_delay": lk["max_excess_delay"]}
+    std_c = measurement.total_range_std(
+        mp, measurement.predicted_range_std(mp, link.ebno_from_rssi(r_c, lp), **kw)
+    )
+    if opt.scenario is not None:
+        spacing, h_nom = sc.spacing, sc.h_uav
+    else:
+        a = log.anchors[:, :2]
+        dist = np.linalg.norm(a[:, None] - a[None], axis=-1)
+        np.fill_diagonal(dist, np.inf)
+        spacing = float(np.median(dist.min(axis=1)))
+        h_nom = float(np.nanmedian(h_meas))
+    inputs = selection.SelectionInputs(
+        d_rssi=d_rssi,
+        h_meas=h,
+        positions=log.anchors[order],
+        x0=x0,
+        range_std=std_c,
+        altitude_std=sc.altitude_std,
+        spacing=spacing,
+        h_true=h_nom,
+        mode=sc.channel_mode,
+    )
+    mask = selection.get(opt.selector)(inputs) & ok_w[:, None]
+    chosen = np.zeros((n_w, m), dtype=bool)
+    node_std = np.full((n_w, m), np.nan)
+    wi = np.broadcast_to(np.arange(n_w)[:, None], order.shape)
+    chosen[wi, order] = mask
+    node_std[wi, order] = std_c
+    return chosen, node_std
+
+
 def snapshot_fixes(log: FlightLog, opt: FixOptions = FixOptions()) -> Fixes:
     """Robust windowed fixes of a log (see the module docstring)."""
     from hexloc.solvers import solve_pairs
 
-    centre, index, counts = window_rows(log.t, opt.window)
+    # windows centred on the first row's time, so rows stamped at whole epochs never
+    # straddle a window edge
+    centre, index, counts = window_rows(log.t, opt.window, float(log.t[0]) - opt.window / 2)
     keep = counts > 0
     centre, index, counts = centre[keep], index[keep], counts[keep]
     n_w, k_n = index.shape
@@ -190,9 +276,17 @@ def snapshot_fixes(log: FlightLog, opt: FixOptions = FixOptions()) -> Fixes:
         k = np.clip(np.searchsorted(tg, centre), 0, len(tg) - 1)
         x0 = np.where((np.abs(tg[k] - centre) <= 1.0)[:, None], pg[k], x0)
     std = np.full((n_w, k_n), opt.tdoa_std)
+    err: dict[str, object] = {"pair_std": std}
+    if log.rssi is not None and opt.selector is not None:
+        h = kw.get("altitude", x0[:, 2])
+        chosen, node_std = _select_by_rssi(log, centre, opt, np.asarray(h), x0)
+        used = used & chosen[np.arange(n_w)[:, None], pairs[..., 0]]
+        used &= chosen[np.arange(n_w)[:, None], pairs[..., 1]]
+        if opt.weights == "rssi":
+            err = {"range_std": np.where(np.isfinite(node_std), node_std, 1.0)}
 
     def run(start: NDArray[np.float64]):
-        return solve_pairs(opt.loss, anchors, pairs, d, pair_std=std, x0=start, mask=used, **kw)
+        return solve_pairs(opt.loss, anchors, pairs, d, x0=start, mask=used, **kw, **err)
 
     sol = run(x0)
     # second start: the previous window's converged fix (carried forward)
@@ -232,7 +326,7 @@ def snapshot_fixes(log: FlightLog, opt: FixOptions = FixOptions()) -> Fixes:
     ok = sol.converged.copy()
     ok &= n_anchors >= np.where(has_alt, 3, 4)
     ok &= n_used >= unknowns + 2
-    ok &= n_used >= 0.5 * counts
+    ok &= n_used >= 0.5 * used.sum(axis=1)  # rows the selection left to the solve
     ok &= total <= opt.max_fix_std
     return Fixes(
         t=centre,
