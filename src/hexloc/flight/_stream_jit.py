@@ -200,43 +200,99 @@ def stream_kernel(
 
 
 @njit(cache=True, error_model="numpy")
+def _chol6(a, low):
+    """Cholesky factor of a symmetric positive definite 6 x 6 matrix; False if it is not."""
+    for i in range(6):
+        for j in range(i + 1):
+            acc = a[i, j]
+            for k in range(j):
+                acc -= low[i, k] * low[j, k]
+            if i == j:
+                if not (acc > 0.0):
+                    return False
+                low[i, i] = math.sqrt(acc)
+            else:
+                low[i, j] = acc / low[j, j]
+    return True
+
+
+@njit(cache=True, error_model="numpy")
 def smooth_kernel(t, xf, pf, xp, pp, seg):
     """Rauch-Tung-Striebel pass over the stored moments; a segment start ends the pass
     backwards (the state there was re-initialised, not predicted). Returns the smoothed
-    states [E, 6] and covariance diagonals [E, 6]."""
+    states [E, 6] and covariance diagonals [E, 6].
+
+    The gain :math:`C_k = P_{f,k} F^T P_{p,k+1}^{-1}` is found from the Cholesky factor of
+    :math:`P_{p,k+1}` (no inverse), with :math:`P_{f,k} F^T` written out for the
+    constant-velocity :math:`F`."""
     e_n = t.shape[0]
     xs = np.empty((e_n, 6))
-    ps = np.empty((e_n, 6, 6))
     dg = np.empty((e_n, 6))
     if e_n == 0:
         return xs, dg
+    ps_next = pf[e_n - 1].copy()
+    ps = np.empty((6, 6))
     xs[e_n - 1] = xf[e_n - 1]
-    ps[e_n - 1] = pf[e_n - 1]
-    f = np.eye(6)
+    pft = np.empty((6, 6))
     c = np.empty((6, 6))
+    low = np.empty((6, 6))
+    y = np.empty(6)
+    dlt = np.empty((6, 6))
     tmp = np.empty((6, 6))
+    for i in range(6):
+        dg[e_n - 1, i] = ps_next[i, i]
     for k in range(e_n - 2, -1, -1):
-        if seg[k + 1]:
-            xs[k] = xf[k]
-            ps[k] = pf[k]
+        if seg[k + 1] or not _chol6(pp[k + 1], low):
+            for i in range(6):
+                xs[k, i] = xf[k, i]
+                for j in range(6):
+                    ps_next[i, j] = pf[k, i, j]
+                dg[k, i] = pf[k, i, i]
             continue
         dt = t[k + 1] - t[k]
-        for i in range(3):
-            f[i, i + 3] = dt
-        # C = Pf F^T Pp^-1
-        pft = pf[k] @ f.T
-        inv = np.linalg.inv(pp[k + 1])
-        c[:, :] = pft @ inv
+        # P_f F^T: column j of F^T is row j of F (F = [[I, dt I], [0, I]])
+        for i in range(6):
+            for j in range(3):
+                pft[i, j] = pf[k, i, j] + dt * pf[k, i, j + 3]
+                pft[i, j + 3] = pf[k, i, j + 3]
+        # C = pft Pp^-1: solve Pp C^T = pft^T row by row of C
+        for i in range(6):
+            for j in range(6):
+                acc = pft[i, j]
+                for q in range(j):
+                    acc -= low[j, q] * y[q]
+                y[j] = acc / low[j, j]
+            for j in range(5, -1, -1):
+                acc = y[j]
+                for q in range(j + 1, 6):
+                    acc -= low[q, j] * c[i, q]
+                c[i, j] = acc / low[j, j]
         for i in range(6):
             acc = 0.0
             for j in range(6):
                 acc += c[i, j] * (xs[k + 1, j] - xp[k + 1, j])
             xs[k, i] = xf[k, i] + acc
-        tmp[:, :] = ps[k + 1] - pp[k + 1]
-        ps[k] = pf[k] + c @ tmp @ c.T
-    for k in range(e_n):
         for i in range(6):
-            dg[k, i] = ps[k, i, i]
+            for j in range(6):
+                dlt[i, j] = ps_next[i, j] - pp[k + 1, i, j]
+        for i in range(6):
+            for j in range(6):
+                acc = 0.0
+                for q in range(6):
+                    acc += c[i, q] * dlt[q, j]
+                tmp[i, j] = acc
+        for i in range(6):
+            for j in range(i, 6):
+                acc = 0.0
+                for q in range(6):
+                    acc += tmp[i, q] * c[j, q]
+                v = pf[k, i, j] + acc
+                ps[i, j] = v
+                ps[j, i] = v
+        for i in range(6):
+            dg[k, i] = ps[i, i]
+            for j in range(6):
+                ps_next[i, j] = ps[i, j]
     return xs, dg
 
 
