@@ -134,7 +134,8 @@ def test_tracker_recovers_from_a_lockout():
     i = rng.integers(0, 8, n)
     j = (i + rng.integers(1, 8, n)) % 8
     a = ROOM_ANCHORS
-    d = np.linalg.norm(p - a[j], 1) - np.linalg.norm(p - a[i], 1) + 0.1 * rng.normal(size=n)
+    d = np.linalg.norm(p - a[j], axis=1) - np.linalg.norm(p - a[i], axis=1)
+    d += 0.1 * rng.normal(size=n)
     tf = np.arange(0.05, 10, 0.1)
     pf = np.stack([np.cos(0.5 * tf), np.sin(0.5 * tf), np.full(tf.size, 1.2)], 1)
     kind = np.concatenate([np.full(n, EVENT_TDOA), np.full(tf.size, EVENT_OUTPUT)])
@@ -145,11 +146,19 @@ def test_tracker_recovers_from_a_lockout():
             np.full(tt.size, 0.1)]  # fmt: skip
     fixes = (tf, pf + 0.05 * rng.normal(size=pf.shape), np.full(pf.shape, 0.05**2))
     kw = dict(x_init=[6.0, 0.0, 1.2], position_std=[0.05] * 3)
-    ok = track(a, *args, **kw, fixes=fixes)
+    # a filter that is sure of itself: tiny process noise and velocity uncertainty, so the
+    # predicted covariance never grows enough to let a row through by itself
+    tight = {"accel_psd": 1e-3, "velocity_std": 0.01}
+    ok = track(a, *args, **kw, params=StreamParams(**tight, recover_fixes=10**6), fixes=fixes)
     e = np.linalg.norm(ok.smoothed[:, :3] - pf, axis=1)
     assert ok.resets >= 1 and np.median(e[tf > 1.0]) < 0.1
-    stuck = track(a, *args, **kw, params=StreamParams(recover_time=1e3), fixes=fixes)
+    never = StreamParams(**tight, recover_time=1e3, recover_fixes=10**6)
+    stuck = track(a, *args, **kw, params=never, fixes=fixes)
     assert np.median(np.linalg.norm(stuck.state[:, :3] - pf, axis=1)) > 1.0
+    # the check against the fixes alone also brings it back
+    by_fixes = track(a, *args, **kw, params=StreamParams(**tight, recover_time=1e3), fixes=fixes)
+    e = np.linalg.norm(by_fixes.smoothed[:, :3] - pf, axis=1)
+    assert by_fixes.resets >= 1 and np.median(e[tf > 1.0]) < 0.1
 
 
 def test_scalar_update_matches_filterpy():
@@ -215,21 +224,22 @@ def test_cli_writes_the_outputs(flight, tmp_path):
     assert not (tmp_path / "o2").exists()
 
 
+@pytest.mark.parametrize("altimeter", [True, False])
 @pytest.mark.parametrize("name", ["pilot-tdoa2", "pilot-tdoa3"])
-def test_real_uwb_flights(name):
+def test_real_uwb_flights(name, altimeter):
     """Recorded flights: beat a plain unweighted Gauss-Newton fix on the same windows, keep
     the good fixes' share over 1 m small and the track locked."""
     folder = UWB / name
     if not folder.is_dir():
         pytest.skip(f"the real UWB flights are not here ({folder})")
-    r = loc.locate(folder)
-    plain = loc.locate(folder, fix_options=FixOptions(loss="gauss_newton"),
+    r = loc.locate(folder, fix_options=FixOptions(use_altimeter=altimeter))
+    plain = loc.locate(folder, fix_options=FixOptions(loss="gauss_newton", use_altimeter=altimeter),
                        track_options=TrackOptions(enabled=False))  # fmt: skip
     s, p = r.summary, plain.summary
-    assert s["fixes"]["3d"]["median"] < 0.25
-    assert s["fixes"]["3d"]["over_1m"] < 0.01
+    assert s["fixes"]["3d"]["median"] < (0.25 if altimeter else 0.4)
+    assert s["fixes"]["3d"]["over_1m"] < (0.01 if altimeter else 0.03)
     assert s["fixes_all"]["3d"]["over_1m"] <= p["fixes_all"]["3d"]["over_1m"]
-    assert s["track"]["3d"]["median"] < 0.25
+    assert s["track"]["3d"]["median"] < (0.25 if altimeter else 0.35)
     assert s["track"]["3d"]["over_1m"] < 0.01
     assert s["track"]["3d"]["p90"] <= s["fixes"]["3d"]["p90"]
 
@@ -285,7 +295,7 @@ def test_smoother_equals_the_textbook_rts_pass():
     thr = 2 * gammainccinv(0.5, 1e-3)
     xf, _, pf, xp, pp, _, _, seg, _ = stream_kernel(
         np.zeros(n, dtype=np.int64), t, i, j, d, np.full(n, 0.1), a, x0, p0, 2.0, thr, 0.25,
-        10, *none, 1.0, 1.0, True,
+        10, *none, 1.0, 1.0, True, np.full(n, -1), 16.27, 3,
     )  # fmt: skip
     xs, dg = smooth_kernel(t, xf, pf, xp, pp, seg)
     ref_x, ref_p = xf[-1].copy(), pf[-1].copy()

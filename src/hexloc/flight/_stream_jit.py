@@ -8,8 +8,9 @@ acceleration; each event is predicted to its own time and then
 * kind 2, an output time (no information; the state is recorded there).
 
 A normalised-innovation gate refuses a measurement whose squared innovation exceeds the
-threshold in units of its predicted variance. A run of refusals that lasts longer than
-``recover_time`` while at least ``recover_rows`` range differences were refused means the
+threshold in units of its predicted variance. When more than :data:`RECOVER_SHARE` of the
+range differences of the last ``recover_time`` (an exponential average) were refused, at
+least ``recover_rows`` rows and ``recover_time`` after the last (re-)initialisation, the
 filter has drifted, not the measurements: the state is re-initialised from the nearest
 good snapshot fix (or, if none is near, the position covariance is inflated) and the
 smoother treats the re-initialisation as the start of a new segment.
@@ -23,6 +24,10 @@ import numpy as np
 from numba import njit
 
 from hexloc._jit import drop_stale_caches
+
+#: Share of refused range differences (averaged over the recovery time) above which the
+#: filter counts as locked out.
+RECOVER_SHARE = 0.75
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -83,7 +88,8 @@ def _reset(x, p, pos, var, vel_var):
 @njit(cache=True, error_model="numpy")
 def stream_kernel(
     kind, t, ii, jj, value, std, anchors, x_init, p_init, accel_psd, gate, recover_time,
-    recover_rows, fix_t, fix_pos, fix_var, vel_var, inflate_var, store,
+    recover_rows, fix_t, fix_pos, fix_var, vel_var, inflate_var, store, out_fix, fix_gate,
+    recover_fixes,
 ):  # fmt: skip
     """Run the filter over time-sorted events.
 
@@ -108,6 +114,13 @@ def stream_kernel(
         is near.
     store : bool
         Keep what the smoother needs (per-event predicted and filtered moments).
+    out_fix : [E] int
+        At an output event, the index of the good fix of that time (-1: none).
+    fix_gate : float, recover_fixes : int
+        A track that disagrees with ``recover_fixes`` good fixes in a row (squared
+        distance over the summed variances, per axis, above ``fix_gate`` in total) is
+        re-initialised from the last of them: the filter has locked onto a wrong branch
+        that its own rows cannot tell from the right one.
 
     Returns
     -------
@@ -129,11 +142,14 @@ def stream_kernel(
     g = np.empty(3)
     ph = np.empty(6)
     t_prev = t[0] if e_n else 0.0
-    last_ok = t_prev
+    last_ok = t_prev  # the last (re-)initialisation
+    t_row = t_prev
+    rate = 0.0
     refused = 0
     resets = 0
     f_ptr = 0
     f_n = fix_t.shape[0]
+    disagree = 0
     for k in range(e_n):
         dt = t[k] - t_prev
         if dt > 0.0:
@@ -159,12 +175,12 @@ def stream_kernel(
                 ok, nis = _update(x, p, g, value[k] - (rj - ri), std[k] * std[k], gate, ph)
                 accepted[k] = ok
                 nis_out[k] = nis
-                if ok:
-                    refused = 0
-                    last_ok = t[k]
-                else:
-                    refused += 1
-            if refused >= recover_rows and t[k] - last_ok >= recover_time:
+                # share of refused rows, averaged over about recover_time
+                decay = math.exp(-(t[k] - t_row) / recover_time)
+                rate = decay * rate + (1.0 - decay) * (0.0 if ok else 1.0)
+                t_row = t[k]
+                refused += 1
+            if refused >= recover_rows and rate > RECOVER_SHARE and t[k] - last_ok >= recover_time:
                 # the nearest good fix in time
                 while f_ptr + 1 < f_n and abs(fix_t[f_ptr + 1] - t[k]) <= abs(fix_t[f_ptr] - t[k]):
                     f_ptr += 1
@@ -174,10 +190,30 @@ def stream_kernel(
                     for i in range(3):
                         p[i, i] += inflate_var
                 refused = 0
+                rate = 0.0
                 last_ok = t[k]
                 resets += 1
                 seg[k] = True
                 if store:  # the segment starts here, from the re-initialised state
+                    for i in range(6):
+                        xp[k, i] = x[i]
+                        for j in range(6):
+                            pp[k, i, j] = p[i, j]
+        elif kd == 2 and out_fix[k] >= 0:
+            q = out_fix[k]
+            dist = 0.0
+            for i in range(3):
+                dist += (x[i] - fix_pos[q, i]) ** 2 / (p[i, i] + fix_var[q, i])
+            disagree = disagree + 1 if dist > fix_gate else 0
+            if disagree >= recover_fixes:
+                _reset(x, p, fix_pos[q], fix_var[q], vel_var)
+                disagree = 0
+                refused = 0
+                rate = 0.0
+                last_ok = t[k]
+                resets += 1
+                seg[k] = True
+                if store:
                     for i in range(6):
                         xp[k, i] = x[i]
                         for j in range(6):

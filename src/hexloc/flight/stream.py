@@ -17,10 +17,11 @@ Outliers (multipath, NLOS: metres off in a few percent of rows) are refused by a
 normalised-innovation gate, :math:`\nu^2 / S > \chi^2_{1}(P_g)`. A gate alone can lock a
 filter out: once the state has drifted (a burst of outliers that got through, a manoeuvre
 the model did not foresee), every good row looks like an outlier and the prediction coasts
-on. So the gate has a way back: when range differences have been refused for longer than
-``recover_time`` (and at least ``recover_rows`` of them), the state is re-initialised from
-the nearest good snapshot fix, or, without one, the position covariance is inflated until
-rows pass again.
+on. So the gate has a way back: when more than three quarters of the range differences
+over the last ``recover_time`` were refused, the state is re-initialised from the nearest
+good snapshot fix, or, without one, the position covariance is inflated until rows pass
+again; and a track that disagrees with several good snapshot fixes in a row is
+re-initialised from the last of them.
 
 Offline, a Rauch-Tung-Striebel pass smooths the track; a re-initialisation starts a new
 segment (nothing is smoothed across it).
@@ -56,12 +57,19 @@ class StreamParams:
         Probability of the chi-square (one degree of freedom) gate: 0.999 refuses a good
         row once in a thousand and anything beyond 3.3 predicted standard deviations. [-]
     recover_time : float
-        Refusals lasting longer than this re-initialise the filter. Default 0.25 s: at
+        When more than three quarters of the range differences over about this time (an
+        exponential average) were refused, the filter re-initialises. Default 0.25 s: at
         1-2 m/s the track has drifted by tens of centimetres, several times the rows'
-        error, while a burst of outliers from one blocked anchor leaves other pairs to
-        pass. [s]
+        error, while a burst of outliers from one blocked anchor refuses only that
+        anchor's share of the rows. [s]
     recover_rows : int
-        ... and at least this many refused range differences in a row.
+        ... and at least this many range differences have come since the last
+        (re-)initialisation.
+    recover_fixes : int
+        A track that disagrees with this many good snapshot fixes in a row (beyond the
+        chi-square 99.9 % point with three degrees of freedom, the track's and the fix's
+        variances summed) is re-initialised from the last one: without an altimeter a
+        filter can follow the mirror image of the path, which its rows cannot tell apart.
     velocity_std : float
         Velocity std after an initialisation from a fix (a vehicle in slow flight). [m/s]
     inflate_std : float
@@ -72,6 +80,7 @@ class StreamParams:
     gate_probability: float = 0.999
     recover_time: float = 0.25
     recover_rows: int = 10
+    recover_fixes: int = 3
     velocity_std: float = 1.0
     inflate_std: float = 1.0
 
@@ -81,6 +90,7 @@ class StreamParams:
             "gate_probability": (self.gate_probability, 0.5, 1 - 1e-12),
             "recover_time": (self.recover_time, 1e-3, 1e3),
             "recover_rows": (self.recover_rows, 1, 1e6),
+            "recover_fixes": (self.recover_fixes, 1, 1e6),
             "velocity_std": (self.velocity_std, 1e-6, 1e3),
             "inflate_std": (self.inflate_std, 1e-6, 1e4),
         }
@@ -156,7 +166,8 @@ def track(
         Its std. [m]
     params : StreamParams
     fixes : (t [F], position [F, 3], variance [F, 3]), optional
-        Good snapshot fixes to re-initialise from.
+        Good snapshot fixes to re-initialise from; at an output event whose time equals a
+        fix's, the track is also checked against that fix.
     smooth : bool
         Also run the backward (Rauch-Tung-Striebel) pass.
 
@@ -182,6 +193,12 @@ def track(
         fixes = (np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)))
     f_t, f_p, f_v = (np.ascontiguousarray(a, dtype=float) for a in fixes)
     c = np.ascontiguousarray
+    out_fix = np.full(t.size, -1, dtype=np.int64)
+    if f_t.size:
+        is_out = np.flatnonzero(kind == EVENT_OUTPUT)
+        q = np.clip(np.searchsorted(f_t, t[is_out]), 0, f_t.size - 1)
+        hit = np.abs(f_t[q] - t[is_out]) <= 1e-9 * np.maximum(1.0, np.abs(t[is_out]))
+        out_fix[is_out[hit]] = q[hit]
     out = stream_kernel(
         kind,
         t,
@@ -202,6 +219,9 @@ def track(
         float(params.velocity_std**2),
         float(params.inflate_std**2),
         bool(smooth),
+        out_fix,
+        float(2.0 * gammainccinv(1.5, 1.0 - 0.999)),
+        int(params.recover_fixes),
     )
     xf, pdiag, pf, xp, pp, accepted, nis, seg, resets = out
     sel = kind == EVENT_OUTPUT
