@@ -828,7 +828,7 @@ def _dispatch(argv: list[str] | None) -> int:
     except ImportError:  # pragma: no cover - older typer on the click package
         from click import exceptions as click_exc
 
-    from hexloc.experiment.config import ConfigError
+    from hexloc.errors import ConfigError
 
     debug = bool(os.environ.get("HEXLOC_DEBUG"))
     try:

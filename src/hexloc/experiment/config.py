@@ -60,6 +60,7 @@ from pydantic import (
 )
 
 from hexloc import plugins as _plugins
+from hexloc.errors import ConfigError
 from hexloc.flight.channel import SpatialParams
 from hexloc.flight.clock import ClockParams
 from hexloc.flight.tracking import EkfParams
@@ -92,10 +93,6 @@ __all__ = [
     "load_config",
     "parse_config",
 ]
-
-
-class ConfigError(ValueError):
-    """A user's configuration mistake; the message is one line naming the key."""
 
 
 class _FieldError(ValueError):
