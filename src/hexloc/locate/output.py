@@ -148,13 +148,14 @@ def _figures(result, out: Path) -> list[Path]:
     fig, ax = plt.subplots(figsize=(6.4, 5.6), layout="constrained")
     ax.scatter(log.anchors[:, 0], log.anchors[:, 1], marker="^", s=60, c="k", label="anchors")
     if log.truth is not None:
-        ax.plot(log.truth[1][:, 0], log.truth[1][:, 1], "-", c="0.6", lw=1.5, label="truth")
+        path = log.truth[1][:: max(1, len(log.truth[1]) // 4000)]  # enough points to draw
+        ax.plot(path[:, 0], path[:, 1], "-", c="0.6", lw=1.5, label="truth")
     ax.plot(f.position[good, 0], f.position[good, 1], ".", ms=3, c="C0", label="fixes (good)")
     ax.plot(f.position[~good, 0], f.position[~good, 1], "x", ms=4, c="C3", label="fixes (flagged)")
     if tr is not None:
         ax.plot(tr["position"][:, 0], tr["position"][:, 1], "-", c="C1", lw=1, label="track")
     ax.set(xlabel="x [m]", ylabel="y [m]", title="Top view", aspect="equal")
-    ax.legend(fontsize=8, loc="best")
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     paths.append(out / "top_view.png")
     fig.savefig(paths[-1], dpi=120)
     plt.close(fig)
@@ -171,7 +172,7 @@ def _figures(result, out: Path) -> list[Path]:
             ax.plot(tr["t"], e_t, "-", lw=1, c="C1", label="track")
             curves.append(("track", e_t[np.isfinite(e_t)]))
         ax.set(xlabel="t [s]", ylabel="3-D error [m]", title="Error against time", yscale="log")
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=8, loc="upper right")
         paths.append(out / "error_time.png")
         fig.savefig(paths[-1], dpi=120)
         plt.close(fig)
@@ -181,7 +182,7 @@ def _figures(result, out: Path) -> list[Path]:
             ax.plot(srt, np.arange(1, srt.size + 1) / max(srt.size, 1), label=label)
         ax.set(xlabel="3-D error [m]", ylabel="CDF", title="Error CDF (whole flight)", xscale="log")
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=8, loc="lower right")
         paths.append(out / "error_cdf.png")
         fig.savefig(paths[-1], dpi=120)
         plt.close(fig)
@@ -195,13 +196,14 @@ def _figures(result, out: Path) -> list[Path]:
     res = f.residual[rows]
     k = kept[rows]
     jitter = (np.random.default_rng(0).random(inv.size) - 0.5) * 0.6
-    ax.plot(inv[k] + jitter[k], res[k], ".", ms=1.5, c="C0", label="kept")
-    ax.plot(inv[~k] + jitter[~k], res[~k], ".", ms=2.5, c="C3", label="refused (outliers)")
+    ax.plot(inv[k] + jitter[k], res[k], ".", ms=1.5, c="C0", label="kept", rasterized=True)
+    ax.plot(inv[~k] + jitter[~k], res[~k], ".", ms=2.5, c="C3", label="refused (outliers)",
+            rasterized=True)  # fmt: skip
     labels = [f"{log.anchor_ids[u // 1000]}-{log.anchor_ids[u % 1000]}" for u in uniq]
     ax.set_xticks(np.arange(uniq.size), labels, rotation=90, fontsize=6)
     ax.set(xlabel="anchor pair (i-j)", ylabel="residual [m]", title="Residuals per anchor pair")
     ax.set_yscale("symlog", linthresh=0.5)
-    ax.legend(fontsize=8, markerscale=4)
+    ax.legend(fontsize=8, markerscale=4, loc="upper right")
     paths.append(out / "residuals.png")
     fig.savefig(paths[-1], dpi=120)
     plt.close(fig)
