@@ -202,7 +202,9 @@ def _figures(result, out: Path) -> list[Path]:
     labels = [f"{log.anchor_ids[u // 1000]}-{log.anchor_ids[u % 1000]}" for u in uniq]
     ax.set_xticks(np.arange(uniq.size), labels, rotation=90, fontsize=6)
     ax.set(xlabel="anchor pair (i-j)", ylabel="residual [m]", title="Residuals per anchor pair")
-    ax.set_yscale("symlog", linthresh=0.5)
+    ax.set_yscale("symlog", linthresh=1.0)
+    ticks = [-100, -10, -1, -0.5, 0, 0.5, 1, 10, 100]
+    ax.set_yticks(ticks, [f"{v:g}" for v in ticks])
     ax.legend(fontsize=8, markerscale=4, loc="upper right")
     paths.append(out / "residuals.png")
     fig.savefig(paths[-1], dpi=120)
