@@ -1,7 +1,9 @@
 """Compiled kernel of :mod:`hexloc.flight.stream`: one scalar update per measurement.
 
 The state is ``[x, y, z, vx, vy, vz]`` with a constant-velocity model driven by white
-acceleration; each event is predicted to its own time and then
+acceleration, predicted by the flight filter's own prediction
+(:mod:`hexloc.flight._ekf_jit`, one motion model for both filters); each event is
+predicted to its own time and then
 
 * kind 0, a range difference ``|p - a_j| - |p - a_i|`` with its std;
 * kind 1, a height reading ``z`` with its std;
@@ -24,31 +26,11 @@ import numpy as np
 from numba import njit
 
 from hexloc._jit import drop_stale_caches
+from hexloc.flight._ekf_jit import _predict1 as _predict
 
 #: Share of refused range differences (averaged over the recovery time) above which the
 #: filter counts as locked out.
 RECOVER_SHARE = 0.75
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _predict(x, p, dt, q):
-    """x <- F x, P <- F P F^T + Q for the constant-velocity model."""
-    for i in range(3):
-        x[i] += dt * x[i + 3]
-    # blocks: P11 += dt (P12 + P21) + dt^2 P22; P12 += dt P22; P21 += dt P22
-    for i in range(3):
-        for j in range(3):
-            p[i, j] += dt * (p[i, j + 3] + p[i + 3, j]) + dt * dt * p[i + 3, j + 3]
-    for i in range(3):
-        for j in range(3):
-            p[i, j + 3] += dt * p[i + 3, j + 3]
-            p[i + 3, j] += dt * p[i + 3, j + 3]
-    q3, q2, q1 = q * dt * dt * dt / 3.0, q * dt * dt / 2.0, q * dt
-    for i in range(3):
-        p[i, i] += q3
-        p[i, i + 3] += q2
-        p[i + 3, i] += q2
-        p[i + 3, i + 3] += q1
 
 
 @njit(cache=True, error_model="numpy", inline="always")
