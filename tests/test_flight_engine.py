@@ -364,9 +364,10 @@ def test_console_summary_shows_the_tracker(tiny_run):
 @pytest.mark.slow
 def test_figures_and_report_of_a_flight_run(tiny_run):
     from hexloc import render
-    from hexloc.render import figures_run
+    from hexloc.render import figures_flight, figures_run  # the flight module registers
     from hexloc.results import collect
 
+    assert figures_flight.is_flight  # imported for its registration, not only in a full run
     res = collect(tiny_run)
     figures = figures_run.plot_results(res, tiny_run / "figures", workers=1)
     names = {p.name for p in figures}

@@ -308,3 +308,71 @@ def test_smoother_equals_the_textbook_rts_pass():
         out.append(ref_x)
     np.testing.assert_allclose(xs, np.array(out[::-1]), atol=1e-9)
     np.testing.assert_allclose(dg[0], np.diag(ref_p), rtol=1e-6)
+
+
+@pytest.mark.parametrize("sd", [0.05, 0.005])
+def test_epoch_of_scalar_updates_is_the_vector_update(sd):
+    """With the reference's error as a seventh state, the rows one at a time give the
+    flight EKF's vector update with the star covariance, up to the relinearisation between
+    rows (which vanishes quadratically with the prior's spread)."""
+    from hexloc.flight.stream import StreamFilter
+    from hexloc.flight.tracking import EkfParams, TdoaEkf
+
+    rng = np.random.default_rng(0)
+    t_n, n_n = 50, 8
+    anch = np.concatenate(
+        [rng.uniform(-100, 100, (t_n, n_n, 2)), rng.uniform(0, 5, (t_n, n_n, 1))], 2
+    )
+    pos = np.concatenate([rng.uniform(-30, 30, (t_n, 2)), np.full((t_n, 1), 30.0)], 1)
+    std = rng.uniform(0.5, 2, (t_n, n_n))
+    r = np.linalg.norm(anch - pos[:, None], axis=2) + std * rng.normal(size=(t_n, n_n))
+    rd = r[:, 1:] - r[:, :1]
+    start = pos + rng.normal(0, sd, (t_n, 3))
+    pe = EkfParams(gate_probability=None, manoeuvre_psd=0.0, reset_after=None,
+                   backend="numpy", velocity_std=0.01)  # fmt: skip
+    ps = StreamParams(gate_probability=1 - 1e-12, velocity_std=0.01, accel_psd=pe.accel_psd)
+    vec = TdoaEkf.from_position(start, sd, pe)
+    seq = StreamFilter.from_position(start, sd, ps, reset_after=0)
+    none = np.full(t_n, np.nan)
+    vec.step(0.1, anch, rd, std, None, none, 1.0, np.full((t_n, 3), np.nan), 1.0)
+    seq.step(0.1, anch, rd, std, None, none, 1.0, np.full((t_n, 3), np.nan), 1.0)
+    moved = np.abs(vec.position - start).max()
+    assert np.abs(vec.position - seq.position).max() < 0.06 * moved * sd / 0.05
+    np.testing.assert_allclose(seq.P, vec.P, atol=1e-5 * sd / 0.05)
+
+
+FLIGHTS = [("random_waypoint", 16, 0.9), ("lawnmower", 4, 0.9), ("line", 16, 0.75)]
+
+
+@pytest.mark.parametrize(("path", "n_t", "ratio"), FLIGHTS)
+def test_stream_filter_tracks_simulated_flights(path, n_t, ratio):
+    """The localizer's filter on the engine's flights (white acceleration matched to a
+    UAV that turns sharply): better than the snapshot fix on turning and straight paths."""
+    from hexloc import deployment
+    from hexloc.flight import FlightScenario, make_trajectory, simulate_flight
+
+    layout = deployment.hex_grid(60.0, 3)
+    paths = {
+        "random_waypoint": dict(
+            rate=10.0, duration=20.0, area=[-90.0, 90.0, -90.0, 90.0], speed_range=[5.0, 15.0]
+        ),
+        "lawnmower": dict(
+            rate=5.0,
+            duration=60.0,
+            rectangle=[-90.0, 90.0, -60.0, 60.0],
+            lane_spacing=30.0,
+            speed=10.0,
+        ),
+        "line": dict(rate=10.0, duration=20.0, start=[-100.0, 0.0], heading=0.0, speed=10.0),
+    }
+    rng = np.random.default_rng(0)
+    nodes = deployment.draw_nodes(rng, layout, n_t)
+    traj = make_trajectory(path, rng, n_t, height=30.0, **paths[path])
+    sc = FlightScenario(spacing=60.0, h_nominal=30.0)
+    res = simulate_flight(rng, nodes, traj, sc, trackers={"stream": StreamParams(accel_psd=30.0)})
+    key = ("alg1", "gauss_newton", "rssi")
+    rmse = {}
+    for name in ("snapshot", "stream"):
+        e = res.errors(key, name)[0][:, res.times >= 2.0]
+        rmse[name] = np.sqrt(np.nanmean(e**2))
+    assert rmse["stream"] < ratio * rmse["snapshot"]

@@ -314,5 +314,102 @@ def smooth_kernel(t, xf, pf, xp, pp, seg):
     return xs, dg
 
 
+@njit(cache=True, error_model="numpy")
+def epoch_kernel(
+    x, p, dt, anchors, rd, s, mask, alt, alt_std, fix, fix_std, vel_std, q, gate, reset_after,
+    misses,
+):  # fmt: skip
+    """One epoch of star range differences for a batch of trials (the flight engine's use
+    of this filter), in place on ``x`` [T, 6], ``p`` [T, 6, 6] and ``misses`` [T].
+
+    Node 0 is the reference: ``rd[t, n-1] = r_n - r_0`` with independent per-node errors
+    ``s``. The rows share the reference's error, so they are processed one at a time with
+    that error as a seventh state (zero mean, variance ``s_0^2``, uncorrelated with the
+    rest), each row then carrying only its own node's error: the sequential scalar updates
+    are the exact Kalman update of the correlated vector. The reference state is dropped
+    after the epoch. Each row is gated alone; an epoch without an accepted row counts as a
+    miss, and ``reset_after`` misses in a row restart the trial from its snapshot ``fix``.
+
+    Returns accepted [T] (some row passed), nis [T] (mean over the epoch's rows), reset [T].
+    """
+    t_n, n_n = anchors.shape[0], anchors.shape[1]
+    accepted = np.zeros(t_n, dtype=np.bool_)
+    nis_out = np.full(t_n, np.nan)
+    reset = np.zeros(t_n, dtype=np.bool_)
+    xa = np.empty(7)
+    pa = np.empty((7, 7))
+    ph = np.empty(7)
+    var = np.empty(3)
+    for t in range(t_n):
+        xt, pt = x[t], p[t]
+        _predict(xt, pt, dt[t], q)
+        if mask[t, 0] and s[t, 0] > 0.0:
+            for i in range(6):
+                xa[i] = xt[i]
+                for j in range(6):
+                    pa[i, j] = pt[i, j]
+                pa[i, 6] = 0.0
+                pa[6, i] = 0.0
+            xa[6] = 0.0
+            pa[6, 6] = s[t, 0] * s[t, 0]
+            a0 = anchors[t, 0]
+            n_ok = 0
+            n_rows = 0
+            nis_sum = 0.0
+            for n in range(1, n_n):
+                if not mask[t, n] or not (s[t, n] > 0.0) or not math.isfinite(rd[t, n - 1]):
+                    continue
+                an = anchors[t, n]
+                d0 = math.sqrt((xa[0] - a0[0]) ** 2 + (xa[1] - a0[1]) ** 2 + (xa[2] - a0[2]) ** 2)
+                dn = math.sqrt((xa[0] - an[0]) ** 2 + (xa[1] - an[1]) ** 2 + (xa[2] - an[2]) ** 2)
+                if not (d0 > 0.0 and dn > 0.0):
+                    continue
+                g0 = (xa[0] - an[0]) / dn - (xa[0] - a0[0]) / d0
+                g1 = (xa[1] - an[1]) / dn - (xa[1] - a0[1]) / d0
+                g2 = (xa[2] - an[2]) / dn - (xa[2] - a0[2]) / d0
+                # H = [g, 0, 0, 0, -1]: the reference's error enters with a minus sign
+                for i in range(7):
+                    ph[i] = pa[i, 0] * g0 + pa[i, 1] * g1 + pa[i, 2] * g2 - pa[i, 6]
+                sv = g0 * ph[0] + g1 * ph[1] + g2 * ph[2] - ph[6] + s[t, n] * s[t, n]
+                nu = rd[t, n - 1] - (dn - d0 - xa[6])
+                n_rows += 1
+                if not (sv > 0.0):
+                    continue
+                nis = nu * nu / sv
+                nis_sum += nis
+                if nis > gate:
+                    continue
+                n_ok += 1
+                for i in range(7):
+                    xa[i] += ph[i] * nu / sv
+                for i in range(7):
+                    for j in range(i, 7):
+                        v = pa[i, j] - ph[i] * ph[j] / sv
+                        pa[i, j] = v
+                        pa[j, i] = v
+            for i in range(6):
+                xt[i] = xa[i]
+                for j in range(6):
+                    pt[i, j] = pa[i, j]
+            accepted[t] = n_ok > 0
+            if n_rows > 0:
+                nis_out[t] = nis_sum / n_rows
+        if math.isfinite(alt[t]) and alt_std[t] > 0.0:
+            ph6 = np.empty(6)
+            g = np.zeros(3)
+            g[2] = 1.0
+            _update(xt, pt, g, alt[t] - xt[2], alt_std[t] * alt_std[t], gate, ph6)
+        misses[t] = 0 if accepted[t] else misses[t] + 1
+        if reset_after > 0 and misses[t] >= reset_after:
+            ok = math.isfinite(fix[t, 0]) and math.isfinite(fix[t, 1]) and math.isfinite(fix[t, 2])
+            if ok:
+                for i in range(3):
+                    var[i] = fix_std * fix_std
+                _reset(xt, pt, fix[t], var, vel_std * vel_std)
+                misses[t] = 0
+                reset[t] = True
+    return accepted, nis_out, reset
+
+
 # A kernel whose helpers changed must not load its old machine code.
 drop_stale_caches(globals())

@@ -48,6 +48,7 @@ from hexloc import solvers as _solvers
 from hexloc.constants import SPEED_OF_LIGHT
 from hexloc.flight.channel import LinkProcess, SpatialParams
 from hexloc.flight.clock import ClockParams, ClockProcess, offset_std
+from hexloc.flight.stream import StreamFilter, StreamParams
 from hexloc.flight.tracking import EkfParams, TdoaEkf
 from hexloc.flight.trajectory import Trajectory
 
@@ -291,8 +292,10 @@ class FlightSimulation:
         Default: Algorithm 1.
     solvers : sequence of SolverSpec, optional
         Default: Gauss-Newton with ``rssi`` weights.
-    trackers : mapping of str -> EkfParams, optional
-        Default ``{"ekf": EkfParams()}``; empty for snapshot fixes only.
+    trackers : mapping of str -> EkfParams or StreamParams, optional
+        Default ``{"ekf": EkfParams()}``; empty for snapshot fixes only. A
+        :class:`~hexloc.flight.stream.StreamParams` runs the asynchronous filter of
+        :mod:`hexloc.flight.stream` (the localizer's) on the epochs.
     """
 
     def __init__(
@@ -536,7 +539,8 @@ class FlightSimulation:
                             if e == 0:
                                 start = sol.position[s]
                                 start = np.where(np.isfinite(start), start, st["x0"][s])
-                                filters[fkey] = TdoaEkf.from_position(start, sc.gps_std, params)
+                                kind = StreamFilter if isinstance(params, StreamParams) else TdoaEkf
+                                filters[fkey] = kind.from_position(start, sc.gps_std, params)
                             else:
                                 step = self._track_step(
                                     filters[fkey], traj.times[e] - traj.times[e - 1],

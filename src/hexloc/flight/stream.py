@@ -37,7 +37,15 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["EVENT_ALTITUDE", "EVENT_OUTPUT", "EVENT_TDOA", "StreamParams", "StreamTrack", "track"]
+__all__ = [
+    "EVENT_ALTITUDE",
+    "EVENT_OUTPUT",
+    "EVENT_TDOA",
+    "StreamFilter",
+    "StreamParams",
+    "StreamTrack",
+    "track",
+]
 
 #: Event kinds of a stream.
 EVENT_TDOA, EVENT_ALTITUDE, EVENT_OUTPUT = 0, 1, 2
@@ -239,3 +247,96 @@ def track(
         nis=nis,
         resets=int(resets),
     )
+
+
+class StreamFilter:
+    """This filter over a batch of simulated flights, one epoch at a time.
+
+    The flight engine (:class:`hexloc.flight.FlightSimulation`) gives each epoch's star
+    range differences with per-node errors; :meth:`step` predicts every trial to the epoch
+    and processes the rows one at a time, the reference node's error carried as a seventh
+    state for the epoch, so the scalar updates are the exact update of the correlated
+    vector (see :func:`hexloc.flight._stream_jit.epoch_kernel`), each row gated alone;
+    then the altimeter. ``reset_after`` epochs without an accepted row restart a trial
+    from its snapshot fix. It has the interface of :class:`hexloc.flight.tracking.TdoaEkf`
+    that the engine uses (``from_position``, ``step``, ``position``).
+
+    Parameters
+    ----------
+    x : array_like, [T, 6]
+    P : array_like, [T, 6, 6]
+    params : StreamParams
+    reset_after : int
+        Epochs without an accepted row before a restart (0: never).
+    """
+
+    def __init__(
+        self, x: ArrayLike, P: ArrayLike, params: StreamParams, reset_after: int = 2
+    ) -> None:
+        self.x = np.array(x, dtype=float)
+        self.P = np.array(P, dtype=float)
+        self.params = params
+        self.reset_after = int(reset_after)
+        self.misses = np.zeros(self.x.shape[0], dtype=np.int64)
+
+    @classmethod
+    def from_position(
+        cls, position: ArrayLike, position_std: float, params: StreamParams, reset_after: int = 2
+    ) -> StreamFilter:
+        """Start at ``position`` [T, 3] with std ``position_std`` [m], at rest with the
+        parameters' velocity std."""
+        pos = np.asarray(position, dtype=float)
+        t_n = pos.shape[0]
+        x = np.zeros((t_n, 6))
+        x[:, :3] = pos
+        p = np.zeros((t_n, 6, 6))
+        p[:, :3, :3] = np.eye(3) * position_std**2
+        p[:, 3:, 3:] = np.eye(3) * params.velocity_std**2
+        return cls(x, p, params, reset_after)
+
+    @property
+    def position(self) -> NDArray[np.float64]:
+        """[T, 3] [m]"""
+        return self.x[:, :3].copy()
+
+    def step(
+        self,
+        dt: ArrayLike,
+        anchors: ArrayLike,
+        range_diff: ArrayLike,
+        range_std: ArrayLike,
+        mask: ArrayLike | None,
+        altitude: ArrayLike,
+        altitude_std: float | ArrayLike,
+        fix: ArrayLike,
+        fix_std: float,
+    ) -> tuple[NDArray[np.bool_], NDArray[np.float64], NDArray[np.bool_]]:
+        """One epoch (the arguments of :meth:`hexloc.flight.tracking.TdoaEkf.step`).
+
+        Returns (accepted [T], mean NIS of the epoch's rows [T], reset [T])."""
+        from scipy.special import gammainccinv
+
+        from hexloc.flight._stream_jit import epoch_kernel
+
+        a = np.ascontiguousarray(anchors, dtype=float)
+        t_n, n_n = a.shape[:2]
+        c = np.ascontiguousarray
+        m = np.ones((t_n, n_n), dtype=bool) if mask is None else c(mask, dtype=bool)
+        return epoch_kernel(
+            self.x,
+            self.P,
+            c(np.broadcast_to(np.asarray(dt, dtype=float), (t_n,))),
+            a,
+            c(range_diff, dtype=float),
+            c(np.broadcast_to(np.asarray(range_std, dtype=float), (t_n, n_n))),
+            m,
+            c(np.broadcast_to(np.asarray(altitude, dtype=float), (t_n,))),
+            c(np.broadcast_to(np.asarray(altitude_std, dtype=float), (t_n,))),
+            c(np.asarray(fix, dtype=float).reshape(t_n, 3)),
+            float(fix_std),
+            float(self.params.velocity_std),
+            float(self.params.accel_psd),
+            float(2.0 * gammainccinv(0.5, 1.0 - self.params.gate_probability)),
+            self.reset_after,
+            self.misses,
+        )
