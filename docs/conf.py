@@ -231,7 +231,12 @@ def _write_generated_tables() -> None:
         f"- then {code(rschema.SUMMARY_KEYS)};\n"
         f"- then the {pct} % points of the horizontal and the vertical error and the 95 %"
         f" interval ends of the 90 % points: {code(rschema.percentile_keys())};\n"
-        "- then `rmse_lo`, `rmse_hi` (the RMSE's 95 % interval); `one_sided` and"
+        "- then `rmse_lo`, `rmse_hi` (the RMSE's 95 % interval);\n"
+        f"- then the efficiency against the bound, {code(rschema.EFFICIENCY_KEYS)}: RMSE over"
+        " the RMS of sqrt(trace CRLB), and the median over trials of each trial's error over"
+        " its own sqrt(trace CRLB) with its 95 % order-statistic interval (null where the"
+        " rows carry no finite bound);\n"
+        "- then `one_sided` and"
         " `mean_azimuth_gap` when the rows carry `azimuth_gap`; and `mean_<column>` for"
         " every registered mean column the rows carry"
         + (f" (registered now: {code(rschema.MEAN_COLUMNS)})" if rschema.MEAN_COLUMNS else "")

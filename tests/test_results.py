@@ -104,6 +104,11 @@ def test_group_statistics_match_numpy(generic_run: Path) -> None:
             want_hi = v[hi - 1] if 1 <= hi <= v.size else np.nan
             np.testing.assert_equal(r[f"p90_{axis}_lo"], want_lo)
             np.testing.assert_equal(r[f"p90_{axis}_hi"], want_hi)
+        ratio = (g["error_3d"] / g["crlb_3d"]).to_numpy()
+        ratio = np.sort(ratio[np.isfinite(ratio)])
+        assert r["ratio_median"] == pytest.approx(np.median(ratio), rel=TOL)
+        lo, hi = order_statistic_interval(ratio.size, 0.5)
+        assert r["ratio_median_lo"] == ratio[lo - 1] and r["ratio_median_hi"] == ratio[hi - 1]
         counts = np.bincount(g["n_used"].to_numpy())
         h = res.n_hist[r.name]
         np.testing.assert_array_equal(np.trim_zeros(h, "b"), np.trim_zeros(counts, "b"))
@@ -120,7 +125,7 @@ def test_summary_json_has_old_keys_then_percentiles(generic_run: Path) -> None:
     keys = list(g)
     n_old = len(schema.GROUP_COLUMNS) + len(schema.SUMMARY_KEYS)
     assert keys[:n_old] == [*schema.GROUP_COLUMNS, *schema.SUMMARY_KEYS]
-    for k in schema.percentile_keys():
+    for k in [*schema.percentile_keys(), *schema.EFFICIENCY_KEYS]:
         assert k in g
     # every engine row carries azimuth_gap, uav_offset, n_nlos (and n_excluded for robust
     # solvers): their group statistics follow the old keys and the percentiles
@@ -161,6 +166,34 @@ def test_moments_on_a_hand_built_table() -> None:
     pooled = stats.pool(m, ["g"]).set_index("g")
     for c in ("rmse", "rmse_lo", "rmse_hi", "ratio", "crlb_rms", "mean_n", "one_sided"):
         assert pooled.loc["a", c] == pytest.approx(a[c], rel=TOL)
+
+
+def test_median_efficiency_ratio_on_a_tiny_frame() -> None:
+    """The median of e / sqrt(tr CRLB) per trial, by hand, where one huge bound drags the
+    ratio of means far below 1 and leaves the median where the other trials put it."""
+    rows = pd.DataFrame(
+        {
+            "g": ["a"] * 5 + ["b"] * 2,
+            # ratios of group a: 1.2, 0.9, 1.5, 0.01 (a trial with a huge bound), and a
+            # trial without a bound (left out)
+            "error_3d": [1.2, 1.8, 0.3, 5.0, 1.0, 2.0, np.nan],
+            "crlb_3d": [1.0, 2.0, 0.2, 500.0, np.nan, 0.0, 1.0],
+        }
+    )
+    np.testing.assert_allclose(
+        stats.per_trial_ratio(rows["error_3d"], rows["crlb_3d"]),
+        [1.2, 0.9, 1.5, 0.01, np.nan, np.nan, np.nan],
+        rtol=TOL,
+    )
+    st = stats.rmse_summary(rows, ["g"]).set_index("g")
+    # median of (0.01, 0.9, 1.2, 1.5) = (0.9 + 1.2) / 2
+    assert st.loc["a", "ratio_median"] == pytest.approx(1.05, rel=TOL)
+    # the ratio of means: sqrt((1.44 + 3.24 + 0.09 + 25) / (1 + 4 + 0.04 + 250000))
+    want = math.sqrt((1.44 + 3.24 + 0.09 + 25.0) / (1.0 + 4.0 + 0.04 + 250000.0))
+    assert st.loc["a", "ratio"] == pytest.approx(want, rel=TOL)
+    assert st.loc["a", "ratio"] < 0.02
+    # a zero bound is no bound: b has no finite ratio
+    assert np.isnan(st.loc["b", "ratio_median"])
 
 
 def test_accumulator_matches_numpy_and_the_sketch_is_close() -> None:
@@ -297,6 +330,11 @@ def test_report_and_figures_for_a_non_paper_run(generic_run: Path) -> None:
         assert heading in text
     assert "## Claims" not in text and "## Robustness" not in text
     assert "| p50_h | p67_h | p80_h | p90_h | p95_h |" in text
+    assert "| Mean N | RMSE/CRLB | median e/CRLB |" in text
+    # each table row shows the group's median per-trial ratio as summary.json has it
+    st = results.collect(generic_run).stats()
+    alg1 = st[(st["experiment"] == "grid") & (st["selector"] == "alg1")].iloc[0]
+    assert f"| {alg1['ratio']:.2f} | {alg1['ratio_median']:.2f} |" in text
     assert "](figures/error_cdf_grid.png)" in text
     summary = json.loads((generic_run / "summary.json").read_text())
     assert "claims" not in summary

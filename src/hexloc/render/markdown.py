@@ -200,7 +200,12 @@ def _summary_tables(res: RunResults) -> list[str]:
         "selector. RMSE of the 3-D error with its 95 % interval; percentiles of the "
         "horizontal (h) and vertical (v) error [m] over the trials with a position, the 90 % "
         "points with their 95 % order-statistic interval (- where the trials are too few to "
-        "bound it). All groups are in `summary.json`.",
+        "bound it). Where the rows carry the bound: RMSE / RMS of sqrt(trace CRLB), and the "
+        "median over trials of each trial's error over its own sqrt(trace CRLB) (not moved "
+        "by the few trials of a nearly singular geometry whose huge bound dominates the RMS; "
+        "for an efficient estimator with Gaussian errors it lies between 0.67, one axis "
+        "dominating the bound, and 0.89, an isotropic bound). All groups are in "
+        "`summary.json`.",
         "",
     ]
     pct = ["p50", "p67", "p80", "p90", "p95"]
@@ -210,12 +215,14 @@ def _summary_tables(res: RunResults) -> list[str]:
         if se.empty:
             continue
         rows = _summary_rows(se)
+        bound = bool(np.isfinite(se["ratio_median"].to_numpy(dtype=float)).any())
         head = (
             "| Point | Selector | Solver | Trials | Failed | RMSE [m] | "
             + " | ".join(f"{p}_h" for p in pct)
             + " | "
             + " | ".join(f"{p}_v" for p in pct)
             + " | Mean N |"
+            + (" RMSE/CRLB | median e/CRLB |" if bound else "")
             + (" One-sided [%] | Mean gap [deg] |" if az else "")
         )
         out += [f"### {e.name}", "", head, "|---" * (head.count("|") - 1) + "|"]
@@ -240,6 +247,8 @@ def _summary_tables(res: RunResults) -> list[str]:
                     else:
                         cells.append(_fmt(v))
             cells.append(_fmt(r.mean_n, 2))
+            if bound:
+                cells += [_fmt(r.ratio, 2), _fmt(r.ratio_median, 2)]
             if az:
                 cells += [_fmt(100 * r.one_sided, 1), _fmt(r.mean_azimuth_gap, 1)]
             out.append("| " + " | ".join(cells) + " |")

@@ -12,6 +12,7 @@ from typing import Any
 
 __all__ = [
     "CDF_PROBS",
+    "EFFICIENCY_KEYS",
     "GROUP_COLUMNS",
     "MEAN_COLUMNS",
     "OPTIONAL_GROUP_COLUMNS",
@@ -78,6 +79,14 @@ SUMMARY_KEYS = [
     "converged",
     "crlb_rms",
 ]
+
+
+#: Keys of a group in ``summary.json`` after the RMSE interval: the efficiency against the
+#: bound, RMSE / RMS of sqrt(trace CRLB) (``ratio``), and the median over trials of each
+#: trial's error over its own sqrt(trace CRLB) with its 95 % order-statistic interval
+#: (``ratio_median``, ``ratio_median_lo``, ``ratio_median_hi``) [-]; null where the rows
+#: carry no finite bound.
+EFFICIENCY_KEYS = ["ratio", "ratio_median", "ratio_median_lo", "ratio_median_hi"]
 
 
 def percentile_keys() -> list[str]:

@@ -23,6 +23,12 @@ coarser grouping is the sum of the finer groups' moments (:func:`pool`), and
 ``ratio``, ``ratio_lo``, ``ratio_hi``
     RMSE / RMS CRLB over trials where both are finite; the interval from the delta method
     on the log of the ratio of the two paired means.
+``ratio_median``, ``ratio_median_lo``, ``ratio_median_hi``
+    The median over trials of each trial's own efficiency ratio
+    :math:`e / \sqrt{\mathrm{tr}\,\mathrm{CRLB}}` (:func:`per_trial_ratio`), with its
+    95 % order-statistic interval. ``ratio`` divides two means, so a few trials with a
+    huge bound (3-4 nodes, a nearly singular geometry) dominate its denominator and can
+    push it far below 1; the median of the per-trial ratios is not moved by them.
 
 Order statistics (percentiles, medians) do not add up; they are computed per group from
 the group's values (:class:`QuantileAccumulator`), which live in one sweep point. The 95 %
@@ -47,6 +53,7 @@ __all__ = [
     "QuantileAccumulator",
     "finalize",
     "order_statistic_interval",
+    "per_trial_ratio",
     "pool",
     "rmse_summary",
     "row_moments",
@@ -128,6 +135,28 @@ def _moment_terms(data: Any, n: int):
     yield "az_n", azok.astype(float)
     yield "az_sum", np.where(azok, az, 0.0)
     yield "az_one", (azok & (az > ONE_SIDED_GAP)).astype(float)
+
+
+def per_trial_ratio(error: Any, crlb: Any) -> np.ndarray:
+    r"""Each trial's error over its own bound, :math:`e / \sqrt{\mathrm{tr}\,\mathrm{CRLB}}`.
+
+    Parameters
+    ----------
+    error : array_like, [n]
+        3-D position error ``error_3d`` [m].
+    crlb : array_like, [n]
+        The trial's :math:`\sqrt{\mathrm{tr}\,\mathrm{CRLB}}` (``crlb_3d``) [m].
+
+    Returns
+    -------
+    ndarray, [n]
+        The ratio [-]; NaN where either is not finite or the bound is not positive.
+    """
+    e = np.asarray(error, dtype=float)
+    c = np.asarray(crlb, dtype=float)
+    ok = np.isfinite(e) & np.isfinite(c) & (c > 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(ok, e / np.where(ok, c, 1.0), np.nan)
 
 
 def moment_arrays(data: Any, n: int) -> dict[str, np.ndarray]:
@@ -250,13 +279,23 @@ def rmse_summary(rows: pd.DataFrame, keys: Sequence[str]) -> pd.DataFrame:
     DataFrame
         ``keys``, ``trials``, ``nonfinite``, ``not_converged``, ``rmse``, ``rmse_lo``,
         ``rmse_hi`` [m], ``mean_n``, ``crlb_rms``, ``crlb_lo``, ``crlb_hi`` [m], ``ratio``,
-        ``ratio_lo``, ``ratio_hi`` and the rest of :func:`finalize`.
+        ``ratio_lo``, ``ratio_hi``, the rest of :func:`finalize` and ``ratio_median`` (the
+        median of :func:`per_trial_ratio`, NaN without a finite one; rows without
+        ``crlb_3d`` give NaN).
     """
     keys = list(keys)
     if rows.empty:
-        return finalize(pd.DataFrame(columns=[*keys, *MOMENT_COLUMNS]))
-    _, filled = _null_filled(rows, keys)
+        out = finalize(pd.DataFrame(columns=[*keys, *MOMENT_COLUMNS]))
+        out["ratio_median"] = pd.Series(dtype=float)
+        return out
+    df, filled = _null_filled(rows, keys)
     out = finalize(row_moments(rows, keys))
+    crlb = rows["crlb_3d"] if "crlb_3d" in rows else np.full(len(rows), np.nan)
+    df["_r"] = per_trial_ratio(rows["error_3d"], crlb)
+    if "n_fixed" in df:
+        df["n_fixed"] = df["n_fixed"].astype(int)
+    med = df.groupby(keys, sort=True, dropna=False)["_r"].median()
+    out["ratio_median"] = med.to_numpy()
     for k in filled:
         out[k] = out[k].where(out[k] != -1, np.nan)
     return out

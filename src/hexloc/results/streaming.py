@@ -55,7 +55,11 @@ EXACT_ROWS_PER_POINT = 3_000_000
 #: Mean rows per chunk file from which key texts are read as dictionaries.
 DICTIONARY_MIN_ROWS = 1000
 
-_Q_COLUMNS = ["median", "p90", *schema.percentile_keys()]
+_Q_COLUMNS = ["median", "p90", *schema.percentile_keys(), *schema.EFFICIENCY_KEYS[1:]]
+
+#: The per-group value sets whose order statistics a pass keeps ("ratio": each trial's
+#: error over its own bound, :func:`~hexloc.results.stats.per_trial_ratio`).
+_VALUE_SETS = ("error_3d", "error_h", "error_v", "ratio")
 
 
 @dataclass
@@ -75,7 +79,9 @@ class RunResults:
         One row per group: ``keys`` (a null ``n_fixed`` stored as -1), the additive
         moments (:data:`~hexloc.results.stats.MOMENT_COLUMNS`) and the percentiles
         (``median``, ``p90`` of error_3d; ``p50_h`` .. ``p95_v`` and the 90 % points'
-        intervals ``p90_h_lo`` .. ``p90_v_hi``) [m].
+        intervals ``p90_h_lo`` .. ``p90_v_hi``) [m], and the median of each trial's error
+        over its own bound with its 95 % interval (``ratio_median``, ``ratio_median_lo``,
+        ``ratio_median_hi``) [-].
     cdf_h, cdf_v : ndarray, [G, len(CDF_PROBS)]
         Quantiles of error_h / error_v at :data:`~hexloc.results.schema.CDF_PROBS` [m].
     n_hist : ndarray, [G, n_max + 1]
@@ -151,7 +157,8 @@ class RunResults:
     def summary_groups(self) -> pd.DataFrame:
         """The ``groups`` table of ``summary.json``: group keys, the statistics it has
         always held (:data:`~hexloc.results.schema.SUMMARY_KEYS`), sweep axes that are not
-        columns, then the percentiles, the RMSE interval and (with ``azimuth_gap``) the
+        columns, then the percentiles, the RMSE interval, the efficiency against the bound
+        (:data:`~hexloc.results.schema.EFFICIENCY_KEYS`) and (with ``azimuth_gap``) the
         share of one-sided trials and the mean gap."""
         st = self.stats()
         out = st[[*self.keys, *schema.SUMMARY_KEYS]].copy()
@@ -169,7 +176,7 @@ class RunResults:
                 self.extra.get((e, int(p)), {}).get(name)
                 for e, p in zip(st["experiment"], st["point"], strict=True)
             ]
-        for c in [*schema.percentile_keys(), "rmse_lo", "rmse_hi"]:
+        for c in [*schema.percentile_keys(), "rmse_lo", "rmse_hi", *schema.EFFICIENCY_KEYS]:
             out[c] = st[c].to_numpy()
         if self.has_azimuth:
             out["one_sided"] = st["one_sided"].to_numpy()
@@ -193,7 +200,7 @@ class _Group:
         self.extra: dict[str, np.ndarray] = {}  # name -> [sum, count] of a mean column
         self.moments = np.zeros(len(stats.MOMENT_COLUMNS))
         self.hist = np.zeros(0, dtype=np.int64)
-        self.acc = {c: stats.QuantileAccumulator() for c in ("error_3d", "error_h", "error_v")}
+        self.acc = {c: stats.QuantileAccumulator() for c in _VALUE_SETS}
 
 
 def _codes(col: pa.ChunkedArray) -> tuple[np.ndarray | None, list[Any]]:
@@ -355,6 +362,8 @@ def _reduce_batch(
     values = {
         c: np.asarray(data[c], float) for c in ("error_3d", "error_h", "error_v") if c in data
     }
+    if "crlb_3d" in data:
+        values["ratio"] = stats.per_trial_ratio(data["error_3d"], data["crlb_3d"])
     if g_n == 1:
         per_group = {c: [v[np.isfinite(v)]] for c, v in values.items()}
     else:
@@ -511,6 +520,9 @@ def _finish_point(
         q: dict[str, float] = {}
         a3 = g.acc["error_3d"]
         q["median"], q["p90"] = (float(x) for x in a3.quantiles([0.5, 0.9]))
+        ar = g.acc["ratio"]
+        q["ratio_median"] = float(ar.quantiles([0.5])[0])
+        q["ratio_median_lo"], q["ratio_median_hi"] = ar.interval(0.5)
         for axis in ("h", "v"):
             acc = g.acc[f"error_{axis}"]
             vals = acc.quantiles(pct)
