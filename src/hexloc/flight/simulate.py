@@ -24,7 +24,10 @@ functions:
 
 The solvers and filters know only the static sync std :math:`\sigma_t` (it is part of the
 per-node std they weight with), unless ``clock_aware`` is set: then the std grows with the
-time since the last sync as :func:`hexloc.flight.clock.offset_std` says.
+time since the last sync as :func:`hexloc.flight.clock.offset_std` says. A tracker with
+``clock_states`` (:class:`~hexloc.flight.clock_ekf.ClockTdoaEkf`) carries the clocks in
+its state instead: it weights with the ranging std without any clock term, by the same
+weights rule as its solver, and is told each column's node and the time since the sync.
 
 Random draws happen epoch by epoch, trial axis first, in the order of the steps above;
 the deterministic work (ranging, selection, solving) is batched over blocks of
@@ -48,6 +51,7 @@ from hexloc import solvers as _solvers
 from hexloc.constants import SPEED_OF_LIGHT
 from hexloc.flight.channel import LinkProcess, SpatialParams
 from hexloc.flight.clock import ClockParams, ClockProcess, offset_std
+from hexloc.flight.clock_ekf import ClockTdoaEkf
 from hexloc.flight.tracking import EkfParams, TdoaEkf
 from hexloc.flight.trajectory import Trajectory
 
@@ -325,10 +329,9 @@ class FlightSimulation:
         self._sel = [selection.get_selector(s.name, **dict(s.params)) for s in self.selectors]
 
     # ------------------------------------------------------------------ helpers
-    def _stds(
-        self, ebno: NDArray, rssi_seen: NDArray, k: NDArray, elapsed: NDArray
-    ) -> tuple[NDArray, NDArray]:
-        """(true std, rssi-predicted std) of the candidates, clock term included. [m]"""
+    def _own_stds(self, ebno: NDArray, rssi_seen: NDArray, k: NDArray) -> tuple[NDArray, NDArray]:
+        """(true std, rssi-predicted std) of the candidates' ranging alone, no clock term.
+        [m]"""
         sc = self.sc
         mp = sc.measurement_params
         lp = sc.link_params
@@ -338,6 +341,15 @@ class FlightSimulation:
         snr_seen = rssi_seen - lp.noise_floor_dbm
         ebno_seen = 10.0 ** (snr_seen / 10.0) * lp.bandwidth * lp.duration
         pred = measurement.predicted_range_std(mp, ebno_seen, **kw)
+        return own, pred
+
+    def _stds(
+        self, ebno: NDArray, rssi_seen: NDArray, k: NDArray, elapsed: NDArray
+    ) -> tuple[NDArray, NDArray]:
+        """(true std, rssi-predicted std) of the candidates, clock term included. [m]"""
+        sc = self.sc
+        mp = sc.measurement_params
+        own, pred = self._own_stds(ebno, rssi_seen, k)
         if sc.clock_aware:
             clk = SPEED_OF_LIGHT * offset_std(sc.clock, mp.sync_std, elapsed)[:, None]
             return np.sqrt(own**2 + clk**2), np.sqrt(pred**2 + clk**2)
@@ -380,7 +392,7 @@ class FlightSimulation:
         )
         clocks = ClockProcess(n_t, m, sc.clock, mp.sync_std)
         ref_node = np.full(n_t, -1)
-        filters: dict[tuple, TdoaEkf] = {}
+        filters: dict[tuple, TdoaEkf | ClockTdoaEkf] = {}
         rows = np.arange(n_t)[:, None]
         hyst = sc.hysteresis_db is not None and sc.hysteresis_db > 0
 
@@ -434,6 +446,9 @@ class FlightSimulation:
             d_rssi = link.rssi_ranging(st["rssi"], st["h_meas"], lp, mode=sc.mode)
             d_rssi = np.maximum.accumulate(d_rssi, axis=1)
             true_std, rssi_std = self._stds(st["ebno"], st["rssi"], st["k"], st["elapsed"])
+            clock_trackers = any(p.clock_states for p in self.trackers.values())
+            if clock_trackers:
+                own_std = self._own_stds(st["ebno"], st["rssi"], st["k"])
             inputs = selection.SelectionInputs(
                 d_rssi=d_rssi,
                 h_meas=st["h_meas"],
@@ -473,6 +488,7 @@ class FlightSimulation:
             order = np.concatenate([rc[:, None], jj + (jj >= rc[:, None])], axis=1)
             anchors = np.take_along_axis(st["pos"], order[..., None], axis=1)
             rd = measurement.range_differences(st["pseudo"], rc)
+            ids_o = np.take_along_axis(st["idx"], order, axis=1)  # each column's node
             uav_b = st["uav"]
             tracks: dict[tuple[str, str, str], TrackBlock] = {}
 
@@ -490,14 +506,11 @@ class FlightSimulation:
                 n_los = (st["los"] & mask).sum(axis=1)
                 gap = _azimuth_gap(st["pos"], mask, uav_b)
                 for sv in self.solvers:
-                    if sv.weights == "true":
-                        w = true_std
-                    elif sv.weights == "rssi":
-                        w = rssi_std
-                    else:
-                        mean = np.where(mask, rssi_std, 0.0).sum(axis=1) / n_used
-                        w = np.broadcast_to(mean[:, None], mask.shape)
+                    w = _weights(sv.weights, true_std, rssi_std, mask, n_used)
                     w_o = np.take_along_axis(w, order, axis=1)
+                    if clock_trackers:
+                        w_own = _weights(sv.weights, *own_std, mask, n_used)
+                        w_own_o = np.take_along_axis(w_own, order, axis=1)
                     sol = _solvers.solve(
                         sv.method,
                         anchors,
@@ -536,7 +549,19 @@ class FlightSimulation:
                             if e == 0:
                                 start = sol.position[s]
                                 start = np.where(np.isfinite(start), start, st["x0"][s])
-                                filters[fkey] = TdoaEkf.from_position(start, sc.gps_std, params)
+                                if params.clock_states:
+                                    filters[fkey] = ClockTdoaEkf.from_position(
+                                        start, sc.gps_std, params, m, sc.clock, mp.sync_std,
+                                        st["elapsed"][s],
+                                    )  # fmt: skip
+                                else:
+                                    filters[fkey] = TdoaEkf.from_position(start, sc.gps_std, params)
+                            elif params.clock_states:
+                                out[1][j], out[2][j], out[3][j] = filters[fkey].step(
+                                    traj.times[e] - traj.times[e - 1], anchors[s], rd[s],
+                                    w_own_o[s], mask_o[s], st["h_meas"][s], sc.altitude_std,
+                                    sol.position[s], sc.gps_std, ids_o[s], st["elapsed"][s],
+                                )  # fmt: skip
                             else:
                                 step = self._track_step(
                                     filters[fkey], traj.times[e] - traj.times[e - 1],
@@ -588,6 +613,20 @@ class FlightSimulation:
             reference=cat([b.reference for b in blocks]),
             tracks=tracks,
         )
+
+
+def _weights(
+    rule: str, true_std: NDArray, rssi_std: NDArray, mask: NDArray, n_used: NDArray
+) -> NDArray:
+    """The per-node std a solver weights with under ``rule`` (``true``: the true std;
+    ``rssi``: the RSSI-predicted one; else the mean predicted std of the selected nodes
+    for all), ``[B*T, C]``. [m]"""
+    if rule == "true":
+        return true_std
+    if rule == "rssi":
+        return rssi_std
+    mean = np.where(mask, rssi_std, 0.0).sum(axis=1) / n_used
+    return np.broadcast_to(mean[:, None], mask.shape)
 
 
 def _append(store: dict[str, list[np.ndarray]], **arrays: np.ndarray) -> None:

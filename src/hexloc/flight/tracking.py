@@ -133,6 +133,11 @@ class EkfParams:
         environment compiles them, a few seconds, then numba's on-disk cache serves
         them); ``"numpy"``: the batched reference implementation. Same filter, same
         estimates to rounding.
+    clock_states : bool
+        Track the clock offset and drift of every node as filter states
+        (:class:`hexloc.flight.clock_ekf.ClockTdoaEkf`) instead of treating them as
+        measurement noise. Default False (the plain filter above). Implemented in the
+        numpy backend only: it needs ``backend = "numpy"``.
     """
 
     accel_psd: float = 1.0
@@ -142,10 +147,18 @@ class EkfParams:
     reset_after: int | None = 2
     manoeuvre_psd: float = 100.0
     backend: str = "numba"
+    clock_states: bool = False
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
             raise ValueError(f"EkfParams.backend = {self.backend!r} must be 'numba' or 'numpy'")
+        if not isinstance(self.clock_states, bool):
+            raise ValueError(f"EkfParams.clock_states = {self.clock_states!r} must be a bool")
+        if self.clock_states and self.backend != "numpy":
+            raise ValueError(
+                "EkfParams.clock_states = True is implemented in the numpy backend only: "
+                "set backend = 'numpy' as well"
+            )
         r = self.reset_after
         if r is not None and (isinstance(r, bool) or not isinstance(r, int) or r < 1):
             raise ValueError(f"EkfParams.reset_after = {r!r} must be a positive integer or None")
