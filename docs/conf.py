@@ -107,6 +107,7 @@ API_MODULES = [
     ("hexloc.flight.channel", "Spatially consistent links"),
     ("hexloc.flight.clock", "Node clocks"),
     ("hexloc.flight.tracking", "The EKF"),
+    ("hexloc.flight.clock_ekf", "The EKF with clock states"),
     ("hexloc.flight.simulate", "Flight batches"),
     ("hexloc.plugins", "Plugins"),
     ("hexloc.experiment", "Experiment engine"),

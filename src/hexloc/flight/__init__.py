@@ -12,12 +12,16 @@ The paper localises a UAV that stands still; here it flies. The modules, each on
     Node clock offsets between resynchronisations (:class:`ClockProcess`).
 :mod:`hexloc.flight.tracking`
     A batched constant-velocity EKF on the TDoA range differences (:class:`TdoaEkf`).
+:mod:`hexloc.flight.clock_ekf`
+    The same EKF with the nodes' clock offsets and drifts as states
+    (:class:`ClockTdoaEkf`, numpy only).
 :mod:`hexloc.flight.simulate`
     A whole flight batch through the stage functions (:func:`simulate_flight`).
 """
 
 from hexloc.flight.channel import LinkProcess, SpatialParams
 from hexloc.flight.clock import ClockParams, ClockProcess
+from hexloc.flight.clock_ekf import ClockTdoaEkf
 from hexloc.flight.simulate import (
     FlightResult,
     FlightScenario,
@@ -35,6 +39,7 @@ __all__ = [
     "TRAJECTORIES",
     "ClockParams",
     "ClockProcess",
+    "ClockTdoaEkf",
     "EkfParams",
     "FlightResult",
     "FlightScenario",
