@@ -196,6 +196,32 @@ def test_median_efficiency_ratio_on_a_tiny_frame() -> None:
     assert np.isnan(st.loc["b", "ratio_median"])
 
 
+def test_report_line_of_the_per_trial_efficiency() -> None:
+    """The paper section's line: the range over groups of the median per-trial ratio at the
+    smallest and the largest fixed N, at delta_los = 0 only, beside the ratio of means."""
+    from types import SimpleNamespace
+
+    from hexloc.render.markdown import _per_trial_efficiency
+
+    st = pd.DataFrame(
+        {
+            "selector": ["fixed"] * 5 + ["alg1"],
+            "n_fixed": [3, 3, 20, 20, 20, -1],
+            "delta_los": [0.0, 0.0, 0.0, 0.0, -0.4, 0.0],
+            "solver": ["gd"] * 6,
+            "weights": ["equal"] * 6,
+            "ratio": [0.41, 0.52, 1.01, 1.10, 9.0, 9.0],
+            "ratio_median": [0.80, 0.95, 0.84, 0.86, 9.0, 9.0],
+        }
+    )
+    (line,) = _per_trial_efficiency(SimpleNamespace(stats=lambda: st))
+    assert line.startswith("- gd/equal, per trial:")
+    assert "is 0.84..0.86 at N = 20 and 0.80..0.95 at N = 3" in line
+    assert "groups: 1.01..1.10 and 0.41..0.52)" in line
+    no_bound = st.assign(ratio_median=np.nan)
+    assert _per_trial_efficiency(SimpleNamespace(stats=lambda: no_bound)) == []
+
+
 def test_accumulator_matches_numpy_and_the_sketch_is_close() -> None:
     rng = np.random.default_rng(3)
     v = rng.lognormal(0.0, 1.5, size=5000)

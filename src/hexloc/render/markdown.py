@@ -423,6 +423,36 @@ def _optimum_table(opt: Sequence[Optimum]) -> list[str]:
     return out
 
 
+def _per_trial_efficiency(res: RunResults) -> list[str]:
+    """Per solver/weights, the range over the fixed-N groups at delta_los = 0 (every sweep
+    point and measurement) of the median per-trial ratio e / sqrt(trace CRLB), at the
+    smallest and the largest N, beside the ratio of means at the same groups."""
+    st = res.stats()
+    st = st[(st["selector"] == "fixed") & np.isfinite(st["ratio_median"].to_numpy(dtype=float))]
+    if "delta_los" in st:
+        st = st[np.isclose(st["delta_los"].astype(float), 0.0)]
+    if st.empty:
+        return []
+
+    def span(g: pd.DataFrame, col: str, n: int) -> str:
+        v = g.loc[g["n_fixed"] == n, col].to_numpy(dtype=float)
+        return f"{np.nanmin(v):.2f}..{np.nanmax(v):.2f}"
+
+    out = []
+    for (s, w), g in st.groupby(["solver", "weights"], sort=False):
+        lo_n, hi_n = int(g["n_fixed"].min()), int(g["n_fixed"].max())
+        out.append(
+            f"- {s}/{w}, per trial: the median of e / sqrt(trace CRLB) over each group's "
+            f"trials is {span(g, 'ratio_median', hi_n)} at N = {hi_n} and "
+            f"{span(g, 'ratio_median', lo_n)} at N = {lo_n} (RMSE / RMS CRLB of the same "
+            f"groups: {span(g, 'ratio', hi_n)} and {span(g, 'ratio', lo_n)}). For an "
+            "efficient estimator with Gaussian errors the median lies between 0.67 and "
+            "0.89; unlike the ratio of means it is not dragged down by the few trials whose "
+            "nearly singular geometry has a huge bound."
+        )
+    return out
+
+
 def _optimum_text(opt: Sequence[Optimum]) -> list[str]:
     out = []
     for s, w in dict.fromkeys((b.solver, b.weights) for o in opt for b in o.best):
@@ -564,7 +594,8 @@ def _discussion(claims: Sequence[Claim], rob: Robustness, opt: Sequence[Optimum]
             "solver beating the bound: with 3-4 nodes some geometries are nearly singular, "
             "their CRLB is huge and dominates its RMS, while the solvers, started at the GPS "
             "guess and held by the altimeter term, stay biased near the truth. The CRLB bounds "
-            "unbiased estimators only; the ratio is meaningful from about N = 5 on.",
+            "unbiased estimators only; the ratio of means is meaningful from about N = 5 "
+            "on, the median of the per-trial ratios (in the optimum section) at every N.",
         ]
     out += [
         "",
@@ -728,6 +759,7 @@ def draft_markdown(res: RunResults, *, paper: PaperSection | None = None) -> Rep
             *_optimum_table(paper.optimum),
             "",
             *_optimum_text(paper.optimum),
+            *_per_trial_efficiency(res),
             "",
         ]
         tail = [
