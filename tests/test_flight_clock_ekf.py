@@ -119,15 +119,19 @@ def test_tdoa_update_equals_the_textbook_formulas():
         assert nis[t] == pytest.approx(y @ np.linalg.solve(s, y), rel=TOL_FD)
 
 
-def test_without_clock_errors_it_is_the_plain_filter():
-    """With exact clocks (no sync error, no drift) the clock states stay zero and certain:
-    epoch by epoch the same estimates as the plain numpy filter."""
+@pytest.mark.parametrize("sync_std", [0.0, 1e-9])
+def test_where_clocks_carry_nothing_over_it_is_the_plain_filter(sync_std):
+    """Exact clocks (no sync error, no drift): the clock states stay zero and certain.
+    Synchronised at every epoch (sync error only, drawn afresh): the clock states are
+    their prior at every update, which is the plain filter weighting with the ranging std
+    and the sync std in quadrature. Epoch by epoch the same estimates."""
     rng = np.random.default_rng(4)
     n_t = 12
     clock = ClockParams(frequency_error_std=0.0)
     start = np.c_[rng.uniform(-50, 50, (n_t, 2)), np.full(n_t, 30.0)]
     plain = TdoaEkf.from_position(start, 3.0, EkfParams(backend="numpy"))
-    withc = ClockTdoaEkf.from_position(start, 3.0, NUMPY, 7, clock, 0.0, np.zeros(n_t))
+    withc = ClockTdoaEkf.from_position(start, 3.0, NUMPY, 7, clock, sync_std, np.zeros(n_t))
+    total = np.sqrt(STD**2 + (SPEED_OF_LIGHT * sync_std) ** 2)
     truth = start.copy()
     vel = np.c_[rng.normal(0, 5, (n_t, 2)), np.zeros(n_t)]
     ids = np.broadcast_to(np.arange(7), (n_t, 7))
@@ -140,13 +144,15 @@ def test_without_clock_errors_it_is_the_plain_filter():
         mask[:, 0] = True
         alt = truth[:, 2] + rng.normal(size=n_t)
         std = np.broadcast_to(STD, (n_t, 7))
-        out_p = plain.step(0.1, a, rd, std, mask, alt, 1.0, truth, 3.0)
+        std_p = np.broadcast_to(total, (n_t, 7))
+        out_p = plain.step(0.1, a, rd, std_p, mask, alt, 1.0, truth, 3.0)
         out_c = withc.step(0.1, a, rd, std, mask, alt, 1.0, truth, 3.0, ids, np.zeros(n_t))
         np.testing.assert_allclose(withc.x[:, :6], plain.x, atol=TOL)
         np.testing.assert_allclose(withc.P[:, :6, :6], plain.P, atol=TOL)
         np.testing.assert_array_equal(out_c[0], out_p[0])
         np.testing.assert_allclose(out_c[1], out_p[1], rtol=1e-7)
-    assert not np.any(withc.x[:, 6:]) and not np.any(withc.P[:, 6:, 6:])
+    if sync_std == 0.0:
+        assert not np.any(withc.x[:, 6:]) and not np.any(withc.P[:, 6:, 6:])
 
 
 def test_it_tracks_a_drifting_network():
