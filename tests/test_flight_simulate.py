@@ -302,3 +302,44 @@ def test_the_default_tracker_keeps_track_through_turns(path, n_t):
 def test_the_default_tracker_keeps_its_gain_on_a_straight_line():
     m = _tracked_vs_snapshot("line", 40, seed=12)
     assert m["ekf"][0] <= MAX_LINE_RMSE * m["snapshot"][0], m
+
+
+#: |RMSE / RMS CRLB - 1| of Gauss-Newton with the true weights over 900 epochs (the
+#: delta-method 95 % interval is about +-4 %; measured 1.02 and 1.01). [-]
+EFFICIENT_TOL = 0.12
+
+
+def test_snapshot_rows_carry_the_bound_the_true_weights_attain():
+    """The snapshot fix's crlb_3d: Gauss-Newton told each node's true std (the clock's
+    spread since the sync included) sits on it, synchronised every epoch or drifting for a
+    second; the bound does not depend on what the solver is told, and a solver that is
+    not told about the drift falls well short of it. A tracker's rows carry no bound."""
+    import pandas as pd
+
+    from hexloc.results import stats
+
+    nodes, traj, _ = _flight(30, duration=3.0, seed=3)
+    out = {}
+    for ts, aware in ((0.0, False), (1.0, True), (1.0, False)):
+        sc = FlightScenario(
+            spacing=60.0, h_nominal=30.0, clock=ClockParams(sync_interval=ts), clock_aware=aware
+        )
+        sim = FlightSimulation(
+            nodes,
+            traj,
+            sc,
+            solvers=[SolverSpec("gauss_newton", "true")],
+            trackers={"ekf": EkfParams()},
+        )
+        rows = pd.concat(
+            [pd.DataFrame(block_rows(b)) for b in sim.blocks(np.random.default_rng(5))]
+        )
+        assert rows.loc[rows["tracker"] == "ekf", "crlb_3d"].isna().all()
+        snap = rows[rows["tracker"] == "snapshot"]
+        assert np.isfinite(snap["crlb_3d"]).all()
+        out[(ts, aware)] = stats.rmse_summary(snap, ["tracker"]).iloc[0]
+    for k in ((0.0, False), (1.0, True)):
+        assert abs(out[k]["ratio"] - 1.0) < EFFICIENT_TOL, (k, out[k]["ratio"])
+    assert out[(1.0, True)]["crlb_rms"] == out[(1.0, False)]["crlb_rms"]
+    assert out[(1.0, True)]["crlb_rms"] > 1.5 * out[(0.0, False)]["crlb_rms"]
+    assert out[(1.0, False)]["ratio"] > 1.0 + 2 * EFFICIENT_TOL

@@ -23,9 +23,11 @@ workers.
 Rows: one per trial, epoch, selector (fixed N counted separately), solver and estimate
 (``tracker`` is ``"snapshot"`` for the epoch's own fix, else the tracker's name), with
 ``epoch``, ``t`` [s], ``ref_changed``, the errors, ``n_used``, ``n_los``,
-``azimuth_gap``, ``uav_delta`` and ``converged`` (the snapshot solver converged, or the
-tracker applied that epoch's TDoA update). Columns without a flight meaning here
-(``iterations``, ``cost``, ``crlb_3d``, the SNRs, ``gps_error_3d``) are null or NaN.
+``azimuth_gap``, ``uav_delta``, ``converged`` (the snapshot solver converged, or the
+tracker applied that epoch's TDoA update) and, on the snapshot fix's rows, ``crlb_3d``
+(the epoch's bound, with the clock offsets' spread at that epoch; NaN on a tracker's
+rows). Columns without a flight meaning here (``iterations``, ``cost``, the SNRs,
+``gps_error_3d``) are null or NaN.
 Trial 0 of every sweep point also carries its path (``true_x``, ``true_y``), its
 estimates (``est_x``, ``est_y``) and its reference node (``ref_node``) for the map figure
 (:mod:`hexloc.render.figures_flight`); the other trials leave them empty.
@@ -222,7 +224,7 @@ def simulate_flight_chunk(spec, rng: np.random.Generator) -> pa.Table:
     }
     n = columns["trial"].size
     for c in schema.ROW_COLUMNS:
-        # Per-trial columns without a flight meaning (iterations, cost, crlb_3d, the SNRs,
+        # Per-trial columns without a flight meaning (iterations, cost, the SNRs,
         # gps_error_3d, and any a study adds): NaN, or null when not a float.
         if c.name not in columns and c.name not in constants and not c.optional:
             floating = pa.types.is_floating(c.type)

@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hexloc import link, measurement, selection, selection_geometry
+from hexloc import bounds, link, measurement, selection, selection_geometry
 from hexloc import solvers as _solvers
 from hexloc.constants import SPEED_OF_LIGHT
 from hexloc.flight.channel import LinkProcess, SpatialParams
@@ -204,7 +204,7 @@ def position_errors(
 
 @dataclass
 class TrackBlock:
-    """Per-epoch outputs of one (selector, solver) pair over a block of ``B`` epochs.
+    r"""Per-epoch outputs of one (selector, solver) pair over a block of ``B`` epochs.
 
     Attributes
     ----------
@@ -223,6 +223,12 @@ class TrackBlock:
         Selected nodes, and how many of them are in LOS.
     azimuth_gap : ndarray, [T, B]
         Of the selected nodes from the true position. [deg]
+    crlb_3d : ndarray, [T, B]
+        :math:`\sqrt{\mathrm{tr}\,\mathrm{CRLB}}` of the epoch's selected nodes at the true
+        position, the bound of the snapshot fix (:func:`hexloc.bounds.tdoa_crlb_3d`); each
+        node's std is its ranging std and its clock offset's std at that epoch
+        (:func:`hexloc.flight.clock.offset_std`) in quadrature, whatever the solvers are
+        told. [m]
     """
 
     snapshot: NDArray[np.float64]
@@ -234,6 +240,7 @@ class TrackBlock:
     n_used: NDArray[np.int_]
     n_los: NDArray[np.int_]
     azimuth_gap: NDArray[np.float64]
+    crlb_3d: NDArray[np.float64]
 
 
 @dataclass
@@ -446,9 +453,11 @@ class FlightSimulation:
             d_rssi = link.rssi_ranging(st["rssi"], st["h_meas"], lp, mode=sc.mode)
             d_rssi = np.maximum.accumulate(d_rssi, axis=1)
             true_std, rssi_std = self._stds(st["ebno"], st["rssi"], st["k"], st["elapsed"])
+            own_std = self._own_stds(st["ebno"], st["rssi"], st["k"])
             clock_trackers = any(p.clock_states for p in self.trackers.values())
-            if clock_trackers:
-                own_std = self._own_stds(st["ebno"], st["rssi"], st["k"])
+            # The bound's std: ranging and the clock offset's actual spread at the epoch.
+            clk = SPEED_OF_LIGHT * offset_std(sc.clock, mp.sync_std, st["elapsed"])[:, None]
+            bound_std = np.sqrt(own_std[0] ** 2 + clk**2)
             inputs = selection.SelectionInputs(
                 d_rssi=d_rssi,
                 h_meas=st["h_meas"],
@@ -489,6 +498,7 @@ class FlightSimulation:
             anchors = np.take_along_axis(st["pos"], order[..., None], axis=1)
             rd = measurement.range_differences(st["pseudo"], rc)
             ids_o = np.take_along_axis(st["idx"], order, axis=1)  # each column's node
+            bound_o = np.take_along_axis(bound_std, order, axis=1)
             uav_b = st["uav"]
             tracks: dict[tuple[str, str, str], TrackBlock] = {}
 
@@ -505,6 +515,9 @@ class FlightSimulation:
                 n_used = mask.sum(axis=1)
                 n_los = (st["los"] & mask).sum(axis=1)
                 gap = _azimuth_gap(st["pos"], mask, uav_b)
+                crlb = bounds.tdoa_crlb_3d(
+                    anchors, uav_b, bound_o, mask_o[None], altitude_std=sc.altitude_std
+                )[0]
                 for sv in self.solvers:
                     w = _weights(sv.weights, true_std, rssi_std, mask, n_used)
                     w_o = np.take_along_axis(w, order, axis=1)
@@ -533,6 +546,7 @@ class FlightSimulation:
                         n_used=_tb(n_used, nb, n_t),
                         n_los=_tb(n_los, nb, n_t),
                         azimuth_gap=_tb(gap, nb, n_t),
+                        crlb_3d=_tb(crlb, nb, n_t),
                     )
                     # 6: trackers, sequential over the epochs.
                     for name, params in self.trackers.items():
@@ -605,6 +619,7 @@ class FlightSimulation:
                 n_used=cat([t.n_used for t in tbs]),
                 n_los=cat([t.n_los for t in tbs]),
                 azimuth_gap=cat([t.azimuth_gap for t in tbs]),
+                crlb_3d=cat([t.crlb_3d for t in tbs]),
             )
         return FlightResult(
             times=self.traj.times,
@@ -657,8 +672,10 @@ def block_rows(block: FlightBlock, trial_start: int = 0) -> dict[str, np.ndarray
     dict of str -> ndarray, each [R]
         ``selector``, ``solver``, ``weights``, ``tracker`` (str); ``trial``, ``epoch``,
         ``n_used``, ``n_los`` (int); ``t`` [s], ``error_3d``, ``error_h``, ``error_v`` [m],
-        ``azimuth_gap`` [deg] (float); ``ref_changed``, ``converged`` (bool: the snapshot
-        solver converged, or the tracker's TDoA update was applied at that epoch).
+        ``azimuth_gap`` [deg], ``crlb_3d`` [m] (float; the bound of the snapshot fix,
+        :attr:`TrackBlock.crlb_3d`, NaN on a tracker's rows: a filter fuses epochs, the
+        bound of one epoch is not its bound); ``ref_changed``, ``converged`` (bool: the
+        snapshot solver converged, or the tracker's TDoA update was applied at that epoch).
     """
     n_t, n_b = block.ref_changed.shape
     trial = np.repeat(np.arange(trial_start, trial_start + n_t), n_b)
@@ -686,6 +703,7 @@ def block_rows(block: FlightBlock, trial_start: int = 0) -> dict[str, np.ndarray
                 n_used=tb.n_used.ravel(),
                 n_los=tb.n_los.ravel(),
                 azimuth_gap=tb.azimuth_gap.ravel(),
+                crlb_3d=tb.crlb_3d.ravel() if name == "snapshot" else np.full(n_r, np.nan),
                 ref_changed=block.ref_changed.ravel(),
                 converged=np.asarray(flag).ravel(),
             )
