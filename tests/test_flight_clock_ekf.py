@@ -22,6 +22,7 @@ from hexloc.flight.clock_ekf import ClockTdoaEkf, clock_prior
 
 TOL = 1e-9  # [m], [m/s], covariance entries: the same formula computed two ways
 TOL_FD = 1e-6  # central finite difference of the measurement function
+TOL_BACKENDS = 1e-9  # [m], relative NIS: compiled vs numpy, same formulas in another order
 MC_REL = 0.05  # Monte-Carlo moments from 20,000 draws: about 1 % std, 5 sigma [-]
 #: The clock-state filter's tracked RMSE over the clock-aware filter's on a network
 #: resynchronised every second at 10 ppb must be below this (measured 0.68 here). [-]
@@ -155,16 +156,20 @@ def test_where_clocks_carry_nothing_over_it_is_the_plain_filter(sync_std):
         assert not np.any(withc.x[:, 6:]) and not np.any(withc.P[:, 6:, 6:])
 
 
+def _line(n_t, duration):
+    traj = make_trajectory(
+        "line", None, n_t, rate=10, duration=duration, start=[-40.0, 5.0], heading=0.0,
+        speed=10.0, height=30.0,
+    )  # fmt: skip
+    nodes = deployment.draw_nodes(np.random.default_rng(3), deployment.hex_grid(60.0, 3), n_t)
+    return nodes, traj
+
+
 def test_it_tracks_a_drifting_network():
     """Resynchronised every second at 10 ppb (about 3 m of range drift within an
     interval): with the offsets and drifts as states the tracked RMSE is clearly below
     the clock-aware weights' alone, and far below the filter that knows neither."""
-    n_t = 20
-    traj = make_trajectory(
-        "line", None, n_t, rate=10, duration=4.0, start=[-40.0, 5.0], heading=0.0,
-        speed=10.0, height=30.0,
-    )  # fmt: skip
-    nodes = deployment.draw_nodes(np.random.default_rng(3), deployment.hex_grid(60.0, 3), n_t)
+    nodes, traj = _line(20, 4.0)
     clock = ClockParams(sync_interval=1.0, frequency_error_std=1e-8)
     key = ("alg1", "gauss_newton", "rssi")
     rmse = {}
@@ -180,19 +185,42 @@ def test_it_tracks_a_drifting_network():
     assert rmse[(False, "ekf_clock")] < 0.5 * rmse[(False, "ekf")], rmse
 
 
+@pytest.mark.parametrize("aware", [False, True])
+def test_compiled_kernel_equals_the_numpy_reference_in_a_flight(aware):
+    """A drifting network with a tight gate (probability 0.6): updates refused, manoeuvre
+    retries, tracks reset; the compiled kernel and the numpy filter give the same
+    estimates to rounding and take the same decisions."""
+    nodes, traj = _line(12, 3.0)
+    sc = FlightScenario(
+        spacing=60.0, h_nominal=30.0, clock_aware=aware,
+        clock=ClockParams(sync_interval=1.0, frequency_error_std=1e-8, frequency_noise_psd=1e-20),
+    )  # fmt: skip
+    trackers = {
+        b: EkfParams(clock_states=True, backend=b, reset_after=2, gate_probability=0.6)
+        for b in ("numba", "numpy")
+    }
+    res = simulate_flight(np.random.default_rng(5), nodes, traj, sc, trackers=trackers)
+    tb = res.tracks[("alg1", "gauss_newton", "rssi")]
+    assert tb.resets["numpy"].sum() > 0 and not tb.tdoa_accepted["numpy"][:, 1:].all()
+    for flags in (tb.tdoa_accepted, tb.resets):
+        np.testing.assert_array_equal(flags["numba"], flags["numpy"])
+    np.testing.assert_allclose(tb.tracked["numba"], tb.tracked["numpy"], atol=TOL_BACKENDS)
+    np.testing.assert_allclose(tb.nis["numba"], tb.nis["numpy"], rtol=TOL_BACKENDS)
+
+
 def test_errors_and_the_tracker_option():
-    with pytest.raises(ValueError, match="numpy backend only"):
-        EkfParams(clock_states=True)
     with pytest.raises(ValueError, match="clock_states"):
         EkfParams(clock_states=1, backend="numpy")
-    core = TrackerConfig.model_validate(
-        {"name": "ekf_clock", "clock_states": True, "backend": "numpy"}
-    ).to_core()
-    assert core.clock_states and core.backend == "numpy"
-    with pytest.raises(ValueError, match="numpy backend only"):
-        TrackerConfig.model_validate({"name": "ekf_clock", "clock_states": True})
+    core = TrackerConfig.model_validate({"name": "ekf_clock", "clock_states": True}).to_core()
+    assert core.clock_states and core.backend == "numba"
     f = ClockTdoaEkf.from_position(np.zeros((1, 3)), 2.0, NUMPY, 3, ClockParams(), 1e-9, [0.0])
     with pytest.raises(ValueError, match="node_ids"):
         f.update_tdoa(NODES[None, :3], np.zeros((1, 2)), STD[None, :3], None, [[0, 1, 3]])
+    fc = ClockTdoaEkf.from_position(
+        np.zeros((1, 3)), 2.0, EkfParams(clock_states=True), 3, ClockParams(), 1e-9, [0.0]
+    )
+    with pytest.raises(ValueError, match="node_ids"):
+        fc.step(0.1, NODES[None, :3], np.zeros((1, 2)), STD[None, :3], None, 30.0, 1.0,
+                np.zeros((1, 3)), 2.0, [[0, 1, 3]], [0.05])  # fmt: skip
     with pytest.raises(ValueError, match="6 \\+ 2M"):
         ClockTdoaEkf(np.zeros((1, 7)), np.zeros((1, 7, 7)), NUMPY, ClockParams(), 1e-9)

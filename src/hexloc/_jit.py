@@ -33,6 +33,7 @@ KERNEL_SOURCES = (
     "solvers/_robust_jit.py",
     "solvers/_pairs_jit.py",
     "flight/_ekf_jit.py",
+    "flight/_clock_ekf_jit.py",
     "flight/_stream_jit.py",
 )
 

@@ -406,6 +406,11 @@ def _warm_up(config: RunConfig) -> None:
         from hexloc.flight.tracking import warm_up as warm_up_trackers
 
         jobs.append((lambda: warm_up_trackers(trackers), [_ekf_jit.step_kernel]))
+    if any(t.backend == "numba" and t.clock_states for t in trackers):
+        from hexloc.flight import _clock_ekf_jit
+        from hexloc.flight.clock_ekf import warm_up as warm_up_clock
+
+        jobs.append((warm_up_clock, [_clock_ekf_jit.clock_step_kernel]))
     _jit.warm_up_all(jobs)
 
 

@@ -14,7 +14,7 @@ The paper localises a UAV that stands still; here it flies. The modules, each on
     A batched constant-velocity EKF on the TDoA range differences (:class:`TdoaEkf`).
 :mod:`hexloc.flight.clock_ekf`
     The same EKF with the nodes' clock offsets and drifts as states
-    (:class:`ClockTdoaEkf`, numpy only).
+    (:class:`ClockTdoaEkf`).
 :mod:`hexloc.flight.simulate`
     A whole flight batch through the stage functions (:func:`simulate_flight`).
 """

@@ -1,4 +1,4 @@
-r"""The TDoA EKF with the nodes' clock offsets and drifts as states (numpy only).
+r"""The TDoA EKF with the nodes' clock offsets and drifts as states.
 
 The plain filter (:mod:`hexloc.flight.tracking`) treats a node's clock offset as
 measurement noise: white, of the static sync std or, with clock-aware weights, of the std
@@ -49,8 +49,13 @@ filter (:meth:`hexloc.flight.tracking.TdoaEkf.step`); a reset restarts the clock
 from their prior too.
 
 The common part of the offsets is not observable from differences; the prior holds it.
-This filter is batched over trials with numpy's dense linear algebra (state dimension
-:math:`6 + 2M`); there is no compiled version.
+
+Two implementations, picked by ``EkfParams.backend``: a compiled per-trial kernel
+(:mod:`hexloc.flight._clock_ekf_jit`, ``"numba"``, the default), which uses the sparsity
+of the transition and of the Jacobian rows (an epoch costs :math:`O(D^2 K)` for
+:math:`D = 6 + 2M` states and :math:`K` range differences), and the batched numpy
+reference below with dense products (:math:`O(D^3)`). They agree to rounding, not to the
+bit (tested on flights whose gate refuses updates and whose tracks reset).
 """
 
 from __future__ import annotations
@@ -60,9 +65,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from hexloc.constants import SPEED_OF_LIGHT
 from hexloc.flight.clock import ClockParams
-from hexloc.flight.tracking import EkfParams, _dt, gate_threshold
+from hexloc.flight.tracking import EkfParams, _dt, _kernel_array, gate_threshold
 
-__all__ = ["ClockTdoaEkf", "clock_prior"]
+__all__ = ["ClockTdoaEkf", "clock_prior", "warm_up"]
 
 
 def clock_prior(
@@ -332,6 +337,40 @@ class ClockTdoaEkf:
         self.P = np.where(accept[:, None, None], p_new, p)
         return accept, nis
 
+    def _step_compiled(
+        self, d, anchors, range_diff, range_std, mask, altitude, altitude_std, fix, fix_std,
+        node_ids, tau, synced,
+    ) -> tuple[NDArray[np.bool_], NDArray[np.float64], NDArray[np.bool_]]:  # fmt: skip
+        """:meth:`step` by the compiled kernel (:mod:`hexloc.flight._clock_ekf_jit`)."""
+        from hexloc.flight._clock_ekf_jit import clock_step_kernel
+
+        n_t, dim = self.x.shape
+        a = np.asarray(anchors, dtype=float)
+        if a.ndim != 3 or a.shape[0] != n_t or a.shape[2] != 3 or a.shape[1] < 1:
+            raise ValueError(f"anchors must have shape ({n_t}, N, 3), got {a.shape}")
+        n = a.shape[1]
+        ids = _kernel_array(node_ids, (n_t, n), np.int64)
+        if np.any((ids < 0) | (ids >= self.n_nodes)):
+            raise ValueError(f"node_ids must be in 0 .. {self.n_nodes - 1}")
+        g = self.params.gate_probability
+        thr = gate_threshold(float(g), n - 1) if g is not None else np.full(max(n, 1), np.inf)
+        vb, cbr, vr = clock_prior(self.clock, self.sync_std, tau)
+        p = self.params
+        sp = p.position_std if p.position_std is not None else float(fix_std)
+        qb = SPEED_OF_LIGHT**2 * self.clock.frequency_noise_psd
+        k = _kernel_array
+        self.x, self.P, self.misses, acc, nis, reset, self.manoeuvre = clock_step_kernel(
+            k(self.x, (n_t, dim)), k(self.P, (n_t, dim, dim)), k(self.misses, (n_t,), np.int64),
+            k(d, (n_t,)), float(p.accel_psd), float(p.manoeuvre_psd), float(qb), k(a, a.shape),
+            k(range_diff, (n_t, n - 1)), k(range_std, (n_t, n)),
+            k(True if mask is None else mask, (n_t, n), np.bool_), ids, g is not None,
+            k(thr, thr.shape), k(altitude, (n_t,)), k(altitude_std, (n_t,)),
+            0 if p.reset_after is None else int(p.reset_after), k(fix, (n_t, 3)), float(sp),
+            float(p.velocity_std), k(synced, (n_t,), np.bool_), k(vb, (n_t,)), k(cbr, (n_t,)),
+            k(vr, (n_t,)),
+        )  # fmt: skip
+        return acc, nis, reset
+
     def update_altitude(self, altitude: ArrayLike, altitude_std: float | ArrayLike) -> None:
         """Altimeter update with readings ``[T]`` and std :math:`\\sigma_h` [m] (a trial
         whose reading is not finite is left as it is)."""
@@ -387,6 +426,11 @@ class ClockTdoaEkf:
         tau = np.broadcast_to(np.asarray(elapsed, dtype=float), (n,))
         synced = tau < d - 1e-12  # a sync in (t - dt, t]
         qm = float(self.params.manoeuvre_psd)
+        if self.params.backend == "numba":
+            return self._step_compiled(
+                d, anchors, range_diff, range_std, mask, altitude, altitude_std, fix, fix_std,
+                node_ids, tau, synced,
+            )  # fmt: skip
         x0, p0 = self.x, self.P
         self.predict(d)
         self.resync(synced, tau)
@@ -418,3 +462,22 @@ class ClockTdoaEkf:
                 self.resync(reset, tau)
                 self.misses = np.where(reset, 0, self.misses)
         return acc, nis, reset
+
+
+def warm_up() -> bool:
+    """Compile (or load from numba's cache) the kernel of :meth:`ClockTdoaEkf.step` in this
+    process, so that worker processes forked from it start with it ready.
+
+    Returns
+    -------
+    bool
+        The kernel was warmed up.
+    """
+    f = ClockTdoaEkf.from_position(
+        np.array([[10.0, 10.0, 20.0]]), 5.0, EkfParams(clock_states=True, reset_after=1), 5,
+        ClockParams(), 1e-9, [0.0],
+    )  # fmt: skip
+    a = np.array([[[0.0, 0, 0], [60, 0, 2], [30, 52, 1], [-30, 52, 3], [0, -60, 1]]])
+    f.step(0.1, a, np.array([[1.0, 2.0, 3.0, 4.0]]), np.ones((1, 5)), None, 20.0, 1.0,
+           np.array([[10.0, 10.0, 20.0]]), 5.0, np.array([[0, 1, 2, 3, 4]]), [0.05])  # fmt: skip
+    return True

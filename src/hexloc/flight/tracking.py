@@ -135,9 +135,8 @@ class EkfParams:
         estimates to rounding.
     clock_states : bool
         Track the clock offset and drift of every node as filter states
-        (:class:`hexloc.flight.clock_ekf.ClockTdoaEkf`) instead of treating them as
-        measurement noise. Default False (the plain filter above). Implemented in the
-        numpy backend only: it needs ``backend = "numpy"``.
+        (:class:`hexloc.flight.clock_ekf.ClockTdoaEkf`, in either backend) instead of
+        treating them as measurement noise. Default False (the plain filter above).
     """
 
     accel_psd: float = 1.0
@@ -154,11 +153,7 @@ class EkfParams:
             raise ValueError(f"EkfParams.backend = {self.backend!r} must be 'numba' or 'numpy'")
         if not isinstance(self.clock_states, bool):
             raise ValueError(f"EkfParams.clock_states = {self.clock_states!r} must be a bool")
-        if self.clock_states and self.backend != "numpy":
-            raise ValueError(
-                "EkfParams.clock_states = True is implemented in the numpy backend only: "
-                "set backend = 'numpy' as well"
-            )
+
         r = self.reset_after
         if r is not None and (isinstance(r, bool) or not isinstance(r, int) or r < 1):
             raise ValueError(f"EkfParams.reset_after = {r!r} must be a positive integer or None")
