@@ -110,7 +110,9 @@ class ClockTdoaEkf:
         :math:`(\\mathbf{p}, \\mathbf{v}, b_{1..M}, \\dot b_{1..M})`. [m, m/s, m, m/s]
     covariance : array_like, [T, 6 + 2M, 6 + 2M]
     params : EkfParams
-        The plain filter's settings (``accel_psd``, gate, manoeuvre model, reset).
+        The plain filter's settings (``accel_psd``, gate, manoeuvre model, reset); its
+        ``backend`` picks the implementation of :meth:`step` (the other methods are the
+        numpy reference's pieces).
     clock : ClockParams
         The network's clock model.
     sync_std : float
