@@ -24,7 +24,10 @@ functions:
 
 The solvers and filters know only the static sync std :math:`\sigma_t` (it is part of the
 per-node std they weight with), unless ``clock_aware`` is set: then the std grows with the
-time since the last sync as :func:`hexloc.flight.clock.offset_std` says.
+time since the last sync as :func:`hexloc.flight.clock.offset_std` says. A tracker with
+``clock_states`` (:class:`~hexloc.flight.clock_ekf.ClockTdoaEkf`) carries the clocks in
+its state instead: it weights with the ranging std without any clock term, by the same
+weights rule as its solver, and is told each column's node and the time since the sync.
 
 Random draws happen epoch by epoch, trial axis first, in the order of the steps above;
 the deterministic work (ranging, selection, solving) is batched over blocks of
@@ -43,11 +46,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hexloc import link, measurement, selection, selection_geometry
+from hexloc import bounds, link, measurement, selection, selection_geometry
 from hexloc import solvers as _solvers
 from hexloc.constants import SPEED_OF_LIGHT
 from hexloc.flight.channel import LinkProcess, SpatialParams
 from hexloc.flight.clock import ClockParams, ClockProcess, offset_std
+from hexloc.flight.clock_ekf import ClockTdoaEkf
 from hexloc.flight.stream import StreamFilter, StreamParams
 from hexloc.flight.tracking import EkfParams, TdoaEkf
 from hexloc.flight.trajectory import Trajectory
@@ -201,7 +205,7 @@ def position_errors(
 
 @dataclass
 class TrackBlock:
-    """Per-epoch outputs of one (selector, solver) pair over a block of ``B`` epochs.
+    r"""Per-epoch outputs of one (selector, solver) pair over a block of ``B`` epochs.
 
     Attributes
     ----------
@@ -220,6 +224,12 @@ class TrackBlock:
         Selected nodes, and how many of them are in LOS.
     azimuth_gap : ndarray, [T, B]
         Of the selected nodes from the true position. [deg]
+    crlb_3d : ndarray, [T, B]
+        :math:`\sqrt{\mathrm{tr}\,\mathrm{CRLB}}` of the epoch's selected nodes at the true
+        position, the bound of the snapshot fix (:func:`hexloc.bounds.tdoa_crlb_3d`); each
+        node's std is its ranging std and its clock offset's std at that epoch
+        (:func:`hexloc.flight.clock.offset_std`) in quadrature, whatever the solvers are
+        told. [m]
     """
 
     snapshot: NDArray[np.float64]
@@ -231,6 +241,7 @@ class TrackBlock:
     n_used: NDArray[np.int_]
     n_los: NDArray[np.int_]
     azimuth_gap: NDArray[np.float64]
+    crlb_3d: NDArray[np.float64]
 
 
 @dataclass
@@ -328,10 +339,9 @@ class FlightSimulation:
         self._sel = [selection.get_selector(s.name, **dict(s.params)) for s in self.selectors]
 
     # ------------------------------------------------------------------ helpers
-    def _stds(
-        self, ebno: NDArray, rssi_seen: NDArray, k: NDArray, elapsed: NDArray
-    ) -> tuple[NDArray, NDArray]:
-        """(true std, rssi-predicted std) of the candidates, clock term included. [m]"""
+    def _own_stds(self, ebno: NDArray, rssi_seen: NDArray, k: NDArray) -> tuple[NDArray, NDArray]:
+        """(true std, rssi-predicted std) of the candidates' ranging alone, no clock term.
+        [m]"""
         sc = self.sc
         mp = sc.measurement_params
         lp = sc.link_params
@@ -341,6 +351,15 @@ class FlightSimulation:
         snr_seen = rssi_seen - lp.noise_floor_dbm
         ebno_seen = 10.0 ** (snr_seen / 10.0) * lp.bandwidth * lp.duration
         pred = measurement.predicted_range_std(mp, ebno_seen, **kw)
+        return own, pred
+
+    def _stds(
+        self, ebno: NDArray, rssi_seen: NDArray, k: NDArray, elapsed: NDArray
+    ) -> tuple[NDArray, NDArray]:
+        """(true std, rssi-predicted std) of the candidates, clock term included. [m]"""
+        sc = self.sc
+        mp = sc.measurement_params
+        own, pred = self._own_stds(ebno, rssi_seen, k)
         if sc.clock_aware:
             clk = SPEED_OF_LIGHT * offset_std(sc.clock, mp.sync_std, elapsed)[:, None]
             return np.sqrt(own**2 + clk**2), np.sqrt(pred**2 + clk**2)
@@ -383,7 +402,7 @@ class FlightSimulation:
         )
         clocks = ClockProcess(n_t, m, sc.clock, mp.sync_std)
         ref_node = np.full(n_t, -1)
-        filters: dict[tuple, TdoaEkf] = {}
+        filters: dict[tuple, TdoaEkf | ClockTdoaEkf] = {}
         rows = np.arange(n_t)[:, None]
         hyst = sc.hysteresis_db is not None and sc.hysteresis_db > 0
 
@@ -437,6 +456,11 @@ class FlightSimulation:
             d_rssi = link.rssi_ranging(st["rssi"], st["h_meas"], lp, mode=sc.mode)
             d_rssi = np.maximum.accumulate(d_rssi, axis=1)
             true_std, rssi_std = self._stds(st["ebno"], st["rssi"], st["k"], st["elapsed"])
+            own_std = self._own_stds(st["ebno"], st["rssi"], st["k"])
+            clock_trackers = any(getattr(p, "clock_states", False) for p in self.trackers.values())
+            # The bound's std: ranging and the clock offset's actual spread at the epoch.
+            clk = SPEED_OF_LIGHT * offset_std(sc.clock, mp.sync_std, st["elapsed"])[:, None]
+            bound_std = np.sqrt(own_std[0] ** 2 + clk**2)
             inputs = selection.SelectionInputs(
                 d_rssi=d_rssi,
                 h_meas=st["h_meas"],
@@ -476,6 +500,8 @@ class FlightSimulation:
             order = np.concatenate([rc[:, None], jj + (jj >= rc[:, None])], axis=1)
             anchors = np.take_along_axis(st["pos"], order[..., None], axis=1)
             rd = measurement.range_differences(st["pseudo"], rc)
+            ids_o = np.take_along_axis(st["idx"], order, axis=1)  # each column's node
+            bound_o = np.take_along_axis(bound_std, order, axis=1)
             uav_b = st["uav"]
             tracks: dict[tuple[str, str, str], TrackBlock] = {}
 
@@ -492,15 +518,15 @@ class FlightSimulation:
                 n_used = mask.sum(axis=1)
                 n_los = (st["los"] & mask).sum(axis=1)
                 gap = _azimuth_gap(st["pos"], mask, uav_b)
+                crlb = bounds.tdoa_crlb_3d(
+                    anchors, uav_b, bound_o, mask_o[None], altitude_std=sc.altitude_std
+                )[0]
                 for sv in self.solvers:
-                    if sv.weights == "true":
-                        w = true_std
-                    elif sv.weights == "rssi":
-                        w = rssi_std
-                    else:
-                        mean = np.where(mask, rssi_std, 0.0).sum(axis=1) / n_used
-                        w = np.broadcast_to(mean[:, None], mask.shape)
+                    w = _weights(sv.weights, true_std, rssi_std, mask, n_used)
                     w_o = np.take_along_axis(w, order, axis=1)
+                    if clock_trackers:
+                        w_own = _weights(sv.weights, *own_std, mask, n_used)
+                        w_own_o = np.take_along_axis(w_own, order, axis=1)
                     sol = _solvers.solve(
                         sv.method,
                         anchors,
@@ -523,6 +549,7 @@ class FlightSimulation:
                         n_used=_tb(n_used, nb, n_t),
                         n_los=_tb(n_los, nb, n_t),
                         azimuth_gap=_tb(gap, nb, n_t),
+                        crlb_3d=_tb(crlb, nb, n_t),
                     )
                     # 6: trackers, sequential over the epochs.
                     for name, params in self.trackers.items():
@@ -539,8 +566,23 @@ class FlightSimulation:
                             if e == 0:
                                 start = sol.position[s]
                                 start = np.where(np.isfinite(start), start, st["x0"][s])
-                                kind = StreamFilter if isinstance(params, StreamParams) else TdoaEkf
-                                filters[fkey] = kind.from_position(start, sc.gps_std, params)
+                                if isinstance(params, StreamParams):
+                                    filters[fkey] = StreamFilter.from_position(
+                                        start, sc.gps_std, params
+                                    )
+                                elif params.clock_states:
+                                    filters[fkey] = ClockTdoaEkf.from_position(
+                                        start, sc.gps_std, params, m, sc.clock, mp.sync_std,
+                                        st["elapsed"][s],
+                                    )  # fmt: skip
+                                else:
+                                    filters[fkey] = TdoaEkf.from_position(start, sc.gps_std, params)
+                            elif getattr(params, "clock_states", False):
+                                out[1][j], out[2][j], out[3][j] = filters[fkey].step(
+                                    traj.times[e] - traj.times[e - 1], anchors[s], rd[s],
+                                    w_own_o[s], mask_o[s], st["h_meas"][s], sc.altitude_std,
+                                    sol.position[s], sc.gps_std, ids_o[s], st["elapsed"][s],
+                                )  # fmt: skip
                             else:
                                 step = self._track_step(
                                     filters[fkey], traj.times[e] - traj.times[e - 1],
@@ -584,6 +626,7 @@ class FlightSimulation:
                 n_used=cat([t.n_used for t in tbs]),
                 n_los=cat([t.n_los for t in tbs]),
                 azimuth_gap=cat([t.azimuth_gap for t in tbs]),
+                crlb_3d=cat([t.crlb_3d for t in tbs]),
             )
         return FlightResult(
             times=self.traj.times,
@@ -592,6 +635,20 @@ class FlightSimulation:
             reference=cat([b.reference for b in blocks]),
             tracks=tracks,
         )
+
+
+def _weights(
+    rule: str, true_std: NDArray, rssi_std: NDArray, mask: NDArray, n_used: NDArray
+) -> NDArray:
+    """The per-node std a solver weights with under ``rule`` (``true``: the true std;
+    ``rssi``: the RSSI-predicted one; else the mean predicted std of the selected nodes
+    for all), ``[B*T, C]``. [m]"""
+    if rule == "true":
+        return true_std
+    if rule == "rssi":
+        return rssi_std
+    mean = np.where(mask, rssi_std, 0.0).sum(axis=1) / n_used
+    return np.broadcast_to(mean[:, None], mask.shape)
 
 
 def _append(store: dict[str, list[np.ndarray]], **arrays: np.ndarray) -> None:
@@ -622,8 +679,10 @@ def block_rows(block: FlightBlock, trial_start: int = 0) -> dict[str, np.ndarray
     dict of str -> ndarray, each [R]
         ``selector``, ``solver``, ``weights``, ``tracker`` (str); ``trial``, ``epoch``,
         ``n_used``, ``n_los`` (int); ``t`` [s], ``error_3d``, ``error_h``, ``error_v`` [m],
-        ``azimuth_gap`` [deg] (float); ``ref_changed``, ``converged`` (bool: the snapshot
-        solver converged, or the tracker's TDoA update was applied at that epoch).
+        ``azimuth_gap`` [deg], ``crlb_3d`` [m] (float; the bound of the snapshot fix,
+        :attr:`TrackBlock.crlb_3d`, NaN on a tracker's rows: a filter fuses epochs, the
+        bound of one epoch is not its bound); ``ref_changed``, ``converged`` (bool: the
+        snapshot solver converged, or the tracker's TDoA update was applied at that epoch).
     """
     n_t, n_b = block.ref_changed.shape
     trial = np.repeat(np.arange(trial_start, trial_start + n_t), n_b)
@@ -651,6 +710,7 @@ def block_rows(block: FlightBlock, trial_start: int = 0) -> dict[str, np.ndarray
                 n_used=tb.n_used.ravel(),
                 n_los=tb.n_los.ravel(),
                 azimuth_gap=tb.azimuth_gap.ravel(),
+                crlb_3d=tb.crlb_3d.ravel() if name == "snapshot" else np.full(n_r, np.nan),
                 ref_changed=block.ref_changed.ravel(),
                 converged=np.asarray(flag).ravel(),
             )
