@@ -245,90 +245,15 @@ def _write_generated_tables() -> None:
 _write_generated_tables()
 
 
-def _bounds_text(md: dict, unit: str = "") -> str:
-    """``[lo, hi] unit`` from ge/gt/le/lt (brackets open where the bound is exclusive)."""
-    lo = md.get("ge", md.get("gt"))
-    hi = md.get("le", md.get("lt"))
-    if lo is None and hi is None:
-        return ""
-    left = "(" if "gt" in md or lo is None else "["
-    right = ")" if "lt" in md or hi is None else "]"
-    lo_s = "-inf" if lo is None else f"{lo:g}"
-    hi_s = "inf" if hi is None else f"{hi:g}"
-    out = f"{left}{lo_s}, {hi_s}{right}"
-    return f"{out} {unit}" if unit and unit != "-" else out
-
-
-def _pydantic_bounds(field) -> dict:
-    import typing
-
-    md: dict = {}
-
-    def visit(items) -> None:
-        for m in items:
-            for key in ("ge", "gt", "le", "lt"):
-                if getattr(m, key, None) is not None:
-                    md[key] = getattr(m, key)
-            if hasattr(m, "metadata"):
-                visit(m.metadata)
-
-    visit(field.metadata)
-
-    def visit_type(t) -> None:
-        for arg in typing.get_args(t):
-            if hasattr(arg, "metadata"):
-                visit(arg.metadata)
-            visit_type(arg)
-            if typing.get_origin(arg) is typing.Annotated:
-                visit(arg.__metadata__)
-
-    if not md:
-        visit_type(field.annotation)
-    return md
-
-
 def _write_limits_table() -> None:
-    """``docs/api/_field_limits.md``: the documented range of every checked config field.
-
-    From the core dataclasses' own field limits (``hexloc._validate.field_limits``), the
-    engine's extra bounds and the scenario's pydantic constraints, so the table is the
+    """``docs/api/_field_limits.md``: the documented range of every checked config field,
+    from the config's single source (``hexloc.experiment.config.field_bounds``: the core
+    dataclasses' field limits, the engine's and the config's own), so the table is the
     code's.
     """
-    from hexloc._validate import field_limits
     from hexloc.experiment import config as cfg
-    from hexloc.link import LinkParams
-    from hexloc.measurement import MeasurementParams
 
-    rows = ["| config key | allowed values |", "| --- | --- |"]
-    for name, field in cfg.ScenarioConfig.model_fields.items():
-        text = _bounds_text(_pydantic_bounds(field))
-        if text:
-            rows.append(f"| `scenario.{name}` | {text} |")
-    for prefix, core in (("link", LinkParams), ("measurement", MeasurementParams)):
-        extra = cfg.ENGINE_LIMITS.get(core.__name__, {})
-        for name, md in field_limits(core).items():
-            md = {**md, **extra.get(name, {})}
-            if "le" in md and "lt" in md:
-                md.pop("lt")
-            if md.get("boolean"):
-                text = "true or false"
-            elif "choices" in md:
-                text = " or ".join(f"`{c}`" for c in md["choices"])
-            else:
-                text = _bounds_text(md, md.get("unit", ""))
-                if md.get("integer"):
-                    text = "an integer in " + text
-                if md.get("optional"):
-                    text += ", or unset"
-            if md.get("pair"):
-                rows.append(f"| `{prefix}.rician_k_min`, `{prefix}.rician_k_max` | "
-                            f"each in {text}, min <= max |")
-                continue
-            rows.append(f"| `{prefix}.{name}` | {text} |")
-    rows.append(f"| `trials` | an integer in [1, {cfg.MAX_TRIALS:.0e}] |")
-    rows.append(f"| layout coordinates | within {cfg.MAX_COORDINATE:g} m of the origin |")
-    rows.append(f"| planned rows of a run | at most {cfg.MAX_ROWS:,} |")
-    text = "\n".join(rows) + "\n"
+    text = cfg.bounds_markdown()
     path = HERE / "api" / "_field_limits.md"
     if not path.exists() or path.read_text() != text:
         path.write_text(text)

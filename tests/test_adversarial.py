@@ -749,3 +749,168 @@ def test_version_info_names_a_commit_or_none():
     assert info["version"] == hexloc.__version__
     assert info["commit"] is None or re.fullmatch(r"[0-9a-f]{7,40}", info["commit"])
     assert info["dirty"] in (None, True, False)
+
+
+# -----------------------------------------------------------------------------------------
+# Every value bounded and strictly typed, checked before anything runs (exit 2, one line
+# naming the key, the value, the bound and the unit)
+# -----------------------------------------------------------------------------------------
+
+_HEAD = 'name = "adv"\nseed = 1\ntrials = 4\nchunk_size = 4\nrng_block = 2\n'
+_EXPERIMENT = (
+    '[[experiments]]\nname = "e"\nselectors = [{ name = "fixed", n = [4] }, { name = "alg1" }]\n'
+    'solvers = [{ method = "gd", weights = "equal" }]\n'
+)
+_FLIGHT = (
+    '[[experiments]]\nname = "f"\nselectors = [{ name = "alg1" }]\n'
+    'solvers = [{ method = "gd", weights = "equal" }]\n'
+    'flight = { trajectory = "line", start = [0.0, 0.0], heading = 0.0, rate = 2.0, '
+    "duration = 3.0, warmup = 0.0%s }\n"
+)
+
+
+def _config(tmp_path: Path, scenario: str = "", experiment: str = _EXPERIMENT, top: str = ""):
+    cfg = tmp_path / "case.toml"
+    cfg.write_text(
+        f"{_HEAD}{top}\n[scenario]\nh_uav = 25.0\nrings = 2\n{scenario}\n\n{experiment}",
+        encoding="utf-8",
+    )
+    return cfg
+
+
+_UNBOUNDED = [
+    # (scenario lines, experiment, needles of the error line)
+    (
+        "node_height_max = 1e9",
+        _EXPERIMENT,
+        ["scenario.node_height_max", "[0, 300] m", "(got 1000000000.0)"],
+    ),
+    ("altitude_std = 1e300", _EXPERIMENT, ["scenario.altitude_std", "(0, 100] m", "(got 1e+300)"]),
+    (
+        "rssi_error_std_db = 1e6",
+        _EXPERIMENT,
+        ["rssi_error_std_db", "[0, 30] dB", "(got 1000000.0)"],
+    ),
+    ("spacing = true", _EXPERIMENT, ["scenario.spacing", "must be a number [m] (got True)"]),
+    ("n_max = 12.0", _EXPERIMENT, ["scenario.n_max", "must be an integer (got 12.0)"]),
+    ("uav_bearing = true", _EXPERIMENT, ["scenario.uav_bearing", "number [deg] (got True)"]),
+    ("link = { shadowing = 1 }", _EXPERIMENT, ["scenario.link.shadowing", "true or false (got 1)"]),
+    ("link = { bandwidth = true }", _EXPERIMENT, ["scenario.link.bandwidth", "number [Hz]"]),
+    (
+        "clock = { sync_interval = 1e9 }",
+        _EXPERIMENT,
+        ["clock.sync_interval", "3600] s", "(got 1000000000.0)"],
+    ),
+    ("spatial = { los = 1e12 }", _EXPERIMENT, ["spatial.los", "10000] m", "(got 1000000000000.0)"]),
+    ("", _FLIGHT % ", speed = 1e6", ["flight.speed", "(0, 100] m/s", "(got 1000000.0)"]),
+    ("", _FLIGHT % ", speed = true", ["flight.speed", "number [m/s] (got True)"]),
+    ("", _FLIGHT % ", height = 1e9", ["flight.height", "300] m", "(got 1000000000.0)"]),
+    ("", _FLIGHT.replace("duration = 3.0", "duration = 1e300") % "", ["flight.duration", "s"]),
+    (
+        "",
+        _FLIGHT % "" + 'trackers = [{ name = "k", accel_psd = 1e300 }]\n',
+        ["accel_psd", "m^2/s^3", "(got 1e+300)"],
+    ),
+    (
+        "",
+        _FLIGHT % "" + 'trackers = [{ name = "k", reset_after = true }]\n',
+        ["reset_after", "integer (got True)"],
+    ),
+    (
+        "",
+        _EXPERIMENT.replace("n = [4]", "n = true"),
+        ["selector 'fixed'", "n must be an integer (got True)"],
+    ),
+    (
+        "",
+        _EXPERIMENT.replace('"alg1" }', '"alg1", n_cap = 8.0 }'),
+        ["n_cap must be an integer (got 8.0)"],
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    ("scenario", "experiment", "needles"),
+    [pytest.param(s, e, n, id=n[0]) for s, e, n in _UNBOUNDED],
+)
+def test_every_value_bounded_and_strict(hexloc, tmp_path, scenario, experiment, needles):
+    cfg = _config(tmp_path, scenario, experiment)
+    out = tmp_path / "run"
+    r = hexloc("run", cfg, "--out", out, "--workers", "1", "--no-figures")
+    assert r.code == 2, r.err
+    r.one_error_line(cfg.name, *needles)
+    assert not out.exists(), _tree(out)
+
+
+def test_run_wide_integers_are_strict(hexloc, tmp_path):
+    cfg = tmp_path / "case.toml"
+    cfg.write_text(_HEAD.replace("trials = 4", "trials = 4.0") + _EXPERIMENT)
+    r = hexloc("run", cfg, "--out", tmp_path / "run", "--workers", "1", "--no-figures")
+    assert r.code == 2
+    r.one_error_line("trials: must be an integer (got 4.0)")
+
+
+def test_lawnmower_lanes_bounded_before_allocation(hexloc, tmp_path):
+    flight = _FLIGHT.replace('"line", start = [0.0, 0.0], heading = 0.0', '"lawnmower"')
+    cfg = _config(tmp_path, "", flight % ", lane_spacing = 1e-9")
+    t0 = time.monotonic()
+    r = hexloc("run", cfg, "--out", tmp_path / "run", "--workers", "1", "--no-figures")
+    assert time.monotonic() - t0 < 30
+    assert r.code == 2, r.err
+    r.one_error_line("flight.lane_spacing", "1e-09 m", "lanes", "10,000")
+
+
+def test_trajectory_limits_hold_in_the_library():
+    from hexloc.flight import make_trajectory
+
+    with pytest.raises(ValueError, match=r"speed = 1e\+06 m/s is outside \(0, 100\] m/s"):
+        make_trajectory("line", np.random.default_rng(0), 1, speed=1e6)
+    with pytest.raises(ValueError, match="lanes"):
+        make_trajectory("lawnmower", np.random.default_rng(0), 1, lane_spacing=1e-9)
+
+
+def test_tracker_and_clock_limits_hold_in_the_library():
+    from hexloc.flight import ClockParams, EkfParams, SpatialParams
+
+    with pytest.raises(ValueError, match="accel_psd"):
+        EkfParams(accel_psd=1e300)
+    with pytest.raises(ValueError, match="sync_interval"):
+        ClockParams(sync_interval=1e9)
+    with pytest.raises(ValueError, match=r"SpatialParams\.los"):
+        SpatialParams(los=1e12)
+
+
+@pytest.mark.parametrize(
+    ("experiment", "needles"),
+    [
+        pytest.param(
+            _FLIGHT % ", height = 25.0" + "sweep = { h_uav = [20.0, 290.0] }\n",
+            ["flight.height", "h_uav sweep"],
+            id="sweep",
+        ),
+        pytest.param(
+            _FLIGHT % ", height = 25.0" + "scenario = { h_uav = 40.0 }\n",
+            ["flight.height", "scenario.h_uav = 40"],
+            id="override",
+        ),
+    ],
+)
+def test_flight_height_conflicting_with_h_uav_is_refused(hexloc, tmp_path, experiment, needles):
+    cfg = _config(tmp_path, "", experiment)
+    out = tmp_path / "run"
+    r = hexloc("run", cfg, "--out", out, "--workers", "1", "--no-figures")
+    assert r.code == 2, r.err
+    r.one_error_line(cfg.name, *needles)
+    assert not out.exists()
+
+
+def test_every_number_of_every_table_has_an_upper_bound():
+    from hexloc.experiment.config import bounds_markdown, field_bounds
+
+    bounds = dict(field_bounds())
+    for key in ("scenario.node_height_max", "scenario.altitude_std", "flight.speed"):
+        assert key in bounds
+    numeric = {k: md for k, md in bounds.items() if not (md.get("boolean") or "choices" in md)}
+    unbounded = [k for k, md in numeric.items() if "le" not in md and "lt" not in md]
+    assert unbounded == []
+    assert "| `scenario.rssi_error_std_db` | [0, 30] dB |" in bounds_markdown()

@@ -35,9 +35,14 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["check_fields", "field_limits", "limits"]
+__all__ = ["Limits", "check_fields", "field_limits", "limits", "value_problem"]
 
 _BOUND_KEYS = ("ge", "gt", "le", "lt")
+
+
+class Limits(dict):  # type: ignore[type-arg]
+    """A field's limit metadata (what :func:`limits` returns): a plain mapping, also usable
+    as ``Annotated[float, limits(...)]`` metadata, where the config layer finds it."""
 
 
 def limits(
@@ -54,7 +59,7 @@ def limits(
     boolean: bool = False,
 ) -> dict[str, Any]:
     """Metadata mapping for ``dataclasses.field(metadata=...)`` (only the keys given)."""
-    md: dict[str, Any] = {"unit": unit}
+    md: Limits = Limits(unit=unit)
     for key, value in (("ge", ge), ("gt", gt), ("le", le), ("lt", lt)):
         if value is not None:
             md[key] = value
@@ -92,9 +97,13 @@ def _fmt(value: object) -> str:
     return repr(value)
 
 
+def _b(x: float) -> str:
+    return str(x) if isinstance(x, int) and abs(x) < 10**20 else f"{x:g}"
+
+
 def _interval(md: dict[str, Any]) -> str | None:
-    lo = ("[" + f"{md['ge']:g}") if "ge" in md else ("(" + f"{md['gt']:g}") if "gt" in md else None
-    hi = (f"{md['le']:g}" + "]") if "le" in md else (f"{md['lt']:g}" + ")") if "lt" in md else None
+    lo = ("[" + _b(md["ge"])) if "ge" in md else ("(" + _b(md["gt"])) if "gt" in md else None
+    hi = (_b(md["le"]) + "]") if "le" in md else (_b(md["lt"]) + ")") if "lt" in md else None
     if lo is None and hi is None:
         return None
     return f"{lo or '(-inf'}, {hi or 'inf)'}"
@@ -175,3 +184,53 @@ def check_fields(obj: Any) -> None:
         else:
             continue
         object.__setattr__(obj, f.name, new)
+
+
+def interval(md: dict[str, Any]) -> str:
+    """The allowed range of ``md`` as text (``(0, 300] m``), or ``""`` without bounds."""
+    iv = _interval(md)
+    unit = md.get("unit", "-")
+    return "" if iv is None else iv + ("" if unit == "-" else f" {unit}")
+
+
+def value_problem(value: object, md: dict[str, Any]) -> str | None:
+    """What is wrong with ``value`` under the limits ``md``, on one line, or None.
+
+    Types are strict: ``True`` is not a number, ``4.0`` not an integer, ``"90"`` not a
+    number. The text names the bound and the unit, not the value (``is outside [0, 300]
+    m``): callers add the value as given.
+    """
+    unit = md.get("unit", "-")
+    u = "" if unit == "-" else f" [{unit}]"
+    if value is None:
+        return None if md.get("optional") else "must be given"
+    if md.get("boolean"):
+        return None if isinstance(value, bool | np.bool_) else "must be true or false"
+    if "choices" in md:
+        ok = isinstance(value, str) and value in md["choices"]
+        return None if ok else f"must be one of {list(md['choices'])}"
+    values = [value]
+    if md.get("pair"):
+        if isinstance(value, str | bytes) or not hasattr(value, "__len__") or len(value) != 2:
+            return f"must be two numbers (lo, hi){u}"
+        values = list(value)
+    for v in values:
+        if md.get("integer"):
+            if not isinstance(v, int | np.integer) or isinstance(v, bool | np.bool_):
+                return f"must be an integer{u}"
+        elif not _is_real(v):
+            return f"must be a number{u}"
+        elif not math.isfinite(float(v)):  # type: ignore[arg-type]
+            return f"must be finite{u}"
+        x = float(v)  # type: ignore[arg-type]
+        ok = (
+            ("ge" not in md or x >= md["ge"])
+            and ("gt" not in md or x > md["gt"])
+            and ("le" not in md or x <= md["le"])
+            and ("lt" not in md or x < md["lt"])
+        )
+        if not ok:
+            return f"is outside {interval(md)}"
+    if md.get("pair") and float(values[0]) > float(values[1]):  # type: ignore[arg-type]
+        return "must satisfy lo <= hi"
+    return None

@@ -45,6 +45,8 @@ import json
 import math
 import re
 import tomllib
+import types
+import typing
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Annotated, Any, Literal, get_type_hints
@@ -60,6 +62,7 @@ from pydantic import (
 )
 
 from hexloc import plugins as _plugins
+from hexloc._validate import Limits, limits, value_problem
 from hexloc.flight.channel import SpatialParams
 from hexloc.flight.clock import ClockParams
 from hexloc.flight.tracking import EkfParams
@@ -106,10 +109,67 @@ class _FieldError(ValueError):
         self.field, self.value, self.show = field, value, show
 
 
+def _limits_of(annotation: Any, metadata: list[Any] | tuple[Any, ...] = ()) -> Limits | None:
+    """A field's limits: the :func:`~hexloc._validate.limits` in its ``Annotated``
+    metadata, or, for a plain number or flag (``float``, ``int``, ``bool``, optional or
+    not), the strict type alone (so ``true`` is not taken as 1.0 m)."""
+    for m in metadata:
+        if isinstance(m, Limits):
+            return m
+    args: list[Any] = [annotation]
+    found: set[Any] = set()
+    while args:
+        a = args.pop()
+        origin = typing.get_origin(a)
+        if origin is Annotated:
+            inner, *extra = typing.get_args(a)
+            for m in extra:
+                if isinstance(m, Limits):
+                    return m
+            args.append(inner)
+        elif origin in (typing.Union, types.UnionType):
+            args.extend(typing.get_args(a))
+        else:
+            found.add(a)
+    optional = type(None) in found
+    found.discard(type(None))
+    if found == {bool}:
+        return limits(boolean=True, optional=optional)
+    if found == {int}:
+        return limits(integer=True, optional=optional)
+    if found in ({float}, {float, int}):
+        return limits(optional=optional)
+    return None
+
+
+def _check_limits(model: type[BaseModel], data: Any) -> Any:
+    """Refuse a value that breaks its field's type or bounds, before pydantic coerces it
+    (it would take ``true`` as 1.0 and ``4.0`` as 4); the error names key, value, bound
+    and unit."""
+    if not isinstance(data, dict):
+        return data
+    for key, value in data.items():
+        info = model.model_fields.get(key)
+        if info is None:
+            continue
+        md = _limits_of(info.annotation, info.metadata)
+        if md is None:
+            continue
+        problem = value_problem(value, md)
+        if problem is not None:
+            raise _FieldError(key, problem, value)
+    return data
+
+
 class _Model(BaseModel):
     model_config = ConfigDict(
         extra="forbid", frozen=True, validate_default=True, allow_inf_nan=False
     )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _limits(cls, data: Any) -> Any:
+        return _check_limits(cls, data)
 
 
 _PARAM_KINDS = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
@@ -137,6 +197,22 @@ def _signature_model(func: Callable[..., Any], label: str, skip: int) -> type[Ba
     )
 
 
+@functools.lru_cache(maxsize=256)
+def _signature_limits(func: Callable[..., Any]) -> dict[str, Limits]:
+    """Limits of ``func``'s parameters: ``Annotated[float, limits(...)]`` hints, and the
+    strict type of a plain number or flag (a plugin's parameters included)."""
+    try:
+        hints = get_type_hints(func, include_extras=True)
+    except Exception:
+        return {}
+    out = {}
+    for name, hint in hints.items():
+        md = _limits_of(hint)
+        if md is not None and name != "return":
+            out[name] = md
+    return out
+
+
 def _validate_params(
     func: Callable[..., Any], label: str, params: Mapping[str, Any], *, skip: int = 0
 ) -> dict[str, Any]:
@@ -152,6 +228,12 @@ def _validate_params(
             f"{label} takes no parameter {unknown[0]!r} (it takes {list(model.model_fields)})",
             show=False,
         )
+    bounds = _signature_limits(func)
+    for key, value in params.items():
+        md = bounds.get(key)
+        problem = None if md is None else value_problem(value, md)
+        if problem is not None:
+            raise _FieldError(key, f"{label}: {key} {problem}", value)
     try:
         obj = model.model_validate(dict(params))
     except ValidationError as err:
@@ -207,21 +289,27 @@ def _derive_config(
     """
     split = dict(split or {})
     hints = get_type_hints(core)
-    limits = ENGINE_LIMITS.get(core.__name__, {})
+    engine = ENGINE_LIMITS.get(core.__name__, {})
     fields: dict[str, Any] = {}
     owner: dict[str, str] = {}  # core field -> config key its errors are reported at
     for f in dataclasses.fields(core):
         default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        # The field's own limits (the core's single statement of its range and unit),
+        # tightened by the engine's; checked strictly before the core object is built.
+        md = Limits({**f.metadata, **engine.get(f.name, {})}) if f.metadata else None
         if f.name in split:
             lo_key, hi_key = split[f.name]
             lo, hi = default
-            fields[lo_key] = (float, lo)
-            fields[hi_key] = (float, hi)
+            one = Limits({k: v for k, v in (md or {}).items() if k != "pair"})
+            fields[lo_key] = (Annotated[float, one], lo)
+            fields[hi_key] = (Annotated[float, one], hi)
             owner[f.name] = lo_key
             continue
         tp = hints[f.name]
-        if f.name in limits:
-            tp = Annotated[tp, Field(**limits[f.name])]
+        if md is not None:
+            tp = Annotated[tp, md]
+        elif f.name in engine:
+            tp = Annotated[tp, Field(**engine[f.name])]
         fields[f.name] = (tp, default)
         owner[f.name] = f.name
 
@@ -371,8 +459,16 @@ class TrackerConfig(_Model):
         return EkfConfig.model_validate(self.params).to_core()  # type: ignore[attr-defined]
 
 
+#: Largest number of rows a run may plan (trials x points x selectors x solvers).
+MAX_ROWS = 2_000_000_000
+#: Largest number of trials of one experiment.
+MAX_TRIALS = 1_000_000_000
+#: Largest chunk (trials per stored file) and random-stream block.
+MAX_CHUNK = 1_000_000
 #: Largest number of epochs of one flight (rate x duration).
 MAX_EPOCHS = 1_000_000
+#: Longest flight (a day). [s]
+MAX_DURATION = 86_400.0
 
 _TRAJECTORY_ARGS = 3  # (rng, n_trials, times) come first in every trajectory generator
 
@@ -409,16 +505,17 @@ class FlightConfig(_Model):
     )
 
     trajectory: str = "line"
-    rate: Annotated[float, Field(gt=0, le=1000)] = 10.0
-    duration: Annotated[float, Field(gt=0)] = 20.0
-    warmup: Annotated[float, Field(ge=0)] = 2.0
-    hysteresis_db: Annotated[float, Field(ge=0, le=100)] | None = None
+    rate: Annotated[float, limits(gt=0, le=1000, unit="Hz")] = 10.0
+    duration: Annotated[float, limits(gt=0, le=MAX_DURATION, unit="s")] = 20.0
+    warmup: Annotated[float, limits(ge=0, le=MAX_DURATION, unit="s")] = 2.0
+    hysteresis_db: Annotated[float | None, limits(ge=0, le=100, unit="dB", optional=True)] = None
     clock_aware: bool = False
-    epoch_block: Annotated[int, Field(ge=1, le=1024)] = 16
+    epoch_block: Annotated[int, limits(ge=1, le=1024, integer=True)] = 16
 
     @model_validator(mode="after")
     def _check(self) -> FlightConfig:
         from hexloc.flight import TRAJECTORIES, epoch_times, make_trajectory
+        from hexloc.flight.trajectory import PARAM_LIMITS
 
         if self.trajectory not in TRAJECTORIES:
             raise _FieldError(
@@ -449,6 +546,10 @@ class FlightConfig(_Model):
                 )
             if not _finite_values(value):
                 raise _FieldError(key, "must be finite", value)
+            md = PARAM_LIMITS.get(key)
+            problem = None if md is None else value_problem(value, md)
+            if problem is not None:
+                raise _FieldError(key, problem, value)
         import numpy as np
 
         try:  # the generator's own checks, on one trial
@@ -487,6 +588,9 @@ MAX_COORDINATE = 1.0e5
 #: Largest ``scenario.uav_offset`` and ``scenario.uav_area_scale``: ten deployment radii
 #: out, every node is in one narrow cone and the links leave the models' range. [-]
 MAX_UAV_OFFSET = 10.0
+
+#: Highest node (antenna) height: the tallest rooftop mast the channel models cover. [m]
+MAX_NODE_HEIGHT = 300.0
 
 #: The scenario fields of the first release. They always enter a scenario's random-stream
 #: key; a field added since enters only when it differs from its default, so adding a field
@@ -527,18 +631,18 @@ class ScenarioConfig(_Model):
     scale). At their defaults these fields draw exactly what the paper's disc draws.
     """
 
-    h_uav: Annotated[float, Field(gt=0, le=300)] = 20.0
-    spacing: Annotated[float, Field(gt=0, le=2000)] = 90.0
-    rings: Annotated[int, Field(ge=1, le=30)] | None = None
+    h_uav: Annotated[float, limits(gt=0, le=300, unit="m")] = 20.0
+    spacing: Annotated[float, limits(gt=0, le=2000, unit="m")] = 90.0
+    rings: Annotated[int | None, limits(ge=1, le=30, integer=True, optional=True)] = None
     layout: str | None = None
-    node_height_min: Annotated[float, Field(ge=0)] = 0.0
-    node_height_max: Annotated[float, Field(ge=0)] = 5.0
-    delta_los: Annotated[float, Field(ge=-1, le=1)] = 0.0
+    node_height_min: Annotated[float, limits(ge=0, le=MAX_NODE_HEIGHT, unit="m")] = 0.0
+    node_height_max: Annotated[float, limits(ge=0, le=MAX_NODE_HEIGHT, unit="m")] = 5.0
+    delta_los: Annotated[float, limits(ge=-1, le=1)] = 0.0
     channel_mode: Literal["paper", "3gpp"] = "paper"
-    n_max: Annotated[int, Field(ge=3, le=100)] = 20
-    altitude_std: Annotated[float, Field(gt=0)] = 1.0
-    gps_std: Annotated[float, Field(gt=0, le=1e4)] = math.sqrt(5.0)
-    rssi_error_std_db: Annotated[float, Field(ge=0)] = 0.0
+    n_max: Annotated[int, limits(ge=3, le=100, integer=True)] = 20
+    altitude_std: Annotated[float, limits(gt=0, le=100, unit="m")] = 1.0
+    gps_std: Annotated[float, limits(gt=0, le=1e4, unit="m")] = math.sqrt(5.0)
+    rssi_error_std_db: Annotated[float, limits(ge=0, le=30, unit="dB")] = 0.0
     link: LinkConfig = LinkConfig()
     measurement: MeasurementConfig = MeasurementConfig()
     clock: ClockConfig = ClockConfig()  # type: ignore[valid-type]
@@ -546,9 +650,9 @@ class ScenarioConfig(_Model):
     # Where the UAV is (docs/models/geometry.md): the paper's disc, moved by uav_offset x r_K
     # along uav_bearing, or uniform over the deployment (uav_placement = "area").
     uav_placement: Literal["disc", "area"] = "disc"
-    uav_offset: Annotated[float, Field(ge=0, le=MAX_UAV_OFFSET)] = 0.0
-    uav_bearing: Annotated[float, Field(ge=-360, le=360)] = 0.0
-    uav_area_scale: Annotated[float, Field(gt=0, le=MAX_UAV_OFFSET)] = 1.0
+    uav_offset: Annotated[float, limits(ge=0, le=MAX_UAV_OFFSET)] = 0.0
+    uav_bearing: Annotated[float, limits(ge=-360, le=360, unit="deg")] = 0.0
+    uav_area_scale: Annotated[float, limits(gt=0, le=MAX_UAV_OFFSET)] = 1.0
 
     @field_validator("layout")
     @classmethod
@@ -795,7 +899,7 @@ class ExperimentConfig(_Model):
 
     name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_\-]+$")]
     description: str = ""
-    trials: Annotated[int, Field(ge=1)] | None = None
+    trials: Annotated[int | None, limits(ge=1, le=MAX_TRIALS, integer=True, optional=True)] = None
     scenario: dict[str, Any] = {}
     sweep: dict[str, list[Any]] = {}
     selectors: Annotated[list[SelectorConfig], Field(min_length=1)]
@@ -813,6 +917,25 @@ class ExperimentConfig(_Model):
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
             raise ValueError(f"tracker {dup[0]!r} is listed twice")
+        height = self.flight.options.get("height")
+        if height is not None:
+            # One height per flight: the flight's own ``height`` would fly every point of an
+            # h_uav sweep at that height while the rows said otherwise.
+            if "h_uav" in self.sweep:
+                raise _FieldError(
+                    "flight.height",
+                    f"flight height = {height:g} m conflicts with the h_uav sweep "
+                    f"{self.sweep['h_uav']} (set one: the sweep flies each point at its h_uav)",
+                    show=False,
+                )
+            h = self.scenario.get("h_uav")
+            if h is not None and h != height:
+                raise _FieldError(
+                    "flight.height",
+                    f"flight height = {height:g} m disagrees with scenario.h_uav = {h:g} m "
+                    "(set one: the flight flies at h_uav when it has no height)",
+                    show=False,
+                )
         evaluation = [s.name for s in self.selectors if s.evaluation is not None]
         if evaluation:
             raise ValueError(
@@ -862,12 +985,6 @@ class ExperimentConfig(_Model):
         return self.flight.n_epochs * (1 + len(self.trackers))
 
 
-#: Largest number of rows a run may plan (trials x points x selectors x solvers).
-MAX_ROWS = 2_000_000_000
-#: Largest number of trials of one experiment.
-MAX_TRIALS = 1_000_000_000
-
-
 class RunConfig(_Model):
     """A whole run: seed, trials, chunking, plugins, the base scenario and the experiments.
 
@@ -877,10 +994,10 @@ class RunConfig(_Model):
     """
 
     name: str = "run"
-    seed: Annotated[int, Field(ge=0)] = 0
-    trials: Annotated[int, Field(ge=1, le=MAX_TRIALS)] = 1000
-    chunk_size: Annotated[int, Field(ge=1)] = 1000
-    rng_block: Annotated[int, Field(ge=1)] = 100
+    seed: Annotated[int, limits(ge=0, le=2**63 - 1, integer=True)] = 0
+    trials: Annotated[int, limits(ge=1, le=MAX_TRIALS, integer=True)] = 1000
+    chunk_size: Annotated[int, limits(ge=1, le=MAX_CHUNK, integer=True)] = 1000
+    rng_block: Annotated[int, limits(ge=1, le=MAX_CHUNK, integer=True)] = 100
     plugins: tuple[PluginSpec, ...] = ()
     scenario: ScenarioConfig = ScenarioConfig()
     experiments: Annotated[list[ExperimentConfig], Field(min_length=1)]
@@ -1003,6 +1120,58 @@ def axis_columns(scenario: ScenarioConfig, axes: dict[str, Any]) -> dict[str, An
     return out
 
 
+def field_bounds() -> list[tuple[str, Limits]]:
+    """Every bounded config key and its limits, in the config's own order: the run-wide
+    keys, ``scenario`` and its tables (``link``, ``measurement``, ``clock``,
+    ``spatial``), an experiment's ``flight`` and the trajectory parameters, and a
+    tracker's options. The single source the checks and the documentation's table read."""
+    from hexloc.flight.trajectory import PARAM_LIMITS
+
+    out: list[tuple[str, Limits]] = []
+
+    def visit(model: type[BaseModel], prefix: str) -> None:
+        for name, info in model.model_fields.items():
+            ann = info.annotation
+            if isinstance(ann, type) and issubclass(ann, BaseModel):
+                visit(ann, f"{prefix}{name}.")
+                continue
+            md = _limits_of(ann, info.metadata)
+            if md is not None and set(md) - {"unit", "optional"}:
+                out.append((f"{prefix}{name}", md))
+
+    visit(RunConfig, "")
+    visit(ExperimentConfig, "experiments.")
+    visit(FlightConfig, "flight.")
+    out += [(f"flight.{k}", md) for k, md in PARAM_LIMITS.items()]
+    visit(EkfConfig, "trackers.")
+    return out
+
+
+def bounds_markdown() -> str:
+    """The table of :func:`field_bounds` as Markdown (``docs/reliability.md`` includes it)."""
+    from hexloc._validate import interval
+
+    rows = ["| config key | allowed values |", "| --- | --- |"]
+    for key, md in field_bounds():
+        if md.get("boolean"):
+            text = "true or false"
+        elif "choices" in md:
+            text = " or ".join(f"`{c}`" for c in md["choices"])
+        else:
+            text = interval(md) or "any number"
+            if md.get("integer"):
+                text = "an integer in " + text
+            if md.get("pair"):
+                text = "two numbers, each in " + text + ", lo <= hi"
+        if md.get("optional"):
+            text += ", or unset"
+        rows.append(f"| `{key}` | {text} |")
+    rows.append(f"| layout coordinates | within {MAX_COORDINATE:g} m of the origin |")
+    rows.append(f"| planned rows of a run | at most {MAX_ROWS:,} |")
+    rows.append(f"| epochs of a flight (rate x duration) | at most {MAX_EPOCHS:,} |")
+    return "\n".join(rows) + "\n"
+
+
 def _set_dotted(d: dict[str, Any], key: str, value: Any) -> None:
     parts = key.split(".")
     for p in parts[:-1]:
@@ -1056,7 +1225,9 @@ def _first_error(err: ValidationError) -> str:
     if e["type"] == "extra_forbidden":
         msg = "unknown key"
     loc = ".".join(parts)
-    tail = f" (got {got!r})" if show and f"{got!r}" not in msg else ""
+    # The value once: not again when the message already quotes it (as a whole token).
+    quoted = re.search(rf"(?<![\w.+-]){re.escape(repr(got))}(?![\w.])", msg) is not None
+    tail = f" (got {got!r})" if show and not quoted else ""
     text = f"{loc}: {msg}{tail}" if loc else f"{msg}{tail}"
     return " ".join(text.split())
 
@@ -1159,15 +1330,28 @@ def parse_config(
     return run
 
 
+#: Largest config file read (a config is a few kB; a bigger file is not one).
+MAX_CONFIG_BYTES = 16 * 1024 * 1024
+
+
 def load_config(path: str | Path, *, trials: int | None = None) -> RunConfig:
     """Read and validate a TOML config; ``trials`` overrides every experiment's count."""
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():
         raise ConfigError(f"{path}: no such config file")
+    if path.is_dir():
+        raise ConfigError(f"{path}: is a directory, not a config file")
+    if not path.is_file():  # a FIFO, a device (/dev/zero), a socket: may never end
+        raise ConfigError(
+            f"{path}: not a regular file (a pipe, device or socket); give a TOML file"
+        )
+    if path.stat().st_size > MAX_CONFIG_BYTES:
+        raise ConfigError(f"{path}: {path.stat().st_size:,} bytes is too large for a config")
     try:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as err:
         raise ConfigError(f"{path}: cannot read: {err}") from None
+    text = text.removeprefix("\ufeff")  # a byte-order mark some editors write
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:

@@ -54,12 +54,13 @@ References
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hexloc import channel, link
+from hexloc._validate import check_fields, limits
 
 __all__ = ["LinkProcess", "SpatialParams", "ar1_coefficient"]
 
@@ -84,9 +85,9 @@ class SpatialParams:
     0 means independent draws at every epoch.
     """
 
-    shadowing_los: float = 10.0
-    shadowing_nlos: float = 13.0
-    los: float = 50.0
+    shadowing_los: float = field(default=10.0, metadata=limits(ge=0.0, le=1e4, unit="m"))
+    shadowing_nlos: float = field(default=13.0, metadata=limits(ge=0.0, le=1e4, unit="m"))
+    los: float = field(default=50.0, metadata=limits(ge=0.0, le=1e4, unit="m"))
 
     def __post_init__(self) -> None:
         for name in ("shadowing_los", "shadowing_nlos", "los"):
@@ -102,6 +103,7 @@ class SpatialParams:
             if not (math.isfinite(f) and f >= 0):
                 raise ValueError(f"SpatialParams.{name} = {v!r} must be a number >= 0 [m]")
             object.__setattr__(self, name, f)
+        check_fields(self)  # the upper bounds
 
     @classmethod
     def independent(cls) -> SpatialParams:

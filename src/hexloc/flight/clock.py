@@ -32,10 +32,12 @@ oscillator; a free-running TCXO is around 100-500 ppb, and a base station must h
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from hexloc._validate import check_fields, limits
 
 __all__ = ["ClockParams", "ClockProcess", "offset_std"]
 
@@ -54,9 +56,9 @@ class ClockParams:
         :math:`q_\\theta`, white frequency noise intensity. [s^2/s]
     """
 
-    sync_interval: float = 0.0
-    frequency_error_std: float = 1e-8
-    frequency_noise_psd: float = 0.0
+    sync_interval: float = field(default=0.0, metadata=limits(ge=0.0, le=3600.0, unit="s"))
+    frequency_error_std: float = field(default=1e-8, metadata=limits(ge=0.0, le=1e-3))
+    frequency_noise_psd: float = field(default=0.0, metadata=limits(ge=0.0, le=1e-6, unit="s^2/s"))
 
     def __post_init__(self) -> None:
         for name in ("sync_interval", "frequency_error_std", "frequency_noise_psd"):
@@ -69,6 +71,7 @@ class ClockParams:
             if not ok or not (math.isfinite(f) and f >= 0):
                 raise ValueError(f"ClockParams.{name} = {v!r} must be a number >= 0")
             object.__setattr__(self, name, f)
+        check_fields(self)  # the upper bounds
 
 
 def offset_std(params: ClockParams, sync_std: float, elapsed: ArrayLike) -> NDArray[np.float64]:

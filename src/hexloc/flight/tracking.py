@@ -78,11 +78,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from hexloc._validate import check_fields, limits
 
 __all__ = [
     "BACKENDS",
@@ -135,13 +137,19 @@ class EkfParams:
         estimates to rounding.
     """
 
-    accel_psd: float = 1.0
-    velocity_std: float = 10.0
-    position_std: float | None = None
-    gate_probability: float | None = 0.999
-    reset_after: int | None = 2
-    manoeuvre_psd: float = 100.0
-    backend: str = "numba"
+    accel_psd: float = field(default=1.0, metadata=limits(gt=0.0, le=1e6, unit="m^2/s^3"))
+    velocity_std: float = field(default=10.0, metadata=limits(gt=0.0, le=1e3, unit="m/s"))
+    position_std: float | None = field(
+        default=None, metadata=limits(gt=0.0, le=1e4, unit="m", optional=True)
+    )
+    gate_probability: float | None = field(
+        default=0.999, metadata=limits(gt=0.0, lt=1.0, optional=True)
+    )
+    reset_after: int | None = field(
+        default=2, metadata=limits(ge=1, le=1_000_000, integer=True, optional=True)
+    )
+    manoeuvre_psd: float = field(default=100.0, metadata=limits(ge=0.0, le=1e6, unit="m^2/s^3"))
+    backend: str = field(default="numba", metadata=limits(choices=BACKENDS))
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
@@ -171,6 +179,7 @@ class EkfParams:
             isinstance(g, bool) or not isinstance(g, int | float) or not 0 < g < 1
         ):
             raise ValueError(f"EkfParams.gate_probability = {g!r} must be in (0, 1) or None")
+        check_fields(self)  # the upper bounds
 
 
 def _dt(dt: ArrayLike, n: int) -> NDArray[np.float64]:

@@ -26,6 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from hexloc._validate import interval, limits
+
 __all__ = [
     "TRAJECTORIES",
     "Trajectory",
@@ -65,6 +67,24 @@ class Trajectory:
         return self.positions.shape[1]
 
 
+#: Fastest UAV a flight may simulate (a racing quadcopter's top speed). [m/s]
+MAX_SPEED = 100.0
+#: Most lanes of a lawnmower survey (rectangle height / lane_spacing + 1).
+MAX_LANES = 10_000
+
+#: Bounds of the generators' parameters, by name: the generators enforce them, and the
+#: config layer checks a flight's parameters against the same table before anything runs.
+PARAM_LIMITS = {
+    "speed": limits(gt=0.0, le=MAX_SPEED, unit="m/s"),
+    "speed_range": limits(gt=0.0, le=MAX_SPEED, unit="m/s", pair=True),
+    "height": limits(gt=0.0, le=300.0, unit="m"),
+    "heading": limits(ge=-360.0, le=360.0, unit="deg", optional=True),
+    "lane_spacing": limits(gt=0.0, le=1.0e5, unit="m"),
+    "n_points": limits(ge=2, le=MAX_LANES, integer=True),
+    "n_legs": limits(ge=1, le=MAX_LANES, integer=True, optional=True),
+}
+
+
 def _positive(name: str, value: object) -> float:
     if isinstance(value, bool):
         raise ValueError(f"{name} = {value!r} must be a positive number")
@@ -74,6 +94,9 @@ def _positive(name: str, value: object) -> float:
         raise ValueError(f"{name} = {value!r} must be a positive number") from None
     if not (math.isfinite(v) and v > 0):
         raise ValueError(f"{name} = {value!r} must be a positive number")
+    md = PARAM_LIMITS.get(name)
+    if md is not None and "le" in md and v > md["le"]:
+        raise ValueError(f"{name} = {v:g} {md['unit']} is outside {interval(md)}")
     return v
 
 
@@ -367,7 +390,13 @@ def lawnmower(
     n = _count("n_trials", n_trials)
     r = _area(rectangle, "rectangle")
     s = _positive("lane_spacing", lane_spacing)
-    lanes = math.floor((r[3] - r[2]) / s + 1e-9) + 1
+    span = (r[3] - r[2]) / s
+    if span + 1 > MAX_LANES:  # bounded before the lanes are listed
+        raise ValueError(
+            f"lane_spacing = {s:g} m gives {span + 1:.3g} lanes over the rectangle's "
+            f"{r[3] - r[2]:g} m, more than {MAX_LANES:,}"
+        )
+    lanes = math.floor(span + 1e-9) + 1
     verts = []
     for k in range(lanes):
         y = r[2] + k * s
