@@ -914,3 +914,234 @@ def test_every_number_of_every_table_has_an_upper_bound():
     unbounded = [k for k, md in numeric.items() if "le" not in md and "lt" not in md]
     assert unbounded == []
     assert "| `scenario.rssi_error_std_db` | [0, 30] dB |" in bounds_markdown()
+
+
+@pytest.mark.parametrize("std", [-1.0, 0.0, math.nan])
+def test_solve_refuses_a_non_positive_altitude_std(std):
+    from hexloc import solvers
+
+    anchors = np.array([[[0.0, 0, 1], [60, 0, 2], [30, 52, 3], [-30, 52, 1]]] * 3)
+    uav = np.array([10.0, 5.0, 30.0])
+    r = np.linalg.norm(anchors[0] - uav, axis=1)
+    with pytest.raises(ValueError, match="altitude_std") as info:
+        solvers.solve(
+            "gauss_newton",
+            anchors,
+            np.repeat((r[1:] - r[0])[None], 3, axis=0),
+            range_std=np.ones((3, 4)),
+            x0=np.repeat(uav[None] + 1.0, 3, axis=0),
+            altitude=np.full(3, 30.0),
+            altitude_std=std,
+        )
+    assert "\n" not in str(info.value)
+
+
+def test_fixed_selector_beyond_the_candidates_is_refused():
+    from hexloc import selection
+    from hexloc.selection import SelectionInputs
+
+    rng = np.random.default_rng(0)
+    inputs = SelectionInputs(
+        d_rssi=np.sort(rng.uniform(10, 100, (2, 7)), axis=1), h_meas=np.full(2, 20.0)
+    )
+    with pytest.raises(ValueError, match="n = 10 exceeds the 7 candidates"):
+        selection.get_selector("fixed", n=10)(inputs)
+    assert selection.get_selector("fixed", n=10, clip=True)(inputs).sum(axis=1).tolist() == [7, 7]
+
+
+def test_workers_capped_to_the_cores_with_a_note(hexloc, tmp_path, monkeypatch):
+    from hexloc.experiment.executors import LocalExecutor
+
+    monkeypatch.setattr(os, "cpu_count", lambda: 1)
+    assert LocalExecutor(1000).n_workers == 1
+    assert LocalExecutor(1000).capped_from == 1000
+    assert LocalExecutor(1).capped_from is None
+    out = tmp_path / "run"
+    r = hexloc("run", BASE, "--out", out, "--workers", "1000", "--no-figures")
+    assert r.code == 0, r.err
+    assert len(r.lines) == 1 and r.lines[0].startswith("hexloc: note: --workers 1000 capped to 1")
+    assert _manifest(out)["complete"] is True
+
+
+# -----------------------------------------------------------------------------------------
+# Readers of a run check the journal's sizes and checksums, as --resume does
+# -----------------------------------------------------------------------------------------
+
+
+def _chunks(run: Path) -> list[Path]:
+    return sorted((run / "rows").rglob("*.parquet"))
+
+
+def _flip_a_byte(path: Path) -> None:
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    path.write_bytes(bytes(data))
+
+
+def _swap(a: Path, b: Path) -> None:
+    da, db = a.read_bytes(), b.read_bytes()
+    a.write_bytes(db)
+    b.write_bytes(da)
+
+
+@pytest.mark.parametrize(
+    "damage",
+    [
+        pytest.param(lambda c: _flip_a_byte(c[0]), id="byte-flip"),
+        pytest.param(lambda c: _swap(c[0], c[-1]), id="swapped"),
+        pytest.param(lambda c: c[0].write_bytes(b""), id="zero-bytes"),
+        pytest.param(lambda c: shutil.copyfile(c[-1], c[0]), id="rewritten"),
+    ],
+)
+def test_plot_refuses_damaged_rows_naming_the_chunk(hexloc, tmp_path, done_run, damage):
+    run = _copy_run(done_run, tmp_path)
+    chunks = _chunks(run)
+    assert len(chunks) >= 2
+    damage(chunks)
+    before = _tree(run)
+    r = hexloc("plot", run)
+    assert r.code == 2, r.err
+    r.one_error_line("chunk ", "rows/", ".parquet", "--resume")
+    assert _tree(run) == before  # no new summary, figures or report
+
+
+def test_library_readers_refuse_damaged_rows(tmp_path, done_run):
+    from hexloc import results
+    from hexloc.experiment.store import StoreError
+
+    run = _copy_run(done_run, tmp_path)
+    _flip_a_byte(_chunks(run)[0])
+    with pytest.raises(StoreError, match="fails its checksum"):
+        results.collect(run)
+
+
+def test_plot_writes_a_garbage_summary_again(hexloc, tmp_path, done_run):
+    run = _copy_run(done_run, tmp_path)
+    good = json.loads((run / "summary.json").read_text())
+    (run / "summary.json").write_text("{not json")
+    r = hexloc("plot", run)
+    assert r.code == 0, r.err
+    assert len(r.lines) == 1, r.err  # the warning, naming the file
+    assert r.lines[0].startswith("hexloc: warning: ")
+    assert "summary.json" in r.lines[0] and "written again" in r.lines[0]
+    again = json.loads((run / "summary.json").read_text())
+    for key, value in good.items():
+        assert again[key] == value, key
+
+
+def test_manifest_of_an_unknown_format_is_refused(hexloc, tmp_path, done_run):
+    run = _copy_run(done_run, tmp_path)
+    m = _manifest(run)
+    m["format"], m["complete"] = 99, False
+    (run / "manifest.json").write_text(json.dumps(m))
+    r = hexloc("run", BASE, "--out", run, "--resume", "--workers", "1", "--no-figures")
+    assert r.code == 2, r.err
+    r.one_error_line("manifest.json", "'format' = 99")
+    r = hexloc("plot", run)
+    assert r.code == 2, r.err
+    r.one_error_line("manifest.json", "'format' = 99")
+
+
+# -----------------------------------------------------------------------------------------
+# Odd files and environments
+# -----------------------------------------------------------------------------------------
+
+
+def test_a_fifo_or_a_device_as_the_config_is_refused(hexloc, tmp_path):
+    fifo = tmp_path / "pipe.toml"
+    os.mkfifo(fifo)
+    for cfg in (fifo, Path("/dev/zero")):
+        r = hexloc("run", cfg, "--out", tmp_path / "run", "--workers", "1")
+        assert r.code == 2, r.err
+        r.one_error_line(str(cfg), "not a regular file")
+    assert not (tmp_path / "run").exists()
+
+
+def test_a_byte_order_mark_is_accepted(tmp_path):
+    from hexloc.experiment import load_config
+
+    cfg = tmp_path / "bom.toml"
+    cfg.write_bytes(b"\xef\xbb\xbf" + BASE.read_bytes())
+    assert load_config(cfg).name == "adv"
+
+
+def test_a_plugin_path_that_is_a_directory(hexloc, tmp_path):
+    (tmp_path / "rules.py").mkdir()
+    cfg = tmp_path / "case.toml"
+    cfg.write_text('plugins = ["rules.py"]\n' + BASE.read_text())
+    r = hexloc("run", cfg, "--out", tmp_path / "run", "--workers", "1", "--no-figures")
+    assert r.code == 2, r.err
+    r.one_error_line("rules.py", "is a directory")
+
+
+def test_dask_executor_without_dask(hexloc, tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "distributed", None)  # import raises ImportError
+    out = tmp_path / "run"
+    r = hexloc("run", BASE, "--out", out, "--executor", "dask", "--no-figures")
+    assert r.code != 0
+    r.one_error_line("--executor dask", "pip install")
+    assert not out.exists(), _tree(out)
+
+
+# -----------------------------------------------------------------------------------------
+# Plugins inside the error contract: one line naming plugin, file, call and what was wrong
+# -----------------------------------------------------------------------------------------
+
+_BAD_PLUGINS = [
+    (
+        "adv_shape",
+        "from hexloc.selection import Selector, register\nimport numpy as np\n"
+        "@register('adv_shape')\nclass S(Selector):\n"
+        "    def _select(self, inputs):\n        return np.ones((2, 2))\n",
+        '{ name = "adv_shape" }',
+        '{ method = "gd", weights = "equal" }',
+        ["selector 'adv_shape'", "_select(inputs)", "returned float64 (2, 2), expected bool"],
+    ),
+    (
+        "adv_raises",
+        "from hexloc.selection import Selector, register\n"
+        "@register('adv_raises')\nclass S(Selector):\n"
+        "    def _select(self, inputs):\n        raise KeyError('oops')\n",
+        '{ name = "adv_raises" }',
+        '{ method = "gd", weights = "equal" }',
+        ["selector 'adv_raises'", "_select(inputs) raised KeyError"],
+    ),
+    (
+        "adv_none",
+        "from hexloc.solvers import register\n"
+        "@register('adv_none')\ndef solve_none(problem):\n    return None\n",
+        '{ name = "alg1" }',
+        '{ method = "adv_none", weights = "equal" }',
+        ["solver 'adv_none'", "solve_none(problem)", "returned None, expected a RawResult"],
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    ("stem", "code", "selector", "solver", "needles"),
+    [pytest.param(*case, id=case[0]) for case in _BAD_PLUGINS],
+)
+def test_a_failing_plugin_is_one_line(hexloc, tmp_path, stem, code, selector, solver, needles):
+    (tmp_path / f"{stem}.py").write_text(code)
+    cfg = tmp_path / "case.toml"
+    cfg.write_text(
+        f'plugins = ["{stem}.py"]\n{_HEAD}\n[scenario]\nh_uav = 25.0\nrings = 2\n\n'
+        f'[[experiments]]\nname = "e"\nselectors = [{selector}]\nsolvers = [{solver}]\n'
+    )
+    out = tmp_path / "run"
+    r = hexloc("run", cfg, "--out", out, "--workers", "1", "--no-figures")
+    assert r.code == 1, r.err
+    r.one_error_line(f"plugin {tmp_path / stem}.py", *needles)
+    r = hexloc("run", cfg, "--out", tmp_path / "run2", "--workers", "1", "--no-figures", "-v")
+    assert r.code == 1 and "Traceback" in r.err  # the traceback only with --verbose
+
+
+def test_a_plugin_calling_sys_exit_on_import(hexloc, tmp_path):
+    (tmp_path / "adv_exit.py").write_text("import sys\nsys.exit(0)\n")
+    cfg = tmp_path / "case.toml"
+    cfg.write_text('plugins = ["adv_exit.py"]\n' + BASE.read_text())
+    out = tmp_path / "run"
+    r = hexloc("run", cfg, "--out", out, "--workers", "1", "--no-figures")
+    assert r.code == 2, r.err
+    r.one_error_line("adv_exit.py", "sys.exit(0)")
+    assert not out.exists()

@@ -391,7 +391,7 @@ def scenario(rng, t=400, spacing=90.0, h=25.0, m_rings=4, altitude_std=1.0, n_ma
 ALL_SELECTORS = [
     ("fixed", {"n": 3}),
     ("fixed", {"n": 12}),
-    ("fixed", {"n": 50}),
+    ("fixed", {"n": 50, "clip": True}),
     ("alg1", {}),
     ("empirical", {"table": {(25.0, 90.0): 9, (20.0, 60.0): 5}}),
     ("empirical", {"table": 7}),
@@ -530,7 +530,9 @@ def test_count_selectors_pick_the_nearest():
         m = sel.get_selector(name, **params)(inputs)
         np.testing.assert_array_equal(m, sel.prefix_mask(m.sum(axis=1), c))
     assert np.all(sel.get_selector("fixed", n=12)(inputs).sum(axis=1) == 12)
-    assert np.all(sel.get_selector("fixed", n=50)(inputs).sum(axis=1) == c)  # all C
+    assert np.all(sel.get_selector("fixed", n=50, clip=True)(inputs).sum(axis=1) == c)  # all C
+    with pytest.raises(ValueError, match=f"n = 50 exceeds the {c} candidates"):
+        sel.get_selector("fixed", n=50)(inputs)
     n_alg1 = sel.get_selector("alg1")(inputs).sum(axis=1)
     np.testing.assert_array_equal(n_alg1, sel.rssi_optimum_finder(inputs.d_rssi, inputs.h_meas))
 

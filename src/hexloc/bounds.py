@@ -30,6 +30,8 @@ References
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -93,6 +95,10 @@ def _as_mask(mask: ArrayLike | None, shape: tuple[int, int]) -> NDArray[np.bool_
 def _as_altitude_std(altitude_std: ArrayLike, n_trials: int) -> NDArray[np.float64]:
     s = np.asarray(altitude_std, dtype=float)
     if s.ndim == 0:
+        # One std for every trial is a caller's setting, not a trial's bad data: refuse it
+        # rather than flag every trial (per-trial arrays still flag their bad entries).
+        if not (math.isfinite(float(s)) and float(s) > 0):
+            raise ValueError(f"altitude_std = {float(s):g} m must be finite and > 0")
         return np.full(n_trials, float(s))
     if s.shape != (n_trials,):
         raise ValueError(f"altitude_std must be a float or have shape ({n_trials},), got {s.shape}")

@@ -166,7 +166,18 @@ def _check_out_dir(out: Path, option: str = "--out") -> None:
 def _executor(kind: ExecutorKind, workers: int | None, scheduler: str | None):
     from hexloc.experiment.executors import make_executor
 
-    return make_executor(kind.value, workers=workers, scheduler=scheduler)
+    ex = make_executor(kind.value, workers=workers, scheduler=scheduler)
+    capped = getattr(ex, "capped_from", None)
+    if capped is not None and int(_state.get("verbosity") or 0) >= 0:
+        console.print(
+            Text(
+                f"hexloc: note: --workers {capped} capped to {ex.n_workers} (the cores of "
+                "this machine; more processes would only compete for them)"
+            ),
+            highlight=False,
+            soft_wrap=True,
+        )
+    return ex
 
 
 def _run(
@@ -522,6 +533,48 @@ def _plot(
     return out.figures, out.report
 
 
+def _read_summary(root: Path) -> dict:
+    """``root/summary.json``; a one-line error naming the file if it is not a summary."""
+    import json
+
+    path = root / "summary.json"
+    try:
+        summary = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise UserError(f"{path}: missing (hexloc plot {root} writes it again)") from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise UserError(
+            f"{path}: not a summary ({err}); hexloc plot {root} writes it again"
+        ) from None
+    if not isinstance(summary, dict):
+        raise UserError(f"{path}: not a summary (a {type(summary).__name__}, not a table)")
+    return summary
+
+
+def _repair_summary(store):
+    """A missing or unreadable ``summary.json`` of a finished run, computed again from its
+    rows (with a warning naming it); the results read for it, or None."""
+    try:
+        _read_summary(store.root)
+        return None
+    except UserError as err:
+        if not store.read_manifest().get("complete"):
+            return None
+        why = str(err).split("; ")[0]
+    import json
+
+    from hexloc.experiment import runner
+
+    summary = runner.summarize(store, store.read_config())
+    store.write_text("summary.json", json.dumps(summary, indent=1))
+    console.print(
+        Text(f"hexloc: warning: {why}: written again from the rows"),
+        highlight=False,
+        soft_wrap=True,
+    )
+    return store.results
+
+
 def _print_path(label: str, path: object) -> None:
     if int(_state.get("verbosity") or 0) >= 0:
         out_console.print(f"  {label:<18}{path}", markup=False)
@@ -538,10 +591,9 @@ def _finish(
     trials: int | None = None,
     quick: bool = False,
 ) -> None:
-    import json
 
     verbose = int(_state.get("verbosity") or 0) > 0
-    summary = json.loads((root / "summary.json").read_text())
+    summary = _read_summary(root)
     claims = report is not None and summary.get("claims")
     if claims:
         _say(_claims_table(summary))
@@ -584,14 +636,14 @@ def plot(
             ),
             soft_wrap=True,
         )
+    store.check_rows()  # damaged, swapped or rewritten chunks are refused, named
     _check_out_dir(store.root / "figures", "figures folder")
+    results = _repair_summary(store)
     _start(store.root / "figures")
     with _figure_workers() as pool:  # they start while the rows are read
-        figs, _ = _plot(store.root, pool=pool)
+        figs, _ = _plot(store.root, pool=pool, results=results)
     if percentiles:
-        import json
-
-        summary = json.loads((store.root / "summary.json").read_text())
+        summary = _read_summary(store.root)
         _say(_summary_table(summary, percentiles=True, max_rows=None if verbose else 24))
     _say(Text(f"{len(figs)} figure files in {store.root / 'figures'}"))
     if verbose:
@@ -863,6 +915,12 @@ def _dispatch(argv: list[str] | None) -> int:
     except ValueError as err:
         if debug:
             raise
+        from hexloc.plugins import PluginError
+
+        if isinstance(err, PluginError) and int(_state.get("verbosity") or 0) > 0:
+            import traceback
+
+            traceback.print_exception(err, file=sys.stderr)  # where in the plugin
         _error(f"{err}{_resumable_hint()}")
         return 1 if _state["running"] else 2
     if rv == 130:  # typer turns a KeyboardInterrupt (Ctrl-C, SIGTERM) into exit code 130

@@ -97,6 +97,10 @@ def module_name(spec: PluginSpec) -> str:
 
 
 def _read_file(path: Path, label: str) -> bytes:
+    if path.is_dir():
+        raise PluginError(f"plugin {label}: is a directory, not a Python file ({path})")
+    if path.exists() and not path.is_file():
+        raise PluginError(f"plugin {label}: not a regular file ({path})")
     if not path.is_file():
         raise PluginError(f"plugin {label}: no such file ({path})")
     try:
@@ -245,6 +249,10 @@ def load(spec: PluginSpec) -> types.ModuleType:
         if spec.module is not None:
             try:
                 mod = importlib.import_module(spec.module)
+            except SystemExit as err:
+                raise PluginError(
+                    f"plugin {spec.module}: called sys.exit({err.code!r}) while being imported"
+                ) from None
             except Exception as err:
                 raise PluginError(f"plugin {spec.module}: {_describe(err)}") from None
             _LOADED[key] = mod
@@ -272,11 +280,36 @@ def load(spec: PluginSpec) -> types.ModuleType:
         sys.modules[name] = mod
         try:
             found.loader.exec_module(mod)
+        except SystemExit as err:  # would end the run "successfully", having done nothing
+            sys.modules.pop(name, None)
+            raise PluginError(
+                f"plugin {spec.file}: called sys.exit({err.code!r}) while being imported"
+            ) from None
         except Exception as err:
             sys.modules.pop(name, None)
             raise PluginError(f"plugin {spec.file}: {_describe(err)}") from None
         _LOADED[key] = mod
         return mod
+
+
+def plugin_of(obj: Any) -> str | None:
+    """The plugin (its file, or its module name) that defined ``obj`` (a class or a
+    function), or None when hexloc or another library did."""
+    mod = getattr(obj, "__module__", None)
+    if mod is None:
+        return None
+    with _LOCK:
+        for (file, module, _), m in _LOADED.items():
+            if m.__name__ == mod:
+                return str(file) if file is not None else str(module)
+    return None
+
+
+def call_failed(obj: Any, what: str, call: str, problem: str | BaseException) -> PluginError:
+    """The one-line error of a plugin's ``call`` that raised or returned the wrong thing:
+    ``plugin FILE: selector 'x': _select(inputs) returned ...``."""
+    text = _describe(problem) if isinstance(problem, BaseException) else problem
+    return PluginError(f"plugin {plugin_of(obj)}: {what}: {call} {text}")
 
 
 def ensure_loaded(specs: Iterable[PluginSpec] | None) -> None:

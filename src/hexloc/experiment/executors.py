@@ -94,13 +94,17 @@ class LocalExecutor(Executor):
     name = "local"
 
     def __init__(self, workers: int | None = None) -> None:
-        n = workers if workers is not None else (os.cpu_count() or 1)
+        cores = os.cpu_count() or 1
+        n = workers if workers is not None else cores
         if n < 1:
             raise ValueError(f"--workers must be >= 1 (got {n})")
-        self.n_workers = n
+        #: What was asked for, when more than the cores (processes beyond them only
+        #: compete for the same cores and each costs a start-up): the caller may say so.
+        self.capped_from: int | None = n if n > cores else None
+        self.n_workers = min(n, cores)
         self._pool: ProcessPoolExecutor | None = None
 
-    def _start(self) -> ProcessPoolExecutor:
+    def _start(self, n_tasks: int | None = None) -> ProcessPoolExecutor:
         if self._pool is None:
             # Workers forked from this process start at once with the pipeline imported;
             # they limit their BLAS threads and use nothing of the caller but the task.
@@ -115,8 +119,8 @@ class LocalExecutor(Executor):
             parent = os.getpid()
             if ctx.get_start_method() != "fork":
                 parent = -1  # set in the worker: the fork server is its parent
-            self._pool = ProcessPoolExecutor(
-                max_workers=self.n_workers,
+            self._pool = ProcessPoolExecutor(  # no more processes than tasks to give them
+                max_workers=max(1, min(self.n_workers, n_tasks or self.n_workers)),
                 mp_context=ctx,
                 initializer=_init_worker if parent > 0 else _init_forkserver_worker,
                 initargs=(parent,) if parent > 0 else (),
@@ -129,7 +133,7 @@ class LocalExecutor(Executor):
             for t in tasks:
                 yield fn(t)
             return
-        pool = self._start()
+        pool = self._start(len(tasks))
         # Keep a bounded number of tasks in flight so results stream to disk.
         it = iter(tasks)
         pending: set = set()
@@ -224,7 +228,13 @@ class DaskExecutor(Executor):
         *,
         security: Any = None,
     ) -> None:
-        from distributed import Client
+        try:
+            from distributed import Client
+        except ImportError as err:  # the optional extra is not installed
+            raise ValueError(
+                f"--executor dask needs Dask's distributed ({err.name or err}: not "
+                "installed; pip install 'hexloc[dask]')"
+            ) from None
 
         self._cluster = None
         self._address = scheduler

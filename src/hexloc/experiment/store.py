@@ -251,6 +251,7 @@ class RunStore:
         self._created: Path | None = None  # topmost directory this process created
         self._fresh = False  # this process wrote the header
         self._records_cache: tuple[tuple, dict[str, ChunkRecord]] | None = None
+        self._checked_stamp: tuple[Any, ...] | None = None  # of the last check_rows
         #: Chunks stored by this process.
         self.n_written = 0
         #: The run's collected results (:class:`hexloc.results.RunResults`) once the
@@ -539,6 +540,13 @@ class RunStore:
                 raise self._tampered(
                     f"{key!r} must be a {kind.__name__} (got {json.dumps(manifest[key])[:60]})"
                 )
+        fmt = manifest.get("format")
+        if fmt is not None and (not _is_int(fmt) or not 1 <= fmt <= STORE_FORMAT):
+            raise StoreError(
+                f"{self.manifest_path}: 'format' = {json.dumps(fmt)[:40]} is not a store "
+                f"format this hexloc reads (1 to {STORE_FORMAT}): written by a newer hexloc, "
+                "or damaged"
+            )
         for key in ("hexloc_version", "created", "finished", "git_commit"):
             if manifest.get(key) is not None and not isinstance(manifest[key], str):
                 raise self._tampered(f"{key!r} must be a string (got {manifest[key]!r})")
@@ -712,6 +720,40 @@ class RunStore:
         if bad:
             problems.append(f"{self.journal_path}: {bad} damaged line(s) ignored")
         return done, problems
+
+    def check_rows(self) -> None:
+        """Refuse to read a run whose row files do not match the journal: the check
+        ``--resume`` makes (each file's size and checksum against its record), for every
+        reader of a run (``plot``, the summaries, the report), so that a damaged, swapped
+        or rewritten chunk is never read as results.
+
+        Raises
+        ------
+        StoreError
+            One line naming the first damaged chunk and its file.
+        """
+        if self._lock_fd is not None:
+            return  # this process is writing the run (and checked what it resumed)
+        stamp = self._stamp()
+        if stamp is not None and stamp == self._checked_stamp:
+            return
+        _, problems = self.verify()
+        if problems:
+            more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
+            raise StoreError(
+                f"{self.root}: {problems[0]}{more}; the rows are not read as results "
+                "(hexloc run CONFIG --out DIR --resume computes them again)"
+            )
+        self._checked_stamp = stamp
+
+    def _stamp(self) -> tuple[Any, ...] | None:
+        try:
+            st = [self.manifest_path.stat()]
+        except FileNotFoundError:
+            return None
+        with contextlib.suppress(FileNotFoundError):
+            st.append(self.journal_path.stat())
+        return tuple((x.st_ino, x.st_mtime_ns, x.st_size) for x in st)
 
     def done(self) -> set[str]:
         """Keys of the chunks stored whole (see :meth:`verify`)."""

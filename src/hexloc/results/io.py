@@ -50,10 +50,12 @@ class PointBatch:
 
 
 def open_run(root: str | Path | RunStore) -> RunStore:
-    """A :class:`RunStore` for ``root``; ValueError if it holds no run."""
+    """A :class:`RunStore` for ``root``; ValueError if it holds no run or a row file
+    that does not match its record (:meth:`RunStore.check_rows`)."""
     store = root if isinstance(root, RunStore) else RunStore(root)
     if not store.exists():
         raise ValueError(f"{store.root}: not a hexloc run directory (no manifest.json)")
+    store.check_rows()  # sizes and checksums against the journal, as --resume checks
     return store
 
 

@@ -62,15 +62,31 @@ class Selector(ABC):
         """The mask ``[T, C]`` of this rule."""
 
     def select(self, inputs: SelectionInputs) -> NDArray[np.bool_]:
-        """Boolean mask ``[T, C]`` of the selected candidates."""
-        mask = np.asarray(self._select(inputs))
+        """Boolean mask ``[T, C]`` of the selected candidates.
+
+        A plugin's rule that raises or returns the wrong thing is reported as a
+        :class:`hexloc.plugins.PluginError` naming the plugin, the selector and the call.
+        """
+        from hexloc import plugins
+
+        plugin = plugins.plugin_of(type(self))
+        what = f"selector {self.name!r}"
+        try:
+            mask = np.asarray(self._select(inputs))
+        except Exception as err:
+            if plugin is None:
+                raise
+            raise plugins.call_failed(type(self), what, "_select(inputs) raised", err) from err
         shape = (inputs.n_trials, inputs.n_candidates)
+        problem = None
         if mask.shape != shape or mask.dtype != bool:
-            raise RuntimeError(
-                f"{self!r} returned {mask.dtype} {mask.shape}, expected bool {shape}"
-            )
-        if not np.all(mask[:, 0]) or np.any(mask.sum(axis=1) < min(3, shape[1])):
-            raise RuntimeError(f"{self!r} dropped the reference or selected fewer than 3 nodes")
+            problem = f"returned {mask.dtype} {mask.shape}, expected bool {shape}"
+        elif not np.all(mask[:, 0]) or np.any(mask.sum(axis=1) < min(3, shape[1])):
+            problem = "dropped the reference or selected fewer than 3 nodes"
+        if problem is not None:
+            if plugin is not None:
+                raise plugins.call_failed(type(self), what, "_select(inputs)", problem)
+            raise RuntimeError(f"{self!r} {problem}")
         return mask
 
     __call__ = select
@@ -205,20 +221,32 @@ def _check_count_bounds(n_min: int, n_cap: int) -> None:
 
 @register("fixed")
 class FixedSelector(_CountSelector):
-    """The ``n`` nearest candidates by RSSI distance (all C if ``n > C``).
+    """The ``n`` nearest candidates by RSSI distance.
 
     Parameters
     ----------
     n : int
         Number of nodes, at least 3.
+    clip : bool
+        What ``n`` larger than the C candidates means: False (the default) refuses it
+        (a ``ValueError`` naming both numbers), True takes all C (the mask then holds C
+        nodes, not ``n``).
     """
 
-    def __init__(self, n: int) -> None:
-        if int(n) != n or n < 3:
+    def __init__(self, n: int, clip: bool = False) -> None:
+        if isinstance(n, bool) or int(n) != n or n < 3:
             raise ValueError(f"fixed: n = {n!r} must be an integer >= 3")
+        if not isinstance(clip, bool):
+            raise ValueError(f"fixed: clip = {clip!r} must be True or False")
         self.n = int(n)
+        self.clip = clip
 
     def count(self, inputs: SelectionInputs) -> NDArray[np.int64]:
+        if self.n > inputs.n_candidates and not self.clip:
+            raise ValueError(
+                f"fixed: n = {self.n} exceeds the {inputs.n_candidates} candidates "
+                "(pass clip=True to take all of them)"
+            )
         return np.full(inputs.n_trials, self.n, dtype=np.int64)
 
 

@@ -277,8 +277,23 @@ def solve(
         mask=mask,
         compiled=_backend(func, options) != "numpy",
     )
-    raw = func(problem, **options)
-    return _finish(problem, raw)
+    from hexloc import plugins
+
+    if plugins.plugin_of(func) is None:
+        return _finish(problem, func(problem, **options))
+    # A plugin's solver: what it raises or returns is reported naming it, in one line.
+    what, call = f"solver {method!r}", f"{getattr(func, '__name__', method)}(problem)"
+    try:
+        raw = func(problem, **options)
+    except Exception as err:
+        raise plugins.call_failed(func, what, f"{call} raised", err) from err
+    if not isinstance(raw, RawResult):
+        got = "None" if raw is None else type(raw).__name__
+        raise plugins.call_failed(func, what, call, f"returned {got}, expected a RawResult")
+    try:
+        return _finish(problem, raw)
+    except Exception as err:
+        raise plugins.call_failed(func, what, f"{call} returned a RawResult that", err) from err
 
 
 def _finish(p: TdoaProblem, raw: RawResult) -> Solution:
