@@ -842,6 +842,21 @@ def test_every_value_bounded_and_strict(hexloc, tmp_path, scenario, experiment, 
     assert not out.exists(), _tree(out)
 
 
+@pytest.mark.parametrize(
+    ("option", "needle"),
+    [("max_iter = 1000000000000", "[1, 100000]"), ("xtol = 1e300", "[0, 1e+06]")],
+)
+def test_solver_options_have_upper_bounds(hexloc, tmp_path, option, needle):
+    experiment = _EXPERIMENT.replace(
+        'weights = "equal"', f'weights = "equal", options = {{ {option} }}'
+    )
+    experiment = experiment.replace('"gd"', '"gauss_newton"')
+    cfg = _config(tmp_path, "", experiment)
+    r = hexloc("run", cfg, "--out", tmp_path / "run", "--workers", "1", "--no-figures")
+    assert r.code == 2, r.err
+    r.one_error_line(cfg.name, option.split()[0], needle)
+
+
 def test_run_wide_integers_are_strict(hexloc, tmp_path):
     cfg = tmp_path / "case.toml"
     cfg.write_text(_HEAD.replace("trials = 4", "trials = 4.0") + _EXPERIMENT)

@@ -869,6 +869,7 @@ class SolverConfig(_Model):
                 if value < 0 or (key.startswith("max_") and value < 1):
                     least = 1 if key.startswith("max_") else 0
                     raise ValueError(f"{where} = {value!r} must be >= {least}")
+        solvers.check_options(self.method, solvers.SOLVERS[self.method], self.options)
         option_check = getattr(solvers.SOLVERS[self.method], "option_check", None)
         if option_check is not None:  # the solver's own ranges (e.g. the robust ones)
             option_check(self.options)

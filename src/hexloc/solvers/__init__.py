@@ -149,6 +149,11 @@ def warm_up(methods: list[str] | tuple[str, ...], options: dict | None = None) -
 
 #: Options that are tolerances: finite and non-negative.
 _TOLERANCES = ("xtol", "ftol", "gtol")
+#: Largest iteration cap (``max_*`` options): far beyond any solver's convergence, and it
+#: bounds a chunk's time. [-]
+MAX_ITERATIONS = 100_000
+#: Largest tolerance (``xtol``, ``ftol``, ``gtol``): a larger one stops at the start. [-]
+MAX_TOLERANCE = 1.0e6
 
 
 def check_options(method: str, func: SolverFunc, options: dict[str, object]) -> None:
@@ -163,12 +168,20 @@ def check_options(method: str, func: SolverFunc, options: dict[str, object]) -> 
                 raise ValueError(f"solver option {key} = {value!r} must be an integer >= 1")
             if value < 1:
                 raise ValueError(f"solver option {key} = {value!r} must be >= 1")
+            if value > MAX_ITERATIONS:
+                raise ValueError(
+                    f"solver option {key} = {value!r} is outside [1, {MAX_ITERATIONS}]"
+                )
         if key in _TOLERANCES:
             ok = isinstance(value, int | float | np.floating | np.integer) and not isinstance(
                 value, bool
             )
             if not ok or not math.isfinite(float(value)) or float(value) < 0:
                 raise ValueError(f"solver option {key} = {value!r} must be a finite number >= 0")
+            if float(value) > MAX_TOLERANCE:
+                raise ValueError(
+                    f"solver option {key} = {value!r} is outside [0, {MAX_TOLERANCE:g}]"
+                )
 
 
 @functools.lru_cache(maxsize=256)
