@@ -1151,6 +1151,28 @@ def test_a_failing_plugin_is_one_line(hexloc, tmp_path, stem, code, selector, so
     assert r.code == 1 and "Traceback" in r.err  # the traceback only with --verbose
 
 
+def test_a_plugins_own_parameters_are_bounded(hexloc, tmp_path):
+    (tmp_path / "adv_radius.py").write_text(
+        "from typing import Annotated\n"
+        "from hexloc.plugins import limits\n"
+        "from hexloc.selection import FixedSelector, register\n"
+        "@register('adv_radius')\nclass R(FixedSelector):\n"
+        "    def __init__(self, radius: Annotated[float, limits(gt=0, le=500, unit='m')] = 1.0):\n"
+        "        super().__init__(4)\n"
+    )
+    cfg = tmp_path / "case.toml"
+    for value, needle in (("1e9", "(0, 500] m (got 1000000000.0)"), ("true", "(got True)")):
+        cfg.write_text(
+            f'plugins = ["adv_radius.py"]\n{_HEAD}\n[scenario]\nh_uav = 25.0\nrings = 2\n\n'
+            f'[[experiments]]\nname = "e"\n'
+            f'selectors = [{{ name = "adv_radius", radius = {value} }}]\n'
+            'solvers = [{ method = "gd", weights = "equal" }]\n'
+        )
+        r = hexloc("run", cfg, "--out", tmp_path / "run", "--workers", "1", "--no-figures")
+        assert r.code == 2, r.err
+        r.one_error_line("selectors.0.radius", needle)
+
+
 def test_a_plugin_calling_sys_exit_on_import(hexloc, tmp_path):
     (tmp_path / "adv_exit.py").write_text("import sys\nsys.exit(0)\n")
     cfg = tmp_path / "case.toml"

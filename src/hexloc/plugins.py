@@ -35,11 +35,14 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from hexloc._validate import limits  # a plugin's parameter ranges: Annotated[float, limits()]
+
 __all__ = [
     "MAX_PLUGIN_BYTES",
     "PluginError",
     "PluginSpec",
     "ensure_loaded",
+    "limits",
     "load",
     "loaded",
     "module_name",
