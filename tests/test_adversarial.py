@@ -1044,6 +1044,26 @@ def test_plot_writes_a_garbage_summary_again(hexloc, tmp_path, done_run):
         assert again[key] == value, key
 
 
+def test_resume_after_the_manifest_was_deleted_keeps_the_rows(hexloc, tmp_path):
+    run = tmp_path / "run"
+    r = hexloc("run", BASE, "--out", run, "--workers", "1", "--no-figures")
+    assert r.code == 0, r.err
+    # A partial run's chunks live in the journal; drop the manifest and one chunk.
+    from hexloc.experiment.store import RunStore
+
+    recs = RunStore(run).records()
+    journal = "\n".join(json.dumps({"key": k, **v}) for k, v in sorted(recs.items()))
+    (run / "chunks.jsonl").write_text(journal + "\n")
+    (run / "manifest.json").unlink()
+    first = _chunks(run)[0]
+    kept = {p: p.stat().st_mtime_ns for p in _chunks(run)[1:]}
+    first.unlink()
+    r = hexloc("run", BASE, "--out", run, "--resume", "--workers", "1", "--no-figures")
+    assert r.code == 0, r.err
+    assert first.exists() and _manifest(run)["complete"] is True
+    assert all(p.stat().st_mtime_ns == t for p, t in kept.items())  # not computed again
+
+
 def test_manifest_of_an_unknown_format_is_refused(hexloc, tmp_path, done_run):
     run = _copy_run(done_run, tmp_path)
     m = _manifest(run)

@@ -519,8 +519,23 @@ class RunStore:
                 )
             return True
         if self.root.is_dir() and any(p.name != LOCK for p in self.root.iterdir()):
+            if resume and self._rebuildable(h):
+                return False  # a new manifest; the journal's chunks are kept once verified
             raise ConfigError(f"{self.root} exists, is not empty and holds no hexloc run")
         return False
+
+    def _rebuildable(self, h: str) -> bool:
+        """A run whose manifest was lost but whose ``config.toml`` (of this config) and
+        journal (with chunk records) are here: ``--resume`` writes the manifest again and
+        keeps every chunk the journal records whole, rather than refusing the rows."""
+        if not (self.root / "config.toml").is_file():
+            return False
+        try:
+            if not self.journal_records()[0]:
+                return False
+            return config_hash(self.read_config()) == h
+        except (ConfigError, StoreError, OSError, ValueError):
+            return False
 
     def _tampered(self, what: str) -> StoreError:
         return StoreError(f"{self.manifest_path}: tampered or not a hexloc manifest: {what}")
