@@ -1193,6 +1193,26 @@ def test_a_plugins_own_parameters_are_bounded(hexloc, tmp_path):
         r.one_error_line("selectors.0.radius", needle)
 
 
+def test_a_plugin_solvers_options_are_bounded(hexloc, tmp_path):
+    (tmp_path / "adv_opt.py").write_text(
+        "from typing import Annotated\n"
+        "from hexloc.plugins import limits\n"
+        "from hexloc.solvers import register, SOLVERS\n"
+        "@register('adv_opt')\n"
+        "def adv_opt(problem, *, step: Annotated[float, limits(gt=0, le=5, unit='m')] = 1.0):\n"
+        "    return SOLVERS['gd'](problem)\n"
+    )
+    cfg = tmp_path / "case.toml"
+    cfg.write_text(
+        f'plugins = ["adv_opt.py"]\n{_HEAD}\n[scenario]\nh_uav = 25.0\nrings = 2\n\n'
+        '[[experiments]]\nname = "e"\nselectors = [{ name = "alg1" }]\n'
+        'solvers = [{ method = "adv_opt", options = { step = 50.0 } }]\n'
+    )
+    r = hexloc("run", cfg, "--out", tmp_path / "run", "--workers", "1", "--no-figures")
+    assert r.code == 2, r.err
+    r.one_error_line("solver 'adv_opt' option step is outside (0, 5] m (got 50.0)")
+
+
 def test_a_plugin_calling_sys_exit_on_import(hexloc, tmp_path):
     (tmp_path / "adv_exit.py").write_text("import sys\nsys.exit(0)\n")
     cfg = tmp_path / "case.toml"
@@ -1202,3 +1222,30 @@ def test_a_plugin_calling_sys_exit_on_import(hexloc, tmp_path):
     assert r.code == 2, r.err
     r.one_error_line("adv_exit.py", "sys.exit(0)")
     assert not out.exists()
+
+
+def _hexloc_shell(redirect: str) -> subprocess.CompletedProcess:
+    src = str(Path(__file__).resolve().parents[1] / "src")
+    env = {**os.environ, "PYTHONPATH": src + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    return subprocess.run(
+        f"'{sys.executable}' -m hexloc --version {redirect}",
+        shell=True,
+        stderr=subprocess.PIPE,
+        env=env,
+        text=True,
+        timeout=120,
+    )
+
+
+def test_a_closed_stdout_is_no_traceback():
+    p = _hexloc_shell(">&-")
+    assert p.returncode == 0, p.stderr
+    assert "Traceback" not in p.stderr
+
+
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs /dev/full")
+def test_a_full_stdout_is_not_reported_as_a_full_disk():
+    p = _hexloc_shell("> /dev/full")
+    assert p.returncode != 0
+    lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert lines == ["hexloc: error: cannot write the output: No space left on device [ENOSPC]"]

@@ -67,6 +67,12 @@ app = typer.Typer(
     rich_markup_mode=None,
     context_settings={"help_option_names": ["-h", "--help"]},
 )
+# A closed stdout or stderr (``hexloc ... >&-``) is None: write to nowhere rather than fail
+# at import; the run's files are its results.
+if sys.stdout is None:
+    sys.stdout = open(os.devnull, "w")  # for the process's lifetime
+if sys.stderr is None:
+    sys.stderr = open(os.devnull, "w")
 # Neither console interprets emoji codes (":x:" in a path stays ":x:"); user data is printed
 # as rich Text or with markup=False, so brackets in it are kept.
 console = Console(stderr=True, emoji=False, highlight=False)
@@ -830,9 +836,11 @@ def _error(msg: object) -> None:
 def _os_error_message(err: OSError) -> str:
     """``<path>: <what> [ERRNO]``, with the path the command was writing if the error has
     none, and what to do about the common faults."""
-    path = err.filename or _state["path"] or "?"
+    path = err.filename or _state["path"]
     what = err.strerror or _one_line(err) or type(err).__name__
     code = errno.errorcode.get(err.errno or 0, "")
+    if path is None:  # no file involved: the output itself (a full or closed stdout)
+        return f"cannot write the output: {what}" + (f" [{code}]" if code else "")
     msg = f"{path}: {what}" + (f" [{code}]" if code else "")
     if err.filename2:
         msg += f" (with {err.filename2})"
