@@ -870,6 +870,11 @@ class SolverConfig(_Model):
                     least = 1 if key.startswith("max_") else 0
                     raise ValueError(f"{where} = {value!r} must be >= {least}")
         solvers.check_options(self.method, solvers.SOLVERS[self.method], self.options)
+        bounds = _signature_limits(solvers.SOLVERS[self.method])  # a plugin's limits(...)
+        for key, value in self.options.items():
+            problem = value_problem(value, bounds[key]) if key in bounds else None
+            if problem is not None:
+                raise ValueError(f"solver {self.method!r} option {key} {problem} (got {value!r})")
         option_check = getattr(solvers.SOLVERS[self.method], "option_check", None)
         if option_check is not None:  # the solver's own ranges (e.g. the robust ones)
             option_check(self.options)
