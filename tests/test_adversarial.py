@@ -749,3 +749,503 @@ def test_version_info_names_a_commit_or_none():
     assert info["version"] == hexloc.__version__
     assert info["commit"] is None or re.fullmatch(r"[0-9a-f]{7,40}", info["commit"])
     assert info["dirty"] in (None, True, False)
+
+
+# -----------------------------------------------------------------------------------------
+# Every value bounded and strictly typed, checked before anything runs (exit 2, one line
+# naming the key, the value, the bound and the unit)
+# -----------------------------------------------------------------------------------------
+
+_HEAD = 'name = "adv"\nseed = 1\ntrials = 4\nchunk_size = 4\nrng_block = 2\n'
+_EXPERIMENT = (
+    '[[experiments]]\nname = "e"\nselectors = [{ name = "fixed", n = [4] }, { name = "alg1" }]\n'
+    'solvers = [{ method = "gd", weights = "equal" }]\n'
+)
+_FLIGHT = (
+    '[[experiments]]\nname = "f"\nselectors = [{ name = "alg1" }]\n'
+    'solvers = [{ method = "gd", weights = "equal" }]\n'
+    'flight = { trajectory = "line", start = [0.0, 0.0], heading = 0.0, rate = 2.0, '
+    "duration = 3.0, warmup = 0.0%s }\n"
+)
+
+
+def _config(tmp_path: Path, scenario: str = "", experiment: str = _EXPERIMENT, top: str = ""):
+    cfg = tmp_path / "case.toml"
+    cfg.write_text(
+        f"{_HEAD}{top}\n[scenario]\nh_uav = 25.0\nrings = 2\n{scenario}\n\n{experiment}",
+        encoding="utf-8",
+    )
+    return cfg
+
+
+_UNBOUNDED = [
+    # (scenario lines, experiment, needles of the error line)
+    (
+        "node_height_max = 1e9",
+        _EXPERIMENT,
+        ["scenario.node_height_max", "[0, 300] m", "(got 1000000000.0)"],
+    ),
+    ("altitude_std = 1e300", _EXPERIMENT, ["scenario.altitude_std", "(0, 100] m", "(got 1e+300)"]),
+    (
+        "rssi_error_std_db = 1e6",
+        _EXPERIMENT,
+        ["rssi_error_std_db", "[0, 30] dB", "(got 1000000.0)"],
+    ),
+    ("spacing = true", _EXPERIMENT, ["scenario.spacing", "must be a number [m] (got True)"]),
+    ("n_max = 12.0", _EXPERIMENT, ["scenario.n_max", "must be an integer (got 12.0)"]),
+    ("uav_bearing = true", _EXPERIMENT, ["scenario.uav_bearing", "number [deg] (got True)"]),
+    ("link = { shadowing = 1 }", _EXPERIMENT, ["scenario.link.shadowing", "true or false (got 1)"]),
+    ("link = { bandwidth = true }", _EXPERIMENT, ["scenario.link.bandwidth", "number [Hz]"]),
+    (
+        "clock = { sync_interval = 1e9 }",
+        _EXPERIMENT,
+        ["clock.sync_interval", "3600] s", "(got 1000000000.0)"],
+    ),
+    ("spatial = { los = 1e12 }", _EXPERIMENT, ["spatial.los", "10000] m", "(got 1000000000000.0)"]),
+    ("", _FLIGHT % ", speed = 1e6", ["flight.speed", "(0, 100] m/s", "(got 1000000.0)"]),
+    ("", _FLIGHT % ", speed = true", ["flight.speed", "number [m/s] (got True)"]),
+    ("", _FLIGHT % ", height = 1e9", ["flight.height", "300] m", "(got 1000000000.0)"]),
+    ("", _FLIGHT.replace("duration = 3.0", "duration = 1e300") % "", ["flight.duration", "s"]),
+    (
+        "",
+        _FLIGHT % "" + 'trackers = [{ name = "k", accel_psd = 1e300 }]\n',
+        ["accel_psd", "m^2/s^3", "(got 1e+300)"],
+    ),
+    (
+        "",
+        _FLIGHT % "" + 'trackers = [{ name = "k", reset_after = true }]\n',
+        ["reset_after", "integer (got True)"],
+    ),
+    (
+        "",
+        _EXPERIMENT.replace("n = [4]", "n = true"),
+        ["selector 'fixed'", "n must be an integer (got True)"],
+    ),
+    (
+        "",
+        _EXPERIMENT.replace('"alg1" }', '"alg1", n_cap = 8.0 }'),
+        ["n_cap must be an integer (got 8.0)"],
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    ("scenario", "experiment", "needles"),
+    [pytest.param(s, e, n, id=n[0]) for s, e, n in _UNBOUNDED],
+)
+def test_every_value_bounded_and_strict(hexloc, tmp_path, scenario, experiment, needles):
+    cfg = _config(tmp_path, scenario, experiment)
+    out = tmp_path / "run"
+    r = hexloc("run", cfg, "--out", out, "--workers", "1", "--no-figures")
+    assert r.code == 2, r.err
+    r.one_error_line(cfg.name, *needles)
+    assert not out.exists(), _tree(out)
+
+
+@pytest.mark.parametrize(
+    ("option", "needle"),
+    [("max_iter = 1000000000000", "[1, 100000]"), ("xtol = 1e300", "[0, 1e+06]")],
+)
+def test_solver_options_have_upper_bounds(hexloc, tmp_path, option, needle):
+    experiment = _EXPERIMENT.replace(
+        'weights = "equal"', f'weights = "equal", options = {{ {option} }}'
+    )
+    experiment = experiment.replace('"gd"', '"gauss_newton"')
+    cfg = _config(tmp_path, "", experiment)
+    r = hexloc("run", cfg, "--out", tmp_path / "run", "--workers", "1", "--no-figures")
+    assert r.code == 2, r.err
+    r.one_error_line(cfg.name, option.split()[0], needle)
+
+
+def test_run_wide_integers_are_strict(hexloc, tmp_path):
+    cfg = tmp_path / "case.toml"
+    cfg.write_text(_HEAD.replace("trials = 4", "trials = 4.0") + _EXPERIMENT)
+    r = hexloc("run", cfg, "--out", tmp_path / "run", "--workers", "1", "--no-figures")
+    assert r.code == 2
+    r.one_error_line("trials: must be an integer (got 4.0)")
+
+
+def test_lawnmower_lanes_bounded_before_allocation(hexloc, tmp_path):
+    flight = _FLIGHT.replace('"line", start = [0.0, 0.0], heading = 0.0', '"lawnmower"')
+    cfg = _config(tmp_path, "", flight % ", lane_spacing = 1e-9")
+    t0 = time.monotonic()
+    r = hexloc("run", cfg, "--out", tmp_path / "run", "--workers", "1", "--no-figures")
+    assert time.monotonic() - t0 < 30
+    assert r.code == 2, r.err
+    r.one_error_line("flight.lane_spacing", "1e-09 m", "lanes", "10,000")
+
+
+def test_trajectory_limits_hold_in_the_library():
+    from hexloc.flight import make_trajectory
+
+    with pytest.raises(ValueError, match=r"speed = 1e\+06 m/s is outside \(0, 100\] m/s"):
+        make_trajectory("line", np.random.default_rng(0), 1, speed=1e6)
+    with pytest.raises(ValueError, match="lanes"):
+        make_trajectory("lawnmower", np.random.default_rng(0), 1, lane_spacing=1e-9)
+
+
+def test_tracker_and_clock_limits_hold_in_the_library():
+    from hexloc.flight import ClockParams, EkfParams, SpatialParams
+
+    with pytest.raises(ValueError, match="accel_psd"):
+        EkfParams(accel_psd=1e300)
+    with pytest.raises(ValueError, match="sync_interval"):
+        ClockParams(sync_interval=1e9)
+    with pytest.raises(ValueError, match=r"SpatialParams\.los"):
+        SpatialParams(los=1e12)
+
+
+@pytest.mark.parametrize(
+    ("experiment", "needles"),
+    [
+        pytest.param(
+            _FLIGHT % ", height = 25.0" + "sweep = { h_uav = [20.0, 290.0] }\n",
+            ["flight.height", "h_uav sweep"],
+            id="sweep",
+        ),
+        pytest.param(
+            _FLIGHT % ", height = 25.0" + "scenario = { h_uav = 40.0 }\n",
+            ["flight.height", "scenario.h_uav = 40"],
+            id="override",
+        ),
+    ],
+)
+def test_flight_height_conflicting_with_h_uav_is_refused(hexloc, tmp_path, experiment, needles):
+    cfg = _config(tmp_path, "", experiment)
+    out = tmp_path / "run"
+    r = hexloc("run", cfg, "--out", out, "--workers", "1", "--no-figures")
+    assert r.code == 2, r.err
+    r.one_error_line(cfg.name, *needles)
+    assert not out.exists()
+
+
+def test_every_number_of_every_table_has_an_upper_bound():
+    from hexloc.experiment.config import bounds_markdown, field_bounds
+
+    bounds = dict(field_bounds())
+    for key in ("scenario.node_height_max", "scenario.altitude_std", "flight.speed"):
+        assert key in bounds
+    numeric = {k: md for k, md in bounds.items() if not (md.get("boolean") or "choices" in md)}
+    unbounded = [k for k, md in numeric.items() if "le" not in md and "lt" not in md]
+    assert unbounded == []
+    assert "| `scenario.rssi_error_std_db` | [0, 30] dB |" in bounds_markdown()
+
+
+@pytest.mark.parametrize("std", [-1.0, 0.0, math.nan])
+def test_solve_refuses_a_non_positive_altitude_std(std):
+    from hexloc import solvers
+
+    anchors = np.array([[[0.0, 0, 1], [60, 0, 2], [30, 52, 3], [-30, 52, 1]]] * 3)
+    uav = np.array([10.0, 5.0, 30.0])
+    r = np.linalg.norm(anchors[0] - uav, axis=1)
+    with pytest.raises(ValueError, match="altitude_std") as info:
+        solvers.solve(
+            "gauss_newton",
+            anchors,
+            np.repeat((r[1:] - r[0])[None], 3, axis=0),
+            range_std=np.ones((3, 4)),
+            x0=np.repeat(uav[None] + 1.0, 3, axis=0),
+            altitude=np.full(3, 30.0),
+            altitude_std=std,
+        )
+    assert "\n" not in str(info.value)
+
+
+def test_fixed_selector_beyond_the_candidates_is_refused():
+    from hexloc import selection
+    from hexloc.selection import SelectionInputs
+
+    rng = np.random.default_rng(0)
+    inputs = SelectionInputs(
+        d_rssi=np.sort(rng.uniform(10, 100, (2, 7)), axis=1), h_meas=np.full(2, 20.0)
+    )
+    with pytest.raises(ValueError, match="n = 10 exceeds the 7 candidates"):
+        selection.get_selector("fixed", n=10)(inputs)
+    assert selection.get_selector("fixed", n=10, clip=True)(inputs).sum(axis=1).tolist() == [7, 7]
+
+
+def test_workers_capped_to_the_cores_with_a_note(hexloc, tmp_path, monkeypatch):
+    from hexloc.experiment.executors import LocalExecutor
+
+    monkeypatch.setattr(os, "cpu_count", lambda: 1)
+    assert LocalExecutor(1000).n_workers == 1
+    assert LocalExecutor(1000).capped_from == 1000
+    assert LocalExecutor(1).capped_from is None
+    out = tmp_path / "run"
+    r = hexloc("run", BASE, "--out", out, "--workers", "1000", "--no-figures")
+    assert r.code == 0, r.err
+    assert len(r.lines) == 1 and r.lines[0].startswith("hexloc: note: --workers 1000 capped to 1")
+    assert _manifest(out)["complete"] is True
+
+
+# -----------------------------------------------------------------------------------------
+# Readers of a run check the journal's sizes and checksums, as --resume does
+# -----------------------------------------------------------------------------------------
+
+
+def _chunks(run: Path) -> list[Path]:
+    return sorted((run / "rows").rglob("*.parquet"))
+
+
+def _flip_a_byte(path: Path) -> None:
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    path.write_bytes(bytes(data))
+
+
+def _swap(a: Path, b: Path) -> None:
+    da, db = a.read_bytes(), b.read_bytes()
+    a.write_bytes(db)
+    b.write_bytes(da)
+
+
+@pytest.mark.parametrize(
+    "damage",
+    [
+        pytest.param(lambda c: _flip_a_byte(c[0]), id="byte-flip"),
+        pytest.param(lambda c: _swap(c[0], c[-1]), id="swapped"),
+        pytest.param(lambda c: c[0].write_bytes(b""), id="zero-bytes"),
+        pytest.param(lambda c: shutil.copyfile(c[-1], c[0]), id="rewritten"),
+    ],
+)
+def test_plot_refuses_damaged_rows_naming_the_chunk(hexloc, tmp_path, done_run, damage):
+    run = _copy_run(done_run, tmp_path)
+    chunks = _chunks(run)
+    assert len(chunks) >= 2
+    damage(chunks)
+    before = _tree(run)
+    r = hexloc("plot", run)
+    assert r.code == 2, r.err
+    r.one_error_line("chunk ", "rows/", ".parquet", "--resume")
+    assert _tree(run) == before  # no new summary, figures or report
+
+
+def test_library_readers_refuse_damaged_rows(tmp_path, done_run):
+    from hexloc import results
+    from hexloc.experiment.store import StoreError
+
+    run = _copy_run(done_run, tmp_path)
+    _flip_a_byte(_chunks(run)[0])
+    with pytest.raises(StoreError, match="fails its checksum"):
+        results.collect(run)
+
+
+def test_plot_writes_a_garbage_summary_again(hexloc, tmp_path, done_run):
+    run = _copy_run(done_run, tmp_path)
+    good = json.loads((run / "summary.json").read_text())
+    (run / "summary.json").write_text("{not json")
+    r = hexloc("plot", run)
+    assert r.code == 0, r.err
+    assert len(r.lines) == 1, r.err  # the warning, naming the file
+    assert r.lines[0].startswith("hexloc: warning: ")
+    assert "summary.json" in r.lines[0] and "written again" in r.lines[0]
+    again = json.loads((run / "summary.json").read_text())
+    for key, value in good.items():
+        assert again[key] == value, key
+
+
+def test_resume_after_the_manifest_was_deleted_keeps_the_rows(hexloc, tmp_path):
+    run = tmp_path / "run"
+    r = hexloc("run", BASE, "--out", run, "--workers", "1", "--no-figures")
+    assert r.code == 0, r.err
+    # A partial run's chunks live in the journal; drop the manifest and one chunk.
+    from hexloc.experiment.store import RunStore
+
+    recs = RunStore(run).records()
+    journal = "\n".join(json.dumps({"key": k, **v}) for k, v in sorted(recs.items()))
+    (run / "chunks.jsonl").write_text(journal + "\n")
+    (run / "manifest.json").unlink()
+    first = _chunks(run)[0]
+    kept = {p: p.stat().st_mtime_ns for p in _chunks(run)[1:]}
+    first.unlink()
+    r = hexloc("run", BASE, "--out", run, "--resume", "--workers", "1", "--no-figures")
+    assert r.code == 0, r.err
+    assert first.exists() and _manifest(run)["complete"] is True
+    assert all(p.stat().st_mtime_ns == t for p, t in kept.items())  # not computed again
+
+
+def test_manifest_of_an_unknown_format_is_refused(hexloc, tmp_path, done_run):
+    run = _copy_run(done_run, tmp_path)
+    m = _manifest(run)
+    m["format"], m["complete"] = 99, False
+    (run / "manifest.json").write_text(json.dumps(m))
+    r = hexloc("run", BASE, "--out", run, "--resume", "--workers", "1", "--no-figures")
+    assert r.code == 2, r.err
+    r.one_error_line("manifest.json", "'format' = 99")
+    r = hexloc("plot", run)
+    assert r.code == 2, r.err
+    r.one_error_line("manifest.json", "'format' = 99")
+
+
+# -----------------------------------------------------------------------------------------
+# Odd files and environments
+# -----------------------------------------------------------------------------------------
+
+
+def test_a_fifo_or_a_device_as_the_config_is_refused(hexloc, tmp_path):
+    fifo = tmp_path / "pipe.toml"
+    os.mkfifo(fifo)
+    for cfg in (fifo, Path("/dev/zero")):
+        r = hexloc("run", cfg, "--out", tmp_path / "run", "--workers", "1")
+        assert r.code == 2, r.err
+        r.one_error_line(str(cfg), "not a regular file")
+    assert not (tmp_path / "run").exists()
+
+
+def test_a_byte_order_mark_is_accepted(tmp_path):
+    from hexloc.experiment import load_config
+
+    cfg = tmp_path / "bom.toml"
+    cfg.write_bytes(b"\xef\xbb\xbf" + BASE.read_bytes())
+    assert load_config(cfg).name == "adv"
+
+
+def test_a_plugin_path_that_is_a_directory(hexloc, tmp_path):
+    (tmp_path / "rules.py").mkdir()
+    cfg = tmp_path / "case.toml"
+    cfg.write_text('plugins = ["rules.py"]\n' + BASE.read_text())
+    r = hexloc("run", cfg, "--out", tmp_path / "run", "--workers", "1", "--no-figures")
+    assert r.code == 2, r.err
+    r.one_error_line("rules.py", "is a directory")
+
+
+def test_dask_executor_without_dask(hexloc, tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "distributed", None)  # import raises ImportError
+    out = tmp_path / "run"
+    r = hexloc("run", BASE, "--out", out, "--executor", "dask", "--no-figures")
+    assert r.code != 0
+    r.one_error_line("--executor dask", "pip install")
+    assert not out.exists(), _tree(out)
+
+
+# -----------------------------------------------------------------------------------------
+# Plugins inside the error contract: one line naming plugin, file, call and what was wrong
+# -----------------------------------------------------------------------------------------
+
+_BAD_PLUGINS = [
+    (
+        "adv_shape",
+        "from hexloc.selection import Selector, register\nimport numpy as np\n"
+        "@register('adv_shape')\nclass S(Selector):\n"
+        "    def _select(self, inputs):\n        return np.ones((2, 2))\n",
+        '{ name = "adv_shape" }',
+        '{ method = "gd", weights = "equal" }',
+        ["selector 'adv_shape'", "_select(inputs)", "returned float64 (2, 2), expected bool"],
+    ),
+    (
+        "adv_raises",
+        "from hexloc.selection import Selector, register\n"
+        "@register('adv_raises')\nclass S(Selector):\n"
+        "    def _select(self, inputs):\n        raise KeyError('oops')\n",
+        '{ name = "adv_raises" }',
+        '{ method = "gd", weights = "equal" }',
+        ["selector 'adv_raises'", "_select(inputs) raised KeyError"],
+    ),
+    (
+        "adv_none",
+        "from hexloc.solvers import register\n"
+        "@register('adv_none')\ndef solve_none(problem):\n    return None\n",
+        '{ name = "alg1" }',
+        '{ method = "adv_none", weights = "equal" }',
+        ["solver 'adv_none'", "solve_none(problem)", "returned None, expected a RawResult"],
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    ("stem", "code", "selector", "solver", "needles"),
+    [pytest.param(*case, id=case[0]) for case in _BAD_PLUGINS],
+)
+def test_a_failing_plugin_is_one_line(hexloc, tmp_path, stem, code, selector, solver, needles):
+    (tmp_path / f"{stem}.py").write_text(code)
+    cfg = tmp_path / "case.toml"
+    cfg.write_text(
+        f'plugins = ["{stem}.py"]\n{_HEAD}\n[scenario]\nh_uav = 25.0\nrings = 2\n\n'
+        f'[[experiments]]\nname = "e"\nselectors = [{selector}]\nsolvers = [{solver}]\n'
+    )
+    out = tmp_path / "run"
+    r = hexloc("run", cfg, "--out", out, "--workers", "1", "--no-figures")
+    assert r.code == 1, r.err
+    r.one_error_line(f"plugin {tmp_path / stem}.py", *needles)
+    r = hexloc("run", cfg, "--out", tmp_path / "run2", "--workers", "1", "--no-figures", "-v")
+    assert r.code == 1 and "Traceback" in r.err  # the traceback only with --verbose
+
+
+def test_a_plugins_own_parameters_are_bounded(hexloc, tmp_path):
+    (tmp_path / "adv_radius.py").write_text(
+        "from typing import Annotated\n"
+        "from hexloc.plugins import limits\n"
+        "from hexloc.selection import FixedSelector, register\n"
+        "@register('adv_radius')\nclass R(FixedSelector):\n"
+        "    def __init__(self, radius: Annotated[float, limits(gt=0, le=500, unit='m')] = 1.0):\n"
+        "        super().__init__(4)\n"
+    )
+    cfg = tmp_path / "case.toml"
+    for value, needle in (("1e9", "(0, 500] m (got 1000000000.0)"), ("true", "(got True)")):
+        cfg.write_text(
+            f'plugins = ["adv_radius.py"]\n{_HEAD}\n[scenario]\nh_uav = 25.0\nrings = 2\n\n'
+            f'[[experiments]]\nname = "e"\n'
+            f'selectors = [{{ name = "adv_radius", radius = {value} }}]\n'
+            'solvers = [{ method = "gd", weights = "equal" }]\n'
+        )
+        r = hexloc("run", cfg, "--out", tmp_path / "run", "--workers", "1", "--no-figures")
+        assert r.code == 2, r.err
+        r.one_error_line("selectors.0.radius", needle)
+
+
+def test_a_plugin_solvers_options_are_bounded(hexloc, tmp_path):
+    (tmp_path / "adv_opt.py").write_text(
+        "from typing import Annotated\n"
+        "from hexloc.plugins import limits\n"
+        "from hexloc.solvers import register, SOLVERS\n"
+        "@register('adv_opt')\n"
+        "def adv_opt(problem, *, step: Annotated[float, limits(gt=0, le=5, unit='m')] = 1.0):\n"
+        "    return SOLVERS['gd'](problem)\n"
+    )
+    cfg = tmp_path / "case.toml"
+    cfg.write_text(
+        f'plugins = ["adv_opt.py"]\n{_HEAD}\n[scenario]\nh_uav = 25.0\nrings = 2\n\n'
+        '[[experiments]]\nname = "e"\nselectors = [{ name = "alg1" }]\n'
+        'solvers = [{ method = "adv_opt", options = { step = 50.0 } }]\n'
+    )
+    r = hexloc("run", cfg, "--out", tmp_path / "run", "--workers", "1", "--no-figures")
+    assert r.code == 2, r.err
+    r.one_error_line("solver 'adv_opt' option step is outside (0, 5] m (got 50.0)")
+
+
+def test_a_plugin_calling_sys_exit_on_import(hexloc, tmp_path):
+    (tmp_path / "adv_exit.py").write_text("import sys\nsys.exit(0)\n")
+    cfg = tmp_path / "case.toml"
+    cfg.write_text('plugins = ["adv_exit.py"]\n' + BASE.read_text())
+    out = tmp_path / "run"
+    r = hexloc("run", cfg, "--out", out, "--workers", "1", "--no-figures")
+    assert r.code == 2, r.err
+    r.one_error_line("adv_exit.py", "sys.exit(0)")
+    assert not out.exists()
+
+
+def _hexloc_shell(redirect: str) -> subprocess.CompletedProcess:
+    src = str(Path(__file__).resolve().parents[1] / "src")
+    env = {**os.environ, "PYTHONPATH": src + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    return subprocess.run(
+        f"'{sys.executable}' -m hexloc --version {redirect}",
+        shell=True,
+        stderr=subprocess.PIPE,
+        env=env,
+        text=True,
+        timeout=120,
+    )
+
+
+def test_a_closed_stdout_is_no_traceback():
+    p = _hexloc_shell(">&-")
+    assert p.returncode == 0, p.stderr
+    assert "Traceback" not in p.stderr
+
+
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs /dev/full")
+def test_a_full_stdout_is_not_reported_as_a_full_disk():
+    p = _hexloc_shell("> /dev/full")
+    assert p.returncode != 0
+    lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert lines == ["hexloc: error: cannot write the output: No space left on device [ENOSPC]"]

@@ -149,6 +149,11 @@ def warm_up(methods: list[str] | tuple[str, ...], options: dict | None = None) -
 
 #: Options that are tolerances: finite and non-negative.
 _TOLERANCES = ("xtol", "ftol", "gtol")
+#: Largest iteration cap (``max_*`` options): far beyond any solver's convergence, and it
+#: bounds a chunk's time. [-]
+MAX_ITERATIONS = 100_000
+#: Largest tolerance (``xtol``, ``ftol``, ``gtol``): a larger one stops at the start. [-]
+MAX_TOLERANCE = 1.0e6
 
 
 def check_options(method: str, func: SolverFunc, options: dict[str, object]) -> None:
@@ -163,12 +168,20 @@ def check_options(method: str, func: SolverFunc, options: dict[str, object]) -> 
                 raise ValueError(f"solver option {key} = {value!r} must be an integer >= 1")
             if value < 1:
                 raise ValueError(f"solver option {key} = {value!r} must be >= 1")
+            if value > MAX_ITERATIONS:
+                raise ValueError(
+                    f"solver option {key} = {value!r} is outside [1, {MAX_ITERATIONS}]"
+                )
         if key in _TOLERANCES:
             ok = isinstance(value, int | float | np.floating | np.integer) and not isinstance(
                 value, bool
             )
             if not ok or not math.isfinite(float(value)) or float(value) < 0:
                 raise ValueError(f"solver option {key} = {value!r} must be a finite number >= 0")
+            if float(value) > MAX_TOLERANCE:
+                raise ValueError(
+                    f"solver option {key} = {value!r} is outside [0, {MAX_TOLERANCE:g}]"
+                )
 
 
 @functools.lru_cache(maxsize=256)
@@ -277,8 +290,23 @@ def solve(
         mask=mask,
         compiled=_backend(func, options) != "numpy",
     )
-    raw = func(problem, **options)
-    return _finish(problem, raw)
+    from hexloc import plugins
+
+    if plugins.plugin_of(func) is None:
+        return _finish(problem, func(problem, **options))
+    # A plugin's solver: what it raises or returns is reported naming it, in one line.
+    what, call = f"solver {method!r}", f"{getattr(func, '__name__', method)}(problem)"
+    try:
+        raw = func(problem, **options)
+    except Exception as err:
+        raise plugins.call_failed(func, what, f"{call} raised", err) from err
+    if not isinstance(raw, RawResult):
+        got = "None" if raw is None else type(raw).__name__
+        raise plugins.call_failed(func, what, call, f"returned {got}, expected a RawResult")
+    try:
+        return _finish(problem, raw)
+    except Exception as err:
+        raise plugins.call_failed(func, what, f"{call} returned a RawResult that", err) from err
 
 
 def _finish(p: TdoaProblem, raw: RawResult) -> Solution:
