@@ -283,6 +283,139 @@ def test_claims_are_typed_and_serialise_as_before() -> None:
     assert legacy[0]["evidence"]["per_config"][0]["gain_vs_n5"] == pytest.approx(0.5, abs=1e-4)
 
 
+# -- paired comparisons (common random numbers) --------------------------------------------
+
+
+def test_paired_difference_by_hand() -> None:
+    # Trial 4 has no position for a: the pairs are (1, 2), (2, 2), (3, 1).
+    # d = e_a^2 - e_b^2 = -3, 0, 8: mean 5/3, squared deviations (196 + 25 + 361)/9, sample
+    # variance 582/18 = 97/3, so the 95 % half-width is 1.96 sqrt(97/3 / 3) = 1.96 sqrt(97)/3.
+    sums = stats.paired_sums(np.array([1.0, 2.0, 3.0, np.nan]), np.array([2.0, 2.0, 1.0, 5.0]))
+    np.testing.assert_allclose(sums, [3, 14, 9, 9 + 0 + 64])
+    st = stats.paired_finalize(
+        pd.DataFrame([dict(zip(stats.PAIRED_COLUMNS, sums, strict=True))])
+    ).iloc[0]
+    half = stats.Z95 * math.sqrt(97.0) / 3.0
+    assert st["n_pair"] == 3
+    assert st["mse_diff"] == pytest.approx(5.0 / 3.0)
+    assert st["mse_diff_lo"] == pytest.approx(5.0 / 3.0 - half)
+    assert st["mse_diff_hi"] == pytest.approx(5.0 / 3.0 + half)
+    ra, rb = math.sqrt(14.0 / 3.0), math.sqrt(3.0)
+    assert st["rmse_diff"] == pytest.approx(ra - rb)
+    assert st["rmse_diff_half"] == pytest.approx(half / (ra + rb))
+
+
+def test_the_pass_pairs_groups_trial_by_trial(generic_run: Path) -> None:
+    res = results.collect(generic_run)
+    df = _rows(generic_run).assign(n_fixed=lambda d: d["n_fixed"].fillna(-1).astype(int))
+    p = res.paired
+    # per point: alg1 - N=6, N=3 - N=6 (one solver, so no solver pairs)
+    assert len(p) == 4
+    assert set(zip(p["selector_a"], p["n_fixed_a"], p["n_fixed_b"], strict=True)) == {
+        ("alg1", -1, 6),
+        ("fixed", 3, 6),
+    }
+    for r in p.itertuples():
+        pt = df[df["point"] == r.point]
+
+        def err(sel: str, n: int, pt: pd.DataFrame = pt) -> pd.Series:
+            g = pt[(pt["selector"] == sel) & (pt["n_fixed"] == n)]
+            return g.set_index("trial")["error_3d"]
+
+        a, b = err(r.selector_a, r.n_fixed_a), err(r.selector_b, r.n_fixed_b)
+        j = pd.concat([a, b], axis=1, keys=["a", "b"]).dropna()
+        d = j["a"] ** 2 - j["b"] ** 2
+        got = stats.paired_finalize(p.iloc[[r.Index]]).iloc[0]
+        assert got["n_pair"] == len(d)
+        assert got["mse_diff"] == pytest.approx(d.mean(), rel=TOL)
+        half = stats.Z95 * d.std(ddof=1) / math.sqrt(len(d))
+        assert got["mse_diff_hi"] - got["mse_diff"] == pytest.approx(half, rel=1e-9)
+    summary = res.summary()
+    assert len(summary["paired"]) == 4
+    assert {"selector_a", "mse_diff", "mse_diff_lo", "rmse_diff_half"} <= set(summary["paired"][0])
+
+
+def test_claims_judge_a_selector_pair_by_its_paired_noise() -> None:
+    # Algorithm 1 is 0.05 m better than N = 20 on every trial, and the trials spread
+    # widely: the separate intervals overlap, the paired difference does not.
+    rng = np.random.default_rng(3)
+    base = rng.uniform(1.0, 4.0, 200)
+    rows = pd.DataFrame(
+        [
+            {
+                "experiment": "setup1",
+                "point": 0,
+                "h_uav": 20.0,
+                "spacing": 90.0,
+                "delta_los": 0.0,
+                "measurement": "crb",
+                "selector": sel,
+                "n_fixed": float(n) if sel == "fixed" else np.nan,
+                "solver": "gd",
+                "weights": "equal",
+                "n_used": n,
+                "trial": k,
+                "error_3d": e - off,
+                "converged": True,
+                "crlb_3d": 0.5,
+            }
+            for sel, n, off in (("fixed", 3, -1.0), ("fixed", 20, 0.0), ("alg1", 8, 0.05))
+            for k, e in enumerate(base)
+        ]
+    )
+    m = claims.moments_of_rows(rows)
+    e = {s: rows[rows["selector"] == s] for s in ("alg1",)}
+    f20 = rows[(rows["selector"] == "fixed") & (rows["n_fixed"] == 20)]
+    sums = stats.paired_sums(e["alg1"]["error_3d"].to_numpy(), f20["error_3d"].to_numpy())
+    paired = pd.DataFrame(
+        [
+            {
+                "experiment": "setup1",
+                "point": 0,
+                "h_uav": 20.0,
+                "spacing": 90.0,
+                "delta_los": 0.0,
+                "measurement": "crb",
+                "selector_a": "alg1",
+                "n_fixed_a": -1,
+                "solver_a": "gd",
+                "weights_a": "equal",
+                "selector_b": "fixed",
+                "n_fixed_b": 20,
+                "solver_b": "gd",
+                "weights_b": "equal",
+                **dict(zip(stats.PAIRED_COLUMNS, sums, strict=True)),
+            }
+        ]
+    )
+    plain = claims.compute_claims(m, setup2=None)[2]
+    with_pairs = claims.compute_claims(m, setup2=None, paired=paired)[2]
+    assert plain.supported and with_pairs.supported
+    assert plain.verdict == "not resolved at this trial count"
+    assert with_pairs.verdict == "supported"
+    st = stats.paired_finalize(paired).iloc[0]
+    p = with_pairs.evidence.per_config[0]
+    assert p.noise == pytest.approx(st["rmse_diff_half"], abs=1e-4)
+    assert p.noise < plain.evidence.per_config[0].noise / 5
+    assert p.paired_mse_diff == pytest.approx(st["mse_diff"], abs=1e-4)
+    assert p.paired_mse_ci[1] < 0
+    # the pair stored the other way round gives the same evidence
+    swapped = paired.rename(
+        columns={
+            f"{k}_{a}": f"{k}_{b}" for k in streaming_sides() for a, b in (("a", "b"), ("b", "a"))
+        }
+        | {"sa": "sb", "sb": "sa"}
+    )
+    again = claims.compute_claims(m, setup2=None, paired=swapped)[2].evidence.per_config[0]
+    assert again.noise == p.noise and again.paired_mse_diff == p.paired_mse_diff
+
+
+def streaming_sides() -> list[str]:
+    from hexloc.results.streaming import PAIR_SIDES
+
+    return PAIR_SIDES
+
+
 # -- report for a run that is not the paper's ----------------------------------------------
 
 

@@ -250,6 +250,72 @@ def _summary_tables(res: RunResults) -> list[str]:
     return out
 
 
+def _side(sel: Any, n: Any) -> str:
+    return f"fixed N={int(n)}" if sel == "fixed" and n is not None and n == n else str(sel)
+
+
+def _paired_tables(res: RunResults) -> list[str]:
+    """Paired differences of the selectors (and solvers) of each experiment, pooled over
+    its sweep points: every pair but fixed N against fixed N (those are in
+    ``summary.json``)."""
+    p = res.paired
+    if p.empty:
+        return []
+    keep = ~((p["selector_a"] == "fixed") & (p["selector_b"] == "fixed"))
+    p = p[keep]
+    if p.empty:
+        return []
+    sides = [f"{k}_{s}" for s in ("a", "b") for k in ("selector", "n_fixed", "solver", "weights")]
+    out = [
+        "## Paired comparisons",
+        "",
+        "The selectors and solvers of a sweep point see the same trials (the same "
+        "deployments, links and noise), so they compare trial by trial: per trial the "
+        "difference of the squared 3-D errors, a minus b, over the trials where both have a "
+        "position, pooled over the experiment's sweep points. Its 95 % interval leaves out "
+        "what the shared geometry does to both, and is narrower than the two separate RMSE "
+        "intervals suggest. Negative: a is the more accurate. The RMSE difference is over "
+        "the same trials, with its 95 % half-width. Fixed N against the largest fixed N at "
+        "every sweep point is in `summary.json` (`paired`).",
+        "",
+    ]
+    for e in res.config.experiments:
+        pe = p[p["experiment"] == e.name]
+        if pe.empty:
+            continue
+        by = [c for c in ["measurement", *sides] if c in pe]
+        pooled = pe.groupby(by, sort=False, dropna=False)
+        sums = pooled[stats.PAIRED_COLUMNS].sum()
+        sums["points"] = pooled.size()
+        st = stats.paired_finalize(sums.reset_index())
+        out += [
+            f"### {e.name}",
+            "",
+            "| a minus b | Solver/weights | Measurement | Points | Paired trials | "
+            "Difference of e^2 [m^2] (95 % CI) | Difference of RMSE [m] | Resolved |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for r in st.head(MAX_SUMMARY_ROWS).itertuples():
+            a = _side(r.selector_a, r.n_fixed_a if r.n_fixed_a >= 0 else None)
+            b = _side(r.selector_b, r.n_fixed_b if r.n_fixed_b >= 0 else None)
+            sa, sb = f"{r.solver_a}/{r.weights_a}", f"{r.solver_b}/{r.weights_b}"
+            if sa == sb:
+                what, solver = f"{a} minus {b}", sa
+            else:
+                what, solver = f"{a}: {sa} minus {sb}", "-"
+            resolved = r.mse_diff_lo > 0 or r.mse_diff_hi < 0
+            out.append(
+                f"| {what} | {solver} | {r.measurement} | {int(r.points)} | {int(r.n_pair)} | "
+                f"{_fmt(r.mse_diff)} ({_fmt(r.mse_diff_lo)} to {_fmt(r.mse_diff_hi)}) | "
+                f"{_fmt(r.rmse_diff)} +- {_fmt(r.rmse_diff_half)} | "
+                f"{'yes' if resolved else 'no'} |"
+            )
+        if len(st) > MAX_SUMMARY_ROWS:
+            out += ["", f"... {len(st) - MAX_SUMMARY_ROWS} more pairs in summary.json."]
+        out.append("")
+    return out
+
+
 # -- claims ------------------------------------------------------------------------------
 
 
@@ -306,8 +372,9 @@ def _claim_details(claims: Sequence[Claim]) -> list[str]:
             n = ev.n_compared
             out += [
                 f"| h [m] | R [m] | RMSE alg1 [m] (95 % CI) | RMSE N = {n} [m] (95 % CI) | "
-                f"alg1 minus N = {n} [m] | mean N alg1 | holds |",
-                "|---|---|---|---|---|---|---|",
+                f"alg1 minus N = {n} [m] (noise) | paired e^2 difference [m^2] (95 % CI) | "
+                "mean N alg1 | holds |",
+                "|---|---|---|---|---|---|---|---|",
             ]
             for p, tag in [(p, "") for p in ev.per_config] + [
                 (p, " (excluded)") for p in ev.excluded
@@ -315,7 +382,8 @@ def _claim_details(claims: Sequence[Claim]) -> list[str]:
                 out.append(
                     f"| {p.h_uav:g} | {p.spacing:g}{tag} | {_fmt(p.rmse_alg1)} "
                     f"{_ci(p.rmse_alg1_ci)} | {_fmt(p.rmse_n_max)} {_ci(p.rmse_n_max_ci)} | "
-                    f"{_fmt(p.rmse_margin)} | {_fmt(p.mean_n_alg1, 2)} | "
+                    f"{_fmt(p.rmse_margin)} (+-{_fmt(p.noise)}) | {_fmt(p.paired_mse_diff)} "
+                    f"{_ci(p.paired_mse_ci)} | {_fmt(p.mean_n_alg1, 2)} | "
                     f"{'yes' if p.holds else 'no'} |"
                 )
         elif isinstance(ev, C4Evidence):
@@ -323,15 +391,17 @@ def _claim_details(claims: Sequence[Claim]) -> list[str]:
                 f"At delta_los = {ev.delta_los:+.1f}:",
                 "",
                 "| h [m] | R [m] | RMSE alg1 [m] (95 % CI) | RMSE empirical [m] (95 % CI) | "
-                "empirical N | mean N alg1 | alg1 minus empirical [m] |",
-                "|---|---|---|---|---|---|---|",
+                "empirical N | mean N alg1 | alg1 minus empirical [m] (noise) | paired e^2 "
+                "difference [m^2] (95 % CI) |",
+                "|---|---|---|---|---|---|---|---|",
             ]
             for p in ev.per_config:
                 out.append(
                     f"| {p.h_uav:g} | {p.spacing:g} | {_fmt(p.rmse_alg1)} "
                     f"{_ci(p.rmse_alg1_ci)} | {_fmt(p.rmse_empirical)} "
                     f"{_ci(p.rmse_empirical_ci)} | {_fmt(p.empirical_n, 0)} | "
-                    f"{_fmt(p.mean_n_alg1, 2)} | {_fmt(p.margin)} |"
+                    f"{_fmt(p.mean_n_alg1, 2)} | {_fmt(p.margin)} (+-{_fmt(p.noise)}) | "
+                    f"{_fmt(p.paired_mse_diff)} {_ci(p.paired_mse_ci)} |"
                 )
             out += [
                 "",
@@ -599,7 +669,9 @@ def paper_section(res: RunResults) -> PaperSection:
     s1 = "setup1" if "setup1" in names else (crb[0].setup1 if crb else "setup1")
     s2 = "setup2" if "setup2" in names else (crb[0].setup2 if crb else None)
     return PaperSection(
-        compute_claims(m, setup1=s1, setup2=s2), robustness(m), optimum_under_weighting(m)
+        compute_claims(m, setup1=s1, setup2=s2, paired=res.paired),
+        robustness(m, res.paired),
+        optimum_under_weighting(m),
     )
 
 
@@ -694,6 +766,7 @@ def draft_markdown(res: RunResults, *, paper: PaperSection | None = None) -> Rep
         "## Summary",
         "",
         *_summary_tables(res),
+        *_paired_tables(res),
     ]
     for section in REPORT_SECTIONS:
         lines += section(res)

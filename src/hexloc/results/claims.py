@@ -20,6 +20,15 @@ compare point estimates, as the paper does; the evidence carries the intervals s
 sees when a verdict rests on a difference inside the Monte-Carlo noise. Nothing is tuned:
 the thresholds are the claims' own words.
 
+Where the compared groups share their trials (two selectors, or two fixed N, of one sweep
+point: common random numbers) and the run's paired sums are given (``paired``:
+:attr:`RunResults.paired <hexloc.results.RunResults.paired>`), the noise of C1, C3 and C4
+is the paired one: the 95 % half-width of the RMSE difference over the shared trials
+(:func:`hexloc.results.stats.paired_finalize`), and the evidence carries the paired
+difference of the squared errors with its interval (``paired_mse_diff``,
+``paired_mse_ci`` [m^2]). Without them, and for C2 (two heights are two sweep points,
+not paired), the noise is the conservative one from the two separate intervals.
+
 The results are typed records (:class:`Claim` and its evidence classes); ``to_dict``
 gives the JSON form ``summary.json`` has always had.
 """
@@ -109,6 +118,47 @@ def _noise(a_lo: Any, a_hi: Any, b_lo: Any, b_hi: Any) -> float | None:
         return None
 
 
+def _paired_noise(
+    paired: pd.DataFrame | None,
+    a: tuple[str, int | None],
+    b: tuple[str, int | None],
+    by: list[str],
+) -> dict[tuple, tuple[float | None, float | None, Interval, int]]:
+    """Paired comparisons of selector ``a`` minus ``b`` (name, fixed N or None for any)
+    in ``paired`` (already one experiment, variant and delta_los range), pooled over the
+    sweep points of each ``by`` value: ``{by values: (RMSE half-width [m], MSE
+    difference [m^2], its 95 % interval, paired trials)}``."""
+    if paired is None or paired.empty:
+        return {}
+
+    def side(df: pd.DataFrame, s: str, sel: tuple[str, int | None]) -> pd.Series:
+        ok = df[f"selector_{s}"] == sel[0]
+        if sel[1] is not None:
+            ok &= df[f"n_fixed_{s}"] == sel[1]
+        return ok
+
+    same = paired[
+        (paired["solver_a"] == paired["solver_b"]) & (paired["weights_a"] == paired["weights_b"])
+    ]
+    fwd = same[side(same, "a", a) & side(same, "b", b)]
+    rev = same[side(same, "a", b) & side(same, "b", a)].rename(columns={"sa": "sb", "sb": "sa"})
+    both = pd.concat([fwd, rev])
+    if both.empty:
+        return {}
+    pooled = both.groupby(by)[stats.PAIRED_COLUMNS].sum().reset_index()
+    st = stats.paired_finalize(pooled)
+    out = {}
+    for r in st.itertuples(index=False):
+        k = tuple(float(getattr(r, c)) for c in by)
+        out[k] = (
+            _f(r.rmse_diff_half),
+            _f(r.mse_diff),
+            _ci(r.mse_diff_lo, r.mse_diff_hi),
+            int(r.n_pair),
+        )
+    return out
+
+
 def _resolved(margin: float | None, noise: float | None) -> bool:
     """Whether the deciding margin is larger than its 95 % noise half-width."""
     if margin is None or noise is None:
@@ -158,6 +208,8 @@ class BestFixedN:
     gain_vs_n_max: float | None
     noise: float | None
     interior: bool
+    paired_mse_diff: float | None = None
+    paired_mse_ci: Interval = (None, None)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -170,6 +222,8 @@ class BestFixedN:
             f"gain_vs_n{self.n_max}": self.gain_vs_n_max,
             "noise": self.noise,
             "interior": self.interior,
+            "paired_mse_diff": self.paired_mse_diff,
+            "paired_mse_ci": list(self.paired_mse_ci),
         }
 
 
@@ -234,6 +288,8 @@ class Alg1VsLargestN:
     mean_n_alg1: float | None
     nonfinite_alg1: int
     holds: bool
+    paired_mse_diff: float | None = None
+    paired_mse_ci: Interval = (None, None)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -248,6 +304,8 @@ class Alg1VsLargestN:
             "mean_n_alg1": self.mean_n_alg1,
             "nonfinite_alg1": self.nonfinite_alg1,
             "holds": self.holds,
+            "paired_mse_diff": self.paired_mse_diff,
+            "paired_mse_ci": list(self.paired_mse_ci),
         }
 
 
@@ -275,6 +333,8 @@ class Alg1VsEmpirical(_Record):
     mean_n_alg1: float | None
     margin: float | None
     noise: float | None
+    paired_mse_diff: float | None = None
+    paired_mse_ci: Interval = (None, None)
 
 
 @dataclass(frozen=True)
@@ -433,6 +493,7 @@ def compute_claims(
     measurement: str = "crb",
     setup1: str = "setup1",
     setup2: str | None = "setup2",
+    paired: pd.DataFrame | None = None,
 ) -> list[Claim]:
     """The paper's claims C1-C4 from group moments.
 
@@ -449,6 +510,10 @@ def compute_claims(
         Experiment with the fixed-N and ``alg1`` groups at delta_los = 0 (C1-C3).
     setup2 : str or None
         Experiment with the ``empirical`` and ``alg1`` groups over delta_los (C4).
+    paired : DataFrame, optional
+        The run's paired sums (:attr:`RunResults.paired
+        <hexloc.results.RunResults.paired>`): C1, C3 and C4 then judge their margins
+        against the paired noise (module docstring).
 
     Notes
     -----
@@ -461,10 +526,22 @@ def compute_claims(
     for col, val in (("solver", solver), ("weights", weights), ("measurement", measurement)):
         if col in sel:
             sel = sel[sel[col] == val]
+    p1 = p2 = None
+    if paired is not None and not paired.empty:
+        pv = paired
+        for col, val in (
+            ("solver_a", solver),
+            ("weights_a", weights),
+            ("measurement", measurement),
+        ):
+            if col in pv:
+                pv = pv[pv[col] == val]
+        p1 = _at_zero(pv[pv["experiment"] == setup1])
+        p2 = pv[pv["experiment"] == setup2]
     m1 = _at_zero(sel[sel["experiment"] == setup1])
     stats1 = stats.pool(m1, ["h_uav", "spacing", "selector", "n_fixed"])
     fixed = stats1[stats1["selector"] == "fixed"]
-    claims = [_c1(fixed), _c2(fixed), _c3(stats1)]
+    claims = [_c1(fixed, p1), _c2(fixed), _c3(stats1, p1)]
     if setup2 is None:
         claims.append(
             _not_evaluated(
@@ -472,7 +549,7 @@ def compute_claims(
             )
         )
     else:
-        claims.append(_c4(sel[sel["experiment"] == setup2], setup2))
+        claims.append(_c4(sel[sel["experiment"] == setup2], setup2, p2))
     what = f"{solver}/{weights}, {measurement}"
     return [
         Claim(c.id, c.supported, c.evaluated, c.summary, what, c.evidence, c.counts) for c in claims
@@ -489,7 +566,7 @@ def _hr(h: float, r: float) -> str:
     return f"(h={h:g}, R={r:g})"
 
 
-def _c1(fixed: pd.DataFrame) -> Claim:
+def _c1(fixed: pd.DataFrame, paired: pd.DataFrame | None = None) -> Claim:
     if fixed.empty:
         return _not_evaluated("C1", "no fixed-N rows at delta_los = 0")
     n_lo, n_hi = int(fixed["n_fixed"].min()), int(fixed["n_fixed"].max())
@@ -505,6 +582,10 @@ def _c1(fixed: pd.DataFrame) -> Claim:
             if len(at_hi)
             else None
         )
+        pn = _paired_noise(paired, ("fixed", int(b.n_fixed)), ("fixed", n_hi), ["h_uav", "spacing"])
+        p = pn.get((float(b.h_uav), float(b.spacing)))
+        if p is not None:
+            noise = p[0]
         per.append(
             BestFixedN(
                 h_uav=float(b.h_uav),
@@ -517,6 +598,9 @@ def _c1(fixed: pd.DataFrame) -> Claim:
                 gain_vs_n_max=_f(r_hi - b.rmse),
                 noise=noise,
                 interior=bool(n_lo < b.n_fixed < n_hi),
+                # the largest N minus the best, as gain_vs_n_max
+                paired_mse_diff=None if p is None or p[1] is None else _f(-p[1]),
+                paired_mse_ci=(None, None) if p is None else _neg(p[2]),
             )
         )
     best_ns = sorted({p.best_n for p in per})
@@ -600,12 +684,18 @@ def _c2(fixed: pd.DataFrame) -> Claim:
     return Claim("C2", ok, True, text, evidence=ev, counts=_counts(fixed))
 
 
-def _c3(st: pd.DataFrame) -> Claim:
+def _neg(ci: Interval) -> Interval:
+    lo, hi = ci
+    return (None if hi is None else -hi, None if lo is None else -lo)
+
+
+def _c3(st: pd.DataFrame, paired: pd.DataFrame | None = None) -> Claim:
     fixed = st[st["selector"] == "fixed"]
     alg = st[st["selector"] == "alg1"]
     if fixed.empty or alg.empty:
         return _not_evaluated("C3", "needs fixed-N and alg1 rows at delta_los = 0")
     n_hi = int(fixed["n_fixed"].max())
+    pn = _paired_noise(paired, ("alg1", None), ("fixed", n_hi), ["h_uav", "spacing"])
     per: list[Alg1VsLargestN] = []
     excluded: list[Alg1VsLargestN] = []
     for a in alg.sort_values(["h_uav", "spacing"]).itertuples():
@@ -617,6 +707,7 @@ def _c3(st: pd.DataFrame) -> Claim:
         if f.empty:
             continue
         f = f.iloc[0]
+        p = pn.get((float(a.h_uav), float(a.spacing)))
         rec = Alg1VsLargestN(
             h_uav=float(a.h_uav),
             spacing=float(a.spacing),
@@ -626,10 +717,12 @@ def _c3(st: pd.DataFrame) -> Claim:
             rmse_n_max=_f(f.rmse),
             rmse_n_max_ci=_ci(f.rmse_lo, f.rmse_hi),
             rmse_margin=_f(a.rmse - f.rmse),
-            noise=_noise(a.rmse_lo, a.rmse_hi, f.rmse_lo, f.rmse_hi),
+            noise=p[0] if p else _noise(a.rmse_lo, a.rmse_hi, f.rmse_lo, f.rmse_hi),
             mean_n_alg1=_f(a.mean_n, 3),
             nonfinite_alg1=int(a.nonfinite),
             holds=bool(a.rmse <= f.rmse and a.mean_n < n_hi),
+            paired_mse_diff=p[1] if p else None,
+            paired_mse_ci=p[2] if p else (None, None),
         )
         (excluded if (a.h_uav, a.spacing) == _EXCLUDED_C3 else per).append(rec)
     if not per:
@@ -664,7 +757,7 @@ def _c3(st: pd.DataFrame) -> Claim:
     return Claim("C3", ok, True, text, evidence=ev, counts=_counts(alg))
 
 
-def _c4(m2: pd.DataFrame, name: str) -> Claim:
+def _c4(m2: pd.DataFrame, name: str, paired: pd.DataFrame | None = None) -> Claim:
     if m2.empty:
         return _not_evaluated("C4", f"no rows of experiment {name!r} for this variant")
     keys = ["h_uav", "spacing", "delta_los", "selector"]
@@ -679,10 +772,14 @@ def _c4(m2: pd.DataFrame, name: str) -> Claim:
     if wide.empty:
         return _not_evaluated("C4", "alg1 and empirical share no (h, R, delta_los)")
     d_lo = float(wide.index.get_level_values("delta_los").min())
+    pn = _paired_noise(
+        paired, ("alg1", None), ("empirical", None), ["h_uav", "spacing", "delta_los"]
+    )
     per = []
     for (h, r, d), w in wide.iterrows():
         if not np.isclose(d, d_lo):
             continue
+        p = pn.get((float(h), float(r), float(d)))
         per.append(
             Alg1VsEmpirical(
                 h_uav=float(h),
@@ -694,12 +791,16 @@ def _c4(m2: pd.DataFrame, name: str) -> Claim:
                 empirical_n=_f(w[("mean_n", "empirical")], 3),
                 mean_n_alg1=_f(w[("mean_n", "alg1")], 3),
                 margin=_f(w[("rmse", "alg1")] - w[("rmse", "empirical")]),
-                noise=_noise(
+                noise=p[0]
+                if p
+                else _noise(
                     w[("rmse_lo", "alg1")],
                     w[("rmse_hi", "alg1")],
                     w[("rmse_lo", "empirical")],
                     w[("rmse_hi", "empirical")],
                 ),
+                paired_mse_diff=p[1] if p else None,
+                paired_mse_ci=p[2] if p else (None, None),
             )
         )
     margins = wide[("rmse", "alg1")] - wide[("rmse", "empirical")]
@@ -843,8 +944,9 @@ def roles(moments: pd.DataFrame) -> list[Variant]:
     return out
 
 
-def robustness(moments: pd.DataFrame) -> Robustness:
-    """The claims re-evaluated for every measurement model and solver/weights present."""
+def robustness(moments: pd.DataFrame, paired: pd.DataFrame | None = None) -> Robustness:
+    """The claims re-evaluated for every measurement model and solver/weights present
+    (``paired``: as for :func:`compute_claims`)."""
     variants = []
     for v in roles(moments):
         claims = compute_claims(
@@ -854,6 +956,7 @@ def robustness(moments: pd.DataFrame) -> Robustness:
             measurement=v.measurement,
             setup1=v.setup1,
             setup2=v.setup2,
+            paired=paired,
         )
         variants.append(
             Variant(v.measurement, v.solver, v.weights, v.setup1, v.setup2, tuple(claims))

@@ -24,6 +24,25 @@ coarser grouping is the sum of the finer groups' moments (:func:`pool`), and
     RMSE / RMS CRLB over trials where both are finite; the interval from the delta method
     on the log of the ratio of the two paired means.
 
+*Paired differences* (:func:`paired_sums`, :func:`paired_finalize`): the groups of one
+sweep point share their trials (common random numbers: trial ``k`` of every selector and
+solver sees the same deployment, links and noise), so two groups compare trial by trial.
+Over the trials where both errors are finite, :math:`d_k = e_{a,k}^2 - e_{b,k}^2`; the
+sums :math:`n`, :math:`\sum e_a^2`, :math:`\sum e_b^2`, :math:`\sum d^2` add up across
+sweep points like the moments, and give
+
+``mse_diff``, ``mse_diff_lo``, ``mse_diff_hi``
+    :math:`\bar d \pm 1.96\, s_d/\sqrt{n}`, the paired 95 % interval of the difference
+    of the mean squared errors. [m^2]
+``rmse_diff``, ``rmse_diff_half``
+    :math:`\sqrt{\overline{e_a^2}} - \sqrt{\overline{e_b^2}}` over the paired trials and
+    its 95 % half-width, the MSE half-width divided by
+    :math:`\sqrt{\overline{e_a^2}} + \sqrt{\overline{e_b^2}}` (from
+    :math:`\sqrt a - \sqrt b = (a - b)/(\sqrt a + \sqrt b)`). [m]
+
+The paired interval is narrower than the two groups' separate intervals suggest: both
+errors rise and fall with the shared geometry, and the difference leaves that out.
+
 Order statistics (percentiles, medians) do not add up; they are computed per group from
 the group's values (:class:`QuantileAccumulator`), which live in one sweep point. The 95 %
 interval of a p-quantile is the distribution-free order-statistic interval
@@ -43,10 +62,13 @@ from scipy.special import bdtr
 
 __all__ = [
     "MOMENT_COLUMNS",
+    "PAIRED_COLUMNS",
     "Z95",
     "QuantileAccumulator",
     "finalize",
     "order_statistic_interval",
+    "paired_finalize",
+    "paired_sums",
     "pool",
     "rmse_summary",
     "row_moments",
@@ -260,6 +282,50 @@ def rmse_summary(rows: pd.DataFrame, keys: Sequence[str]) -> pd.DataFrame:
     for k in filled:
         out[k] = out[k].where(out[k] != -1, np.nan)
     return out
+
+
+# -- paired differences ----------------------------------------------------------------
+
+#: The additive sums of a paired comparison of groups a and b (see the module docstring).
+PAIRED_COLUMNS = [
+    "n_pair",  # trials with both errors finite
+    "sa",  # sum e_a^2 over them
+    "sb",  # sum e_b^2
+    "dd",  # sum (e_a^2 - e_b^2)^2
+]
+
+
+def paired_sums(e_a: np.ndarray, e_b: np.ndarray) -> np.ndarray:
+    """:data:`PAIRED_COLUMNS` of the errors of two groups on the same trials (element k of
+    each is trial k; a trial where either is not finite is left out). [4]"""
+    a = np.asarray(e_a, dtype=float)
+    b = np.asarray(e_b, dtype=float)
+    ok = np.isfinite(a) & np.isfinite(b)
+    a2, b2 = a[ok] ** 2, b[ok] ** 2
+    return np.array([ok.sum(), a2.sum(), b2.sum(), ((a2 - b2) ** 2).sum()], dtype=float)
+
+
+def paired_finalize(p: pd.DataFrame) -> pd.DataFrame:
+    """Paired statistics (module docstring) from :data:`PAIRED_COLUMNS` sums; the other
+    columns are kept in front. ``mse_*`` [m^2], ``rmse_*`` [m]."""
+    keys = [c for c in p.columns if c not in PAIRED_COLUMNS]
+    out = p[keys].copy()
+    n = p["n_pair"].to_numpy(dtype=float)
+    sa = p["sa"].to_numpy(dtype=float)
+    sb = p["sb"].to_numpy(dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d, half = _mean_half(sa - sb, p["dd"].to_numpy(dtype=float), n)
+        ra = np.sqrt(np.where(n > 0, sa / n, np.nan))
+        rb = np.sqrt(np.where(n > 0, sb / n, np.nan))
+        out["n_pair"] = n.astype(int)
+        out["mse_diff"] = d
+        out["mse_diff_lo"] = d - half
+        out["mse_diff_hi"] = d + half
+        out["rmse_a"] = ra
+        out["rmse_b"] = rb
+        out["rmse_diff"] = ra - rb
+        out["rmse_diff_half"] = half / (ra + rb)
+    return out.reset_index(drop=True)
 
 
 # -- order statistics ------------------------------------------------------------------

@@ -47,7 +47,11 @@ from hexloc.results.io import (
     row_columns,
 )
 
-__all__ = ["EXACT_ROWS_PER_POINT", "RunResults", "collect", "summarize"]
+__all__ = ["EXACT_ROWS_PER_POINT", "PAIR_SIDES", "RunResults", "collect", "summarize"]
+
+#: The group columns that tell two groups of one sweep point apart in a paired comparison
+#: (each appears twice in :attr:`RunResults.paired`, as ``<name>_a`` and ``<name>_b``).
+PAIR_SIDES = ["selector", "n_fixed", "solver", "weights"]
 
 #: Rows of one sweep point up to which percentiles are exact; beyond, a sketch (0.1 %).
 EXACT_ROWS_PER_POINT = 3_000_000
@@ -92,6 +96,12 @@ class RunResults:
         carry (:func:`~hexloc.results.schema.register_mean_column`).
     n_rows : int
         Rows read.
+    paired : DataFrame, [P, ...]
+        Paired comparisons of groups that share their trials (same experiment, sweep point
+        and measurement; :func:`_pairs_of_point` says which pairs): the group columns but
+        :data:`PAIR_SIDES`, those as ``<name>_a`` and ``<name>_b``, and the sums
+        :data:`~hexloc.results.stats.PAIRED_COLUMNS` of a minus b. Empty when the rows
+        carry no trial index or a group repeats one (flight epochs).
     """
 
     config: RunConfig
@@ -107,6 +117,7 @@ class RunResults:
     mean_columns: list[str] = field(default_factory=list)
     n_rows: int = 0
     root: Path | None = None
+    paired: pd.DataFrame = field(default_factory=pd.DataFrame)
 
     # -- views -------------------------------------------------------------------------
 
@@ -146,7 +157,23 @@ class RunResults:
             mean_columns=self.mean_columns,
             n_rows=int(self.table["trials"].iloc[idx].sum()) if idx.size else 0,
             root=self.root,
+            paired=(
+                self.paired[self.paired["experiment"] == experiment].reset_index(drop=True)
+                if "experiment" in self.paired
+                else self.paired
+            ),
         )
+
+    def paired_stats(self) -> pd.DataFrame:
+        """Per paired comparison: its keys and the paired statistics
+        (:func:`~hexloc.results.stats.paired_finalize`: ``mse_diff`` with its 95 % interval
+        [m^2], ``rmse_diff`` with its half-width [m]); a null ``n_fixed`` as None."""
+        if self.paired.empty:
+            return pd.DataFrame()
+        out = stats.paired_finalize(self.paired)
+        for c in ("n_fixed_a", "n_fixed_b"):
+            out[c] = pd.Series([None if v < 0 else int(v) for v in out[c]], dtype=object)
+        return out
 
     def summary_groups(self) -> pd.DataFrame:
         """The ``groups`` table of ``summary.json``: group keys, the statistics it has
@@ -179,14 +206,19 @@ class RunResults:
         return out
 
     def summary(self) -> dict[str, Any]:
-        """``summary.json``'s content: ``config`` (name) and ``groups`` (records)."""
+        """``summary.json``'s content: ``config`` (name), ``groups`` (records) and, where
+        groups share trials, ``paired`` (:meth:`paired_stats` records: a minus b)."""
         table = self.summary_groups()
         records = json.loads(table.to_json(orient="records", double_precision=15))
-        return {"config": self.config.name, "groups": records}
+        out: dict[str, Any] = {"config": self.config.name, "groups": records}
+        pst = self.paired_stats()
+        if not pst.empty:
+            out["paired"] = json.loads(pst.to_json(orient="records", double_precision=15))
+        return out
 
 
 class _Group:
-    __slots__ = ("acc", "extra", "hist", "key", "moments")
+    __slots__ = ("acc", "errors", "extra", "hist", "key", "moments", "trials")
 
     def __init__(self, key: tuple) -> None:
         self.key = key
@@ -194,6 +226,8 @@ class _Group:
         self.moments = np.zeros(len(stats.MOMENT_COLUMNS))
         self.hist = np.zeros(0, dtype=np.int64)
         self.acc = {c: stats.QuantileAccumulator() for c in ("error_3d", "error_h", "error_v")}
+        self.trials: list[np.ndarray] | None = []  # None: no trial index (no pairing)
+        self.errors: list[np.ndarray] = []  # error_3d aligned with trials
 
 
 def _codes(col: pa.ChunkedArray) -> tuple[np.ndarray | None, list[Any]]:
@@ -313,6 +347,7 @@ class _Partial:
     extra: dict[str, np.ndarray]  # name -> [G, 2] (sum, count)
     values: dict[str, list[np.ndarray]]  # column -> per group, its finite values
     rows: int
+    trials: list[tuple[np.ndarray, np.ndarray]] | None = None  # per group (trial, error_3d)
 
 
 def _reduce_batch(
@@ -364,7 +399,18 @@ def _reduce_batch(
         for c, v in values.items():
             parts = np.split(v[order], ends[:-1])
             per_group[c] = [x[np.isfinite(x)] for x in parts]
-    return _Partial(key_rows, sums, hist, extra, per_group, n)
+    trials = None
+    t = _numpy(table, "trial")
+    if t is not None and "error_3d" in values:
+        t = np.asarray(t, dtype=np.int64)
+        e = values["error_3d"]
+        if g_n == 1:
+            trials = [(t, e)]
+        else:
+            trials = list(
+                zip(np.split(t[order], ends[:-1]), np.split(e[order], ends[:-1]), strict=True)
+            )
+    return _Partial(key_rows, sums, hist, extra, per_group, n, trials)
 
 
 def _merge(part: _Partial, groups: dict[tuple, _Group]) -> None:
@@ -383,6 +429,11 @@ def _merge(part: _Partial, groups: dict[tuple, _Group]) -> None:
             g.hist[:width] += part.hist[gi]
         for c, v in part.values.items():
             g.acc[c].add(v[gi])
+        if part.trials is None:
+            g.trials = None
+        elif g.trials is not None:
+            g.trials.append(part.trials[gi][0])
+            g.errors.append(part.trials[gi][1])
 
 
 def _reduce(table: pa.Table, keys: list[str], groups: dict[tuple, _Group]) -> None:
@@ -479,10 +530,68 @@ def _parallel_partials(
         raise _Replan
 
 
+def _pairs_of_point(groups: dict[tuple, _Group], keys: list[str]) -> list[dict[str, Any]]:
+    """Paired sums of the groups of one sweep point that share their trials.
+
+    Groups pair up within the same values of every group column but
+    :data:`PAIR_SIDES`. Compared: with the same solver and weights, two selectors other
+    than ``fixed`` (a before b alphabetically), such a selector against the largest fixed
+    N, and every fixed N against the largest (a minus b: the smaller N minus the largest);
+    with the same selector, every two solver/weights. A group without a trial index or
+    with a trial index twice (flight epochs) is not paired.
+    """
+    if any(k not in keys for k in PAIR_SIDES):
+        return []
+    side = [keys.index(k) for k in PAIR_SIDES]
+    rest = [i for i in range(len(keys)) if i not in side]
+    parts: dict[tuple, list[tuple[tuple, np.ndarray, np.ndarray]]] = {}
+    for g in groups.values():
+        if not g.trials:
+            continue
+        t = np.concatenate(g.trials)
+        e = np.concatenate(g.errors)
+        if np.unique(t).size != t.size:
+            continue
+        order = np.argsort(t)
+        sk = tuple(g.key[i] for i in side)
+        parts.setdefault(tuple(g.key[i] for i in rest), []).append((sk, t[order], e[order]))
+    out = []
+    for pk, members in parts.items():
+        members.sort(key=lambda m: (m[0][0] == "fixed", str(m[0][0]), m[0][1], *map(str, m[0][2:])))
+        n_max: dict[tuple, Any] = {}
+        for (sel, nf, sv, w), _, _ in members:
+            if sel == "fixed":
+                n_max[(sv, w)] = max(n_max.get((sv, w), nf), nf)
+        for i, a in enumerate(members):
+            for b in members[i + 1 :]:
+                first, second = a, b
+                ka, kb = a[0], b[0]
+                if ka[2:] == kb[2:]:
+                    top = n_max.get(ka[2:])
+                    fa, fb = ka[0] == "fixed", kb[0] == "fixed"
+                    if fb and kb[1] != top and (not fa or ka[1] != top):
+                        continue
+                    if fa and fb and ka[1] == top:
+                        first, second = b, a
+                elif ka[:2] != kb[:2]:
+                    continue
+                _, ia, ib = np.intersect1d(
+                    first[1], second[1], assume_unique=True, return_indices=True
+                )
+                rec = {keys[j]: v for j, v in zip(rest, pk, strict=True)}
+                for name, va, vb in zip(PAIR_SIDES, first[0], second[0], strict=True):
+                    rec[f"{name}_a"], rec[f"{name}_b"] = va, vb
+                sums = stats.paired_sums(first[2][ia], second[2][ib])
+                rec.update(zip(stats.PAIRED_COLUMNS, sums, strict=True))
+                out.append(rec)
+    return out
+
+
 def _accumulate(
-    partials: Iterator[tuple[_Partial, bool]], exact_rows_per_point: int
-) -> tuple[list[tuple], int]:
+    partials: Iterator[tuple[_Partial, bool]], exact_rows_per_point: int, keys: list[str]
+) -> tuple[list[tuple], int, list[dict[str, Any]]]:
     done: list[tuple] = []
+    pairs: list[dict[str, Any]] = []
     groups: dict[tuple, _Group] = {}
     rows_in_point = 0
     n_rows = 0
@@ -496,9 +605,10 @@ def _accumulate(
                     acc.to_sketch()
         if last:
             done += _finish_point(groups)
+            pairs += _pairs_of_point(groups, keys)
             groups = {}
             rows_in_point = 0
-    return done, n_rows
+    return done, n_rows, pairs
 
 
 def _finish_point(
@@ -578,6 +688,8 @@ def collect(
     if not keys:
         keys = list(schema.GROUP_COLUMNS)
     cols = [*keys, *schema.VALUE_COLUMNS, *schema.OPTIONAL_VALUE_COLUMNS, *schema.MEAN_COLUMNS]
+    if "trial" in names:
+        cols.append("trial")
     if row_filter is None:
         parts = [f(cfg, names) for f in schema.ROW_FILTERS]
         parts = [p for p in parts if p is not None]
@@ -596,16 +708,16 @@ def collect(
         )
     if plan:
         try:
-            done, n_rows = _accumulate(
-                _parallel_partials(plan, keys, executor), exact_rows_per_point
+            done, n_rows, pairs = _accumulate(
+                _parallel_partials(plan, keys, executor), exact_rows_per_point, keys
             )
         except Exception:
             # Files that do not match the records, workers that cannot see the run
             # directory (a remote cluster) or went away: this process reads the rows
             # (and meets any error of its own again).
-            done, n_rows = _accumulate(_serial_partials(*args), exact_rows_per_point)
+            done, n_rows, pairs = _accumulate(_serial_partials(*args), exact_rows_per_point, keys)
     else:
-        done, n_rows = _accumulate(_serial_partials(*args), exact_rows_per_point)
+        done, n_rows, pairs = _accumulate(_serial_partials(*args), exact_rows_per_point, keys)
     axes: dict[tuple[str, int], dict[str, Any]] = {}
     extra: dict[tuple[str, int], dict[str, Any]] = {}
     for e in cfg.experiments:
@@ -660,7 +772,19 @@ def collect(
         mean_columns=means,
         n_rows=n_rows,
         root=store.root,
+        paired=_paired_table(pairs, keys),
     )
+
+
+def _paired_table(pairs: list[dict[str, Any]], keys: list[str]) -> pd.DataFrame:
+    """:attr:`RunResults.paired` from the point's pair records (group-key order, the
+    experiments as in the config since points come in that order)."""
+    if not pairs:
+        return pd.DataFrame()
+    rest = [k for k in keys if k not in PAIR_SIDES]
+    sides = [f"{k}_{s}" for s in ("a", "b") for k in PAIR_SIDES]
+    df = pd.DataFrame(pairs)
+    return df[[*[k for k in rest if k in df], *sides, *stats.PAIRED_COLUMNS]]
 
 
 def summarize(store: RunStore | str | Path, config: RunConfig | None = None) -> dict[str, Any]:
