@@ -136,3 +136,67 @@ def test_model_figures_follow_the_config(tmp_path: Path) -> None:
 def test_plot_run_rejects_non_run(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="not a hexloc run directory"):
         figures.plot_run(tmp_path)
+
+
+def test_no_title_of_a_run_figure_is_clipped(tmp_path: Path, monkeypatch) -> None:
+    """Every figure a run draws passes the layout rule of ``save``: after it, no title's
+    drawn extent leaves the figure (one column of panels and a long experiment name made
+    ``error_vs_n_alg1_vs_greedy``'s title overflow both sides); the eta surface's legend
+    says what its two areas are and its z label is upright."""
+    from hexloc.render import _style
+
+    seen: dict[str, list[str]] = {}
+    legends: dict[str, list[str]] = {}
+    rule = _style.keep_titles_inside
+
+    def checked(fig, **kw):
+        rule(fig, **kw)
+        key = fig.texts[0].get_text() if fig.texts else fig.axes[0].get_title()
+        seen[key] = _style.clipped_titles(fig)
+        for ax in fig.axes:
+            if ax.name == "3d":
+                assert not ax.zaxis.get_rotate_label("a long label")
+                assert ax.zaxis.label.get_rotation() == 90
+        for leg in [*fig.legends, *(ax.get_legend() for ax in fig.axes)]:
+            if leg is not None:
+                legends.setdefault(key, []).extend(t.get_text() for t in leg.get_texts())
+
+    monkeypatch.setattr(_style, "keep_titles_inside", checked)
+    root = _run(
+        tmp_path,
+        [
+            {
+                "name": "alg1_vs_greedy",
+                "sweep": {"spacing": [60.0, 120.0]},
+                "selectors": [
+                    {"name": "fixed", "n": [3, 6]},
+                    {"name": "alg1"},
+                    {"name": "crlb_greedy"},
+                ],
+                "solvers": [{"method": "gauss_newton", "weights": "rssi"}],
+            }
+        ],
+    )
+    paths = figures.plot_run(root, d2d_draws=200, workers=1)
+    assert "error_vs_n_alg1_vs_greedy" in _names(paths)
+    assert len(seen) == len(_names(paths)), "every figure went through save in this process"
+    assert {k: v for k, v in seen.items() if v} == {}
+    eta = next(v for k, v in legends.items() if "Path loss exponent" in k)
+    assert any(s.startswith("A1:") for s in eta) and any(s.startswith("A2:") for s in eta)
+
+
+def test_the_layout_rule_wraps_a_title_wider_than_its_figure() -> None:
+    from hexloc.render import _style
+
+    fig, ax = plt.subplots(figsize=(4.6, 3.6))
+    fig.suptitle("x" * 30 + " a title much wider than one narrow panel " * 3, fontsize=10)
+    ax.set_title("an axes title that is also far too long for this one small panel " * 2)
+    _style.fit(fig, top=0.75)
+    assert _style.clipped_titles(fig)
+    h = fig.get_size_inches()[1]
+    pos = ax.get_position().height * h
+    _style.keep_titles_inside(fig)
+    assert _style.clipped_titles(fig) == []
+    assert fig.get_size_inches()[1] > h  # taller by the title's added lines ...
+    assert ax.get_position().height * fig.get_size_inches()[1] == pytest.approx(pos)  # ... only
+    plt.close(fig)

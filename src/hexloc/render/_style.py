@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import io
+import textwrap
 from pathlib import Path
 
 import matplotlib
@@ -14,7 +15,7 @@ import matplotlib.pyplot as plt
 
 from hexloc.render import _sink
 
-__all__ = ["fit", "save", "styled"]
+__all__ = ["clipped_titles", "fit", "keep_titles_inside", "save", "styled"]
 
 # A fixed title height: matplotlib otherwise measures every axis' tick labels at each draw
 # to place the title above them, a third of the drawing time of these small panels.
@@ -48,6 +49,7 @@ def save(
     """
     bbox = "tight" if tight else None
     try:
+        keep_titles_inside(fig)
         png, pdf = io.BytesIO(), io.BytesIO()
         fig.savefig(
             png,
@@ -63,6 +65,88 @@ def save(
     return _sink.deliver(
         out_dir, [(f"{name}.png", png.getvalue()), (f"{name}.pdf", pdf.getvalue())]
     )
+
+
+def _titles(fig: plt.Figure) -> list[tuple[object, object]]:
+    """(title text, its axes or None for the figure's) of every non-empty title."""
+    out: list[tuple[object, object]] = []
+    sup = getattr(fig, "_suptitle", None)
+    if sup is not None and sup.get_text():
+        out.append((sup, None))
+    for ax in fig.axes:
+        for t in (ax.title, ax._left_title, ax._right_title):
+            if t.get_text():
+                out.append((t, ax))
+    return out
+
+
+#: Slack of the clipping test, in pixels (anti-aliasing of the glyphs' edges).
+_SLACK_PX = 1.0
+
+
+def clipped_titles(fig: plt.Figure) -> list[str]:
+    """The titles (the figure's and each axes') whose drawn extent is not inside the
+    figure: the text a reader would see cut at the edge."""
+    renderer = fig.canvas.get_renderer()
+    w, h = fig.bbox.width, fig.bbox.height
+    out = []
+    for t, _ in _titles(fig):
+        bb = t.get_window_extent(renderer)
+        if (
+            bb.x0 < -_SLACK_PX
+            or bb.y0 < -_SLACK_PX
+            or bb.x1 > w + _SLACK_PX
+            or bb.y1 > h + _SLACK_PX
+        ):
+            out.append(t.get_text())
+    return out
+
+
+def keep_titles_inside(fig: plt.Figure, *, margin: float = 0.02) -> None:
+    """The layout rule every saved figure passes (:func:`save` applies it): a title wider
+    than the figure (less ``margin`` on each side, a fraction of the width) is wrapped
+    onto more lines; the figure's own title makes the figure taller by the added lines,
+    the axes keeping their size and place from the bottom, so nothing it overlapped
+    before overlaps now. An axes title is made smaller first (down to 6 pt), then
+    wrapped. Measuring the texts costs no draw of the figure."""
+    renderer = fig.canvas.get_renderer()
+    room = fig.bbox.width * (1 - 2 * margin)
+    for t, ax in _titles(fig):
+        bb = t.get_window_extent(renderer)
+        if bb.width <= room and bb.x0 >= 0 and bb.x1 <= fig.bbox.width:
+            continue
+        if ax is not None:
+            while t.get_fontsize() > 6 and t.get_window_extent(renderer).width > room:
+                t.set_fontsize(t.get_fontsize() - 1)
+            bb = t.get_window_extent(renderer)
+            if bb.width <= room:
+                continue
+        text = t.get_text()
+        chars = max(10, int(len(text) * room / bb.width))
+        while True:
+            wrapped = textwrap.fill(text, chars, break_on_hyphens=False)
+            t.set_text(wrapped)
+            bb = t.get_window_extent(renderer)
+            if chars <= 10 or (bb.x0 >= 0 and bb.x1 <= fig.bbox.width and bb.width <= room):
+                break
+            chars = max(10, int(chars * 0.85))
+        if ax is None:
+            extra = (wrapped.count("\n") - text.count("\n")) * t.get_fontsize() * 1.3 / 72.0
+            if extra > 0:
+                w_in, h_in = fig.get_size_inches()
+                sp = fig.subplotpars
+                top_in, bottom_in = (1 - sp.top) * h_in, sp.bottom * h_in
+                fig.set_size_inches(w_in, h_in + extra)
+                fig.subplots_adjust(
+                    top=1 - (top_in + extra) / (h_in + extra), bottom=bottom_in / (h_in + extra)
+                )
+                renderer = fig.canvas.get_renderer()
+        # a title not centred (or made before the figure grew) is moved inside
+        bb = t.get_window_extent(renderer)
+        if bb.x0 < 0 or bb.x1 > fig.bbox.width:
+            t.set_horizontalalignment("center")
+            if ax is None:
+                t.set_x(0.5)
 
 
 def fit(

@@ -281,11 +281,17 @@ def plot_deployment(res: RunResults, exp: str, out: Path) -> list[Path]:
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
         sc0 = scs[0]
-        ax.set_title(
-            f"R = {sc0.spacing:g} m, r_K = {r_k:g} m (dotted), {len(nodes)} nodes", fontsize=9
-        )
+        ax.set_title(f"R = {sc0.spacing:g} m, {len(nodes)} nodes", fontsize=9)
         handles = [
             Line2D([], [], color="k", marker="^", ls="", label="reference nodes"),
+            Line2D(
+                [],
+                [],
+                color="0.5",
+                lw=0.8,
+                ls=":",
+                label=f"r_K = {r_k:g} m (farthest node from the centre)",
+            ),
             *[
                 Line2D([], [], color=colour[o], lw=6, alpha=0.5, label=f"uav_offset = {o:g}")
                 for o in offsets

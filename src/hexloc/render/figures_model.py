@@ -10,6 +10,7 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.patches import Patch
 
 from hexloc import channel, deployment
 from hexloc.render._style import fit, save, styled
@@ -29,7 +30,8 @@ def plot_eta_surface(
     r"""The paper's Fig. "Path loss component :math:`\eta`" over :math:`d_{2D}` and h.
 
     Area A1 (:math:`d_{2D} \le d_1`, all LOS) is drawn black, area A2 as a coloured
-    surface, as in the paper. ``name`` is the files' stem (``name.png``, ``name.pdf``).
+    surface, as in the paper; the legend says which is which. ``name`` is the files'
+    stem (``name.png``, ``name.pdf``).
     """
     d = np.linspace(0.0, d2d_max, 126)
     h = np.linspace(*h_range, 61)
@@ -47,8 +49,22 @@ def plot_eta_surface(
     ax.plot_surface(dd, hh, a1, color="black", linewidth=0, rasterized=True)
     ax.set_xlabel(r"$d_{2D}$ [m]")
     ax.set_ylabel(r"$h$ [m]")
-    ax.set_zlabel(r"$\eta$ [-]")
-    ax.set_title(r"Path loss component $\eta$ (A1 black, A2 surface), TR 36.777 UMi-AV")
+    # Upright: matplotlib turns a z label along the projected axis, which at this view
+    # reads mirrored.
+    ax.zaxis.set_rotate_label(False)
+    ax.set_zlabel(r"$\eta$ [-]", rotation=90)
+    ax.set_title(r"Path loss exponent $\eta$ over $d_{2D}$ and $h$, TR 36.777 UMi-AV")
+    fig.legend(
+        handles=[
+            Patch(color="black", label=r"A1: $d_{2D} \leq d_1$ (every link LOS)"),
+            Patch(
+                color=plt.get_cmap("viridis")(0.6), label=r"A2: $d_{2D} > d_1$, coloured by $\eta$"
+            ),
+        ],
+        loc="lower right",
+        bbox_to_anchor=(0.99, 0.01),
+        fontsize=8,
+    )
     fig.colorbar(surf, ax=ax, shrink=0.6, pad=0.1, label=r"$\eta$ in A2 [-]")
     ax.view_init(elev=25, azim=-130)
     return save(fig, out_dir, name)
