@@ -337,6 +337,49 @@ def _write_limits_table() -> None:
 _write_limits_table()
 
 
+def _write_config_reference() -> None:
+    """``docs/api/_config_reference.md``: every config key with its default, unit, allowed
+    values and meaning, one table per config table, from
+    :func:`hexloc.experiment.config.config_reference` (the config models themselves)."""
+    from hexloc.experiment.config import config_reference
+
+    titles = {
+        "": "Top level of the file",
+        "scenario": "`[scenario]`",
+        "experiments[]": "`[[experiments]]`",
+    }
+    lines: list[str] = []
+    table = None
+    for r in config_reference():
+        if r["table"] != table:
+            table = r["table"]
+            title = titles.get(table, f"`{table}`")
+            lines += [
+                "",
+                f"## {title}",
+                "",
+                "| key | default | unit | allowed values | meaning |",
+                "| --- | --- | --- | --- | --- |",
+            ]
+        cells = [
+            f"`{r['key']}`",
+            f"`{r['default']}`"
+            if r["default"] not in ("required", "unset", "(table)")
+            else r["default"],
+            r["unit"],
+            r["allowed"],
+            r["meaning"],
+        ]
+        lines.append("| " + " | ".join(_md_cell(c) for c in cells) + " |")
+    text = "\n".join(lines).lstrip() + "\n"
+    path = HERE / "api" / "_config_reference.md"
+    if not path.exists() or path.read_text() != text:
+        path.write_text(text)
+
+
+_write_config_reference()
+
+
 def _check_plugin_page() -> None:
     """Run the plugin tutorial's snippets against the code (a failure fails the build).
 
@@ -551,6 +594,7 @@ sphinx_gallery_conf = {
 
 # --- HTML -------------------------------------------------------------------------------
 html_theme = "pydata_sphinx_theme"
+
 html_title = f"hexloc {release}"
 html_static_path: list[str] = []
 html_theme_options = {

@@ -108,7 +108,7 @@ BASE = (
         ),
         (
             "trials = 0\n[[experiments]]\nname='a'\nselectors=[{name='alg1'}]\nsolvers=[{}]",
-            r"trials: .*greater than or equal to 1",
+            r"trials: is outside \[1, 1e\+09\] \(got 0\)",
         ),
         (
             "chunk_size = 15\nrng_block = 10\n[[experiments]]\nname='a'\n"
@@ -159,11 +159,11 @@ BASE = (
             "solvers=[{method='gd', options={max_iter=-5}}]",
             r"option 'max_iter' = -5 must be >= 1",
         ),
-        ("experiments = 3", r"experiments: Input should be a valid list"),
+        ("experiments = 3", r"experiments: must be a list"),
         # Every float refuses NaN and inf.
         (
             BASE + "[scenario.link]\ntx_power_dbm=nan",
-            r"scenario.link.tx_power_dbm: .*finite number \(got nan\)",
+            r"scenario.link.tx_power_dbm: must be a finite number, in dBm \(got nan\)",
         ),
         (
             BASE + "[scenario.link]\nnoise_floor_dbm=-inf",
@@ -221,7 +221,7 @@ BASE = (
         ),
         (
             BASE + "[scenario.link]\nn_paths=100",
-            r"scenario.link.n_paths: .*less than or equal to 64",
+            r"scenario.link.n_paths: is outside \[1, 64\] \(got 100\)",
         ),
         # Registries, checked when the config is read.
         (
@@ -234,7 +234,7 @@ BASE = (
         ),
         (
             "[[experiments]]\nname='a'\nselectors=[{name='alg1', n_cap='x'}]\nsolvers=[{}]",
-            r"selectors.0.n_cap: selector 'alg1': .*valid integer.* \(got 'x'\)",
+            r"selectors.0.n_cap: selector 'alg1': must be an integer.* \(got 'x'\)",
         ),
         # Duplicates, tables in sweeps.
         (
@@ -272,7 +272,7 @@ BASE = (
         ),
         (
             "trials=2000000000\n[[experiments]]\nname='a'\nselectors=[{name='alg1'}]\nsolvers=[{}]",
-            r"trials: .*less than or equal to 1000000000 \(got 2000000000\)",
+            r"trials: is outside \[1, 1e\+09\] \(got 2000000000\)",
         ),
     ],
 )

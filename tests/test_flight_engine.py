@@ -83,9 +83,9 @@ BAD = [
     ("experiments.0.flight.trajectory", "spiral", "flight.trajectory: trajectory 'spiral' is not"),
     ("experiments.0.flight.speed", -1.0, "flight.speed: speed = -1.0 must be"),
     ("experiments.0.flight.bogus", 1.0, "flight.bogus: trajectory 'line' takes no parameter"),
-    ("experiments.0.flight.rate", 0.0, "flight.rate: Input should be greater than 0"),
+    ("experiments.0.flight.rate", 0.0, "flight.rate: is outside (0, 1000] Hz (got 0.0)"),
     ("experiments.0.flight.warmup", 5.0, "flight.warmup: warmup leaves no epoch"),
-    ("experiments.0.flight.hysteresis_db", -3.0, "flight.hysteresis_db: Input should be greater"),
+    ("experiments.0.flight.hysteresis_db", -3.0, "flight.hysteresis_db: is outside [0, 100] dB"),
     ("experiments.0.flight.start", [float("nan"), 0.0], "flight.start: must be finite"),
     ("experiments.0.flight.duration", 1e9, "flight.duration: rate x duration"),
     (
@@ -114,7 +114,7 @@ BAD = [
         "trackers.0.backend: must be 'numba' or 'numpy' (got 'cuda')",
     ),
     ("experiments.0.trackers", ["ekf", "ekf"], "tracker 'ekf' is listed twice"),
-    ("experiments.0.trackers", [{"kind": "ukf"}], "trackers.0.kind: Input should be 'ekf'"),
+    ("experiments.0.trackers", [{"kind": "ukf"}], "trackers.0.kind: must be 'ekf'"),
     ("experiments.1.trackers", ["ekf"], "trackers need a flight table"),
     (
         "experiments.0.selectors",

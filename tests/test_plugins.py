@@ -84,7 +84,7 @@ def test_plugins_register_through_the_config(config_dir):
     ("selector", "match"),
     [
         ("{ name = 'farthest_first', m = 5 }", r"selectors.1.m: selector 'farthest_first' takes"),
-        ("{ name = 'farthest_first', n = 'five' }", r"selectors.1.n: .*valid integer.*'five'"),
+        ("{ name = 'farthest_first', n = 'five' }", r"selectors.1.n: .*must be an integer.*'five'"),
         ("{ name = 'farthest_first', n = 2 }", r"farthest_first: n = 2 must be >= 3"),
     ],
 )
@@ -109,7 +109,7 @@ def test_plugin_solver_options_are_validated_from_the_signature(config_dir):
 @pytest.mark.parametrize(
     ("options", "match"),
     [
-        ("{ floor = 'high' }", r"scenario.measurement.options.floor: .*valid number.*'high'"),
+        ("{ floor = 'high' }", r"scenario.measurement.options.floor: .*must be a number.*'high'"),
         ("{ floor = -1.0 }", r"scenario.measurement.options: crb_floor: floor = -1.0 must be"),
         ("{ flor = 1.0 }", r"measurement.options: must be keyword parameters of CrbFloor.*'flor'"),
     ],

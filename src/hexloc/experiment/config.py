@@ -45,7 +45,7 @@ import json
 import math
 import re
 import tomllib
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Annotated, Any, Literal, get_type_hints
 
@@ -87,7 +87,9 @@ __all__ = [
     "SpatialConfig",
     "SweepPoint",
     "TrackerConfig",
+    "attribute_docs",
     "config_hash",
+    "config_reference",
     "empirical_sources",
     "load_config",
     "parse_config",
@@ -107,8 +109,14 @@ class _FieldError(ValueError):
 
 
 class _Model(BaseModel):
+    # A string under a field is its meaning (``model_fields[name].description``), read by
+    # :func:`config_reference` and the docs' config reference page.
     model_config = ConfigDict(
-        extra="forbid", frozen=True, validate_default=True, allow_inf_nan=False
+        extra="forbid",
+        frozen=True,
+        validate_default=True,
+        allow_inf_nan=False,
+        use_attribute_docstrings=True,
     )
 
 
@@ -157,7 +165,7 @@ def _validate_params(
     except ValidationError as err:
         e = err.errors()[0]
         key = str(e["loc"][0]) if e["loc"] else label
-        msg = e["msg"].removeprefix("Value error, ")
+        msg = _pydantic_text(e, model, e["loc"])
         raise _FieldError(
             key, f"{label}: {msg}", e.get("input"), show=e["type"] != "missing"
         ) from None
@@ -206,6 +214,7 @@ def _derive_config(
     ``check`` validates further (e.g. a measurement model's options by its signature).
     """
     split = dict(split or {})
+    meanings = attribute_docs(core)
     hints = get_type_hints(core)
     limits = ENGINE_LIMITS.get(core.__name__, {})
     fields: dict[str, Any] = {}
@@ -215,14 +224,15 @@ def _derive_config(
         if f.name in split:
             lo_key, hi_key = split[f.name]
             lo, hi = default
-            fields[lo_key] = (float, lo)
-            fields[hi_key] = (float, hi)
+            what = meanings.get(f.name, "")
+            fields[lo_key] = (float, Field(lo, description=f"Lower end: {what}"))
+            fields[hi_key] = (float, Field(hi, description=f"Upper end: {what}"))
             owner[f.name] = lo_key
             continue
         tp = hints[f.name]
         if f.name in limits:
             tp = Annotated[tp, Field(**limits[f.name])]
-        fields[f.name] = (tp, default)
+        fields[f.name] = (tp, Field(default, description=meanings.get(f.name)))
         owner[f.name] = f.name
 
     def build(values: dict[str, Any]) -> Any:
@@ -255,7 +265,29 @@ def _derive_config(
         **fields,
     )
     model.to_core = lambda self: build(self.model_dump())  # type: ignore[attr-defined]
+    model.__core__ = core  # type: ignore[attr-defined]
     return model
+
+
+def attribute_docs(cls: type) -> dict[str, str]:
+    """Attribute name -> its meaning, from the numpydoc ``Attributes`` section of ``cls``'s
+    docstring (lines joined, inline markup kept)."""
+    doc = inspect.cleandoc(cls.__doc__ or "")
+    m = re.search(
+        r"^(?:Attributes|Parameters)\n-+\n(.*?)(?:\n\n[A-Z][a-z]+\n-+\n|\Z)", doc, re.S | re.M
+    )
+    if not m:
+        return {}
+    out: dict[str, str] = {}
+    name = None
+    for line in m.group(1).splitlines():
+        head = re.match(r"^(\w+)\s*:", line)
+        if head and not line.startswith(" "):
+            name = head.group(1)
+            out[name] = ""
+        elif name is not None and line.strip():
+            out[name] = (out[name] + " " + line.strip()).strip()
+    return out
 
 
 LinkConfig = _derive_config(
@@ -326,11 +358,17 @@ class TrackerConfig(_Model):
     option of :class:`EkfConfig`."""
 
     model_config = ConfigDict(
-        extra="allow", frozen=True, validate_default=True, allow_inf_nan=False
+        extra="allow",
+        frozen=True,
+        validate_default=True,
+        allow_inf_nan=False,
+        use_attribute_docstrings=True,
     )
 
     name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_\-]+$")] = "ekf"
+    """Label of the tracker's rows (column ``tracker``)."""
     kind: Literal["ekf"] = "ekf"
+    """The filter: the constant-velocity TDoA EKF (every other key is an EKF option)."""
 
     @model_validator(mode="before")
     @classmethod
@@ -405,16 +443,28 @@ class FlightConfig(_Model):
     """
 
     model_config = ConfigDict(
-        extra="allow", frozen=True, validate_default=True, allow_inf_nan=False
+        extra="allow",
+        frozen=True,
+        validate_default=True,
+        allow_inf_nan=False,
+        use_attribute_docstrings=True,
     )
 
     trajectory: str = "line"
+    """Trajectory kind: ``line``, ``waypoints``, ``lawnmower`` or ``random_waypoint``."""
     rate: Annotated[float, Field(gt=0, le=1000)] = 10.0
+    """Epochs per second. [Hz]"""
     duration: Annotated[float, Field(gt=0)] = 20.0
+    """Flight duration. [s]"""
     warmup: Annotated[float, Field(ge=0)] = 2.0
+    """Start of the flight left out of the summaries (a filter's start). [s]"""
     hysteresis_db: Annotated[float, Field(ge=0, le=100)] | None = None
+    """Margin another candidate must exceed to replace the reference node; unset or 0: the strongest
+    every epoch. [dB]"""
     clock_aware: bool = False
+    """Whether solvers and trackers know the clock model."""
     epoch_block: Annotated[int, Field(ge=1, le=1024)] = 16
+    """Epochs batched together (speed and memory only; no number changes). [-]"""
 
     @model_validator(mode="after")
     def _check(self) -> FlightConfig:
@@ -528,27 +578,51 @@ class ScenarioConfig(_Model):
     """
 
     h_uav: Annotated[float, Field(gt=0, le=300)] = 20.0
+    """UAV height above the ground. [m]"""
     spacing: Annotated[float, Field(gt=0, le=2000)] = 90.0
+    """Hex-grid spacing R between neighbouring nodes. [m]"""
     rings: Annotated[int, Field(ge=1, le=30)] | None = None
+    """Rings K of the hex grid around the centre node; unset: enough for ``n_max`` plus a margin.
+    [-]"""
     layout: str | None = None
+    """CSV of node coordinates (x, y[, z]) used instead of the hex grid, relative to the config
+    file; unset: the hex grid."""
     node_height_min: Annotated[float, Field(ge=0)] = 0.0
+    """Lowest node antenna height (heights are drawn uniformly between min and max). [m]"""
     node_height_max: Annotated[float, Field(ge=0)] = 5.0
+    """Highest node antenna height. [m]"""
     delta_los: Annotated[float, Field(ge=-1, le=1)] = 0.0
+    """Shift added to every link's LOS probability (clipped to [0, 1]). [-]"""
     channel_mode: Literal["paper", "3gpp"] = "paper"
+    """Channel model: the paper's or the 3GPP one."""
     n_max: Annotated[int, Field(ge=3, le=100)] = 20
+    """Candidate nodes per trial: the ``n_max`` strongest by RSSI. [-]"""
     altitude_std: Annotated[float, Field(gt=0)] = 1.0
+    """Standard deviation of the UAV's altimeter reading. [m]"""
     gps_std: Annotated[float, Field(gt=0, le=1e4)] = math.sqrt(5.0)
+    """Standard deviation per axis of the GPS guess the solver starts from. [m]"""
     rssi_error_std_db: Annotated[float, Field(ge=0)] = 0.0
+    """Standard deviation of the RSSI measurement error the selectors see. [dB]"""
     link: LinkConfig = LinkConfig()
+    """Link budget and multipath (the table below)."""
     measurement: MeasurementConfig = MeasurementConfig()
+    """TDoA measurement model (the table below)."""
     clock: ClockConfig = ClockConfig()  # type: ignore[valid-type]
+    """Node clocks of a flight (the table below)."""
     spatial: SpatialConfig = SpatialConfig()  # type: ignore[valid-type]
+    """Correlation distances of a flight's links (the table below)."""
     # Where the UAV is (docs/models/geometry.md): the paper's disc, moved by uav_offset x r_K
     # along uav_bearing, or uniform over the deployment (uav_placement = "area").
     uav_placement: Literal["disc", "area"] = "disc"
+    """Where the UAV is drawn: the disc of radius R/2 around the central node, or uniformly over the
+    deployment."""
     uav_offset: Annotated[float, Field(ge=0, le=MAX_UAV_OFFSET)] = 0.0
+    """Shift of the UAV's draw area from the centre, in units of the largest
+    node distance r_K. [-]"""
     uav_bearing: Annotated[float, Field(ge=-360, le=360)] = 0.0
+    """Direction of that shift, counter-clockwise from +x. [deg]"""
     uav_area_scale: Annotated[float, Field(gt=0, le=MAX_UAV_OFFSET)] = 1.0
+    """Scale of the deployment's convex hull for ``uav_placement = "area"``. [-]"""
 
     @field_validator("layout")
     @classmethod
@@ -638,10 +712,17 @@ class SelectorConfig(_Model):
     """
 
     model_config = ConfigDict(
-        extra="allow", frozen=True, validate_default=True, allow_inf_nan=False
+        extra="allow",
+        frozen=True,
+        validate_default=True,
+        allow_inf_nan=False,
+        use_attribute_docstrings=True,
     )
 
     name: str
+    """A registered selector (``fixed``, ``alg1``, ``objective``, ``crlb_greedy``,
+    ``oracle``, ``empirical``, a plugin's); every other key is one of its parameters
+    (``fixed``: ``n``; ``empirical``: ``source``)."""
 
     @model_validator(mode="after")
     def _check(self) -> SelectorConfig:
@@ -735,8 +816,14 @@ class SolverConfig(_Model):
     solver function, e.g. ``{ max_iter = 300 }``, checked against their defaults' types)."""
 
     method: str = "gauss_newton"
+    """A registered solver (``gauss_newton``, ``gd``, ``huber``, ``tukey``, ``fde``,
+    ``pseudorange``, a plugin's)."""
     weights: Literal["equal", "rssi", "true"] = "equal"
+    """Per-node standard deviation the solver weights with: equal, from the
+    RSSI, or the true one."""
     options: dict[str, Any] = {}
+    """Keyword options of the solver function (e.g. ``max_iter``), checked against their defaults'
+    types."""
 
     @model_validator(mode="after")
     def _check_options(self) -> SolverConfig:
@@ -794,14 +881,25 @@ class ExperimentConfig(_Model):
     """One experiment: scenario overrides, sweep axes, selectors and solvers."""
 
     name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_\-]+$")]
+    """Name of the experiment (column ``experiment``; letters, digits, ``_`` and ``-``)."""
     description: str = ""
+    """One line on what the experiment shows (report)."""
     trials: Annotated[int, Field(ge=1)] | None = None
+    """Trials per sweep point of this experiment; unset: the run's ``trials``. [-]"""
     scenario: dict[str, Any] = {}
+    """Scenario keys this experiment overrides (dotted for tables: ``"measurement.model"``)."""
     sweep: dict[str, list[Any]] = {}
+    """Scenario keys (dotted for tables: ``"link.bandwidth"``) and the list of values each takes;
+    the sweep points are their product."""
     selectors: Annotated[list[SelectorConfig], Field(min_length=1)]
+    """The selectors every trial is evaluated with (``{ name = ..., <parameters> }``)."""
     solvers: Annotated[list[SolverConfig], Field(min_length=1)]
+    """The solvers and weightings every selection is solved with."""
     flight: FlightConfig | None = None
+    """A flight along a trajectory instead of snapshot trials (the table
+    below); unset: snapshots."""
     trackers: list[TrackerConfig] = []
+    """Tracking filters run beside a flight's per-epoch fix."""
 
     @model_validator(mode="after")
     def _check_flight(self) -> ExperimentConfig:
@@ -877,13 +975,22 @@ class RunConfig(_Model):
     """
 
     name: str = "run"
+    """Name of the run (reports, summaries)."""
     seed: Annotated[int, Field(ge=0)] = 0
+    """Seed of every random stream of the run. [-]"""
     trials: Annotated[int, Field(ge=1, le=MAX_TRIALS)] = 1000
+    """Trials per sweep point (an experiment's ``trials`` overrides it). [-]"""
     chunk_size: Annotated[int, Field(ge=1)] = 1000
+    """Trials per stored chunk (a multiple of ``rng_block``). [-]"""
     rng_block: Annotated[int, Field(ge=1)] = 100
+    """Trials per random-stream block: results do not depend on chunking or workers. [-]"""
     plugins: tuple[PluginSpec, ...] = ()
+    """Files (relative to the config) or modules that register selectors, solvers or measurement
+    models."""
     scenario: ScenarioConfig = ScenarioConfig()
+    """The base scenario every experiment starts from (the table below)."""
     experiments: Annotated[list[ExperimentConfig], Field(min_length=1)]
+    """The experiments (``[[experiments]]``, the table below)."""
 
     @model_validator(mode="after")
     def _check(self) -> RunConfig:
@@ -1028,7 +1135,8 @@ def sweep_points(run: RunConfig, experiment: ExperimentConfig) -> list[SweepPoin
         except ValidationError as err:
             where = dict(zip(keys, combo, strict=True))
             raise ConfigError(
-                f"experiments.{experiment.name}: sweep point {where}: {_first_error(err)}"
+                f"experiments.{experiment.name}: sweep point {where}: "
+                f"{_first_error(err, ScenarioConfig, 'scenario.')}"
             ) from None
         points.append(
             SweepPoint(
@@ -1041,12 +1149,98 @@ def sweep_points(run: RunConfig, experiment: ExperimentConfig) -> list[SweepPoin
     return points
 
 
-def _first_error(err: ValidationError) -> str:
-    """``<key>: <what is wrong> (got <value>)`` of a validation error, on one line."""
+def _field_at(model: type[BaseModel], loc: Sequence[Any]) -> tuple[Any, dict[str, Any]] | None:
+    """The model field a validation error's ``loc`` names, with the core dataclass's
+    limits of that field (``{}`` for a model's own field); None where ``loc`` leaves
+    the models (a dict's key, an option)."""
+    from hexloc._validate import field_limits
+
+    cur: Any = model
+    field = None
+    md: dict[str, Any] = {}
+    for part in loc:
+        if isinstance(part, int):
+            continue
+        if cur is None or part not in cur.model_fields:
+            return None
+        field = cur.model_fields[part]
+        core = getattr(cur, "__core__", None)
+        if core is not None:
+            name = "rician_k_range" if part in ("rician_k_min", "rician_k_max") else part
+            md = {
+                **field_limits(core).get(name, {}),
+                **ENGINE_LIMITS.get(core.__name__, {}).get(name, {}),
+            }
+        else:
+            md = {}
+        cur = _nested_model(field.annotation)
+    return (field, md) if field is not None else None
+
+
+#: Pydantic's error types, rewritten in this module's words (``{allowed}``: the field's
+#: range or choices, ``{unit}``: its unit).
+_TYPE_TEXT = {
+    "greater_than": "is outside {allowed}{unit}",
+    "greater_than_equal": "is outside {allowed}{unit}",
+    "less_than": "is outside {allowed}{unit}",
+    "less_than_equal": "is outside {allowed}{unit}",
+    "float_parsing": "must be a number{unit}",
+    "float_type": "must be a number{unit}",
+    "int_parsing": "must be an integer{unit}",
+    "int_type": "must be an integer{unit}",
+    "int_from_float": "must be a whole number{unit}",
+    "finite_number": "must be a finite number{unit}",
+    "bool_parsing": "must be true or false",
+    "bool_type": "must be true or false",
+    "string_type": "must be a text",
+    "literal_error": "must be {allowed}",
+    "too_short": "must hold at least {min_length} item(s)",
+    "list_type": "must be a list",
+    "dict_type": "must be a table",
+    "model_type": "must be a table",
+    "missing": "is required",
+    "string_pattern_mismatch": "must be letters, digits, '_' and '-' only",
+    "string_too_short": "must not be empty",
+}
+
+
+def _pydantic_text(e: Mapping[str, Any], model: type[BaseModel], loc: Sequence[Any]) -> str:
+    """A pydantic error's message in the documented style, with the field's range and
+    unit (``is outside (0, 300] m``) where the models know them."""
+    template = _TYPE_TEXT.get(e["type"])
+    if template is None:
+        return str(e["msg"]).removeprefix("Value error, ").replace("Input should be", "must be")
+    found = _field_at(model, loc)
+    allowed, unit = _bounds_of(*found) if found is not None else ("", "")
+    if found is not None and not unit:
+        unit = _described_unit(found[0].description or "")
+    allowed = allowed.replace("`", "'")
+    if allowed.startswith("an integer in "):
+        allowed = allowed.removeprefix("an integer in ")
+    if e["type"] == "literal_error" and not allowed:
+        return str(e["msg"]).replace("Input should be", "must be")
+    if template.startswith("is outside") and not allowed:
+        return str(e["msg"]).replace("Input should be", "must be")
+    ctx = dict(e.get("ctx") or {})
+    unit_text = f" {unit}" if unit and unit != "-" else ""
+    if not template.startswith("is outside") and unit_text:
+        unit_text = f", in{unit_text}"
+    return template.format(allowed=allowed, unit=unit_text, **ctx)
+
+
+def _first_error(
+    err: ValidationError, model: type[BaseModel] | None = None, prefix: str = ""
+) -> str:
+    """``<key>: <what is wrong> (got <value>)`` of a validation error, on one line, in
+    this module's words with the key's range and unit (``model``: the model validated,
+    the run config by default; ``prefix``: the key's path to it)."""
+    model = RunConfig if model is None else model
     e = err.errors()[0]
     parts = [str(p) for p in e["loc"]]
-    msg = e["msg"].removeprefix("Value error, ")
+    msg = _pydantic_text(e, model, e["loc"])
     got = e.get("input")
+    if isinstance(got, dict) and parts and parts[-1] in got and e["type"] != "missing":
+        got = got[parts[-1]]
     show = e["type"] not in ("extra_forbidden", "missing") and not isinstance(got, dict)
     cause = (e.get("ctx") or {}).get("error")
     if isinstance(cause, _FieldError):
@@ -1055,8 +1249,8 @@ def _first_error(err: ValidationError) -> str:
         msg = str(cause)
     if e["type"] == "extra_forbidden":
         msg = "unknown key"
-    loc = ".".join(parts)
-    tail = f" (got {got!r})" if show and f"{got!r}" not in msg else ""
+    loc = prefix + ".".join(parts) if parts else prefix.rstrip(".")
+    tail = f" (got {got!r})" if show and f"(got {got!r})" not in msg else ""
     text = f"{loc}: {msg}{tail}" if loc else f"{msg}{tail}"
     return " ".join(text.split())
 
@@ -1260,3 +1454,155 @@ def config_hash(run: RunConfig) -> str:
     data = map_layouts(run.model_dump(mode="json"), lambda f: f"sha256:{_file_digest(f)}")
     blob = json.dumps({"config": data}, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+# -- the reference of every key ------------------------------------------------------------
+
+
+def _bounds_of(field: Any, core_md: Mapping[str, Any] | None = None) -> tuple[str, str]:
+    """(allowed values, unit) of a model field: pydantic constraints, a Literal's choices,
+    the core dataclass's limits (``core_md``)."""
+    import typing
+
+    md: dict[str, Any] = dict(core_md or {})
+
+    def visit(items: Any) -> None:
+        for m in items:
+            for key in ("ge", "gt", "le", "lt"):
+                if getattr(m, key, None) is not None:
+                    md.setdefault(key, getattr(m, key))
+            if hasattr(m, "metadata"):
+                visit(m.metadata)
+
+    visit(field.metadata)
+    choices: list[Any] = []
+
+    def visit_type(t: Any) -> None:
+        if typing.get_origin(t) is Literal:
+            choices.extend(typing.get_args(t))
+        for arg in typing.get_args(t):
+            if hasattr(arg, "metadata"):
+                visit(arg.metadata)
+            if typing.get_origin(arg) is Annotated:
+                visit(arg.__metadata__)
+            visit_type(arg)
+
+    visit_type(field.annotation)
+    if "le" in md and "lt" in md:
+        md.pop("lt")
+    unit = md.get("unit", "")
+    if md.get("boolean") or field.annotation is bool:
+        return "true or false", unit
+    if choices or "choices" in md:
+        return " or ".join(f"`{c}`" for c in (choices or md["choices"])), unit
+    lo = md.get("ge", md.get("gt"))
+    hi = md.get("le", md.get("lt"))
+    if lo is None and hi is None:
+        return "", unit
+    left = "(" if "gt" in md or lo is None else "["
+    right = ")" if "lt" in md or hi is None else "]"
+    text = (
+        f"{left}{'-inf' if lo is None else f'{lo:g}'}, {'inf' if hi is None else f'{hi:g}'}{right}"
+    )
+    if md.get("integer"):
+        text = "an integer in " + text
+    return text, unit
+
+
+_UNIT_AT_END = re.compile(r"\s*\[([^\],\s]{1,10})\](?: \(linear\))?\.?$")
+
+
+def _described_unit(description: str) -> str:
+    """The unit a field's meaning ends with (``... [m]`` -> ``m``), or ``""``."""
+    m = _UNIT_AT_END.search(" ".join(description.split()))
+    return m.group(1) if m else ""
+
+
+def _default_text(field: Any) -> str:
+    if field.is_required():
+        return "required"
+    v = field.get_default(call_default_factory=True)
+    if v is None:
+        return "unset"
+    if isinstance(v, BaseModel):
+        return "(table)"
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    if isinstance(v, str):
+        return f'"{v}"'
+    return json.dumps(v) if isinstance(v, list | dict | tuple) else str(v)
+
+
+def _nested_model(annotation: Any) -> type[BaseModel] | None:
+    import typing
+
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return annotation
+    for arg in typing.get_args(annotation):
+        found = _nested_model(arg)
+        if found is not None:
+            return found
+    return None
+
+
+def config_reference() -> list[dict[str, str]]:
+    """Every key of a config with its default, unit, allowed values and meaning, in the
+    order of the models (the run, ``[scenario]`` and its tables, ``[[experiments]]`` and
+    its lists), from the models' own fields: their constraints, their attribute
+    docstrings and, for the tables derived from a core dataclass, that class's field
+    limits and documented attributes.
+
+    Returns
+    -------
+    list of dict
+        ``table`` (``""`` for the run's top level, else e.g. ``scenario.link`` or
+        ``experiments[].selectors[]``), ``key``, ``default``, ``unit`` (the limits' unit
+        or the meaning's trailing ``[unit]``; ``-`` for a pure number), ``allowed`` and
+        ``meaning``.
+    """
+    from hexloc._validate import field_limits
+
+    out: list[dict[str, str]] = []
+
+    def walk(model: type[BaseModel], table: str) -> None:
+        core = getattr(model, "__core__", None)
+        limits = field_limits(core) if core is not None else {}
+        extra = ENGINE_LIMITS.get(core.__name__, {}) if core is not None else {}
+        nested: list[tuple[type[BaseModel], str]] = []
+        for name, field in model.model_fields.items():
+            core_name = "rician_k_range" if name in ("rician_k_min", "rician_k_max") else name
+            md = {**limits.get(core_name, {}), **extra.get(core_name, {})}
+            allowed, unit = _bounds_of(field, md)
+            meaning = " ".join((field.description or "").split())
+            m = _UNIT_AT_END.search(meaning)
+            if m and not unit:
+                unit = m.group(1)
+            if m:
+                meaning = meaning[: m.start()].rstrip()
+            meaning = re.sub(r":math:`([^`]*)`", r"{math}`\1`", meaning)
+            meaning = re.sub(r":(?:func|class|data|mod):`~?([^`]*)`", r"`\1`", meaning)
+            meaning = meaning.replace("``", "`")
+            sub = _nested_model(field.annotation)
+            is_list = "list[" in str(field.annotation) or "tuple[" in str(field.annotation)
+            out.append(
+                {
+                    "table": table,
+                    "key": name,
+                    "default": _default_text(field),
+                    "unit": unit,
+                    "allowed": allowed,
+                    "meaning": meaning,
+                }
+            )
+            if sub is not None and sub is not PluginSpec:
+                prefix = f"{table}.{name}" if table else name
+                nested.append((sub, prefix + ("[]" if is_list else "")))
+        for sub, prefix in nested:
+            walk(sub, prefix)
+            if sub is TrackerConfig:  # every other key of a tracker is an EKF option
+                walk(EkfConfig, prefix)
+
+    walk(RunConfig, "")
+    return out
