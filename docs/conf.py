@@ -595,9 +595,25 @@ sphinx_gallery_conf = {
 # --- HTML -------------------------------------------------------------------------------
 html_theme = "pydata_sphinx_theme"
 
-html_title = f"hexloc {release}"
-html_static_path: list[str] = []
+
+def _short_version(full: str) -> str:
+    """The version for the site title: ``0.1.1.dev317+gdb51eabae`` -> ``0.1.1.dev``
+    (the full one, with the commit, stays in ``release`` and the footer)."""
+    try:
+        from packaging.version import Version
+
+        v = Version(full)
+    except Exception:
+        return full.split("+")[0][:12]
+    return v.base_version + (".dev" if v.is_devrelease else "")
+
+
+html_title = f"hexloc {_short_version(release)}"
+html_static_path: list[str] = ["_static"]
+html_css_files = ["hexloc.css"]
 html_theme_options = {
+    # Twelve top-level pages do not fit one navbar row at 1280 px: four, then "More".
+    "header_links_before_dropdown": 4,
     "navigation_depth": 3,
     "show_toc_level": 2,
     "secondary_sidebar_items": ["page-toc"],
