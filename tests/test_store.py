@@ -459,6 +459,35 @@ def test_interrupt_before_any_chunk_leaves_no_folder(tmp_path):
     assert not out.exists()
 
 
+def test_interrupted_resume_of_a_complete_run_leaves_no_journal(finished, tmp_path):
+    """A signal (SIGINT, or SIGTERM, which the CLI turns into the same interrupt) during
+    ``--resume`` of a run that is already complete: the run stays as it was, with no
+    ``chunks.jsonl`` (the journal is made only when a chunk is stored)."""
+    out = _copy(finished, tmp_path / "run")
+    before = json.loads((out / "manifest.json").read_text())
+    calls = []
+
+    def progress(done: int, total: int, skipped: bool = False) -> None:
+        calls.append(done)
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run(parse_config(tiny()), out, executor=LocalExecutor(1), resume=True, progress=progress)
+    assert calls, "the resume reported progress, so the interrupt came during it"
+    assert not (out / "chunks.jsonl").exists()
+    assert json.loads((out / "manifest.json").read_text())["complete"] is True
+    assert RunStore(out).records() == before["chunks"]
+
+
+def test_an_empty_journal_is_removed_when_the_store_closes(finished, tmp_path):
+    out = _copy(finished, tmp_path / "run")
+    (out / "chunks.jsonl").write_bytes(b"")  # as an earlier version left it
+    store = RunStore(out)
+    store.open(parse_config(tiny()), resume=True)
+    store.close()
+    assert not (out / "chunks.jsonl").exists()
+
+
 def test_failed_resume_leaves_the_run_as_it_was(finished, tmp_path, monkeypatch):
     out = _incomplete(finished, tmp_path / "run")
     rec = json.loads((out / "chunks.jsonl").read_text().splitlines()[0])

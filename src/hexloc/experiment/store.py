@@ -247,6 +247,7 @@ class RunStore:
         self.root = Path(root)
         self._lock_fd: int | None = None
         self._journal: int | None = None
+        self._writing = False  # open for writing: the journal is made at the first chunk
         self._dirs: set[str] = set()
         self._created: Path | None = None  # topmost directory this process created
         self._fresh = False  # this process wrote the header
@@ -326,9 +327,11 @@ class RunStore:
                 self._reopen(allow_version_change)
             else:
                 self._create(run)
-            self._journal = os.open(
-                self.journal_path, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_CLOEXEC, 0o666
-            )
+            # The journal is made when the first chunk is stored: the resume of a complete
+            # run stores none, and a signal during it must leave no journal behind.
+            if not os.access(self.root, os.W_OK | os.X_OK):
+                raise PermissionError(errno.EACCES, os.strerror(errno.EACCES))
+            self._writing = True
         except OSError as err:
             self.remove_if_empty()
             self.close()
@@ -403,10 +406,16 @@ class RunStore:
             self._write_manifest(manifest)
 
     def close(self) -> None:
-        """Close the journal and release the lock."""
+        """Close the journal and release the lock; a journal that records nothing (left by
+        an earlier version, or emptied by a torn first line) is removed."""
         if self._journal is not None:
             os.close(self._journal)
             self._journal = None
+        if self._writing and self._lock_fd is not None:
+            with contextlib.suppress(OSError):
+                if self.journal_path.stat().st_size == 0:
+                    self.journal_path.unlink()
+        self._writing = False
         if self._lock_fd is not None:
             _HELD_LOCKS.discard(self._lock_fd)
             os.close(self._lock_fd)
@@ -789,7 +798,13 @@ class RunStore:
         tmp = None
         try:
             if self._journal is None:
-                raise StoreError(f"{self.root}: the store is not open for writing")
+                if not self._writing:
+                    raise StoreError(f"{self.root}: the store is not open for writing")
+                self._journal = os.open(
+                    self.journal_path,
+                    os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_CLOEXEC,
+                    0o666,
+                )
             if folder not in self._dirs:
                 os.makedirs(folder, exist_ok=True)
                 self._dirs.add(folder)
@@ -840,6 +855,7 @@ class RunStore:
         if self._journal is not None:
             os.close(self._journal)
             self._journal = None
+        self._writing = False
         try:
             self._write_manifest(manifest)
             self.journal_path.unlink(missing_ok=True)
