@@ -1136,7 +1136,7 @@ def sweep_points(run: RunConfig, experiment: ExperimentConfig) -> list[SweepPoin
             where = dict(zip(keys, combo, strict=True))
             raise ConfigError(
                 f"experiments.{experiment.name}: sweep point {where}: "
-                f"{_first_error(err, ScenarioConfig, 'scenario.')}"
+                f"{_first_error(err, ScenarioConfig)}"
             ) from None
         points.append(
             SweepPoint(
