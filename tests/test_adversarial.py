@@ -192,6 +192,7 @@ def test_markup_and_emoji_in_a_path_are_printed_verbatim(hexloc, tmp_path):
 # -----------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_every_solve_failing_still_prints_the_summary(hexloc, tmp_path):
     out = tmp_path / "run"
     r = hexloc("run", DATA / "all_solves_fail.toml", "--out", out, "--workers", "1", "--no-figures")
@@ -271,6 +272,7 @@ def done_run(tmp_path_factory) -> Path:
 
 
 @pytest.mark.parametrize(("argv", "needles"), [pytest.param(a, n, id=i) for i, a, n in _BAD_ARGS])
+@pytest.mark.slow
 def test_bad_arguments(hexloc, tmp_path, done_run, argv, needles):
     afile = tmp_path / "afile"
     afile.write_text("keep me")
@@ -348,6 +350,7 @@ def _stored(run: Path) -> int:
     return len(RunStore(run).records())
 
 
+@pytest.mark.slow
 def test_resume_with_emptied_chunk_list(hexloc, tmp_path, done_run):
     run = _copy_run(done_run, tmp_path)
     m = _manifest(run)
@@ -361,6 +364,7 @@ def test_resume_with_emptied_chunk_list(hexloc, tmp_path, done_run):
         r.one_error_line("manifest")
 
 
+@pytest.mark.slow
 def test_resume_recomputes_a_deleted_chunk(hexloc, tmp_path, done_run):
     run = _copy_run(done_run, tmp_path)
     m = _manifest(run)
@@ -373,6 +377,7 @@ def test_resume_recomputes_a_deleted_chunk(hexloc, tmp_path, done_run):
     assert chunk.exists()
 
 
+@pytest.mark.slow
 def test_manifest_pointing_outside_the_run_is_refused(hexloc, tmp_path, done_run):
     run = _copy_run(done_run, tmp_path)
     m = _manifest(run)
@@ -391,6 +396,7 @@ def test_manifest_pointing_outside_the_run_is_refused(hexloc, tmp_path, done_run
     assert outside.read_bytes() == b"not yours"
 
 
+@pytest.mark.slow
 def test_plot_without_rows(hexloc, tmp_path, done_run):
     run = _copy_run(done_run, tmp_path)
     shutil.rmtree(run / "rows")
@@ -431,6 +437,7 @@ def test_out_folder_cannot_be_created(hexloc, tmp_path, monkeypatch, code):
     assert not (tmp_path / "ro").exists()
 
 
+@pytest.mark.slow
 def test_disk_full_during_the_run_keeps_chunks_and_resumes(hexloc, tmp_path, monkeypatch):
     from hexloc.experiment.store import RunStore
 
@@ -456,6 +463,7 @@ def test_disk_full_during_the_run_keeps_chunks_and_resumes(hexloc, tmp_path, mon
     assert _manifest(out)["complete"] is True
 
 
+@pytest.mark.slow
 def test_read_only_while_writing_the_summary(hexloc, tmp_path, monkeypatch):
     from hexloc.experiment.store import RunStore
 
@@ -494,6 +502,7 @@ def test_out_of_memory_before_any_chunk_leaves_no_folder(hexloc, tmp_path, monke
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_plot_into_read_only_figures(hexloc, tmp_path, done_run, monkeypatch):
     from hexloc import render
 
@@ -505,6 +514,7 @@ def test_plot_into_read_only_figures(hexloc, tmp_path, done_run, monkeypatch):
     r.one_error_line(str(target), "EROFS")
 
 
+@pytest.mark.slow
 def test_figure_into_read_only_folder(hexloc, tmp_path, monkeypatch):
     import matplotlib.figure
 

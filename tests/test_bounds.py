@@ -164,6 +164,7 @@ def _masks(rng, n_masks, n_trials, n_nodes, smallest=2):
 
 
 @pytest.mark.parametrize("altitude_std", [None, 1.0])
+@pytest.mark.slow
 def test_crlb_3d_compiled_equals_the_numpy_bound_per_mask(altitude_std):
     from hexloc.bounds import tdoa_crlb_3d
 

@@ -146,6 +146,7 @@ def test_reproduce_help_shows_the_default_out(hexloc) -> None:
     assert "results/paper" in flat and "results/paper-quick" in flat
 
 
+@pytest.mark.slow
 def test_quiet_and_verbose_together_is_one_line_error(hexloc, tmp_path) -> None:
     code, out, err = hexloc("figure", "eta", "--out", tmp_path, "-q", "-v")
     assert code == 2 and out == ""
@@ -162,6 +163,7 @@ def _tiny_config(tmp_path: Path, name: str, seed: int = 7) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_quiet_verbose_and_a_true_hint_for_a_run_directory(hexloc, tmp_path) -> None:
     cfg = _tiny_config(tmp_path, "tiny")
     out = tmp_path / "run"

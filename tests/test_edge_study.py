@@ -164,6 +164,7 @@ def test_offset_beyond_the_outer_ring_puts_every_uav_outside_r_k() -> None:
     assert np.allclose(st.uav[:, 2], sc.h_uav)
 
 
+@pytest.mark.slow
 def test_offset_rows_through_the_engine(tmp_path: Path) -> None:
     """Run a whole (small) experiment: the rows record the offset, and the UAV's distance
     to its nearest node is at least the disc's clearance from the outer corner node."""
@@ -303,6 +304,7 @@ def test_edge_figures_apply_only_to_an_offset_sweep(edge_run: Path, tmp_path: Pa
     assert markdown_edge.edge_section(collect(other)) == []
 
 
+@pytest.mark.slow
 def test_edge_figures_and_report_for_a_small_edge_run(edge_run: Path) -> None:
     res = collect(edge_run).subset("edge")
     out = edge_run / "figures"
@@ -373,6 +375,7 @@ def test_console_summary_shows_the_offset_and_with_percentiles_p90(edge_run: Pat
     assert f"{g['p90_h']:.2f}/{g['p90_v']:.2f}" in pct
 
 
+@pytest.mark.slow
 def test_run_takes_a_percentiles_flag(tmp_path: Path) -> None:
     from typer.testing import CliRunner
 

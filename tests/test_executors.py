@@ -104,6 +104,7 @@ def _error_lines(stderr: str) -> list[str]:
 # -- tasks are small, results are bytes ---------------------------------------------------
 
 
+@pytest.mark.slow
 def test_tasks_are_small_and_results_are_parquet_bytes(reference):
     cfg = parse_config(tiny())
     tasks = plan(cfg, cfg.experiments[0])
@@ -210,6 +211,7 @@ def test_signal_to_the_process_group_gives_one_line(tmp_path, sig):
     _group_interrupt_gives_one_line(tmp_path, sig, ("--workers", "2"), timeout=60)
 
 
+@pytest.mark.slow
 def test_a_dead_local_worker_ends_the_run_in_one_line_and_resume_completes(reference, tmp_path):
     out = tmp_path / "run"
     cfg = parse_config(tiny(chunk_size=10))
@@ -276,6 +278,7 @@ def test_local_dask_cluster_is_tls_only_without_http(tmp_path):
                 ctx.wrap_socket(s, server_hostname="localhost").do_handshake()
 
 
+@pytest.mark.slow
 def test_tls_scheduler_without_credentials_is_one_line(monkeypatch):
     for v in ("CA_FILE", "CLIENT__CERT", "CLIENT__KEY"):
         monkeypatch.delenv(f"DASK_DISTRIBUTED__COMM__TLS__{v}", raising=False)

@@ -386,6 +386,7 @@ def test_oracle_is_an_evaluation_selector_of_the_registry():
         cls()(selection.SelectionInputs(d_rssi=np.array([[1.0, 2.0, 3.0]]), h_meas=25.0))
 
 
+@pytest.mark.slow
 def test_rows_follow_the_declared_schema(reference, tmp_path):
     import pyarrow.parquet as pq
 
@@ -434,6 +435,7 @@ def test_cli_bad_config_leaves_no_results(tmp_path):
         (["run", str(TINY), "--out", "AFILE"], "exists and is not a directory"),
     ],
 )
+@pytest.mark.slow
 def test_cli_usage_errors_are_one_line(tmp_path, args, match):
     (tmp_path / "AFILE").write_text("not a directory")
     args = [str(tmp_path / "AFILE") if a == "AFILE" else a for a in args]
@@ -449,6 +451,7 @@ def test_cli_usage_errors_are_one_line(tmp_path, args, match):
     assert len(lines) == 1 and lines[0].startswith("hexloc: error:") and match in lines[0]
 
 
+@pytest.mark.slow
 def test_cli_main_prints_one_line_error(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("seed = [")
@@ -574,6 +577,7 @@ def test_summary_matches_rows(reference, tmp_path):
     ("chunk_size", "workers"),
     [(10, 2), (40, 1), (60, 2)],
 )
+@pytest.mark.slow
 def test_same_results_for_chunk_sizes_and_workers(reference, tmp_path, chunk_size, workers):
     out = tmp_path / "run"
     run(parse_config(tiny(chunk_size=chunk_size)), out, executor=LocalExecutor(workers))
@@ -648,6 +652,7 @@ def test_sigkill_then_resume_equals_uninterrupted(reference, tmp_path):
     assert not list(out.rglob("*.tmp"))
 
 
+@pytest.mark.slow
 def test_paired_draws_across_measurement_models_and_delta_los(tmp_path):
     data = tiny(trials=30, chunk_size=10)
     data["experiments"] = [

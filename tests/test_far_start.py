@@ -36,6 +36,7 @@ def far_start():
 
 
 @pytest.mark.parametrize("method", METHODS)
+@pytest.mark.slow
 def test_converges_from_a_far_start(method, far_start):
     kw, median_gn = far_start
     sol = solve(method, **kw)

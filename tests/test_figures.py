@@ -44,6 +44,7 @@ def _check_files(paths: list[Path]) -> None:
     assert len(paths) == 2 * len(_names(paths))
 
 
+@pytest.mark.slow
 def test_model_figures(tmp_path: Path) -> None:
     eta = figures.plot_eta_surface(tmp_path)
     d2d = figures.plot_d2d_curves(tmp_path, spacing=90.0, n_draws=200)
@@ -52,6 +53,7 @@ def test_model_figures(tmp_path: Path) -> None:
     assert not plt.get_fignums()
 
 
+@pytest.mark.slow
 def test_plot_run_fixed_only(tmp_path: Path) -> None:
     """A generic run with fixed N only: no Algorithm 1, no delta_los sweep."""
     root = _run(
@@ -77,6 +79,7 @@ def test_plot_run_fixed_only(tmp_path: Path) -> None:
     assert not plt.get_fignums()
 
 
+@pytest.mark.slow
 def test_plot_run_dynamic_only_with_delta_sweep(tmp_path: Path) -> None:
     """No fixed N at all, a delta_los sweep and an axis that is not a row column."""
     root = _run(
@@ -138,6 +141,7 @@ def test_plot_run_rejects_non_run(tmp_path: Path) -> None:
         figures.plot_run(tmp_path)
 
 
+@pytest.mark.slow
 def test_no_title_of_a_run_figure_is_clipped(tmp_path: Path, monkeypatch) -> None:
     """Every figure a run draws passes the layout rule of ``save``: after it, no title's
     drawn extent leaves the figure (one column of panels and a long experiment name made

@@ -182,6 +182,7 @@ def test_flight_fields_stay_out_of_the_stream_key_at_their_defaults():
 # -- rows ---------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_rows_follow_the_schema_one_per_trial_epoch_and_estimate(tiny_run, tiny_rows):
     files = RunStore(tiny_run).files("line")
     got = pq.read_schema(files[0])
@@ -208,6 +209,7 @@ def test_rows_follow_the_schema_one_per_trial_epoch_and_estimate(tiny_run, tiny_
     assert len(still) == 6 and still["t"].isna().all() and (still["tracker"] == "").all()
 
 
+@pytest.mark.slow
 def test_trial_zero_carries_its_path_and_estimates(tiny_rows):
     df = tiny_rows[tiny_rows["experiment"] == "line"]
     t0 = df[df["trial"] == 0]
@@ -228,6 +230,7 @@ def test_trial_zero_carries_its_path_and_estimates(tiny_rows):
         np.testing.assert_array_equal(change, g["ref_changed"].to_numpy())
 
 
+@pytest.mark.slow
 def test_uav_delta_is_the_distance_to_the_nearest_node(tiny_rows):
     from hexloc import deployment
 
@@ -239,6 +242,7 @@ def test_uav_delta_is_the_distance_to_the_nearest_node(tiny_rows):
     np.testing.assert_allclose(df["uav_delta"], d.min(axis=1), atol=1e-9)
 
 
+@pytest.mark.slow
 def test_engine_rows_equal_the_flight_core(tiny_rows):
     """The chunk's rows are the core's FlightSimulation on the engine's block streams."""
     from hexloc.experiment.config import sweep_points
@@ -275,6 +279,7 @@ def test_engine_rows_equal_the_flight_core(tiny_rows):
 
 
 @pytest.mark.parametrize(("chunk_size", "workers"), [(12, 1), (3, 2)])
+@pytest.mark.slow
 def test_rows_identical_across_chunk_sizes_and_workers(tiny_rows, tmp_path, chunk_size, workers):
     d = tiny_data()
     d["chunk_size"] = chunk_size
@@ -283,6 +288,7 @@ def test_rows_identical_across_chunk_sizes_and_workers(tiny_rows, tmp_path, chun
     pd.testing.assert_frame_equal(rows(out), tiny_rows)
 
 
+@pytest.mark.slow
 def test_resume_completes_an_interrupted_flight_run(tiny_rows, tmp_path):
     out = tmp_path / "run"
     cfg = load_config(TINY)
@@ -310,6 +316,7 @@ def test_resume_completes_an_interrupted_flight_run(tiny_rows, tmp_path):
 # -- summaries ----------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_summaries_per_tracker_after_the_warm_up(tiny_run, tiny_rows):
     summary = json.loads((tiny_run / "summary.json").read_text())
     groups = [g for g in summary["groups"] if g["experiment"] == "line"]
@@ -345,6 +352,7 @@ def test_a_run_without_flights_has_no_flight_keys(tmp_path):
         assert key not in g
 
 
+@pytest.mark.slow
 def test_console_summary_shows_the_tracker(tiny_run):
     from rich.console import Console
 

@@ -45,6 +45,7 @@ def _assert_same(a, b, tol=TOL_SAME):
             np.testing.assert_allclose(ta.tracked[name], tb.tracked[name], atol=tol, rtol=0)
 
 
+@pytest.mark.slow
 def test_shapes_and_fields():
     nodes, traj, sc = _flight(5)
     res = simulate_flight(
@@ -66,6 +67,7 @@ def test_shapes_and_fields():
     np.testing.assert_allclose(e3**2, eh**2 + ev**2, rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_epoch_blocks_change_no_number():
     nodes, traj, sc = _flight(6, duration=1.3)
     a = simulate_flight(np.random.default_rng(3), nodes, traj, sc)
@@ -288,6 +290,7 @@ def _tracked_vs_snapshot(path, n_t, seed):
 @pytest.mark.parametrize(
     ("path", "n_t"), [("random_waypoint", 16), ("lawnmower", 4)], ids=["waypoints", "lawnmower"]
 )
+@pytest.mark.slow
 def test_the_default_tracker_keeps_track_through_turns(path, n_t):
     """Abrupt turns (random waypoints at 5-15 m/s, 10 Hz; a lawnmower survey, lanes 30 m
     apart, 10 m/s, 5 Hz): the default filter beats the snapshot fix in RMSE and keeps its
@@ -299,6 +302,7 @@ def test_the_default_tracker_keeps_track_through_turns(path, n_t):
     assert plain >= MIN_LOST * snap, m
 
 
+@pytest.mark.slow
 def test_the_default_tracker_keeps_its_gain_on_a_straight_line():
     m = _tracked_vs_snapshot("line", 40, seed=12)
     assert m["ekf"][0] <= MAX_LINE_RMSE * m["snapshot"][0], m

@@ -118,6 +118,7 @@ def _filterpy_run(x0, p0, steps, anchors, std, q, alt_std):
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.slow
 def test_single_trial_equals_filterpy_and_masks_equal_the_reduced_problem(backend):
     """Trial 0 uses all 7 nodes, trial 1 only 5 (padding holds NaN): each equals filterpy."""
     rng = np.random.default_rng(12)
@@ -295,6 +296,7 @@ def _assert_same(fa, fb):
     ],
     ids=["gate-reset", "no-gate", "tight-gate-position-std", "no-manoeuvre-no-reset"],
 )
+@pytest.mark.slow
 def test_compiled_step_equals_the_numpy_reference(params):
     """Epoch after epoch on random batches: the same gate decisions, resets and miss
     counts, and the same bits of states, covariances and NIS; and the batch did exercise

@@ -207,6 +207,7 @@ def _random_case(seed, t=40, c=10):
     return pos, uav, x0, std, d
 
 
+@pytest.mark.slow
 def test_three_nodes_are_the_exhaustive_optimum():
     pos, _, x0, std, _ = _random_case(31)
     t, c = std.shape
@@ -240,6 +241,7 @@ def _greedy_reference(pos, x0, std, n, alt):
 
 
 @pytest.mark.parametrize("alt", [ALT_STD, None])
+@pytest.mark.slow
 def test_greedy_matches_a_plain_loop_reference(alt):
     pos, _, x0, std, _ = _random_case(32, t=25, c=9)
     n = np.random.default_rng(0).integers(3, 10, 25)

@@ -32,6 +32,7 @@ print(sum(add_one.stats.cache_hits.values()), sum(twice.stats.cache_hits.values(
 
 
 @pytest.mark.parametrize("serial", [False, True])
+@pytest.mark.slow
 def test_cold_kernels_are_compiled_into_the_cache_once(tmp_path, serial):
     script = tmp_path / "kernels.py"
     script.write_text(CODE)

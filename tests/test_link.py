@@ -220,6 +220,7 @@ def test_three_gpp_mode_below_aerial_range():
 
 
 @pytest.mark.parametrize("h", [20.0, 30.0, 100.0])
+@pytest.mark.slow
 def test_los_fraction_matches_probability(h):
     d2d = np.array([10.0, 60.0, 150.0, 400.0, 1500.0])
     nodes = np.concatenate([_ring(d, 4) for d in d2d])  # 20 nodes, 4 per distance
@@ -237,6 +238,7 @@ def test_los_fraction_matches_probability(h):
             assert abs(ki - n * pi) / math.sqrt(n * pi * (1 - pi)) < Z_MAX
 
 
+@pytest.mark.slow
 def test_delta_los_shifts_and_clips():
     h, t = 30.0, 20000
     nodes = np.concatenate([_ring(d, 4) for d in (10.0, 150.0, 600.0)])

@@ -50,6 +50,7 @@ def _copy(src: Path, dst: Path) -> Path:
         ("tdoa", lambda s: s.replace("t,i,j,tdoa", "t,i,j,diff"), "header lacks tdoa"),
     ],
 )
+@pytest.mark.slow
 def test_bad_logs_get_one_line_naming_file_line_and_field(flight, tmp_path, table, edit, match):
     bad = _copy(flight, tmp_path / "bad")
     f = bad / f"{table}.csv"
@@ -79,6 +80,7 @@ def test_parquet_log_equals_csv(flight, tmp_path):
     np.testing.assert_array_equal(a.i, b.i)
 
 
+@pytest.mark.slow
 def test_estimators_never_read_truth(flight, tmp_path):
     """The same log without truth.csv gives the same fixes and track."""
     bare = _copy(flight, tmp_path / "bare")
@@ -89,6 +91,7 @@ def test_estimators_never_read_truth(flight, tmp_path):
     assert b.summary is None
 
 
+@pytest.mark.slow
 def test_fixes_efficient_on_a_clean_log_and_robust_with_outliers(tmp_path):
     rng = np.random.default_rng(3)
     clean = simulate_log(tmp_path / "clean", rng, duration=15.0, outlier_share=0.0)
@@ -152,6 +155,7 @@ def test_tracker_recovers_from_a_lockout():
     assert np.median(np.linalg.norm(stuck.state[:, :3] - pf, axis=1)) > 1.0
 
 
+@pytest.mark.slow
 def test_scalar_update_matches_filterpy():
     """One predict and one scalar range-difference update against filterpy's EKF."""
     filterpy = pytest.importorskip("filterpy.kalman")
@@ -195,6 +199,7 @@ def test_scalar_update_matches_filterpy():
     np.testing.assert_allclose(out.std[1], np.sqrt(np.diag(ekf2.P)), rtol=1e-9)
 
 
+@pytest.mark.slow
 def test_cli_writes_the_outputs(flight, tmp_path):
     out = tmp_path / "out"
     res = subprocess.run([sys.executable, "-m", "hexloc", "locate", str(flight), "--out",
@@ -216,6 +221,7 @@ def test_cli_writes_the_outputs(flight, tmp_path):
 
 
 @pytest.mark.parametrize("name", ["pilot-tdoa2", "pilot-tdoa3"])
+@pytest.mark.slow
 def test_real_uwb_flights(name):
     """Recorded flights: beat a plain unweighted Gauss-Newton fix on the same windows, keep
     the good fixes' share over 1 m small and the track locked."""

@@ -112,12 +112,14 @@ def _bias_rows(root: Path) -> pd.DataFrame:
     return df
 
 
+@pytest.mark.slow
 def test_rows_count_nlos_links(tiny_run: Path) -> None:
     df = _rows(tiny_run)
     np.testing.assert_array_equal(df["n_nlos"], df["n_used"] - df["n_los"])
     assert (df["n_nlos"] > 0).any() and (df["n_nlos"] == 0).any()
 
 
+@pytest.mark.slow
 def test_rows_count_excluded_nodes_for_robust_solvers(tiny_run: Path) -> None:
     df = _bias_rows(tiny_run)
     gn = df[df["solver"] == "gauss_newton"]
@@ -129,6 +131,7 @@ def test_rows_count_excluded_nodes_for_robust_solvers(tiny_run: Path) -> None:
         assert (r["n_excluded"] > 0).any(), solver
 
 
+@pytest.mark.slow
 def test_rows_are_paired_across_bias_levels(tiny_run: Path) -> None:
     """Per trial the bias levels share links, selection and bound; a row whose selected
     links are all LOS has the same error at every bias level, the others move."""
@@ -150,6 +153,7 @@ def test_rows_are_paired_across_bias_levels(tiny_run: Path) -> None:
     assert moved.mean() > MIN_MOVED
 
 
+@pytest.mark.slow
 def test_experiments_at_one_bias_share_trials(tiny_run: Path) -> None:
     """The per-bias C4 experiment sees exactly the trials of the bias sweep at its level (the
     experiment name is not part of the stream key)."""
@@ -166,6 +170,7 @@ def test_experiments_at_one_bias_share_trials(tiny_run: Path) -> None:
     np.testing.assert_array_equal(sweep["error_3d"].to_numpy(), c4["error_3d"].to_numpy())
 
 
+@pytest.mark.slow
 def test_summary_has_nlos_means(tiny_run: Path) -> None:
     groups = json.loads((tiny_run / "summary.json").read_text())["groups"]
     for g in groups:
@@ -179,6 +184,7 @@ def test_summary_has_nlos_means(tiny_run: Path) -> None:
     )
 
 
+@pytest.mark.slow
 def test_results_tables_of_the_study(tiny_run: Path) -> None:
     res = results.collect(tiny_run)
     bias = nlos.group_bias(res)
@@ -200,6 +206,7 @@ def test_results_tables_of_the_study(tiny_run: Path) -> None:
     assert all(c.claim.evaluated for c in c4)
 
 
+@pytest.mark.slow
 def test_figures_and_report_of_the_study(tiny_run: Path, tmp_path: Path) -> None:
     res = results.collect(tiny_run)
     jobs = figures_run.plan_run_figures(res)

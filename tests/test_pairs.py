@@ -67,6 +67,7 @@ def test_kit_isas_table_medians():
     assert med(star) == pytest.approx(0.804, rel=MEDIAN_RTOL)
 
 
+@pytest.mark.slow
 def test_redundant_connected_set_equals_its_star():
     """All 28 ordered pairs of 8 anchors with per-anchor errors give the star's estimate."""
     rng = np.random.default_rng(1)
@@ -86,6 +87,7 @@ def test_redundant_connected_set_equals_its_star():
         np.testing.assert_allclose(one.position[both], ref.position[both], atol=2e-6)
 
 
+@pytest.mark.slow
 def test_star_pairs_with_node_errors_are_solve():
     rng = np.random.default_rng(2)
     t_n = 50

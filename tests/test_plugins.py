@@ -177,6 +177,7 @@ def _check_rows(df: pd.DataFrame) -> None:
 
 
 @pytest.mark.parametrize("workers", [1, 2])
+@pytest.mark.slow
 def test_engine_runs_plugins_locally(config_dir, tmp_path, workers):
     cfg = load_config(config_dir / "plug.toml")
     store = run(cfg, tmp_path / f"run{workers}", executor=LocalExecutor(workers))
@@ -211,6 +212,7 @@ def test_engine_runs_plugins_on_a_dask_cluster(config_dir, tmp_path):
     pd.testing.assert_frame_equal(df, ref)
 
 
+@pytest.mark.slow
 def test_resolved_config_records_plugins_and_resume_refuses_a_changed_one(config_dir, tmp_path):
     cfg = load_config(config_dir / "plug.toml")
     out = tmp_path / "run"

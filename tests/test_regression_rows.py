@@ -61,10 +61,12 @@ def _compare(name: str, config: Path, new: pd.DataFrame | None = None) -> None:
             assert pd.Series(a).equals(pd.Series(b)), f"{name}: column {col} differs"
 
 
+@pytest.mark.slow
 def test_tiny_rows_equal_reference() -> None:
     _compare("tiny", Path(__file__).parent / "data" / "tiny.toml")
 
 
+@pytest.mark.slow
 def test_tiny_rows_equal_reference_in_small_chunks_computed_together(tmp_path) -> None:
     """Chunks of one block each, which the engine groups into submissions and computes as
     one batch per sweep point: the same rows as the reference's 20-trial chunks."""

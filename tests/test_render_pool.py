@@ -63,6 +63,7 @@ def _pdf_without_dates(data: bytes) -> bytes:
 # -- parallel equals serial ---------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_parallel_render_writes_what_serial_render_writes(tiny_run, tmp_path):
     serial = _copy(tiny_run, tmp_path, "serial")
     parallel = _copy(tiny_run, tmp_path, "parallel")
@@ -86,6 +87,7 @@ def test_parallel_render_writes_what_serial_render_writes(tiny_run, tmp_path):
     assert not plt.get_fignums()
 
 
+@pytest.mark.slow
 def test_report_draft_finishes_to_the_one_piece_report(tiny_run, tmp_path):
     root = _copy(tiny_run, tmp_path)
     render.plot_run(root, d2d_draws=100, workers=1)
@@ -99,6 +101,7 @@ def test_report_draft_finishes_to_the_one_piece_report(tiny_run, tmp_path):
     assert "## Figures" in draft.finish(pngs) and "## Figures" not in "\n".join(draft.head)
 
 
+@pytest.mark.slow
 def test_figure_workers_started_early_draw_the_model_figures_once(tiny_run, tmp_path):
     """The model figures drawn before the results exist are the ones written."""
     root = _copy(tiny_run, tmp_path)
@@ -150,6 +153,7 @@ def extra_figure():
 
 
 @pytest.mark.parametrize("workers", [1, 2])
+@pytest.mark.slow
 def test_a_failing_figure_raises_its_error_and_leaves_whole_files(
     tiny_run, tmp_path, extra_figure, workers
 ):
@@ -164,6 +168,7 @@ def test_a_failing_figure_raises_its_error_and_leaves_whole_files(
         _assert_whole(root / "figures")
 
 
+@pytest.mark.slow
 def test_a_dying_figure_worker_gives_one_error_line_and_no_partial_file(
     tiny_run, tmp_path, extra_figure, capsys
 ):
@@ -186,6 +191,7 @@ def test_a_dying_figure_worker_gives_one_error_line_and_no_partial_file(
     _assert_whole(root / "figures")
 
 
+@pytest.mark.slow
 def test_a_failed_save_writes_neither_file(tmp_path, monkeypatch):
     import matplotlib.figure
 
@@ -215,6 +221,7 @@ def test_a_write_error_names_the_figure_not_its_temporary_file(tmp_path, monkeyp
     assert info.value.filename == str(tmp_path / "a.png")
 
 
+@pytest.mark.slow
 def test_an_interrupt_while_writing_stops_the_workers(tiny_run, tmp_path, monkeypatch):
     root = _copy(tiny_run, tmp_path)
     real = _sink.write_files
@@ -297,6 +304,7 @@ def test_an_early_call_runs_once(tmp_path):
     assert counter.read_text() == "x"
 
 
+@pytest.mark.slow
 def test_a_pending_early_call_is_run_again_by_an_idle_worker_and_counted_once(tmp_path):
     counter = tmp_path / "count"
     call = Call(_slow, (str(counter), 1.0))
@@ -337,6 +345,7 @@ def test_fork_server_workers(tmp_path):
         assert pool.run([Call(_shared_len, (SHARED, 2))] * 2) == [4, 4]
 
 
+@pytest.mark.slow
 def test_importing_render_loads_no_plotting_library():
     code = "import sys, hexloc.render; print('matplotlib' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

@@ -165,6 +165,7 @@ def test_claims_each_false() -> None:
     assert sweep == {-0.4: 3, 0.0: 3}
 
 
+@pytest.mark.slow
 def test_claims_filter_variant_and_not_evaluated() -> None:
     good = _table(GOOD_FIXED, GOOD_ALG1, GOOD_S2)
     other = _table(

@@ -70,6 +70,7 @@ def test_figures_present_and_non_empty(mini_run) -> None:
             assert f.is_file() and f.stat().st_size > 0, f
 
 
+@pytest.mark.slow
 def test_report_and_summary(mini_run) -> None:
     root, figs, rep = mini_run
     assert rep == root / "report.md"

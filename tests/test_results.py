@@ -68,6 +68,7 @@ def _groups(df: pd.DataFrame):
 # -- statistics against independent computations ---------------------------------------
 
 
+@pytest.mark.slow
 def test_group_statistics_match_numpy(generic_run: Path) -> None:
     res = results.collect(generic_run)
     st = res.stats()
@@ -114,6 +115,7 @@ def test_group_statistics_match_numpy(generic_run: Path) -> None:
         )
 
 
+@pytest.mark.slow
 def test_summary_json_has_old_keys_then_percentiles(generic_run: Path) -> None:
     summary = json.loads((generic_run / "summary.json").read_text())
     g = summary["groups"][0]
@@ -181,6 +183,7 @@ def test_accumulator_matches_numpy_and_the_sketch_is_close() -> None:
     assert sketch.n == exact.n + np.isfinite(v[:100]).sum()
 
 
+@pytest.mark.slow
 def test_p90_interval_covers_at_its_nominal_rate() -> None:
     """Over many samples of an exponential distribution, the order-statistic interval of
     the 90 % point covers the true point as often as the binomial law says (>= 95 %)."""
@@ -208,6 +211,7 @@ def test_p90_interval_covers_at_its_nominal_rate() -> None:
 # -- streaming ---------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_streaming_equals_all_at_once(generic_run: Path) -> None:
     whole = results.collect(generic_run, batch_rows=10**9)
     streamed = results.collect(generic_run, batch_rows=1)  # one chunk file per batch
@@ -305,6 +309,7 @@ def test_paired_difference_by_hand() -> None:
     assert st["rmse_diff_half"] == pytest.approx(half / (ra + rb))
 
 
+@pytest.mark.slow
 def test_the_pass_pairs_groups_trial_by_trial(generic_run: Path) -> None:
     res = results.collect(generic_run)
     df = _rows(generic_run).assign(n_fixed=lambda d: d["n_fixed"].fillna(-1).astype(int))
@@ -419,6 +424,7 @@ def streaming_sides() -> list[str]:
 # -- report for a run that is not the paper's ----------------------------------------------
 
 
+@pytest.mark.slow
 def test_report_and_figures_for_a_non_paper_run(generic_run: Path) -> None:
     out = render.render_run(generic_run, d2d_draws=100, workers=1)
     names = {p.stem for p in out.figures}
@@ -529,6 +535,7 @@ def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
     return out
 
 
+@pytest.mark.slow
 def test_import_graph_has_no_cycle() -> None:
     graph = _import_graph()
     assert "hexloc.results.streaming" in graph and "hexloc.render.markdown" in graph
@@ -581,6 +588,7 @@ def test_each_module_imports_first_in_a_fresh_process() -> None:
     assert proc.returncode == 0, proc.stderr
 
 
+@pytest.mark.slow
 def test_registered_mean_column_and_row_filter(generic_run: Path) -> None:
     """What a new study plugs in: a per-group mean of its own row column, and a filter of
     the rows that enter (here: the first 12 trials)."""
@@ -608,6 +616,7 @@ def test_registered_mean_column_and_row_filter(generic_run: Path) -> None:
     assert "mean_n_los" in res.summary()["groups"][0]
 
 
+@pytest.mark.slow
 def test_results_kept_by_the_runner_render_as_a_fresh_read(tmp_path: Path) -> None:
     """``run`` keeps the results it summarised; figures and report drawn from them equal
     those of a fresh read, and the report knows the run finished."""

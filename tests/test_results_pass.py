@@ -114,6 +114,7 @@ def test_batches_do_not_depend_on_how_rows_are_split_into_files() -> None:
 
 
 @pytest.mark.parametrize("batch_rows", [1, 7, 18, 40, 10**6])
+@pytest.mark.slow
 def test_planned_batches_are_the_batches_read_in_one_process(
     small_run: Path, batch_rows: int
 ) -> None:
@@ -153,6 +154,7 @@ def test_read_file_fills_missing_columns_and_casts(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("workers", "seed", "batch_rows"), [(2, 0, 7), (3, 1, 7), (5, 2, 40), (2, 4, 10**6)]
 )
+@pytest.mark.slow
 def test_pass_in_workers_equals_the_pass_here(
     small_run: Path, monkeypatch: pytest.MonkeyPatch, workers: int, seed: int, batch_rows: int
 ) -> None:
@@ -172,6 +174,7 @@ def test_pass_in_workers_equals_the_pass_here(
     _assert_same(here, there)
 
 
+@pytest.mark.slow
 def test_pass_in_worker_processes_equals_the_pass_here(
     small_run: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -182,6 +185,7 @@ def test_pass_in_worker_processes_equals_the_pass_here(
     _assert_same(here, there)
 
 
+@pytest.mark.slow
 def test_one_worker_or_a_row_filter_reads_here(small_run: Path) -> None:
     ex = InProcess(1, 0)
     results.collect(small_run, executor=ex)
@@ -191,6 +195,7 @@ def test_one_worker_or_a_row_filter_reads_here(small_run: Path) -> None:
     assert ex.calls == 0
 
 
+@pytest.mark.slow
 def test_pass_falls_back_to_this_process(small_run: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """Files that do not match the records, or workers that cannot see the run directory:
     the same results, read here."""
@@ -205,6 +210,7 @@ def test_pass_falls_back_to_this_process(small_run: Path, monkeypatch: pytest.Mo
     _assert_same(here, results.collect(small_run, batch_rows=7, executor=InProcess(2, 0)))
 
 
+@pytest.mark.slow
 def test_key_texts_read_as_dictionaries_give_the_same_results(
     small_run: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -232,6 +238,7 @@ def test_codes_of_dictionary_texts_by_hand() -> None:
     assert codes[0] == codes[1]
 
 
+@pytest.mark.slow
 def test_a_batch_in_parts_is_the_batch(small_run: Path) -> None:
     store = RunStore(small_run)
     (b, *_) = io.plan_batches(store, store.read_config(), ["trial", "selector"], batch_rows=10**6)

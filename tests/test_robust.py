@@ -56,6 +56,7 @@ def rmse(position, truth):
 
 @pytest.mark.parametrize("node", [0, 1, 4, 9])
 @pytest.mark.parametrize("method", ["tukey", "fde"])
+@pytest.mark.slow
 def test_exact_recovery_with_one_biased_node(method, node):
     """Noise-free ranges, equal stds, one node (the reference included) 40 m too long:
     the redescending and the excluding solver recover the truth exactly and name one
@@ -72,6 +73,7 @@ def test_exact_recovery_with_one_biased_node(method, node):
 
 
 @pytest.mark.parametrize("node", [0, 3])
+@pytest.mark.slow
 def test_fde_recovers_a_biased_reference_with_unequal_weights(node):
     """The reference is the nearest node, the most heavily weighted: the fit follows it and
     its plain residual is small; the leverage-corrected statistic still finds it."""
@@ -327,6 +329,7 @@ def pipeline_inputs(bias, seed):
 
 
 @pytest.mark.parametrize("seed", [20240602, 7])
+@pytest.mark.slow
 def test_fde_costs_nothing_without_bias_and_keeps_its_gain_under_bias(seed):
     """With few nodes a chance failure of the chi-square test used to exclude a node from
     an already weak geometry (RMSE 1.16 times the plain one's for seed 20240602); the

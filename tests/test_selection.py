@@ -153,6 +153,7 @@ def test_phi_Phi_F_T1_T2_by_hand():
 
 
 @pytest.mark.parametrize("h", [20.0, 30.0])
+@pytest.mark.slow
 def test_F_prime_factorises_as_T1_T2_in_continuous_N(h):
     """F'(N) = T1(N) T2(N), N continuous, with the paper's Phi'(N) = phi(N) + phi'(N)/2.
 

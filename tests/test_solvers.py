@@ -79,6 +79,7 @@ def test_registry_names():
         )
 
 
+@pytest.mark.slow
 def test_solution_shapes_and_frozen():
     rng = np.random.default_rng(1)
     kw, _ = hex_scenario(rng, 7)
@@ -563,6 +564,7 @@ def _random_batch(seed, n_trials=600, n_nodes=20):
 @pytest.mark.parametrize("method", ["gauss_newton", "gd"])
 @pytest.mark.parametrize("altimeter", [True, False])
 @pytest.mark.parametrize("seed", [11, 12])
+@pytest.mark.slow
 def test_compiled_and_numpy_backends_agree(method, altimeter, seed):
     """The numba kernel and the vectorised numpy reference run the same rules in the same
     floating-point order: same flags and iterations, positions to BACKEND_TOL."""
@@ -703,6 +705,7 @@ def test_node_sum_is_numpys_reduction_order():
 
 @pytest.mark.parametrize("n_nodes", [4, 9, 12, 20, 27, 40, 61])
 @pytest.mark.parametrize("method", ["gauss_newton", "gd"])
+@pytest.mark.slow
 def test_compiled_kernels_sum_in_the_padded_order(method, n_nodes):
     """The kernels loop over the used nodes only but add each where its padded position
     does in the numpy reference: both backends agree bit for bit, whatever the mask."""
@@ -750,6 +753,7 @@ def test_user_solver_registers_with_our_decorator():
         SOLVERS.pop("test_start_point")
 
 
+@pytest.mark.slow
 def test_solver_modules_import_without_the_package_cycle():
     """Each solver module imports on its own in a fresh interpreter (no __init__ cycle)."""
     import subprocess
@@ -786,6 +790,7 @@ def test_bad_option_is_a_one_line_value_error(method, options, message):
 
 @pytest.mark.parametrize("method", ["gauss_newton", "gd", "chan", "huber"])
 @pytest.mark.parametrize("altimeter", [False, True])
+@pytest.mark.slow
 def test_one_problem_without_a_trial_axis(method, altimeter):
     """anchors (N, 3), range_diff (N-1,), range_std (N,), x0 (3,): the batch of one's answer,
     without the trial axis."""

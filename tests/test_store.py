@@ -72,6 +72,7 @@ class _Fault:
 # -- constant cost per chunk ---------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_work_per_chunk_does_not_grow_with_the_run(tmp_path, monkeypatch):
     """Bytes written and files touched per stored chunk are the same for the 1st and the
     500th chunk: the header is written once, the journal only appended to."""
@@ -133,6 +134,7 @@ def test_manifest_text_is_the_indented_json_with_a_line_per_chunk(n):
         assert text == json.dumps(m, indent=1, sort_keys=True)
 
 
+@pytest.mark.slow
 def test_finished_run_layout_and_header(finished):
     names = {p.name for p in finished.iterdir()}
     assert names == {"config.toml", "manifest.json", ".lock", "rows", "summary.json"}
@@ -150,6 +152,7 @@ def test_finished_run_layout_and_header(finished):
 # -- resume sees exactly the whole chunks -----------------------------------------------
 
 
+@pytest.mark.slow
 def test_resume_ignores_a_torn_last_line_and_recomputes_its_chunk(finished, reference, tmp_path):
     out = _incomplete(finished, tmp_path / "run")
     journal = out / "chunks.jsonl"
@@ -164,6 +167,7 @@ def test_resume_ignores_a_torn_last_line_and_recomputes_its_chunk(finished, refe
 
 
 @pytest.mark.parametrize("damage", ["delete", "truncate", "flip", "bad-line"])
+@pytest.mark.slow
 def test_resume_recomputes_a_missing_or_damaged_chunk_with_one_line(
     finished, reference, tmp_path, damage
 ):
@@ -192,6 +196,7 @@ def test_resume_recomputes_a_missing_or_damaged_chunk_with_one_line(
     pd.testing.assert_frame_equal(rows(RunStore(out)), reference)
 
 
+@pytest.mark.slow
 def test_resume_warns_by_default(finished, tmp_path):
     out = _incomplete(finished, tmp_path / "run")
     rec = json.loads((out / "chunks.jsonl").read_text().splitlines()[0])
@@ -264,6 +269,7 @@ def test_chunks_stored_together_must_be_consecutive(tmp_path, chunks, ok):
     store.close()
 
 
+@pytest.mark.slow
 def test_a_record_naming_a_group_file_around_another_chunk_is_refused(finished, tmp_path):
     out = _copy(finished, tmp_path / "run")
     m = json.loads((out / "manifest.json").read_text())
@@ -273,6 +279,7 @@ def test_a_record_naming_a_group_file_around_another_chunk_is_refused(finished, 
         RunStore(out).files()
 
 
+@pytest.mark.slow
 def test_grouping_of_chunks_changes_no_row_and_no_summary(tmp_path, monkeypatch):
     from hexloc.experiment import runner as runner_mod
 
@@ -290,6 +297,7 @@ def test_grouping_of_chunks_changes_no_row_and_no_summary(tmp_path, monkeypatch)
     assert summary[0] == summary[1]
 
 
+@pytest.mark.slow
 def test_completion_removes_row_files_no_record_names(finished, reference, tmp_path):
     out = _incomplete(finished, tmp_path / "run")
     stray = out / "rows/a/point-0000/chunk-00097-00098.parquet"  # no such chunks
@@ -328,6 +336,7 @@ def test_completion_removes_row_files_no_record_names(finished, reference, tmp_p
         (lambda m: m["chunks"]["a/0000/00000"].update(rows=-1), r"rows must be an integer"),
     ],
 )
+@pytest.mark.slow
 def test_tampered_manifest_is_refused_in_one_line(finished, tmp_path, edit, match):
     out = _copy(finished, tmp_path / "run")
     m = json.loads((out / "manifest.json").read_text())
@@ -342,6 +351,7 @@ def test_tampered_manifest_is_refused_in_one_line(finished, tmp_path, edit, matc
     assert json.loads((out / "manifest.json").read_text()) == m
 
 
+@pytest.mark.slow
 def test_tampered_journal_line_is_refused(finished, tmp_path):
     out = _incomplete(finished, tmp_path / "run")
     with open(out / "chunks.jsonl", "a") as f:
@@ -350,6 +360,7 @@ def test_tampered_journal_line_is_refused(finished, tmp_path):
         run(parse_config(tiny()), out, executor=LocalExecutor(1), resume=True)
 
 
+@pytest.mark.slow
 def test_manifest_that_is_not_json_is_one_line(finished, tmp_path):
     out = _copy(finished, tmp_path / "run")
     (out / "manifest.json").write_text("{not json")
@@ -410,6 +421,7 @@ def test_second_process_is_refused_with_the_folder_and_pid(finished, tmp_path):
 
 
 @pytest.mark.parametrize("err", [errno.ENOSPC, errno.EROFS, errno.EACCES])
+@pytest.mark.slow
 def test_write_fault_is_one_line_keeps_stored_chunks_and_resumes(
     reference, tmp_path, monkeypatch, err
 ):
@@ -459,6 +471,7 @@ def test_interrupt_before_any_chunk_leaves_no_folder(tmp_path):
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_interrupted_resume_of_a_complete_run_leaves_no_journal(finished, tmp_path):
     """A signal (SIGINT, or SIGTERM, which the CLI turns into the same interrupt) during
     ``--resume`` of a run that is already complete: the run stays as it was, with no
@@ -479,6 +492,7 @@ def test_interrupted_resume_of_a_complete_run_leaves_no_journal(finished, tmp_pa
     assert RunStore(out).records() == before["chunks"]
 
 
+@pytest.mark.slow
 def test_an_empty_journal_is_removed_when_the_store_closes(finished, tmp_path):
     out = _copy(finished, tmp_path / "run")
     (out / "chunks.jsonl").write_bytes(b"")  # as an earlier version left it
@@ -488,6 +502,7 @@ def test_an_empty_journal_is_removed_when_the_store_closes(finished, tmp_path):
     assert not (out / "chunks.jsonl").exists()
 
 
+@pytest.mark.slow
 def test_failed_resume_leaves_the_run_as_it_was(finished, tmp_path, monkeypatch):
     out = _incomplete(finished, tmp_path / "run")
     rec = json.loads((out / "chunks.jsonl").read_text().splitlines()[0])
@@ -514,6 +529,7 @@ def test_empirical_cycle_is_refused_before_anything_is_written(tmp_path):
 
 
 @pytest.mark.parametrize("umask", [0o022, 0o027])
+@pytest.mark.slow
 def test_results_respect_the_umask(tmp_path, umask):
     old = os.umask(umask)
     try:
@@ -528,6 +544,7 @@ def test_results_respect_the_umask(tmp_path, umask):
         assert p.stat().st_mode & 0o777 == 0o666 & ~umask, p
 
 
+@pytest.mark.slow
 def test_resume_after_a_version_change_needs_consent(finished, reference, tmp_path):
     out = _incomplete(finished, tmp_path / "run")
     m = json.loads((out / "manifest.json").read_text())
@@ -584,6 +601,7 @@ def test_a_run_of_too_many_chunks_is_refused_up_front(tmp_path):
     assert "\n" not in str(info.value) and not out.exists()
 
 
+@pytest.mark.slow
 def test_lock_file_that_cannot_be_written_is_one_line(finished, tmp_path, monkeypatch):
     out = _incomplete(finished, tmp_path / "run")
     real_open = os.open
