@@ -68,6 +68,7 @@ def _groups(df: pd.DataFrame):
 # -- statistics against independent computations ---------------------------------------
 
 
+@pytest.mark.slow
 def test_group_statistics_match_numpy(generic_run: Path) -> None:
     res = results.collect(generic_run)
     st = res.stats()
@@ -119,6 +120,7 @@ def test_group_statistics_match_numpy(generic_run: Path) -> None:
         )
 
 
+@pytest.mark.slow
 def test_summary_json_has_old_keys_then_percentiles(generic_run: Path) -> None:
     summary = json.loads((generic_run / "summary.json").read_text())
     g = summary["groups"][0]
@@ -240,6 +242,7 @@ def test_accumulator_matches_numpy_and_the_sketch_is_close() -> None:
     assert sketch.n == exact.n + np.isfinite(v[:100]).sum()
 
 
+@pytest.mark.slow
 def test_p90_interval_covers_at_its_nominal_rate() -> None:
     """Over many samples of an exponential distribution, the order-statistic interval of
     the 90 % point covers the true point as often as the binomial law says (>= 95 %)."""
@@ -267,6 +270,7 @@ def test_p90_interval_covers_at_its_nominal_rate() -> None:
 # -- streaming ---------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_streaming_equals_all_at_once(generic_run: Path) -> None:
     whole = results.collect(generic_run, batch_rows=10**9)
     streamed = results.collect(generic_run, batch_rows=1)  # one chunk file per batch
@@ -342,9 +346,144 @@ def test_claims_are_typed_and_serialise_as_before() -> None:
     assert legacy[0]["evidence"]["per_config"][0]["gain_vs_n5"] == pytest.approx(0.5, abs=1e-4)
 
 
+# -- paired comparisons (common random numbers) --------------------------------------------
+
+
+def test_paired_difference_by_hand() -> None:
+    # Trial 4 has no position for a: the pairs are (1, 2), (2, 2), (3, 1).
+    # d = e_a^2 - e_b^2 = -3, 0, 8: mean 5/3, squared deviations (196 + 25 + 361)/9, sample
+    # variance 582/18 = 97/3, so the 95 % half-width is 1.96 sqrt(97/3 / 3) = 1.96 sqrt(97)/3.
+    sums = stats.paired_sums(np.array([1.0, 2.0, 3.0, np.nan]), np.array([2.0, 2.0, 1.0, 5.0]))
+    np.testing.assert_allclose(sums, [3, 14, 9, 9 + 0 + 64])
+    st = stats.paired_finalize(
+        pd.DataFrame([dict(zip(stats.PAIRED_COLUMNS, sums, strict=True))])
+    ).iloc[0]
+    half = stats.Z95 * math.sqrt(97.0) / 3.0
+    assert st["n_pair"] == 3
+    assert st["mse_diff"] == pytest.approx(5.0 / 3.0)
+    assert st["mse_diff_lo"] == pytest.approx(5.0 / 3.0 - half)
+    assert st["mse_diff_hi"] == pytest.approx(5.0 / 3.0 + half)
+    ra, rb = math.sqrt(14.0 / 3.0), math.sqrt(3.0)
+    assert st["rmse_diff"] == pytest.approx(ra - rb)
+    assert st["rmse_diff_half"] == pytest.approx(half / (ra + rb))
+
+
+@pytest.mark.slow
+def test_the_pass_pairs_groups_trial_by_trial(generic_run: Path) -> None:
+    res = results.collect(generic_run)
+    df = _rows(generic_run).assign(n_fixed=lambda d: d["n_fixed"].fillna(-1).astype(int))
+    p = res.paired
+    # per point: alg1 - N=6, N=3 - N=6 (one solver, so no solver pairs)
+    assert len(p) == 4
+    assert set(zip(p["selector_a"], p["n_fixed_a"], p["n_fixed_b"], strict=True)) == {
+        ("alg1", -1, 6),
+        ("fixed", 3, 6),
+    }
+    for r in p.itertuples():
+        pt = df[df["point"] == r.point]
+
+        def err(sel: str, n: int, pt: pd.DataFrame = pt) -> pd.Series:
+            g = pt[(pt["selector"] == sel) & (pt["n_fixed"] == n)]
+            return g.set_index("trial")["error_3d"]
+
+        a, b = err(r.selector_a, r.n_fixed_a), err(r.selector_b, r.n_fixed_b)
+        j = pd.concat([a, b], axis=1, keys=["a", "b"]).dropna()
+        d = j["a"] ** 2 - j["b"] ** 2
+        got = stats.paired_finalize(p.iloc[[r.Index]]).iloc[0]
+        assert got["n_pair"] == len(d)
+        assert got["mse_diff"] == pytest.approx(d.mean(), rel=TOL)
+        half = stats.Z95 * d.std(ddof=1) / math.sqrt(len(d))
+        assert got["mse_diff_hi"] - got["mse_diff"] == pytest.approx(half, rel=1e-9)
+    summary = res.summary()
+    assert len(summary["paired"]) == 4
+    assert {"selector_a", "mse_diff", "mse_diff_lo", "rmse_diff_half"} <= set(summary["paired"][0])
+
+
+def test_claims_judge_a_selector_pair_by_its_paired_noise() -> None:
+    # Algorithm 1 is 0.05 m better than N = 20 on every trial, and the trials spread
+    # widely: the separate intervals overlap, the paired difference does not.
+    rng = np.random.default_rng(3)
+    base = rng.uniform(1.0, 4.0, 200)
+    rows = pd.DataFrame(
+        [
+            {
+                "experiment": "setup1",
+                "point": 0,
+                "h_uav": 20.0,
+                "spacing": 90.0,
+                "delta_los": 0.0,
+                "measurement": "crb",
+                "selector": sel,
+                "n_fixed": float(n) if sel == "fixed" else np.nan,
+                "solver": "gd",
+                "weights": "equal",
+                "n_used": n,
+                "trial": k,
+                "error_3d": e - off,
+                "converged": True,
+                "crlb_3d": 0.5,
+            }
+            for sel, n, off in (("fixed", 3, -1.0), ("fixed", 20, 0.0), ("alg1", 8, 0.05))
+            for k, e in enumerate(base)
+        ]
+    )
+    m = claims.moments_of_rows(rows)
+    e = {s: rows[rows["selector"] == s] for s in ("alg1",)}
+    f20 = rows[(rows["selector"] == "fixed") & (rows["n_fixed"] == 20)]
+    sums = stats.paired_sums(e["alg1"]["error_3d"].to_numpy(), f20["error_3d"].to_numpy())
+    paired = pd.DataFrame(
+        [
+            {
+                "experiment": "setup1",
+                "point": 0,
+                "h_uav": 20.0,
+                "spacing": 90.0,
+                "delta_los": 0.0,
+                "measurement": "crb",
+                "selector_a": "alg1",
+                "n_fixed_a": -1,
+                "solver_a": "gd",
+                "weights_a": "equal",
+                "selector_b": "fixed",
+                "n_fixed_b": 20,
+                "solver_b": "gd",
+                "weights_b": "equal",
+                **dict(zip(stats.PAIRED_COLUMNS, sums, strict=True)),
+            }
+        ]
+    )
+    plain = claims.compute_claims(m, setup2=None)[2]
+    with_pairs = claims.compute_claims(m, setup2=None, paired=paired)[2]
+    assert plain.supported and with_pairs.supported
+    assert plain.verdict == "not resolved at this trial count"
+    assert with_pairs.verdict == "supported"
+    st = stats.paired_finalize(paired).iloc[0]
+    p = with_pairs.evidence.per_config[0]
+    assert p.noise == pytest.approx(st["rmse_diff_half"], abs=1e-4)
+    assert p.noise < plain.evidence.per_config[0].noise / 5
+    assert p.paired_mse_diff == pytest.approx(st["mse_diff"], abs=1e-4)
+    assert p.paired_mse_ci[1] < 0
+    # the pair stored the other way round gives the same evidence
+    swapped = paired.rename(
+        columns={
+            f"{k}_{a}": f"{k}_{b}" for k in streaming_sides() for a, b in (("a", "b"), ("b", "a"))
+        }
+        | {"sa": "sb", "sb": "sa"}
+    )
+    again = claims.compute_claims(m, setup2=None, paired=swapped)[2].evidence.per_config[0]
+    assert again.noise == p.noise and again.paired_mse_diff == p.paired_mse_diff
+
+
+def streaming_sides() -> list[str]:
+    from hexloc.results.streaming import PAIR_SIDES
+
+    return PAIR_SIDES
+
+
 # -- report for a run that is not the paper's ----------------------------------------------
 
 
+@pytest.mark.slow
 def test_report_and_figures_for_a_non_paper_run(generic_run: Path) -> None:
     out = render.render_run(generic_run, d2d_draws=100, workers=1)
     names = {p.stem for p in out.figures}
@@ -460,6 +599,7 @@ def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
     return out
 
 
+@pytest.mark.slow
 def test_import_graph_has_no_cycle() -> None:
     graph = _import_graph()
     assert "hexloc.results.streaming" in graph and "hexloc.render.markdown" in graph
@@ -512,6 +652,7 @@ def test_each_module_imports_first_in_a_fresh_process() -> None:
     assert proc.returncode == 0, proc.stderr
 
 
+@pytest.mark.slow
 def test_registered_mean_column_and_row_filter(generic_run: Path) -> None:
     """What a new study plugs in: a per-group mean of its own row column, and a filter of
     the rows that enter (here: the first 12 trials)."""
@@ -539,6 +680,7 @@ def test_registered_mean_column_and_row_filter(generic_run: Path) -> None:
     assert "mean_n_los" in res.summary()["groups"][0]
 
 
+@pytest.mark.slow
 def test_results_kept_by_the_runner_render_as_a_fresh_read(tmp_path: Path) -> None:
     """``run`` keeps the results it summarised; figures and report drawn from them equal
     those of a fresh read, and the report knows the run finished."""
