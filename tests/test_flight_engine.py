@@ -81,13 +81,17 @@ _DEL = object()
 
 BAD = [
     ("experiments.0.flight.trajectory", "spiral", "flight.trajectory: trajectory 'spiral' is not"),
-    ("experiments.0.flight.speed", -1.0, "flight.speed: speed = -1.0 must be"),
+    ("experiments.0.flight.speed", -1.0, "flight.speed: is outside (0, 100] m/s (got -1.0)"),
     ("experiments.0.flight.bogus", 1.0, "flight.bogus: trajectory 'line' takes no parameter"),
     ("experiments.0.flight.rate", 0.0, "flight.rate: is outside (0, 1000] Hz (got 0.0)"),
     ("experiments.0.flight.warmup", 5.0, "flight.warmup: warmup leaves no epoch"),
     ("experiments.0.flight.hysteresis_db", -3.0, "flight.hysteresis_db: is outside [0, 100] dB"),
     ("experiments.0.flight.start", [float("nan"), 0.0], "flight.start: must be finite"),
-    ("experiments.0.flight.duration", 1e9, "flight.duration: rate x duration"),
+    (
+        "experiments.0.flight.duration",
+        1e9,
+        "flight.duration: is outside (0, 86400] s (got 1000000000.0)",
+    ),
     (
         "experiments.0.trackers",
         ["snapshot"],
@@ -96,7 +100,7 @@ BAD = [
     (
         "experiments.0.trackers",
         [{"name": "k", "accel_psd": -1.0}],
-        "trackers.0.accel_psd: must be a positive number (got -1.0)",
+        "trackers.0.accel_psd: is outside (0, 1e+06] m^2/s^3 (got -1.0)",
     ),
     (
         "experiments.0.trackers",
@@ -106,12 +110,12 @@ BAD = [
     (
         "experiments.0.trackers",
         [{"name": "k", "reset_after": 0}],
-        "trackers.0.reset_after: must be a positive integer",
+        "trackers.0.reset_after: is outside [1, 1000000] (got 0)",
     ),
     (
         "experiments.0.trackers",
         [{"name": "k", "backend": "cuda"}],
-        "trackers.0.backend: must be 'numba' or 'numpy' (got 'cuda')",
+        "trackers.0.backend: must be one of ['numba', 'numpy'] (got 'cuda')",
     ),
     ("experiments.0.trackers", ["ekf", "ekf"], "tracker 'ekf' is listed twice"),
     ("experiments.0.trackers", [{"kind": "ukf"}], "trackers.0.kind: must be 'ekf'"),
@@ -124,14 +128,14 @@ BAD = [
     (
         "scenario.clock.sync_interval",
         -1.0,
-        "scenario.clock.sync_interval: must be a number >= 0 (got -1.0)",
+        "scenario.clock.sync_interval: is outside [0, 3600] s (got -1.0)",
     ),
     ("scenario.clock.drift", 1.0, "scenario.clock.drift: unknown key"),
-    ("scenario.spatial.los", -5.0, "scenario.spatial.los: must be a number >= 0 [m] (got -5.0)"),
+    ("scenario.spatial.los", -5.0, "scenario.spatial.los: is outside [0, 10000] m (got -5.0)"),
     (
         "experiments.0.sweep",
         {"clock.sync_interval": [0.0, -2.0]},
-        "clock.sync_interval: must be a number >= 0 (got -2.0)",
+        "clock.sync_interval: is outside [0, 3600] s (got -2.0)",
     ),
 ]
 

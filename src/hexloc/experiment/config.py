@@ -1655,6 +1655,12 @@ def _bounds_of(field: Any, core_md: Mapping[str, Any] | None = None) -> tuple[st
 
     def visit(items: Any) -> None:
         for m in items:
+            if isinstance(m, Limits):  # this module's own limits (the config's single source)
+                for key, value in m.items():
+                    if key == "unit" and value == "-":
+                        continue
+                    md.setdefault(key, value)
+                continue
             for key in ("ge", "gt", "le", "lt"):
                 if getattr(m, key, None) is not None:
                     md.setdefault(key, getattr(m, key))
