@@ -1259,3 +1259,40 @@ def test_a_full_stdout_is_not_reported_as_a_full_disk():
     assert p.returncode != 0
     lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
     assert lines == ["hexloc: error: cannot write the output: No space left on device [ENOSPC]"]
+
+
+# -- the localizer's logs -------------------------------------------------------------------
+
+
+def _uwb_log(folder, tdoa_rows, anchors=4):
+    folder.mkdir()
+    ids = "\n".join(f"{k},{k % 2 * 5.0},{k // 2 * 5.0},{k % 3 * 1.0}" for k in range(anchors))
+    (folder / "anchors.csv").write_text("id,x,y,z\n" + ids + "\n")
+    (folder / "tdoa.csv").write_text("t,i,j,tdoa\n" + tdoa_rows)
+    return folder
+
+
+@pytest.mark.parametrize(
+    ("rows", "match"),
+    [
+        ("0.0,0,7,0.5\n0.1,1,2,0.3\n", "anchor 7 is not in anchors"),
+        ("0.0,0,1,x\n0.1,1,2,0.3\n", "line 2: tdoa: is not a finite number"),
+        ("", "no rows after the header"),
+        ("0.5,0,1,0.5\n0.1,1,2,0.3\n", "line 3: t: goes backwards"),
+        ("0.0,0,1,0.5\n0.1,0,1,0.3\n0.2,1,0,0.1\n", "every row pairs the anchors 0, 1"),
+        ("0.0,2,2,0.5\n", "pairs anchor 2 with itself"),
+    ],
+    ids=["unknown-anchor", "non-numeric", "empty", "backwards", "one-pair", "same-anchor"],
+)
+def test_bad_measurement_logs_are_one_line_and_leave_nothing(tmp_path, rows, match):
+    folder = _uwb_log(tmp_path / "log", rows)
+    out = tmp_path / "out"
+    res = subprocess.run(
+        [sys.executable, "-m", "hexloc", "locate", str(folder), "--out", str(out)],
+        capture_output=True,
+        text=True,
+    )
+    assert res.returncode == 2
+    assert res.stderr.startswith("hexloc: error: ") and res.stderr.count("\n") == 1
+    assert match in res.stderr and str(folder) in res.stderr
+    assert not out.exists()

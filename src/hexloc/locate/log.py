@@ -243,6 +243,13 @@ def read_log(folder: str | Path, *, sort_time: bool = False) -> FlightLog:
         raise LogError(
             f"{p}: {_where(p, k)}: j: pairs anchor {int(td['i'][k])} with itself (i == j)"
         )
+    used = np.unique(np.concatenate([i, j]))
+    if used.size < 3:
+        names = ", ".join(str(int(ids[k])) for k in used)
+        raise LogError(
+            f"{p}: every row pairs the anchors {names}; a position needs range differences "
+            "among at least 3 anchors (4 without an altimeter)"
+        )
     t, value = td["t"], td["tdoa"]
     order = _check_time(p, t, sort_time)
     if order is not None:
