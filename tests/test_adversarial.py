@@ -1040,6 +1040,7 @@ def test_library_readers_refuse_damaged_rows(tmp_path, done_run):
         results.collect(run)
 
 
+@pytest.mark.slow
 def test_plot_writes_a_garbage_summary_again(hexloc, tmp_path, done_run):
     run = _copy_run(done_run, tmp_path)
     good = json.loads((run / "summary.json").read_text())
@@ -1253,6 +1254,7 @@ def test_a_closed_stdout_is_no_traceback():
     assert "Traceback" not in p.stderr
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs /dev/full")
 def test_a_full_stdout_is_not_reported_as_a_full_disk():
     p = _hexloc_shell("> /dev/full")
@@ -1272,6 +1274,7 @@ def _uwb_log(folder, tdoa_rows, anchors=4):
     return folder
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("rows", "match"),
     [
