@@ -382,3 +382,43 @@ def test_stream_filter_tracks_simulated_flights(path, n_t, ratio):
         e = res.errors(key, name)[0][:, res.times >= 2.0]
         rmse[name] = np.sqrt(np.nanmean(e**2))
     assert rmse["stream"] < ratio * rmse["snapshot"]
+
+
+@pytest.mark.slow
+def test_stream_tracker_in_a_flight_config(tmp_path):
+    """A config names the stream filter as a tracker kind; its options are checked."""
+    cfg = tmp_path / "f.toml"
+    text = """name = "s"
+seed = 1
+trials = 4
+chunk_size = 4
+rng_block = 4
+[scenario]
+spacing = 60.0
+[[experiments]]
+name = "line"
+selectors = [{ name = "alg1" }]
+solvers = [{ method = "gauss_newton", weights = "rssi" }]
+[experiments.flight]
+trajectory = "line"
+start = [-100.0, 0.0]
+heading = 0.0
+speed = 10.0
+rate = 10.0
+duration = 10.0
+[[experiments.trackers]]
+name = "stream"
+kind = "stream"
+accel_psd = ACCEL
+"""
+    cfg.write_text(text.replace("ACCEL", "30.0"))
+    cmd = [sys.executable, "-m", "hexloc", "run", str(cfg), "--no-figures", "--out"]
+    res = subprocess.run([*cmd, str(tmp_path / "run")], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    rmse = {g["tracker"]: g["rmse"] for g in summary["groups"]}
+    assert rmse["stream"] < rmse["snapshot"]
+    cfg.write_text(text.replace("ACCEL", "-3.0"))
+    bad = subprocess.run([*cmd, str(tmp_path / "bad")], capture_output=True, text=True)
+    assert bad.returncode == 2
+    assert "trackers.0.accel_psd: is outside [1e-06, 1e+06] m^2/s^3 (got -3.0)" in bad.stderr

@@ -439,8 +439,10 @@ EkfConfig = _derive_config(
 class TrackerConfig(_Model):
     """A tracking filter run beside the per-epoch snapshot fix (``trackers = ["ekf"]`` or
     ``{ name = "ekf_slow", accel_psd = 0.1 }``): ``name`` labels its rows (column
-    ``tracker``), ``kind`` is the filter (the constant-velocity EKF), every other key an
-    option of :class:`EkfConfig`."""
+    ``tracker``), ``kind`` is the filter (``"ekf"``, the batched constant-velocity EKF,
+    every other key an option of :class:`EkfConfig`; or ``"stream"``, the localizer's
+    one-measurement-at-a-time filter, every other key a field of
+    :class:`hexloc.flight.stream.StreamParams`)."""
 
     model_config = ConfigDict(
         extra="allow",
@@ -452,8 +454,9 @@ class TrackerConfig(_Model):
 
     name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_\-]+$")] = "ekf"
     """Label of the tracker's rows (column ``tracker``)."""
-    kind: Literal["ekf"] = "ekf"
-    """The filter: the constant-velocity TDoA EKF (every other key is an EKF option)."""
+    kind: Literal["ekf", "stream"] = "ekf"
+    """The filter: ``ekf``, the constant-velocity TDoA EKF (every other key an EKF option), or
+    ``stream``, the localizer's filter (every other key a field of its parameters)."""
 
     @model_validator(mode="before")
     @classmethod
@@ -466,6 +469,9 @@ class TrackerConfig(_Model):
             raise _FieldError(
                 "name", "'snapshot' labels the per-epoch fix; name the tracker otherwise", self.name
             )
+        if self.kind == "stream":
+            self._stream_params()
+            return self
         try:
             EkfConfig.model_validate(self.params)
         except ValidationError as err:
@@ -489,8 +495,30 @@ class TrackerConfig(_Model):
         """The filter's options as given."""
         return dict(self.__pydantic_extra__ or {})
 
-    def to_core(self) -> EkfParams:
-        """The core :class:`~hexloc.flight.EkfParams`."""
+    def _stream_params(self) -> Any:
+        import dataclasses as dc
+
+        from hexloc.flight.stream import StreamParams
+
+        allowed = [f.name for f in dc.fields(StreamParams)]
+        for key in self.params:
+            if key not in allowed:
+                raise _FieldError(
+                    key, f"tracker 'stream' has no option {key!r} (it takes {allowed})", show=False
+                )
+        try:
+            return StreamParams(**self.params)
+        except ValueError as err:
+            m = re.match(r"tracker\.(\w+)", str(err))
+            key = m.group(1) if m else "kind"
+            text = str(err).removeprefix(f"tracker.{key}").lstrip(" =")
+            raise _FieldError(key, text, show=False) from None
+
+    def to_core(self) -> Any:
+        """The core parameters: :class:`~hexloc.flight.EkfParams` or
+        :class:`~hexloc.flight.stream.StreamParams`."""
+        if self.kind == "stream":
+            return self._stream_params()
         return EkfConfig.model_validate(self.params).to_core()  # type: ignore[attr-defined]
 
 

@@ -400,13 +400,19 @@ def _warm_up(config: RunConfig) -> None:
     from hexloc._bounds_jit import crlb_3d_kernel
 
     jobs.append((bounds.warm_up, [crlb_3d_kernel]))
-    trackers = [t.to_core() for e in config.experiments for t in e.trackers]
-    if any(t.backend == "numba" for t in trackers):
+    cores = [t.to_core() for e in config.experiments for t in e.trackers]
+    trackers = [t for t in cores if hasattr(t, "backend")]  # the EKFs
+    if len(trackers) < len(cores):  # the localizer's stream filter
+        from hexloc.flight import _stream_jit
+        from hexloc.flight.stream import warm_up as warm_up_stream
+
+        jobs.append((warm_up_stream, [_stream_jit.epoch_kernel]))
+    if any(getattr(t, "backend", None) == "numba" for t in trackers):
         from hexloc.flight import _ekf_jit
         from hexloc.flight.tracking import warm_up as warm_up_trackers
 
         jobs.append((lambda: warm_up_trackers(trackers), [_ekf_jit.step_kernel]))
-    if any(t.backend == "numba" and t.clock_states for t in trackers):
+    if any(getattr(t, "backend", None) == "numba" and t.clock_states for t in trackers):
         from hexloc.flight import _clock_ekf_jit
         from hexloc.flight.clock_ekf import warm_up as warm_up_clock
 

@@ -45,6 +45,7 @@ __all__ = [
     "StreamParams",
     "StreamTrack",
     "track",
+    "warm_up",
 ]
 
 #: Event kinds of a stream.
@@ -94,19 +95,19 @@ class StreamParams:
 
     def __post_init__(self) -> None:
         checks = {
-            "accel_psd": (self.accel_psd, 1e-6, 1e6),
-            "gate_probability": (self.gate_probability, 0.5, 1 - 1e-12),
-            "recover_time": (self.recover_time, 1e-3, 1e3),
-            "recover_rows": (self.recover_rows, 1, 1e6),
-            "recover_fixes": (self.recover_fixes, 1, 1e6),
-            "velocity_std": (self.velocity_std, 1e-6, 1e3),
-            "inflate_std": (self.inflate_std, 1e-6, 1e4),
+            "accel_psd": (self.accel_psd, 1e-6, 1e6, " m^2/s^3"),
+            "gate_probability": (self.gate_probability, 0.5, 1 - 1e-12, ""),
+            "recover_time": (self.recover_time, 1e-3, 1e3, " s"),
+            "recover_rows": (self.recover_rows, 1, 1e6, ""),
+            "recover_fixes": (self.recover_fixes, 1, 1e6, ""),
+            "velocity_std": (self.velocity_std, 1e-6, 1e3, " m/s"),
+            "inflate_std": (self.inflate_std, 1e-6, 1e4, " m"),
         }
-        for key, (value, lo, hi) in checks.items():
+        for key, (value, lo, hi, unit) in checks.items():
             if isinstance(value, bool) or not isinstance(value, int | float):
-                raise ValueError(f"tracker.{key} must be a number (got {value!r})")
+                raise ValueError(f"tracker.{key} must be a number{unit} (got {value!r})")
             if not (lo <= value <= hi):
-                raise ValueError(f"tracker.{key} = {value!r} is outside [{lo:g}, {hi:g}]")
+                raise ValueError(f"tracker.{key} is outside [{lo:g}, {hi:g}]{unit} (got {value!r})")
 
 
 @dataclass(frozen=True)
@@ -340,3 +341,12 @@ class StreamFilter:
             self.reset_after,
             self.misses,
         )
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the epoch kernel of :class:`StreamFilter` in
+    this process, before a run forks its workers."""
+    f = StreamFilter.from_position(np.array([[10.0, 10.0, 20.0]]), 5.0, StreamParams())
+    a = np.array([[[0.0, 0, 0], [60, 0, 2], [30, 52, 1], [-30, 52, 3], [0, -60, 1]]])
+    f.step(0.1, a, np.array([[1.0, 2.0, 3.0, 4.0]]), np.ones((1, 5)), None,
+           np.array([20.0]), 1.0, np.array([[10.0, 10.0, 20.0]]), 5.0)  # fmt: skip
