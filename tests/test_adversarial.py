@@ -567,6 +567,12 @@ def _hexloc_cmd(cfg: Path, out: Path) -> list[str]:
     return [sys.executable, "-m", "hexloc", "run", str(cfg), "--out", str(out)]
 
 
+def _sigint_default() -> None:
+    """In the child: SIGINT to its default, which a shell that starts a job in the
+    background sets to ignored (Python then never raises KeyboardInterrupt)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _start_run(tmp_path: Path, workers: int, *extra: str) -> tuple[subprocess.Popen, Path, Path]:
     cfg = tmp_path / "long.toml"
     cfg.write_text(_SIGNAL_CONFIG)
@@ -580,6 +586,7 @@ def _start_run(tmp_path: Path, workers: int, *extra: str) -> tuple[subprocess.Po
         text=True,
         env=env,
         start_new_session=True,
+        preexec_fn=_sigint_default,
     )
     return proc, out, cfg
 

@@ -29,8 +29,12 @@ def test_every_key_of_every_model_is_listed_with_a_meaning() -> None:
         for key in model.model_fields:
             assert (table, key) in rows, (table, key)
             assert rows[(table, key)]["meaning"], (table, key)
-    for key in config.EkfConfig.model_fields:  # a tracker's options
-        assert ("experiments[].trackers[]", key) in rows
+    for kind, model in config.TRACKER_KINDS.items():  # a tracker's options, per kind
+        for key in model.model_fields:
+            row = rows[(f"experiments[].trackers[] (kind = {kind})", key)]
+            assert row["meaning"], (kind, key)
+    stream = rows[("experiments[].trackers[] (kind = stream)", "accel_psd")]
+    assert (stream["default"], stream["unit"]) == ("1", "m^2/s^3")
 
 
 def test_scenario_defaults_units_and_bounds_are_the_models() -> None:

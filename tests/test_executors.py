@@ -49,6 +49,12 @@ def _long_config(tmp_path: Path) -> Path:
     return path
 
 
+def _sigint_default() -> None:
+    """In the child: SIGINT to its default, which a shell that starts a job in the
+    background sets to ignored (Python then never raises KeyboardInterrupt)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _start(tmp_path: Path, out: Path, *extra: str) -> subprocess.Popen:
     cmd = [sys.executable, "-m", "hexloc", "run", str(_long_config(tmp_path)), "--out", str(out)]
     return subprocess.Popen(
@@ -57,6 +63,7 @@ def _start(tmp_path: Path, out: Path, *extra: str) -> subprocess.Popen:
         stderr=subprocess.PIPE,
         text=True,
         start_new_session=True,  # its own process group, as a shell job has
+        preexec_fn=_sigint_default,
         env={**os.environ, "COLUMNS": "200"},
     )
 

@@ -211,7 +211,9 @@ def test_compiled_kernel_equals_the_numpy_reference_in_a_flight(aware):
 def test_errors_and_the_tracker_option():
     with pytest.raises(ValueError, match="clock_states"):
         EkfParams(clock_states=1, backend="numpy")
-    core = TrackerConfig.model_validate({"name": "ekf_clock", "clock_states": True}).to_core()
+    core = TrackerConfig.model_validate(
+        {"name": "ekf_clock", "kind": "ekf", "clock_states": True}
+    ).to_core()
     assert core.clock_states and core.backend == "numba"
     f = ClockTdoaEkf.from_position(np.zeros((1, 3)), 2.0, NUMPY, 3, ClockParams(), 1e-9, [0.0])
     with pytest.raises(ValueError, match="node_ids"):

@@ -105,20 +105,31 @@ BAD = [
     (
         "experiments.0.trackers",
         [{"name": "k", "q": 1.0}],
-        "trackers.0.q: tracker 'ekf' has no option 'q'",
+        "trackers.0.q: tracker kind 'stream' has no option 'q'",
     ),
     (
         "experiments.0.trackers",
-        [{"name": "k", "reset_after": 0}],
+        [{"name": "k", "kind": "ekf", "reset_after": 0}],
         "trackers.0.reset_after: is outside [1, 1000000] (got 0)",
     ),
     (
         "experiments.0.trackers",
-        [{"name": "k", "backend": "cuda"}],
+        [{"name": "k", "reset_after": -1}],
+        "trackers.0.reset_after: is outside [0, 1e+06] (got -1)",
+    ),
+    (
+        "experiments.0.trackers",
+        [{"name": "k", "clock_states": True}],
+        "trackers.0.clock_states: tracker kind 'stream' has no option 'clock_states' (an option "
+        "of kind = 'ekf')",
+    ),
+    (
+        "experiments.0.trackers",
+        [{"name": "k", "kind": "ekf", "backend": "cuda"}],
         "trackers.0.backend: must be one of ['numba', 'numpy'] (got 'cuda')",
     ),
     ("experiments.0.trackers", ["ekf", "ekf"], "tracker 'ekf' is listed twice"),
-    ("experiments.0.trackers", [{"kind": "ukf"}], "trackers.0.kind: must be 'ekf'"),
+    ("experiments.0.trackers", [{"kind": "ukf"}], "trackers.0.kind: must be 'stream' or 'ekf'"),
     ("experiments.1.trackers", ["ekf"], "trackers need a flight table"),
     (
         "experiments.0.selectors",
@@ -156,19 +167,24 @@ def test_flight_config_errors_are_one_line(path, value, message):
 
 def test_flight_config_is_derived_from_the_core():
     from hexloc.flight import ClockParams, EkfParams, SpatialParams
+    from hexloc.flight.stream import StreamParams
 
     cfg = load_config(TINY)
     e = cfg.experiments[0]
     assert e.flight.n_epochs == 15 and e.flight.warmup == 1.0
     assert e.flight.options == {"start": [-60.0, 0.0], "heading": 0.0, "speed": 10.0}
     assert [t.name for t in e.trackers] == ["ekf"]
-    assert e.trackers[0].to_core() == EkfParams()
+    assert e.trackers[0].to_core() == StreamParams()
     assert cfg.scenario.clock.to_core() == ClockParams(0.0, 1e-8, 0.0)
     assert cfg.scenario.spatial.to_core() == SpatialParams()
     d = tiny_data()
-    d["experiments"][0]["trackers"] = [{"name": "slow", "accel_psd": 0.25, "reset_after": 4}]
-    t = parse_config(d).experiments[0].trackers[0]
-    assert t.to_core() == EkfParams(accel_psd=0.25, reset_after=4)
+    d["experiments"][0]["trackers"] = [
+        {"name": "slow", "accel_psd": 0.25, "reset_after": 4},
+        {"name": "vec", "kind": "ekf", "accel_psd": 0.25, "reset_after": 4},
+    ]
+    t = parse_config(d).experiments[0].trackers
+    assert t[0].to_core() == StreamParams(accel_psd=0.25, reset_after=4)
+    assert t[1].to_core() == EkfParams(accel_psd=0.25, reset_after=4)
 
 
 def test_flight_fields_stay_out_of_the_stream_key_at_their_defaults():

@@ -164,6 +164,42 @@ def test_tracker_recovers_from_a_lockout():
     assert by_fixes.resets >= 1 and np.median(e[tf > 1.0]) < 0.1
 
 
+def test_manoeuvre_model_keeps_track_through_reversals():
+    """Back and forth at 4 m/s with instant reversals every second, 200 rows/s, recovery
+    off: the cruise model alone (q = 1) falls behind at the first reversal and its gate
+    locks it out; with the manoeuvre model the refused rows switch the prediction to q_m
+    and the rows get in again."""
+    rng = np.random.default_rng(3)
+    n = 2000
+
+    def path(t):
+        ph = np.mod(t, 2.0)
+        x = np.where(ph < 1, -2 + 4 * ph, 2 - 4 * (ph - 1))
+        return np.stack([x, np.zeros_like(t), np.full_like(t, 1.2)], 1)
+
+    t = np.sort(rng.uniform(0, 10, n))
+    a = ROOM_ANCHORS
+    i = rng.integers(0, 8, n)
+    j = (i + rng.integers(1, 8, n)) % 8
+    p = path(t)
+    d = np.linalg.norm(p - a[j], axis=1) - np.linalg.norm(p - a[i], axis=1)
+    d += 0.1 * rng.normal(size=n)
+    tf = np.arange(0.05, 10, 0.05)
+    kind = np.concatenate([np.full(n, EVENT_TDOA), np.full(tf.size, EVENT_OUTPUT)])
+    tt = np.concatenate([t, tf])
+    o = np.argsort(tt, kind="stable")
+    args = [kind[o], tt[o], np.concatenate([i, 0 * tf])[o].astype(int),
+            np.concatenate([j, 0 * tf])[o].astype(int), np.concatenate([d, 0 * tf])[o],
+            np.full(tt.size, 0.1)]  # fmt: skip
+    kw = dict(x_init=path(tf[:1])[0], position_std=[0.05] * 3, smooth=False)
+    err = {}
+    for qm in (100.0, 0.0):
+        ps = StreamParams(manoeuvre_psd=qm, recover_rows=10**6, recover_fixes=10**6)
+        r = track(a, *args, **kw, params=ps)
+        err[qm] = np.median(np.linalg.norm(r.state[:, :3] - path(tf), axis=1)[tf > 1.0])
+    assert err[100.0] < 1.0 and err[0.0] > 3.0, err
+
+
 @pytest.mark.slow
 def test_scalar_update_matches_filterpy():
     """One predict and one scalar range-difference update against filterpy's EKF."""
@@ -300,7 +336,7 @@ def test_smoother_equals_the_textbook_rts_pass():
     none = (np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)))
     thr = 2 * gammainccinv(0.5, 1e-3)
     xf, _, pf, xp, pp, _, _, seg, _ = stream_kernel(
-        np.zeros(n, dtype=np.int64), t, i, j, d, np.full(n, 0.1), a, x0, p0, 2.0, thr, 0.25,
+        np.zeros(n, dtype=np.int64), t, i, j, d, np.full(n, 0.1), a, x0, p0, 2.0, 0.0, thr, 0.25,
         10, *none, 1.0, 1.0, True, np.full(n, -1), 16.27, 3,
     )  # fmt: skip
     xs, dg = smooth_kernel(t, xf, pf, xp, pp, seg)
@@ -336,9 +372,12 @@ def test_epoch_of_scalar_updates_is_the_vector_update(sd):
     start = pos + rng.normal(0, sd, (t_n, 3))
     pe = EkfParams(gate_probability=None, manoeuvre_psd=0.0, reset_after=None,
                    backend="numpy", velocity_std=0.01)  # fmt: skip
-    ps = StreamParams(gate_probability=1 - 1e-12, velocity_std=0.01, accel_psd=pe.accel_psd)
+    ps = StreamParams(
+        gate_probability=1 - 1e-12, velocity_std=0.01, accel_psd=pe.accel_psd, manoeuvre_psd=0.0,
+        reset_after=0,
+    )  # fmt: skip
     vec = TdoaEkf.from_position(start, sd, pe)
-    seq = StreamFilter.from_position(start, sd, ps, reset_after=0)
+    seq = StreamFilter.from_position(start, sd, ps)
     none = np.full(t_n, np.nan)
     vec.step(0.1, anch, rd, std, None, none, 1.0, np.full((t_n, 3), np.nan), 1.0)
     seq.step(0.1, anch, rd, std, None, none, 1.0, np.full((t_n, 3), np.nan), 1.0)
@@ -347,13 +386,22 @@ def test_epoch_of_scalar_updates_is_the_vector_update(sd):
     np.testing.assert_allclose(seq.P, vec.P, atol=1e-5 * sd / 0.05)
 
 
-FLIGHTS = [("random_waypoint", 16, 0.9), ("lawnmower", 4, 0.9), ("line", 16, 0.75)]
+#: (path, trials, RMSE ratio, p99 ratio) to the snapshot fix. The targets are 0.9 / 1.5 on
+#: turning paths and 0.5 on the straight line; on 40 trials the default filter measured
+#: 0.62 / 0.81, 0.64 / 0.64 and 0.47 / 0.44; the bounds here leave room for the fewer
+#: trials (the line's spread over seeds at 16 trials is about 0.02).
+FLIGHTS = [
+    ("random_waypoint", 16, 0.8, 1.2),
+    ("lawnmower", 4, 0.8, 1.2),
+    ("line", 16, 0.55, 0.6),
+]
 
 
-@pytest.mark.parametrize(("path", "n_t", "ratio"), FLIGHTS)
-def test_stream_filter_tracks_simulated_flights(path, n_t, ratio):
-    """The localizer's filter on the engine's flights (white acceleration matched to a
-    UAV that turns sharply): better than the snapshot fix on turning and straight paths."""
+@pytest.mark.parametrize(("path", "n_t", "ratio", "ratio_p99"), FLIGHTS)
+def test_stream_filter_tracks_simulated_flights(path, n_t, ratio, ratio_p99):
+    """The localizer's filter with its defaults, the flight engine's default tracker: it
+    keeps track through the turns of waypoint and lawnmower paths (the manoeuvre model)
+    and keeps its gain on a straight line."""
     from hexloc import deployment
     from hexloc.flight import FlightScenario, make_trajectory, simulate_flight
 
@@ -375,13 +423,15 @@ def test_stream_filter_tracks_simulated_flights(path, n_t, ratio):
     nodes = deployment.draw_nodes(rng, layout, n_t)
     traj = make_trajectory(path, rng, n_t, height=30.0, **paths[path])
     sc = FlightScenario(spacing=60.0, h_nominal=30.0)
-    res = simulate_flight(rng, nodes, traj, sc, trackers={"stream": StreamParams(accel_psd=30.0)})
+    res = simulate_flight(rng, nodes, traj, sc, trackers={"stream": StreamParams()})
     key = ("alg1", "gauss_newton", "rssi")
-    rmse = {}
+    rmse, p99 = {}, {}
     for name in ("snapshot", "stream"):
         e = res.errors(key, name)[0][:, res.times >= 2.0]
         rmse[name] = np.sqrt(np.nanmean(e**2))
-    assert rmse["stream"] < ratio * rmse["snapshot"]
+        p99[name] = np.nanpercentile(e, 99)
+    assert rmse["stream"] < ratio * rmse["snapshot"], rmse
+    assert p99["stream"] < ratio_p99 * p99["snapshot"], p99
 
 
 @pytest.mark.slow

@@ -754,8 +754,8 @@ def locate(
     altimeter_std: Annotated[float, typer.Option(help="Altimeter reading noise [m].")] = 0.02,
     altimeter_bias: Annotated[float, typer.Option(help="Added to each reading [m].")] = 0.0,
     accel_psd: Annotated[
-        float, typer.Option(help="Tracker's white-acceleration PSD [m^2/s^3].")
-    ] = 2.0,
+        float, typer.Option(help="Tracker's cruise white-acceleration PSD [m^2/s^3].")
+    ] = 1.0,
     no_smooth: Annotated[
         bool, typer.Option("--no-smooth", help="Causal track (no backward pass).")
     ] = False,

@@ -66,6 +66,7 @@ from hexloc._validate import Limits, limits, value_problem
 from hexloc.errors import ConfigError
 from hexloc.flight.channel import SpatialParams
 from hexloc.flight.clock import ClockParams
+from hexloc.flight.stream import StreamParams
 from hexloc.flight.tracking import EkfParams
 from hexloc.link import LinkParams
 from hexloc.measurement import MeasurementParams
@@ -89,6 +90,7 @@ __all__ = [
     "SelectorConfig",
     "SolverConfig",
     "SpatialConfig",
+    "StreamConfig",
     "SweepPoint",
     "TrackerConfig",
     "attribute_docs",
@@ -435,14 +437,25 @@ EkfConfig = _derive_config(
     :class:`hexloc.flight.EkfParams`.""",
 )
 
+StreamConfig = _derive_config(
+    StreamParams,
+    "StreamConfig",
+    """Options of the localizer's filter (a tracker's default kind, ``stream``): the fields
+    of :class:`hexloc.flight.stream.StreamParams`.""",
+)
+
+#: The tracker kinds and the config model of each one's options.
+TRACKER_KINDS: dict[str, type[_Model]] = {"stream": StreamConfig, "ekf": EkfConfig}
+
 
 class TrackerConfig(_Model):
     """A tracking filter run beside the per-epoch snapshot fix (``trackers = ["ekf"]`` or
     ``{ name = "ekf_slow", accel_psd = 0.1 }``): ``name`` labels its rows (column
-    ``tracker``), ``kind`` is the filter (``"ekf"``, the batched constant-velocity EKF,
-    every other key an option of :class:`EkfConfig`; or ``"stream"``, the localizer's
-    one-measurement-at-a-time filter, every other key a field of
-    :class:`hexloc.flight.stream.StreamParams`)."""
+    ``tracker``), ``kind`` is the filter (``"stream"``, the default: the localizer's
+    filter, an EKF with one scalar update per range difference, every other key a field of
+    :class:`hexloc.flight.stream.StreamParams`; or ``"ekf"``, the batched vector-update
+    EKF, every other key an option of :class:`EkfConfig`, which also offers clock states
+    and a numpy backend)."""
 
     model_config = ConfigDict(
         extra="allow",
@@ -454,9 +467,10 @@ class TrackerConfig(_Model):
 
     name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_\-]+$")] = "ekf"
     """Label of the tracker's rows (column ``tracker``)."""
-    kind: Literal["ekf", "stream"] = "ekf"
-    """The filter: ``ekf``, the constant-velocity TDoA EKF (every other key an EKF option), or
-    ``stream``, the localizer's filter (every other key a field of its parameters)."""
+    kind: Literal["stream", "ekf"] = "stream"
+    """The filter: ``stream`` (the default), the localizer's filter, one scalar update per
+    range difference (every other key a field of its parameters); or ``ekf``, the batched
+    vector-update EKF (every other key an EKF option: clock states, the numpy backend)."""
 
     @model_validator(mode="before")
     @classmethod
@@ -469,11 +483,9 @@ class TrackerConfig(_Model):
             raise _FieldError(
                 "name", "'snapshot' labels the per-epoch fix; name the tracker otherwise", self.name
             )
-        if self.kind == "stream":
-            self._stream_params()
-            return self
+        model = TRACKER_KINDS[self.kind]
         try:
-            EkfConfig.model_validate(self.params)
+            model.model_validate(self.params)
         except ValidationError as err:
             e = err.errors()[0]
             cause = (e.get("ctx") or {}).get("error")
@@ -481,10 +493,14 @@ class TrackerConfig(_Model):
                 raise _FieldError(cause.field, str(cause), cause.value) from None
             key = str(e["loc"][0]) if e["loc"] else "kind"
             if e["type"] == "extra_forbidden":
+                other = [
+                    k for k, m in TRACKER_KINDS.items() if k != self.kind and key in m.model_fields
+                ]
+                hint = f" (an option of kind = {other[0]!r})" if other else ""
                 raise _FieldError(
                     key,
-                    f"tracker {self.kind!r} has no option {key!r} (it takes "
-                    f"{list(EkfConfig.model_fields)})",
+                    f"tracker kind {self.kind!r} has no option {key!r}{hint}; it takes "
+                    f"{list(model.model_fields)}",
                     show=False,
                 ) from None
             raise _FieldError(key, e["msg"].removeprefix("Value error, "), e.get("input")) from None
@@ -495,31 +511,10 @@ class TrackerConfig(_Model):
         """The filter's options as given."""
         return dict(self.__pydantic_extra__ or {})
 
-    def _stream_params(self) -> Any:
-        import dataclasses as dc
-
-        from hexloc.flight.stream import StreamParams
-
-        allowed = [f.name for f in dc.fields(StreamParams)]
-        for key in self.params:
-            if key not in allowed:
-                raise _FieldError(
-                    key, f"tracker 'stream' has no option {key!r} (it takes {allowed})", show=False
-                )
-        try:
-            return StreamParams(**self.params)
-        except ValueError as err:
-            m = re.match(r"tracker\.(\w+)", str(err))
-            key = m.group(1) if m else "kind"
-            text = str(err).removeprefix(f"tracker.{key}").lstrip(" =")
-            raise _FieldError(key, text, show=False) from None
-
     def to_core(self) -> Any:
-        """The core parameters: :class:`~hexloc.flight.EkfParams` or
-        :class:`~hexloc.flight.stream.StreamParams`."""
-        if self.kind == "stream":
-            return self._stream_params()
-        return EkfConfig.model_validate(self.params).to_core()  # type: ignore[attr-defined]
+        """The core parameters: :class:`~hexloc.flight.stream.StreamParams` or
+        :class:`~hexloc.flight.EkfParams`."""
+        return TRACKER_KINDS[self.kind].model_validate(self.params).to_core()  # type: ignore[attr-defined]
 
 
 #: Largest number of rows a run may plan (trials x points x selectors x solvers).
@@ -1281,6 +1276,7 @@ def field_bounds() -> list[tuple[str, Limits]]:
     visit(ExperimentConfig, "experiments.")
     visit(FlightConfig, "flight.")
     out += [(f"flight.{k}", md) for k, md in PARAM_LIMITS.items()]
+    visit(StreamConfig, "trackers.")
     visit(EkfConfig, "trackers.")
     return out
 
@@ -1822,8 +1818,9 @@ def config_reference() -> list[dict[str, str]]:
                 nested.append((sub, prefix + ("[]" if is_list else "")))
         for sub, prefix in nested:
             walk(sub, prefix)
-            if sub is TrackerConfig:  # every other key of a tracker is an EKF option
-                walk(EkfConfig, prefix)
+            if sub is TrackerConfig:  # every other key of a tracker is an option of its kind
+                walk(StreamConfig, f"{prefix} (kind = stream)")
+                walk(EkfConfig, f"{prefix} (kind = ekf)")
 
     walk(RunConfig, "")
     return out

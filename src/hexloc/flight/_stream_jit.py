@@ -9,7 +9,9 @@ predicted to its own time and then
 * kind 1, a height reading ``z`` with its std;
 * kind 2, an output time (no information; the state is recorded there).
 
-A normalised-innovation gate refuses a measurement whose squared innovation exceeds the
+The prediction uses the cruise PSD while the gate accepts the rows and the manoeuvre PSD
+while more than :data:`MANOEUVRE_SHARE` of the recent ones were refused. A
+normalised-innovation gate refuses a measurement whose squared innovation exceeds the
 threshold in units of its predicted variance. When more than :data:`RECOVER_SHARE` of the
 range differences of the last ``recover_time`` (an exponential average) were refused, at
 least ``recover_rows`` rows and ``recover_time`` after the last (re-)initialisation, the
@@ -31,6 +33,8 @@ from hexloc.flight._ekf_jit import _predict1 as _predict
 #: Share of refused range differences (averaged over the recovery time) above which the
 #: filter counts as locked out.
 RECOVER_SHARE = 0.75
+#: ... and above which the prediction uses the manoeuvre model.
+MANOEUVRE_SHARE = 0.5
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -69,7 +73,7 @@ def _reset(x, p, pos, var, vel_var):
 
 @njit(cache=True, error_model="numpy")
 def stream_kernel(
-    kind, t, ii, jj, value, std, anchors, x_init, p_init, accel_psd, gate, recover_time,
+    kind, t, ii, jj, value, std, anchors, x_init, p_init, accel_psd, q_m, gate, recover_time,
     recover_rows, fix_t, fix_pos, fix_var, vel_var, inflate_var, store, out_fix, fix_gate,
     recover_fixes,
 ):  # fmt: skip
@@ -85,6 +89,9 @@ def stream_kernel(
         State at the first event.
     accel_psd : float
         White-acceleration PSD q. [m^2/s^3]
+    q_m : float
+        The manoeuvre model's PSD, used instead while more than :data:`MANOEUVRE_SHARE`
+        of the recent rows were refused (0: never). [m^2/s^3]
     gate : float
         NIS threshold (chi-square, one degree of freedom).
     recover_time : float, recover_rows : int
@@ -135,7 +142,7 @@ def stream_kernel(
     for k in range(e_n):
         dt = t[k] - t_prev
         if dt > 0.0:
-            _predict(x, p, dt, accel_psd)
+            _predict(x, p, dt, q_m if q_m > 0.0 and rate > MANOEUVRE_SHARE else accel_psd)
         t_prev = t[k]
         if store:
             for i in range(6):
@@ -314,10 +321,65 @@ def smooth_kernel(t, xf, pf, xp, pp, seg):
     return xs, dg
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _epoch_rows(xt, pt, a, rd, s, mask, gate, xa, pa, ph):
+    """The epoch's star rows on the predicted ``xt``, ``pt`` (in place), the reference's
+    error a seventh state; returns (rows accepted, rows tried, sum of their NIS)."""
+    n_n = a.shape[0]
+    for i in range(6):
+        xa[i] = xt[i]
+        for j in range(6):
+            pa[i, j] = pt[i, j]
+        pa[i, 6] = 0.0
+        pa[6, i] = 0.0
+    xa[6] = 0.0
+    pa[6, 6] = s[0] * s[0]
+    a0 = a[0]
+    n_ok = 0
+    n_rows = 0
+    nis_sum = 0.0
+    for n in range(1, n_n):
+        if not mask[n] or not (s[n] > 0.0) or not math.isfinite(rd[n - 1]):
+            continue
+        an = a[n]
+        d0 = math.sqrt((xa[0] - a0[0]) ** 2 + (xa[1] - a0[1]) ** 2 + (xa[2] - a0[2]) ** 2)
+        dn = math.sqrt((xa[0] - an[0]) ** 2 + (xa[1] - an[1]) ** 2 + (xa[2] - an[2]) ** 2)
+        if not (d0 > 0.0 and dn > 0.0):
+            continue
+        g0 = (xa[0] - an[0]) / dn - (xa[0] - a0[0]) / d0
+        g1 = (xa[1] - an[1]) / dn - (xa[1] - a0[1]) / d0
+        g2 = (xa[2] - an[2]) / dn - (xa[2] - a0[2]) / d0
+        # H = [g, 0, 0, 0, -1]: the reference's error enters with a minus sign
+        for i in range(7):
+            ph[i] = pa[i, 0] * g0 + pa[i, 1] * g1 + pa[i, 2] * g2 - pa[i, 6]
+        sv = g0 * ph[0] + g1 * ph[1] + g2 * ph[2] - ph[6] + s[n] * s[n]
+        nu = rd[n - 1] - (dn - d0 - xa[6])
+        n_rows += 1
+        if not (sv > 0.0):
+            continue
+        nis = nu * nu / sv
+        nis_sum += nis
+        if nis > gate:
+            continue
+        n_ok += 1
+        for i in range(7):
+            xa[i] += ph[i] * nu / sv
+        for i in range(7):
+            for j in range(i, 7):
+                v = pa[i, j] - ph[i] * ph[j] / sv
+                pa[i, j] = v
+                pa[j, i] = v
+    for i in range(6):
+        xt[i] = xa[i]
+        for j in range(6):
+            pt[i, j] = pa[i, j]
+    return n_ok, n_rows, nis_sum
+
+
 @njit(cache=True, error_model="numpy")
 def epoch_kernel(
-    x, p, dt, anchors, rd, s, mask, alt, alt_std, fix, fix_std, vel_std, q, gate, reset_after,
-    misses,
+    x, p, dt, anchors, rd, s, mask, alt, alt_std, fix, fix_std, vel_std, q, q_m, gate,
+    epoch_gate, reset_after, misses,
 ):  # fmt: skip
     """One epoch of star range differences for a batch of trials (the flight engine's use
     of this filter), in place on ``x`` [T, 6], ``p`` [T, 6, 6] and ``misses`` [T].
@@ -327,77 +389,57 @@ def epoch_kernel(
     that error as a seventh state (zero mean, variance ``s_0^2``, uncorrelated with the
     rest), each row then carrying only its own node's error: the sequential scalar updates
     are the exact Kalman update of the correlated vector. The reference state is dropped
-    after the epoch. Each row is gated alone; an epoch without an accepted row counts as a
-    miss, and ``reset_after`` misses in a row restart the trial from its snapshot ``fix``.
+    after the epoch. Each row is gated alone (``gate``, one degree of freedom). The sum of
+    the rows' NIS under the cruise PSD ``q`` is the NIS of the epoch's vector (the
+    innovations of sequential updates are independent); when it exceeds ``epoch_gate[n]``
+    for ``n`` rows, the epoch is predicted again from the previous state with the
+    manoeuvre PSD ``q_m`` (``> 0``) and its rows processed again: the innovations choose
+    the motion model, as in :class:`hexloc.flight.tracking.TdoaEkf`. An epoch without an
+    accepted row counts as a miss, and ``reset_after`` misses in a row restart the trial
+    from its snapshot ``fix``.
 
-    Returns accepted [T] (some row passed), nis [T] (mean over the epoch's rows), reset [T].
+    Returns accepted [T] (some row passed), nis [T] (mean over the epoch's rows), reset [T],
+    manoeuvre [T] (the manoeuvre model was used).
     """
-    t_n, n_n = anchors.shape[0], anchors.shape[1]
+    t_n = anchors.shape[0]
     accepted = np.zeros(t_n, dtype=np.bool_)
     nis_out = np.full(t_n, np.nan)
     reset = np.zeros(t_n, dtype=np.bool_)
+    manoeuvre = np.zeros(t_n, dtype=np.bool_)
     xa = np.empty(7)
     pa = np.empty((7, 7))
     ph = np.empty(7)
+    xb = np.empty(6)
+    pb = np.empty((6, 6))
     var = np.empty(3)
+    ph6 = np.empty(6)
+    g = np.zeros(3)
+    g[2] = 1.0
     for t in range(t_n):
         xt, pt = x[t], p[t]
+        for i in range(6):
+            xb[i] = xt[i]
+            for j in range(6):
+                pb[i, j] = pt[i, j]
         _predict(xt, pt, dt[t], q)
         if mask[t, 0] and s[t, 0] > 0.0:
-            for i in range(6):
-                xa[i] = xt[i]
-                for j in range(6):
-                    pa[i, j] = pt[i, j]
-                pa[i, 6] = 0.0
-                pa[6, i] = 0.0
-            xa[6] = 0.0
-            pa[6, 6] = s[t, 0] * s[t, 0]
-            a0 = anchors[t, 0]
-            n_ok = 0
-            n_rows = 0
-            nis_sum = 0.0
-            for n in range(1, n_n):
-                if not mask[t, n] or not (s[t, n] > 0.0) or not math.isfinite(rd[t, n - 1]):
-                    continue
-                an = anchors[t, n]
-                d0 = math.sqrt((xa[0] - a0[0]) ** 2 + (xa[1] - a0[1]) ** 2 + (xa[2] - a0[2]) ** 2)
-                dn = math.sqrt((xa[0] - an[0]) ** 2 + (xa[1] - an[1]) ** 2 + (xa[2] - an[2]) ** 2)
-                if not (d0 > 0.0 and dn > 0.0):
-                    continue
-                g0 = (xa[0] - an[0]) / dn - (xa[0] - a0[0]) / d0
-                g1 = (xa[1] - an[1]) / dn - (xa[1] - a0[1]) / d0
-                g2 = (xa[2] - an[2]) / dn - (xa[2] - a0[2]) / d0
-                # H = [g, 0, 0, 0, -1]: the reference's error enters with a minus sign
-                for i in range(7):
-                    ph[i] = pa[i, 0] * g0 + pa[i, 1] * g1 + pa[i, 2] * g2 - pa[i, 6]
-                sv = g0 * ph[0] + g1 * ph[1] + g2 * ph[2] - ph[6] + s[t, n] * s[t, n]
-                nu = rd[t, n - 1] - (dn - d0 - xa[6])
-                n_rows += 1
-                if not (sv > 0.0):
-                    continue
-                nis = nu * nu / sv
-                nis_sum += nis
-                if nis > gate:
-                    continue
-                n_ok += 1
-                for i in range(7):
-                    xa[i] += ph[i] * nu / sv
-                for i in range(7):
-                    for j in range(i, 7):
-                        v = pa[i, j] - ph[i] * ph[j] / sv
-                        pa[i, j] = v
-                        pa[j, i] = v
-            for i in range(6):
-                xt[i] = xa[i]
-                for j in range(6):
-                    pt[i, j] = pa[i, j]
+            n_ok, n_rows, nis_sum = _epoch_rows(
+                xt, pt, anchors[t], rd[t], s[t], mask[t], gate, xa, pa, ph
+            )
+            if q_m > 0.0 and n_rows > 0 and nis_sum > epoch_gate[n_rows]:
+                for i in range(6):
+                    xt[i] = xb[i]
+                    for j in range(6):
+                        pt[i, j] = pb[i, j]
+                _predict(xt, pt, dt[t], q_m)
+                n_ok, n_rows, nis_sum = _epoch_rows(
+                    xt, pt, anchors[t], rd[t], s[t], mask[t], gate, xa, pa, ph
+                )
+                manoeuvre[t] = True
             accepted[t] = n_ok > 0
             if n_rows > 0:
                 nis_out[t] = nis_sum / n_rows
         if math.isfinite(alt[t]) and alt_std[t] > 0.0:
-            ph6 = np.empty(6)
-            g = np.zeros(3)
-            g[2] = 1.0
             _update(xt, pt, g, alt[t] - xt[2], alt_std[t] * alt_std[t], gate, ph6)
         misses[t] = 0 if accepted[t] else misses[t] + 1
         if reset_after > 0 and misses[t] >= reset_after:
@@ -408,7 +450,7 @@ def epoch_kernel(
                 _reset(xt, pt, fix[t], var, vel_std * vel_std)
                 misses[t] = 0
                 reset[t] = True
-    return accepted, nis_out, reset
+    return accepted, nis_out, reset, manoeuvre
 
 
 # A kernel whose helpers changed must not load its old machine code.

@@ -32,10 +32,12 @@ from simulated measurements.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from hexloc._validate import check_fields, limits
 
 __all__ = [
     "EVENT_ALTITUDE",
@@ -59,12 +61,23 @@ class StreamParams:
     Attributes
     ----------
     accel_psd : float
-        White-acceleration PSD :math:`q`; the velocity wanders by :math:`\\sqrt{q}` m/s in
-        one second. Default 2 m²/s³: a small multirotor's manoeuvres of 1-2 m/s² held for
-        about a second (:math:`q \\approx \\sigma_a^2 \\tau`). [m^2/s^3]
+        White-acceleration PSD :math:`q` of the cruise model; the velocity wanders by
+        :math:`\\sqrt{q}` m/s in one second. Default 1 m²/s³: a vehicle holding its
+        velocity against gusts and gentle corrections, about 1 m/s of velocity change
+        within a second (:math:`q \\approx \\sigma_a^2 \\tau`); turns and other
+        manoeuvres are the manoeuvre model's. [m^2/s^3]
     gate_probability : float
         Probability of the chi-square (one degree of freedom) gate: 0.999 refuses a good
         row once in a thousand and anything beyond 3.3 predicted standard deviations. [-]
+    manoeuvre_psd : float
+        White-acceleration PSD :math:`q_m` of the manoeuvre model, ``>= 0`` (0: none). The
+        innovations choose the model: the cruise PSD while they fit it, this one when they
+        do not (in the flight engine, when an epoch's rows together fail the chi-square
+        gate, the epoch is predicted again with this PSD; in a stream, while more than
+        half of the rows of about ``recover_time``, an exponential average, were refused),
+        so a turn widens the covariance instead of locking the filter out. Default 100
+        m²/s³: velocity changes of about 10 m/s within a second, a 1 g manoeuvre, the bound
+        of what the vehicle can do rather than what it usually does. [m^2/s^3]
     recover_time : float
         When more than three quarters of the range differences over about this time (an
         exponential average) were refused, the filter re-initialises. Default 0.25 s: at
@@ -83,31 +96,24 @@ class StreamParams:
         Velocity std after an initialisation from a fix (a vehicle in slow flight). [m/s]
     inflate_std : float
         Position std added when no fix is near to re-initialise from. [m]
+    reset_after : int
+        In the flight engine (epochs of star range differences): this many epochs in a row
+        without an accepted row restart a trial from its snapshot fix; 0: never. One
+        refused epoch (an outlier) does not. A stream uses the two rules above instead.
     """
 
-    accel_psd: float = 2.0
-    gate_probability: float = 0.999
-    recover_time: float = 0.25
-    recover_rows: int = 10
-    recover_fixes: int = 3
-    velocity_std: float = 1.0
-    inflate_std: float = 1.0
+    accel_psd: float = field(default=1.0, metadata=limits(gt=0.0, le=1e6, unit="m^2/s^3"))
+    gate_probability: float = field(default=0.999, metadata=limits(ge=0.5, lt=1.0))
+    manoeuvre_psd: float = field(default=100.0, metadata=limits(ge=0.0, le=1e6, unit="m^2/s^3"))
+    recover_time: float = field(default=0.25, metadata=limits(ge=1e-3, le=1e3, unit="s"))
+    recover_rows: int = field(default=10, metadata=limits(ge=1, le=1e6, integer=True))
+    recover_fixes: int = field(default=3, metadata=limits(ge=1, le=1e6, integer=True))
+    velocity_std: float = field(default=1.0, metadata=limits(gt=0.0, le=1e3, unit="m/s"))
+    inflate_std: float = field(default=1.0, metadata=limits(gt=0.0, le=1e4, unit="m"))
+    reset_after: int = field(default=2, metadata=limits(ge=0, le=1e6, integer=True))
 
     def __post_init__(self) -> None:
-        checks = {
-            "accel_psd": (self.accel_psd, 1e-6, 1e6, " m^2/s^3"),
-            "gate_probability": (self.gate_probability, 0.5, 1 - 1e-12, ""),
-            "recover_time": (self.recover_time, 1e-3, 1e3, " s"),
-            "recover_rows": (self.recover_rows, 1, 1e6, ""),
-            "recover_fixes": (self.recover_fixes, 1, 1e6, ""),
-            "velocity_std": (self.velocity_std, 1e-6, 1e3, " m/s"),
-            "inflate_std": (self.inflate_std, 1e-6, 1e4, " m"),
-        }
-        for key, (value, lo, hi, unit) in checks.items():
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                raise ValueError(f"tracker.{key} must be a number{unit} (got {value!r})")
-            if not (lo <= value <= hi):
-                raise ValueError(f"tracker.{key} is outside [{lo:g}, {hi:g}]{unit} (got {value!r})")
+        check_fields(self)
 
 
 @dataclass(frozen=True)
@@ -219,6 +225,7 @@ def track(
         x0,
         p0,
         float(params.accel_psd),
+        float(params.manoeuvre_psd),
         float(2.0 * gammainccinv(0.5, 1.0 - params.gate_probability)),
         float(params.recover_time),
         int(params.recover_rows),
@@ -257,32 +264,32 @@ class StreamFilter:
     range differences with per-node errors; :meth:`step` predicts every trial to the epoch
     and processes the rows one at a time, the reference node's error carried as a seventh
     state for the epoch, so the scalar updates are the exact update of the correlated
-    vector (see :func:`hexloc.flight._stream_jit.epoch_kernel`), each row gated alone;
-    then the altimeter. ``reset_after`` epochs without an accepted row restart a trial
-    from its snapshot fix. It has the interface of :class:`hexloc.flight.tracking.TdoaEkf`
-    that the engine uses (``from_position``, ``step``, ``position``).
+    vector (see :func:`hexloc.flight._stream_jit.epoch_kernel`), each row gated alone,
+    with the manoeuvre model tried when the epoch's rows together do not fit the cruise
+    model; then the altimeter. ``params.reset_after`` epochs without an accepted row
+    restart a trial from its snapshot fix. It has the interface of
+    :class:`hexloc.flight.tracking.TdoaEkf` that the engine uses (``from_position``,
+    ``step``, ``position``, ``manoeuvre``). It is the flight engine's default tracker.
 
     Parameters
     ----------
     x : array_like, [T, 6]
     P : array_like, [T, 6, 6]
     params : StreamParams
-    reset_after : int
-        Epochs without an accepted row before a restart (0: never).
     """
 
-    def __init__(
-        self, x: ArrayLike, P: ArrayLike, params: StreamParams, reset_after: int = 2
-    ) -> None:
+    def __init__(self, x: ArrayLike, P: ArrayLike, params: StreamParams) -> None:
         self.x = np.array(x, dtype=float)
         self.P = np.array(P, dtype=float)
         self.params = params
-        self.reset_after = int(reset_after)
+        self.reset_after = int(params.reset_after)
         self.misses = np.zeros(self.x.shape[0], dtype=np.int64)
+        #: [T] bool: the last epoch used the manoeuvre model.
+        self.manoeuvre = np.zeros(self.x.shape[0], dtype=bool)
 
     @classmethod
     def from_position(
-        cls, position: ArrayLike, position_std: float, params: StreamParams, reset_after: int = 2
+        cls, position: ArrayLike, position_std: float, params: StreamParams
     ) -> StreamFilter:
         """Start at ``position`` [T, 3] with std ``position_std`` [m], at rest with the
         parameters' velocity std."""
@@ -293,7 +300,7 @@ class StreamFilter:
         p = np.zeros((t_n, 6, 6))
         p[:, :3, :3] = np.eye(3) * position_std**2
         p[:, 3:, 3:] = np.eye(3) * params.velocity_std**2
-        return cls(x, p, params, reset_after)
+        return cls(x, p, params)
 
     @property
     def position(self) -> NDArray[np.float64]:
@@ -318,12 +325,13 @@ class StreamFilter:
         from scipy.special import gammainccinv
 
         from hexloc.flight._stream_jit import epoch_kernel
+        from hexloc.flight.tracking import gate_threshold
 
         a = np.ascontiguousarray(anchors, dtype=float)
         t_n, n_n = a.shape[:2]
         c = np.ascontiguousarray
         m = np.ones((t_n, n_n), dtype=bool) if mask is None else c(mask, dtype=bool)
-        return epoch_kernel(
+        accepted, nis, reset, self.manoeuvre = epoch_kernel(
             self.x,
             self.P,
             c(np.broadcast_to(np.asarray(dt, dtype=float), (t_n,))),
@@ -337,10 +345,13 @@ class StreamFilter:
             float(fix_std),
             float(self.params.velocity_std),
             float(self.params.accel_psd),
+            float(self.params.manoeuvre_psd),
             float(2.0 * gammainccinv(0.5, 1.0 - self.params.gate_probability)),
+            gate_threshold(self.params.gate_probability, max(n_n - 1, 0)),
             self.reset_after,
             self.misses,
         )
+        return accepted, nis, reset
 
 
 def warm_up() -> None:

@@ -46,14 +46,15 @@ class TrackOptions:
         Track at all.
     smooth : bool
         Report the smoothed (offline, forward-backward) track; ``False`` the causal one.
-    accel_psd, gate_probability, recover_time : float
-        The filter's process noise [m^2/s^3], gate probability [-] and lock-out recovery
-        time [s].
+    accel_psd, manoeuvre_psd, gate_probability, recover_time : float
+        The filter's cruise and manoeuvre white-acceleration PSDs [m^2/s^3], gate
+        probability [-] and lock-out recovery time [s].
     """
 
     enabled: bool = True
     smooth: bool = True
-    accel_psd: float = 2.0
+    accel_psd: float = 1.0
+    manoeuvre_psd: float = 100.0
     gate_probability: float = 0.999
     recover_time: float = 0.25
 
@@ -121,6 +122,7 @@ def _track(log: FlightLog, fixes: Fixes, fix_opt: FixOptions, opt: TrackOptions)
     sl = slice(start, None)
     params = StreamParams(
         accel_psd=opt.accel_psd,
+        manoeuvre_psd=opt.manoeuvre_psd,
         gate_probability=opt.gate_probability,
         recover_time=opt.recover_time,
     )
