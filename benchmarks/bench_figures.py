@@ -63,7 +63,7 @@ def _child(run_dir: Path) -> dict:
             lambda: figures_model.plot_d2d_curves(out, spacing=120.0, n_draws=5000),
         )
         for name, exp in figures_run.plan_run_figures(res):
-            draw = figures_run.RUN_FIGURES[name][1]
+            draw = figures_run.RUN_FIGURES[name]
             timed(f"{name} of {exp}", lambda d=draw, e=exp: d(res.subset(e), e, out))
         timed("report (text, summary)", lambda: render.write_report(root, results=res))
         shutil.rmtree(out)

@@ -102,7 +102,7 @@ def main() -> None:
     }
     sizes = {}
     for name, params in selectors.items():
-        s = sel.get_selector(name, **params)
+        s = sel.get(name, **params)
         t = best_of(lambda s=s: s(inputs), args.repeat)
         speed[name] = {"seconds": t, "us_per_trial": 1e6 * t / args.trials}
         sizes[name] = float(s(inputs).sum(axis=1).mean())

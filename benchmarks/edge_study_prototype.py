@@ -31,7 +31,7 @@ import time
 import numpy as np
 
 from hexloc import deployment, link, measurement, selection, solvers
-from hexloc import selection_geometry as sg
+from hexloc.selection import geometry as sg
 
 ALTITUDE_STD = 1.0  # [m]
 GPS_STD = np.sqrt(5.0)  # [m]
@@ -75,13 +75,13 @@ def simulate(rng, t, *, offset, h, spacing, rings, fixed, nlos_bias, delta_los=0
         h_true=h,
     )
     masks = {
-        "alg1": selection.get_selector("alg1").select(inputs),
-        "alg1_geometry": selection.get_selector("alg1_geometry").select(inputs),
-        "crlb_greedy": selection.get_selector("crlb_greedy").select(inputs),
-        "alg1_los": selection.get_selector("alg1_los").select(inputs),
+        "alg1": selection.get("alg1").select(inputs),
+        "alg1_geometry": selection.get("alg1_geometry").select(inputs),
+        "crlb_greedy": selection.get("crlb_greedy").select(inputs),
+        "alg1_los": selection.get("alg1_los").select(inputs),
     }
     for n in fixed:
-        masks[f"fixed {n}"] = selection.get_selector("fixed", n=n).select(inputs)
+        masks[f"fixed {n}"] = selection.get("fixed", n=n).select(inputs)
     out = {}
     for name, mask in masks.items():
         sol = solvers.solve(

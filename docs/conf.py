@@ -93,7 +93,7 @@ API_MODULES = [
     ("hexloc.deployment", "Deployment"),
     ("hexloc.link", "Links, RSSI and RSSI ranging"),
     ("hexloc.selection", "Node selection"),
-    ("hexloc.selection_geometry", "Geometry-aware selection"),
+    ("hexloc.selection.geometry", "Geometry-aware selection"),
     ("hexloc.measurement", "TDoA measurement models"),
     ("hexloc.measurement.waveform", "The waveform model"),
     ("hexloc.solvers", "Position solvers"),

@@ -970,8 +970,8 @@ def test_fixed_selector_beyond_the_candidates_is_refused():
         d_rssi=np.sort(rng.uniform(10, 100, (2, 7)), axis=1), h_meas=np.full(2, 20.0)
     )
     with pytest.raises(ValueError, match="n = 10 exceeds the 7 candidates"):
-        selection.get_selector("fixed", n=10)(inputs)
-    assert selection.get_selector("fixed", n=10, clip=True)(inputs).sum(axis=1).tolist() == [7, 7]
+        selection.get("fixed", n=10)(inputs)
+    assert selection.get("fixed", n=10, clip=True)(inputs).sum(axis=1).tolist() == [7, 7]
 
 
 def test_workers_capped_to_the_cores_with_a_note(hexloc, tmp_path, monkeypatch):

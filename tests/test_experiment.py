@@ -333,7 +333,7 @@ def test_config_tables_are_derived_from_the_core_dataclasses():
 
 def test_measurement_model_names_come_from_the_registry():
     from hexloc import measurement
-    from hexloc.measurement.models import MODEL_REGISTRY, CrbModel
+    from hexloc.measurement.models import MODELS, CrbModel
 
     @measurement.register("_test_cfg_model")
     class Twice(CrbModel):
@@ -348,7 +348,7 @@ def test_measurement_model_names_come_from_the_registry():
         assert measurement.get("_test_cfg_model") is Twice
         assert "_test_cfg_model" in measurement.available()
     finally:
-        del MODEL_REGISTRY["_test_cfg_model"]
+        MODELS.remove("_test_cfg_model")
 
 
 def test_stream_key_ignores_fields_added_at_their_default():

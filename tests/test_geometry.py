@@ -1,4 +1,4 @@
-"""Tests of hexloc.selection_geometry: the azimuth-gap metric and the alg1_geometry selector.
+"""Tests of hexloc.selection.geometry: the azimuth-gap metric and the alg1_geometry selector.
 
 The metric is checked on hand-built geometries and against an independent per-node
 definition; the selector on geometries whose answer is known, against a brute-force
@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from hexloc import bounds, deployment, selection
-from hexloc import selection_geometry as sg
+from hexloc.selection import geometry as sg
 
 ANGLE_ATOL = 1e-9  # [deg] floating-point tolerance on azimuth gaps
 TRACE_RTOL = 1e-9  # relative tolerance when two CRLB traces are compared [-]
@@ -280,15 +280,15 @@ def _inputs(pos, x0, std, d, alt=ALT_STD):
 def test_selector_uses_algorithm_1s_n():
     pos, _, x0, std, d = _random_case(51, t=150, c=20)
     inputs = _inputs(pos, x0, std, d)
-    geo = selection.get_selector("alg1_geometry")
-    alg1 = selection.get_selector("alg1")
+    geo = selection.get("alg1_geometry")
+    alg1 = selection.get("alg1")
     m_geo, m_alg1 = geo.select(inputs), alg1.select(inputs)
     np.testing.assert_array_equal(m_geo.sum(axis=1), m_alg1.sum(axis=1))
     np.testing.assert_array_equal(geo.count(inputs), alg1.count(inputs))
     assert np.all(m_geo[:, 0])
     # the clamp is Algorithm 1's
-    geo46 = selection.get_selector("alg1_geometry", n_min=4, n_cap=6).select(inputs)
-    alg46 = selection.get_selector("alg1", n_min=4, n_cap=6).select(inputs)
+    geo46 = selection.get("alg1_geometry", n_min=4, n_cap=6).select(inputs)
+    alg46 = selection.get("alg1", n_min=4, n_cap=6).select(inputs)
     np.testing.assert_array_equal(geo46.sum(axis=1), alg46.sum(axis=1))
 
 
@@ -308,8 +308,8 @@ def test_selector_beyond_the_edge_closes_the_gap_on_average():
     std = 0.3 * (d / 90.0) ** 1.5
     x0 = uav + np.sqrt(5.0) * rng.standard_normal((t, 3))
     inputs = _inputs(pos, x0, std, d)
-    m_geo = selection.get_selector("alg1_geometry").select(inputs)
-    m_alg1 = selection.get_selector("alg1").select(inputs)
+    m_geo = selection.get("alg1_geometry").select(inputs)
+    m_alg1 = selection.get("alg1").select(inputs)
     tr_geo, tr_alg1 = _trace(pos, uav, std, m_geo), _trace(pos, uav, std, m_alg1)
     assert np.mean(tr_geo) < 0.9 * np.mean(tr_alg1)
     assert np.mean(sg.azimuth_gap(pos, uav, m_geo)) < np.mean(sg.azimuth_gap(pos, uav, m_alg1))
@@ -317,7 +317,7 @@ def test_selector_beyond_the_edge_closes_the_gap_on_average():
 
 def test_selector_without_altimeter_and_small_candidate_sets():
     pos, _, x0, std, d = _random_case(61, t=30, c=8)
-    m = selection.get_selector("alg1_geometry").select(_inputs(pos, x0, std, d, alt=None))
+    m = selection.get("alg1_geometry").select(_inputs(pos, x0, std, d, alt=None))
     assert m.shape == (30, 8) and np.all(m[:, 0])
     tr_geo = _trace(pos, x0, std, m, alt=sg.GEOMETRY_WEAK_ALTITUDE_STD)
     tr_near = _trace(
@@ -326,17 +326,15 @@ def test_selector_without_altimeter_and_small_candidate_sets():
     assert np.all(tr_geo <= tr_near * (1 + TRACE_RTOL))
     # three candidates or fewer: all of them
     small = _inputs(pos[:, :3], x0, std[:, :3], d[:, :3])
-    assert selection.get_selector("alg1_geometry").select(small).all()
+    assert selection.get("alg1_geometry").select(small).all()
 
 
 def test_selector_errors():
     pos, _, x0, std, d = _random_case(62, t=5, c=8)
     with pytest.raises(ValueError, match="positions"):
-        selection.get_selector("alg1_geometry").select(
-            selection.SelectionInputs(d_rssi=d, h_meas=H_UAV)
-        )
+        selection.get("alg1_geometry").select(selection.SelectionInputs(d_rssi=d, h_meas=H_UAV))
     with pytest.raises(ValueError, match="n_min"):
-        selection.get_selector("alg1_geometry", n_min=2)
+        selection.get("alg1_geometry", n_min=2)
     with pytest.raises(ValueError, match="range_std"):
         sg.geometry_subset(pos, x0, -std, np.full(5, 3))
     assert "alg1_geometry" in selection.SELECTORS
@@ -374,8 +372,8 @@ def test_los_consistent_on_known_ratios():
 @pytest.mark.parametrize("flagged", [(1, 2), (0, 3), (5,)])
 def test_alg1_los_defers_flagged_candidates_and_keeps_n(flagged):
     inputs = _los_case(flagged=flagged)
-    m = selection.get_selector("alg1_los").select(inputs)
-    n = selection.get_selector("alg1").count(inputs)
+    m = selection.get("alg1_los").select(inputs)
+    n = selection.get("alg1").count(inputs)
     np.testing.assert_array_equal(m.sum(axis=1), n)
     for i in range(m.shape[0]):
         order = [0] + [j for j in range(1, 12) if j not in flagged]
@@ -388,8 +386,8 @@ def test_alg1_los_defers_flagged_candidates_and_keeps_n(flagged):
 def test_alg1_los_is_alg1_when_every_candidate_looks_los():
     inputs = _los_case(flagged=())
     np.testing.assert_array_equal(
-        selection.get_selector("alg1_los").select(inputs),
-        selection.get_selector("alg1").select(inputs),
+        selection.get("alg1_los").select(inputs),
+        selection.get("alg1").select(inputs),
     )
 
 
@@ -414,8 +412,8 @@ def test_alg1_los_selects_fewer_nlos_links_in_a_blocked_channel():
     pos = np.take_along_axis(nodes, idx[..., None], axis=1)
     los = np.take_along_axis(links.los, idx, axis=1)
     inputs = selection.SelectionInputs(d_rssi=d, h_meas=h_meas, positions=pos, x0=x0)
-    m_los = selection.get_selector("alg1_los").select(inputs)
-    m_alg1 = selection.get_selector("alg1").select(inputs)
+    m_los = selection.get("alg1_los").select(inputs)
+    m_alg1 = selection.get("alg1").select(inputs)
     np.testing.assert_array_equal(m_los.sum(1), m_alg1.sum(1))
     nlos_los = (m_los & ~los)[:, 1:].sum()  # the reference is common to both
     nlos_alg1 = (m_alg1 & ~los)[:, 1:].sum()

@@ -522,9 +522,9 @@ def test_negative_ebno_rejected():
 
 
 def test_registry_accepts_a_new_model():
-    assert set(ms.MODEL_REGISTRY) >= {"crb", "crb_dense", "waveform"}
+    assert set(ms.MODELS) >= {"crb", "crb_dense", "waveform"}
 
-    @ms.register_model("_test_double_snr")
+    @ms.register("_test_double_snr")
     class DoubleSnr(ms.MeasurementModel):
         def effective_sinr(self, ebno, *, bandwidth, rician_k, max_excess_delay):
             return 2.0 * ebno
@@ -538,9 +538,9 @@ def test_registry_accepts_a_new_model():
         out = ms.measure_ranges(np.random.default_rng(0), p, np.full(10, 50.0), 10.0, bandwidth=B)
         assert out.shape == (10,)
         with pytest.raises(ValueError, match="already registered"):
-            ms.register_model("_test_double_snr")(DoubleSnr)
+            ms.register("_test_double_snr")(DoubleSnr)
     finally:
-        del ms.MODEL_REGISTRY["_test_double_snr"]
+        ms.MODELS.remove("_test_double_snr")
 
 
 def test_link_kwargs_reads_any_link_params_object():

@@ -159,7 +159,7 @@ def test_a_measurement_model_of_plain_functions():
         )
         np.testing.assert_allclose(r, [[10.25, 20.25]], rtol=0, atol=1e-12)
     finally:
-        del measurement.MODEL_REGISTRY["_test_fn_model"]
+        measurement.MODELS.remove("_test_fn_model")
 
 
 def _check_rows(df: pd.DataFrame) -> None:

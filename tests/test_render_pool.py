@@ -149,7 +149,7 @@ def extra_figure():
 
     yield add
     for name in added:
-        figures_run.RUN_FIGURES.pop(name, None)
+        figures_run.RUN_FIGURES.remove(name)
 
 
 @pytest.mark.parametrize("workers", [1, 2])

@@ -405,11 +405,12 @@ def test_registry_names():
     # Built-ins; evaluation selectors (the oracle) and plugins may register more.
     assert {"fixed", "alg1", "empirical", "objective", "crlb_greedy"} <= set(sel.SELECTORS)
     assert sel.available() == sorted(sel.SELECTORS)
-    assert {"alg1_geometry", "alg1_los"} <= set(sel.SELECTORS)  # selection_geometry
+    assert {"alg1_geometry", "alg1_los"} <= set(sel.SELECTORS)  # selection.geometry
     for name, cls in sel.SELECTORS.items():
         assert cls.name == name and issubclass(cls, sel.Selector)
-    # One registry under both naming schemes.
-    assert sel.register is sel.register_selector and sel.get is sel.get_selector
+    # One registry: the decorator is the registry's, under the name a user's file imports too.
+    assert sel.register is sel.register_selector
+    assert sel.SELECTORS.presentation("alg1").label == "Algorithm 1"
     assert sel.EmpiricalSelector.evaluation == "empirical" and sel.FixedSelector.evaluation is None
 
 
@@ -438,7 +439,7 @@ def test_register_a_selector_and_use_it():
         with pytest.raises(RuntimeError, match="dropped the reference"):
             sel.get("_test_every_other", start=1, keep_reference=False)(inputs)
     finally:
-        del sel.SELECTORS["_test_every_other"]
+        sel.SELECTORS.remove("_test_every_other")
 
 
 def test_a_plugin_edited_and_loaded_again_replaces_its_registration():
@@ -460,7 +461,7 @@ def test_a_plugin_edited_and_loaded_again_replaces_its_registration():
         with pytest.raises(ValueError, match="already registered"):
             sel.register("_test_edited")(sel.FixedSelector)
     finally:
-        sel.SELECTORS.pop("_test_edited", None)
+        sel.SELECTORS.remove("_test_edited")
 
 
 def test_rank_by_rssi_is_the_candidate_order_of_the_rssi_distances():
@@ -475,21 +476,22 @@ def test_rank_by_rssi_is_the_candidate_order_of_the_rssi_distances():
     np.testing.assert_array_equal(sel.rank_by_rssi([[-50.0, -40.0, -50.0]], 3), [[1, 0, 2]])
 
 
-FIRST_RELEASE_NAMES = (
+PUBLIC_NAMES = (
     "SELECTORS T1 T2 Alg1Details Alg1Selector AverageOptimum CrlbGreedySelector "
     "EmpiricalSelector F FixedSelector ObjectiveCurves ObjectiveSelector Phi SelectionInputs "
-    "Selector candidates d2d_difference get_selector objective_curves optimum_on_average phi "
+    "Selector candidates d2d_difference get objective_curves optimum_on_average phi "
     "phi_derivative phi_second_derivative prefix_mask prepare_inputs register_selector "
     "rssi_optimum_finder rssi_optimum_finder_details tdoa_crlb_trace ETA_TABLE_STEP "
-    "WEAK_ALTITUDE_STD EtaSource"
+    "WEAK_ALTITUDE_STD EtaSource azimuth_gap geometry_subset los_consistent Alg1GeometrySelector "
+    "Alg1LosSelector"
 ).split()
 
 
-def test_every_name_of_the_single_module_still_imports():
+def test_every_public_name_imports_from_the_package():
     import importlib
 
     mod = importlib.import_module("hexloc.selection")
-    missing = [n for n in FIRST_RELEASE_NAMES if not hasattr(mod, n)]
+    missing = [n for n in PUBLIC_NAMES if not hasattr(mod, n)]
     assert not missing
     # and each module stays one idea of moderate size
     from pathlib import Path
@@ -518,7 +520,7 @@ def test_empirical_without_a_table_is_an_evaluation_device():
 @pytest.mark.parametrize(("name", "params"), ALL_SELECTORS)
 def test_every_selector_returns_valid_masks(name, params):
     inputs, _, _ = scenario(np.random.default_rng(21))
-    mask = sel.get_selector(name, **params)(inputs)
+    mask = sel.get(name, **params)(inputs)
     assert mask.shape == (inputs.n_trials, inputs.n_candidates) and mask.dtype == bool
     assert np.all(mask[:, 0])
     assert np.all(mask.sum(axis=1) >= 3)
@@ -528,13 +530,13 @@ def test_count_selectors_pick_the_nearest():
     inputs, _, _ = scenario(np.random.default_rng(22))
     c = inputs.n_candidates
     for name, params in [("fixed", {"n": 12}), ("alg1", {}), ("objective", {})]:
-        m = sel.get_selector(name, **params)(inputs)
+        m = sel.get(name, **params)(inputs)
         np.testing.assert_array_equal(m, sel.prefix_mask(m.sum(axis=1), c))
-    assert np.all(sel.get_selector("fixed", n=12)(inputs).sum(axis=1) == 12)
-    assert np.all(sel.get_selector("fixed", n=50, clip=True)(inputs).sum(axis=1) == c)  # all C
+    assert np.all(sel.get("fixed", n=12)(inputs).sum(axis=1) == 12)
+    assert np.all(sel.get("fixed", n=50, clip=True)(inputs).sum(axis=1) == c)  # all C
     with pytest.raises(ValueError, match=f"n = 50 exceeds the {c} candidates"):
-        sel.get_selector("fixed", n=50)(inputs)
-    n_alg1 = sel.get_selector("alg1")(inputs).sum(axis=1)
+        sel.get("fixed", n=50)(inputs)
+    n_alg1 = sel.get("alg1")(inputs).sum(axis=1)
     np.testing.assert_array_equal(n_alg1, sel.rssi_optimum_finder(inputs.d_rssi, inputs.h_meas))
 
 
@@ -550,7 +552,7 @@ def test_candidates_sorted_and_stable():
 
 def test_objective_selector_equals_brute_force():
     inputs, _, _ = scenario(np.random.default_rng(24), t=60)
-    got = sel.get_selector("objective")(inputs).sum(axis=1)
+    got = sel.get("objective")(inputs).sum(axis=1)
     table = channel.eta_bar_table()
     for t in range(inputs.n_trials):
         h = inputs.h_meas[t]
@@ -563,19 +565,19 @@ def test_objective_selector_equals_brute_force():
 
 def test_empirical_lookup_and_error():
     inputs, _, _ = scenario(np.random.default_rng(25), t=10)
-    m = sel.get_selector("empirical", table={(25, 90): 9})(inputs)
+    m = sel.get("empirical", table={(25, 90): 9})(inputs)
     assert np.all(m.sum(axis=1) == 9)
     with pytest.raises(ValueError, match=r"no N for \(h, R\) = \(25, 90\) m"):
-        sel.get_selector("empirical", table={(30.0, 90.0): 9})(inputs)
+        sel.get("empirical", table={(30.0, 90.0): 9})(inputs)
 
 
 def test_get_selector_errors():
     with pytest.raises(ValueError, match="not one of"):
-        sel.get_selector("nearest")
+        sel.get("nearest")
     with pytest.raises(ValueError, match="takes"):
-        sel.get_selector("fixed", m=3)
+        sel.get("fixed", m=3)
     with pytest.raises(ValueError, match=">= 3"):
-        sel.get_selector("fixed", n=2)
+        sel.get("fixed", n=2)
     with pytest.raises(ValueError, match="already registered"):
         sel.register_selector("fixed")(sel.FixedSelector)
 
@@ -585,7 +587,7 @@ def test_selection_inputs_validation():
         sel.SelectionInputs(d_rssi=np.array([[3.0, 1.0, 2.0]]), h_meas=25.0)
     bare = sel.SelectionInputs(d_rssi=np.array([[1.0, 2.0, 3.0, 4.0]]), h_meas=25.0)
     with pytest.raises(ValueError, match=r"needs SelectionInputs\.positions, x0, range_std"):
-        sel.get_selector("crlb_greedy")(bare)
+        sel.get("crlb_greedy")(bare)
     with pytest.raises(ValueError, match="x0 must have shape"):
         sel.SelectionInputs(d_rssi=np.array([[1.0, 2.0]]), h_meas=25.0, x0=np.zeros(3))
 
@@ -612,7 +614,7 @@ def test_crlb_greedy_never_worse_than_nearest_same_n(spacing, h, alt):
     inputs, _, _ = scenario(
         np.random.default_rng(27), t=1500, spacing=spacing, h=h, altitude_std=alt
     )
-    m = sel.get_selector("crlb_greedy")(inputs)
+    m = sel.get("crlb_greedy")(inputs)
     n = m.sum(axis=1)
     args = (inputs.positions, inputs.x0, inputs.range_std)
     crit = sel.tdoa_crlb_trace(*args, m, altitude_std=alt)
@@ -625,7 +627,7 @@ def test_crlb_greedy_never_worse_than_nearest_same_n(spacing, h, alt):
 
 def test_crlb_greedy_first_triplet_is_the_best_pair_with_the_reference():
     inputs, _, _ = scenario(np.random.default_rng(28), t=40, n_max=8)
-    m = sel.get_selector("crlb_greedy", n_min=3, n_cap=3)(inputs)
+    m = sel.get("crlb_greedy", n_min=3, n_cap=3)(inputs)
     args = (inputs.positions, inputs.x0, inputs.range_std)
     best = np.full(inputs.n_trials, np.inf)
     for i in range(1, 8):
@@ -641,8 +643,7 @@ def test_crlb_greedy_first_triplet_is_the_best_pair_with_the_reference():
 def test_crlb_greedy_min_gain_controls_size():
     inputs, _, _ = scenario(np.random.default_rng(29), t=300)
     sizes = [
-        sel.get_selector("crlb_greedy", min_gain=g)(inputs).sum(axis=1).mean()
-        for g in (0.0, 0.02, 0.2)
+        sel.get("crlb_greedy", min_gain=g)(inputs).sum(axis=1).mean() for g in (0.0, 0.02, 0.2)
     ]
     assert sizes[0] == 20  # no stopping: every addition reduces the trace
     assert sizes[0] > sizes[1] > sizes[2] >= 3

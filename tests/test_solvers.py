@@ -750,7 +750,7 @@ def test_user_solver_registers_with_our_decorator():
         with pytest.raises(ValueError, match="no option 'max_iter'"):
             solve("test_start_point", **kw, max_iter=3)
     finally:
-        SOLVERS.pop("test_start_point")
+        SOLVERS.remove("test_start_point")
 
 
 @pytest.mark.slow

@@ -14,9 +14,10 @@ works without importing them one by one, and ``import hexloc`` stays cheap):
 
 from __future__ import annotations
 
-import importlib
 from importlib import metadata as _metadata
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from hexloc import _lazy
 
 
 def _installed_version() -> str:
@@ -141,11 +142,4 @@ if TYPE_CHECKING:
     )
 
 
-def __getattr__(name: str) -> Any:
-    if name in SUBMODULES:
-        return importlib.import_module(f"hexloc.{name}")
-    raise AttributeError(f"module 'hexloc' has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *SUBMODULES})
+__getattr__, __dir__ = _lazy.submodules(__name__, SUBMODULES, globals())

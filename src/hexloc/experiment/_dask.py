@@ -15,7 +15,7 @@ import os
 from distributed import Scheduler, Worker
 from distributed.http.routing import RoutingApplication
 
-from hexloc.experiment._lifetime import die_with_parent, ignore_interrupts
+from hexloc._io.processes import die_with_parent, ignore_interrupts
 
 __all__ = ["QuietScheduler", "QuietWorker"]
 

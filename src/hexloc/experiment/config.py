@@ -66,6 +66,7 @@ from hexloc._validate import Limits, limits, value_problem
 from hexloc.errors import ConfigError
 from hexloc.flight.channel import SpatialParams
 from hexloc.flight.clock import ClockParams
+from hexloc.flight.trackers import TRACKERS
 from hexloc.flight.tracking import EkfParams
 from hexloc.link import LinkParams
 from hexloc.measurement import MeasurementParams
@@ -454,9 +455,10 @@ class TrackerConfig(_Model):
 
     name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_\-]+$")] = "ekf"
     """Label of the tracker's rows (column ``tracker``)."""
-    kind: Literal["ekf", "stream"] = "ekf"
-    """The filter: ``ekf``, the constant-velocity TDoA EKF (every other key an EKF option), or
-    ``stream``, the localizer's filter (every other key a field of its parameters)."""
+    kind: str = "ekf"
+    """The filter, a registered tracker kind (:data:`hexloc.flight.trackers.TRACKERS`):
+    ``ekf``, the constant-velocity TDoA EKF (every other key an EKF option), or ``stream``,
+    the localizer's filter (every other key a field of its parameters)."""
 
     @model_validator(mode="before")
     @classmethod
@@ -469,8 +471,11 @@ class TrackerConfig(_Model):
             raise _FieldError(
                 "name", "'snapshot' labels the per-epoch fix; name the tracker otherwise", self.name
             )
-        if self.kind == "stream":
-            self._stream_params()
+        if self.kind not in TRACKERS:
+            allowed = " or ".join(repr(k) for k in TRACKERS.available())
+            raise _FieldError("kind", f"must be {allowed}", self.kind)
+        if TRACKERS[self.kind] is not EkfParams:
+            self._registered_params()
             return self
         try:
             EkfConfig.model_validate(self.params)
@@ -495,19 +500,19 @@ class TrackerConfig(_Model):
         """The filter's options as given."""
         return dict(self.__pydantic_extra__ or {})
 
-    def _stream_params(self) -> Any:
-        import dataclasses as dc
-
-        from hexloc.flight.stream import StreamParams
-
-        allowed = [f.name for f in dc.fields(StreamParams)]
+    def _registered_params(self) -> Any:
+        """The parameters of a tracker kind checked by its own class (its options schema
+        from the registry, its ranges by its ``__post_init__``)."""
+        allowed = list(TRACKERS.options(self.kind))
         for key in self.params:
             if key not in allowed:
                 raise _FieldError(
-                    key, f"tracker 'stream' has no option {key!r} (it takes {allowed})", show=False
+                    key,
+                    f"tracker {self.kind!r} has no option {key!r} (it takes {allowed})",
+                    show=False,
                 )
         try:
-            return StreamParams(**self.params)
+            return TRACKERS[self.kind](**self.params)
         except ValueError as err:
             m = re.match(r"tracker\.(\w+)", str(err))
             key = m.group(1) if m else "kind"
@@ -517,8 +522,8 @@ class TrackerConfig(_Model):
     def to_core(self) -> Any:
         """The core parameters: :class:`~hexloc.flight.EkfParams` or
         :class:`~hexloc.flight.stream.StreamParams`."""
-        if self.kind == "stream":
-            return self._stream_params()
+        if TRACKERS[self.kind] is not EkfParams:
+            return self._registered_params()
         return EkfConfig.model_validate(self.params).to_core()  # type: ignore[attr-defined]
 
 
@@ -860,7 +865,7 @@ class SelectorConfig(_Model):
         from hexloc import selection
 
         try:
-            cls = selection.selector_class(self.name)
+            cls = selection.SELECTORS.lookup(self.name)
         except ValueError as err:
             raise _FieldError("name", str(err), self.name) from None
         params = dict(self.__pydantic_extra__ or {})
@@ -900,7 +905,7 @@ class SelectorConfig(_Model):
         """The selector class's evaluation kind (``"oracle"``, ``"empirical"``) or None."""
         from hexloc import selection
 
-        return selection.selector_class(self.name).evaluation
+        return selection.SELECTORS.lookup(self.name).evaluation
 
     @property
     def fixed_ns(self) -> list[int]:
@@ -958,12 +963,12 @@ class SolverConfig(_Model):
     def _check_options(self) -> SolverConfig:
         from hexloc import solvers
 
-        if self.method not in solvers.available():
+        if self.method not in solvers.SOLVERS:
             raise _FieldError(
                 "method", f"solver {self.method!r} is not one of {solvers.available()}", self.method
             )
-        params = inspect.signature(solvers.SOLVERS[self.method]).parameters
-        allowed = [k for k, p in params.items() if p.kind is inspect.Parameter.KEYWORD_ONLY]
+        params = solvers.SOLVERS.options(self.method)  # the options schema: keyword-only
+        allowed = list(params)
         for key, value in self.options.items():
             where = f"solver {self.method!r} option {key!r}"
             if key not in allowed:

@@ -25,7 +25,7 @@ from hexloc import selection
 __all__ = ["OracleSelector"]
 
 
-@selection.register("oracle")
+@selection.register("oracle", label="oracle (per-trial best N)", marker="v", size=8)
 class OracleSelector(selection.Selector):
     """Per trial, the fixed N whose solution is closest to the truth (an upper bound on
     any rule that picks a number of nearest nodes). Evaluated by the pipeline from the

@@ -45,7 +45,7 @@ from concurrent.futures.process import BrokenProcessPool
 from multiprocessing import get_context
 from typing import Any
 
-from hexloc.experiment._lifetime import die_with_parent, ignore_interrupts
+from hexloc._io.processes import die_with_parent, ignore_interrupts
 
 __all__ = ["DaskExecutor", "Executor", "ExecutorError", "LocalExecutor", "make_executor"]
 

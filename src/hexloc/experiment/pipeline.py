@@ -53,7 +53,7 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
-from hexloc import bounds, deployment, link, measurement, selection, selection_geometry, solvers
+from hexloc import bounds, deployment, link, measurement, selection, solvers
 from hexloc.experiment import evaluation, schema
 from hexloc.experiment.config import (
     FlightConfig,
@@ -416,7 +416,7 @@ def _mask_stats(
         "n_nlos": (~cand.los & mask).sum(axis=1),
         "mean_snr_db": np.where(mask, cand.snr_db, 0.0).sum(axis=1) / n_used,
         "mean_rssi_std": np.where(mask, meas.rssi_std, 0.0).sum(axis=1) / n_used,
-        "azimuth_gap": selection_geometry.azimuth_gap(cand.positions, st.uav, mask),
+        "azimuth_gap": selection.azimuth_gap(cand.positions, st.uav, mask),
     }
 
 

@@ -67,6 +67,13 @@ import pyarrow.parquet as pq
 import tomli_w
 
 import hexloc
+from hexloc._io.files import (
+    atomic_write_bytes,
+    atomic_write_text,
+    oneline,
+    tmp_suffix,
+    write_new,
+)
 from hexloc.experiment.config import (
     ConfigError,
     RunConfig,
@@ -84,7 +91,6 @@ __all__ = [
     "ChunkRecord",
     "RunStore",
     "StoreError",
-    "atomic_write_text",
     "encode_table",
     "git_commit",
 ]
@@ -101,7 +107,6 @@ STORE_FORMAT = 3
 _NO_LOCKS = {errno.ENOLCK, errno.EOPNOTSUPP, errno.ENOSYS, errno.EINVAL}
 _KEY = re.compile(r"^([A-Za-z0-9_\-]+)/(\d{4})/(\d{5})$")
 _GROUP_FILE = re.compile(r"^rows/([A-Za-z0-9_\-]+)/point-(\d{4})/chunk-(\d{5})-(\d{5})\.parquet$")
-_TMP_COUNTER = iter(range(1 << 62))
 
 #: A chunk's record: relative file, row count, byte size and CRC-32 of the file.
 ChunkRecord = dict[str, Any]
@@ -110,48 +115,6 @@ ChunkRecord = dict[str, Any]
 class StoreError(ValueError):
     """A run directory that cannot be used as asked (locked, tampered, unwritable); the
     message is one line naming the directory."""
-
-
-def _oneline(err: OSError) -> str:
-    """What went wrong, with the errno's name (``Read-only file system [EROFS]``)."""
-    code = errno.errorcode.get(err.errno or 0, "")
-    return (err.strerror or str(err)) + (f" [{code}]" if code else "")
-
-
-def _tmp_name(path: Path) -> Path:
-    return path.parent / f".{path.name}.{os.getpid()}-{next(_TMP_COUNTER)}.tmp"
-
-
-def _write_new(path: str | Path, data: bytes, *, sync: bool = False) -> None:
-    """Write ``data`` to a new file ``path`` with mode 0o666 minus the umask."""
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o666)
-    try:
-        view = memoryview(data)
-        while view:
-            n = os.write(fd, view)
-            view = view[n:]
-        if sync:
-            os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def atomic_write_bytes(path: Path, data: bytes, *, sync: bool = True) -> None:
-    """Write a file so that readers see the old or the new content, never a part."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = _tmp_name(path)
-    try:
-        _write_new(tmp, data, sync=sync)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write a text file so that readers see the old or the new content, never a part
-    (mode 0o666 minus the umask, like any other output)."""
-    atomic_write_bytes(Path(path), text.encode("utf-8"))
 
 
 #: Folder of a run directory holding copies of the input files its config names (layouts).
@@ -316,7 +279,7 @@ class RunStore:
             if top is not None:
                 shutil.rmtree(top, ignore_errors=True)
             raise StoreError(
-                f"{self.root}: cannot lock the run directory ({_oneline(err)})"
+                f"{self.root}: cannot lock the run directory ({oneline(err)})"
             ) from None
         except BaseException:
             self.close()
@@ -337,7 +300,7 @@ class RunStore:
             self.remove_if_empty()
             self.close()
             raise StoreError(
-                f"{self.root}: cannot write the run directory ({_oneline(err)})"
+                f"{self.root}: cannot write the run directory ({oneline(err)})"
             ) from None
         except BaseException:
             self.remove_if_empty()
@@ -364,7 +327,7 @@ class RunStore:
             if top is not None:  # parents made before the failure
                 shutil.rmtree(top, ignore_errors=True)
             raise StoreError(
-                f"{self.root}: cannot create the run directory ({_oneline(err)})"
+                f"{self.root}: cannot create the run directory ({oneline(err)})"
             ) from None
         if not self.root.is_dir():
             raise StoreError(f"{self.root}: cannot create the run directory (not a directory)")
@@ -648,7 +611,7 @@ class RunStore:
         except FileNotFoundError:
             return {}, 0
         except OSError as err:
-            raise StoreError(f"{self.journal_path}: unreadable ({_oneline(err)})") from None
+            raise StoreError(f"{self.journal_path}: unreadable ({oneline(err)})") from None
         out: dict[str, ChunkRecord] = {}
         bad = 0
         lines = data.split(b"\n")
@@ -865,8 +828,8 @@ class RunStore:
             if folder not in self._dirs:
                 os.makedirs(folder, exist_ok=True)
                 self._dirs.add(folder)
-            tmp = f"{folder}/.{name}.{os.getpid()}-{next(_TMP_COUNTER)}.tmp"
-            _write_new(tmp, data)
+            tmp = f"{folder}/.{name}.{tmp_suffix()}.tmp"
+            write_new(tmp, data)
             os.replace(tmp, f"{folder}/{name}")
             tmp = None
             n = os.write(self._journal, line)
@@ -880,7 +843,7 @@ class RunStore:
                     os.unlink(tmp)
             what = keys[0] if len(keys) == 1 else f"{keys[0]}..{keys[-1]}"
             raise StoreError(
-                f"{self.root}: cannot store chunk {what} ({_oneline(err)}); the chunks stored "
+                f"{self.root}: cannot store chunk {what} ({oneline(err)}); the chunks stored "
                 "so far are kept, rerun with --resume once the directory is writable"
             ) from None
         self.n_written += len(keys)
@@ -891,7 +854,7 @@ class RunStore:
             try:
                 os.fdatasync(self._journal)
             except OSError as err:
-                raise StoreError(f"{self.journal_path}: cannot flush ({_oneline(err)})") from None
+                raise StoreError(f"{self.journal_path}: cannot flush ({oneline(err)})") from None
 
     def write_text(self, name: str, text: str) -> None:
         """A result file of the run (e.g. ``summary.json``), atomically; one-line error."""
@@ -899,7 +862,7 @@ class RunStore:
             atomic_write_text(self.root / name, text)
         except OSError as err:
             raise StoreError(
-                f"{self.root / name}: cannot write ({_oneline(err)}); the stored chunks are "
+                f"{self.root / name}: cannot write ({oneline(err)}); the stored chunks are "
                 "kept, rerun with --resume once the directory is writable"
             ) from None
 
@@ -919,7 +882,7 @@ class RunStore:
             self._remove_unrecorded(manifest["chunks"])
         except OSError as err:
             raise StoreError(
-                f"{self.manifest_path}: cannot write ({_oneline(err)}); the stored chunks are "
+                f"{self.manifest_path}: cannot write ({oneline(err)}); the stored chunks are "
                 "kept, rerun with --resume once the directory is writable"
             ) from None
 

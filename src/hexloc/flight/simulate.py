@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hexloc import bounds, link, measurement, selection, selection_geometry
+from hexloc import bounds, link, measurement, selection
 from hexloc import solvers as _solvers
 from hexloc.constants import SPEED_OF_LIGHT
 from hexloc.flight.channel import LinkProcess, SpatialParams
@@ -175,7 +175,7 @@ class FlightScenario:
 def _azimuth_gap(positions: ArrayLike, mask: ArrayLike, uav: ArrayLike) -> NDArray[np.float64]:
     """Largest azimuth gap between the selected nodes seen from the UAV. [deg]
 
-    :func:`hexloc.selection_geometry.azimuth_gap` with this module's argument order.
+    :func:`hexloc.selection.geometry.azimuth_gap` with this module's argument order.
 
     Parameters
     ----------
@@ -192,7 +192,7 @@ def _azimuth_gap(positions: ArrayLike, mask: ArrayLike, uav: ArrayLike) -> NDArr
         In (0, 360]; 360 for a single node, NaN for none. Above 180 every node lies in
         one half-plane through the UAV.
     """
-    return selection_geometry.azimuth_gap(positions, uav, np.asarray(mask, dtype=bool))
+    return selection.azimuth_gap(positions, uav, np.asarray(mask, dtype=bool))
 
 
 def position_errors(

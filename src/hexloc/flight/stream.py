@@ -37,6 +37,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from hexloc.flight.trackers import TRACKERS
+
 __all__ = [
     "EVENT_ALTITUDE",
     "EVENT_OUTPUT",
@@ -52,6 +54,7 @@ __all__ = [
 EVENT_TDOA, EVENT_ALTITUDE, EVENT_OUTPUT = 0, 1, 2
 
 
+@TRACKERS.register("stream", label="stream filter")
 @dataclass(frozen=True)
 class StreamParams:
     """Settings of the asynchronous tracker.

@@ -85,6 +85,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hexloc._validate import check_fields, limits
+from hexloc.flight.trackers import TRACKERS
 
 __all__ = [
     "BACKENDS",
@@ -103,6 +104,7 @@ __all__ = [
 BACKENDS = ("numba", "numpy")
 
 
+@TRACKERS.register("ekf", label="EKF (constant velocity)")
 @dataclass(frozen=True)
 class EkfParams:
     """Settings of the constant-velocity TDoA EKF.

@@ -8,7 +8,7 @@ taps (excess delays, tap 0 = 0, and complex gains). Link parameters enter as pla
 on :mod:`hexloc.link`; ``link_kwargs(link_params)`` extracts them from any object with
 those attributes.
 
-Models (registry :func:`register`, :func:`get`, :func:`available`; :data:`MODEL_REGISTRY`
+Models (registry :func:`register`, :func:`get`, :func:`available`; :data:`MODELS`
 maps names to classes), selected by :attr:`MeasurementParams.model`:
 
 ``"crb"``
@@ -45,7 +45,7 @@ from hexloc.constants import SPEED_OF_LIGHT
 from hexloc.measurement.models import (
     DETECTORS,
     EXPECTED_RICIAN_K,
-    MODEL_REGISTRY,
+    MODELS,
     PULSES,
     CrbDenseModel,
     CrbModel,
@@ -61,14 +61,13 @@ from hexloc.measurement.models import (
     get_model,
     register,
     register_functions,
-    register_model,
 )
 from hexloc.measurement.waveform import WaveformModel, pulse_esd, pulse_rms_bandwidth
 
 __all__ = [
     "DETECTORS",
     "EXPECTED_RICIAN_K",
-    "MODEL_REGISTRY",
+    "MODELS",
     "PULSES",
     "CrbDenseModel",
     "CrbModel",
@@ -89,7 +88,6 @@ __all__ = [
     "range_error_std",
     "register",
     "register_functions",
-    "register_model",
     "side_information",
     "total_range_std",
 ]

@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import inspect
 import math
-import re
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -45,13 +44,14 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from hexloc._registry import Registry, keyword_options
 from hexloc._validate import check_fields, limits
 from hexloc.constants import SPEED_OF_LIGHT
 
 __all__ = [
     "DETECTORS",
     "EXPECTED_RICIAN_K",
-    "MODEL_REGISTRY",
+    "MODELS",
     "PULSES",
     "CrbDenseModel",
     "CrbModel",
@@ -63,7 +63,6 @@ __all__ = [
     "get_model",
     "register",
     "register_functions",
-    "register_model",
 ]
 
 DETECTORS = ("peak", "first_path")
@@ -73,11 +72,29 @@ PULSES = ("sinc", "rrc")
 #: a ``crb_dense`` std without knowing the link's own K. [-]
 EXPECTED_RICIAN_K = 1.55
 
-#: Registered measurement models, name -> class. Filled by :func:`register_model`.
-MODEL_REGISTRY: dict[str, type[MeasurementModel]] = {}
+
+def _accepts(cls: Any) -> None:
+    if not (isinstance(cls, type) and issubclass(cls, MeasurementModel)):
+        raise TypeError(f"{cls!r} is not a MeasurementModel subclass")
 
 
-def register(name: str):
+def _named(name: str, cls: type[MeasurementModel]) -> None:
+    cls.name = name
+
+
+#: Registered measurement models, name -> class; options schema: the keyword parameters
+#: of the class after ``params`` (:attr:`MeasurementParams.options`).
+MODELS: Registry[type[MeasurementModel]] = Registry(
+    "measurement model",
+    options=keyword_options,
+    accepts=_accepts,
+    on_register=_named,
+    unknown="{kind} {name!r} is not one of {names}",
+    taken="{kind} {name!r} is already registered",
+)
+
+
+def register(name: str, **presentation: Any):
     """Class decorator that registers a :class:`MeasurementModel` under ``name``.
 
     A model provides three things, each with a default in :class:`MeasurementModel`:
@@ -91,6 +108,9 @@ def register(name: str):
     ----------
     name : str
         Registry name, the value of :attr:`MeasurementParams.model` that selects it.
+    **presentation
+        ``label``, ``marker``, ``colour``, ``size`` in figures
+        (:class:`hexloc._registry.Presentation`).
 
     Returns
     -------
@@ -102,31 +122,12 @@ def register(name: str):
     ValueError
         If another class holds the name.
     """
-    if not isinstance(name, str) or not name:
-        raise ValueError(f"measurement model name must be a non-empty string, got {name!r}")
-
-    def decorate(cls: type[MeasurementModel]) -> type[MeasurementModel]:
-        if not (isinstance(cls, type) and issubclass(cls, MeasurementModel)):
-            raise TypeError(f"{cls!r} is not a MeasurementModel subclass")
-        old = MODEL_REGISTRY.get(name)
-
-        def origin(c: type) -> tuple[str, str]:
-            # A plugin file loaded again after an edit has a new module name (its hash).
-            return re.sub(r"_[0-9a-f]{12}$", "", c.__module__), c.__qualname__
-
-        same = old is not None and origin(old) == origin(cls)
-        if old is not None and (old is cls or not same):
-            raise ValueError(f"measurement model {name!r} is already registered")
-        cls.name = name
-        MODEL_REGISTRY[name] = cls
-        return cls
-
-    return decorate
+    return MODELS.register(name, **presentation)
 
 
 def available() -> list[str]:
     """Sorted names of the registered measurement models."""
-    return sorted(MODEL_REGISTRY)
+    return MODELS.available()
 
 
 def get(name: str) -> type[MeasurementModel]:
@@ -137,14 +138,7 @@ def get(name: str) -> type[MeasurementModel]:
     ValueError
         Unknown name (the message lists the registered ones).
     """
-    try:
-        return MODEL_REGISTRY[name]
-    except (KeyError, TypeError):
-        raise ValueError(f"measurement model {name!r} is not one of {available()}") from None
-
-
-#: The name the first release used; kept.
-register_model = register
+    return MODELS.lookup(name)
 
 
 def register_functions(
@@ -240,7 +234,7 @@ class MeasurementParams:
     model : str
         Registry name of the measurement model: ``"crb"`` (the paper's bound, default),
         ``"crb_dense"`` (the bound with dense-multipath interference) or ``"waveform"``
-        (a simulated correlation receiver). See :data:`MODEL_REGISTRY`.
+        (a simulated correlation receiver). See :data:`MODELS`.
     interference_factor : float
         :math:`R_f`, the paper's constant interference-to-noise factor,
         SINR = R_f E/N0 (named R in the paper, not the grid spacing), within (0, 1e6].
@@ -321,15 +315,15 @@ class MeasurementParams:
     options: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if not isinstance(self.model, str) or self.model not in MODEL_REGISTRY:
-            raise _field_error("model", f"one of {sorted(MODEL_REGISTRY)}", self.model)
+        if not isinstance(self.model, str) or self.model not in MODELS:
+            raise _field_error("model", f"one of {sorted(MODELS)}", self.model)
         check_fields(self)
         if not isinstance(self.options, Mapping) or not all(
             isinstance(k, str) for k in self.options
         ):
             raise _field_error("options", "a table of keyword parameters", self.options)
         object.__setattr__(self, "options", dict(self.options))
-        MODEL_REGISTRY[self.model].check_options(self.options)
+        MODELS[self.model].check_options(self.options)
 
 
 def _check_positive(name: str, value: float) -> float:
@@ -489,7 +483,7 @@ class MeasurementModel:
         return std * rng.standard_normal(true_range.shape)
 
 
-@register_model("crb")
+@register("crb")
 class CrbModel(MeasurementModel):
     r"""The paper's model: the TOA bound with :math:`\mathrm{SINR} = R_f\,E/N_0`.
 
@@ -544,7 +538,7 @@ def dense_multipath_sinr(
     return (k / (k + 1.0)) / (inv_ebno + overlap / (k + 1.0))
 
 
-@register_model("crb_dense")
+@register("crb_dense")
 class CrbDenseModel(MeasurementModel):
     r"""The TOA bound with dense-multipath interference (Witrisal et al. 2016).
 

@@ -58,7 +58,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hexloc.constants import SPEED_OF_LIGHT
-from hexloc.measurement.models import MeasurementModel, MeasurementParams, register_model
+from hexloc.measurement.models import MeasurementModel, MeasurementParams, register
 
 __all__ = ["WaveformModel", "pulse_esd", "pulse_rms_bandwidth"]
 
@@ -137,7 +137,7 @@ def pulse_rms_bandwidth(bandwidth: float, pulse: str = "sinc", rolloff: float = 
     return float(np.sqrt(np.trapezoid(f**2 * esd, f) / np.trapezoid(esd, f)))
 
 
-@register_model("waveform")
+@register("waveform")
 class WaveformModel(MeasurementModel):
     r"""Correlation receiver on a simulated band-limited reference signal.
 

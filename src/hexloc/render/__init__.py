@@ -28,13 +28,13 @@ Importing this package loads no plotting library: the modules above load on firs
 
 from __future__ import annotations
 
-import importlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from hexloc.experiment.store import atomic_write_text
+from hexloc import _lazy
+from hexloc._io.files import atomic_write_text
 from hexloc.render import _jobs
 from hexloc.render._pool import SHARED, Call, FigureWorkers, RenderError
 from hexloc.render._sink import write_files
@@ -44,6 +44,7 @@ if TYPE_CHECKING:
     from hexloc.results import RunResults
 
 __all__ = [
+    "SUBMODULES",
     "FigureWorkers",
     "RenderError",
     "Rendered",
@@ -53,25 +54,19 @@ __all__ = [
     "write_report",
 ]
 
-_SUBMODULES = frozenset(
-    {
-        "figures_edge",
-        "figures_flight",
-        "figures_model",
-        "figures_nlos",
-        "figures_run",
-        "markdown",
-        "markdown_edge",
-        "markdown_flight",
-    }
+#: The drawing and report modules, loaded on first use (``render.figures_run``,
+#: ``render.markdown``) through :mod:`hexloc._lazy`.
+SUBMODULES = (
+    "figures_edge",
+    "figures_flight",
+    "figures_model",
+    "figures_nlos",
+    "figures_run",
+    "markdown",
+    "markdown_edge",
+    "markdown_flight",
 )
-
-
-def __getattr__(name: str) -> Any:
-    # The drawing modules load on first use (``render.figures_run``, ``render.markdown``).
-    if name in _SUBMODULES:
-        return importlib.import_module(f"{__name__}.{name}")
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__, __dir__ = _lazy.submodules(__name__, SUBMODULES, globals())
 
 
 @dataclass(frozen=True)

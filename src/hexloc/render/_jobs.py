@@ -32,7 +32,7 @@ __all__ = [
 #: Selectors whose rule the model figures explain: they evaluate the path-loss exponent
 #: eta and the discrete differences d'_2D(N), d''_2D(N) of the node distances.
 MODEL_SELECTORS = frozenset({"alg1", "objective"})
-#: Relative costs (see :data:`hexloc.render.figures_run.FIGURE_COSTS`).
+#: Relative costs (as a run figure's registered ``cost``).
 _MODEL_COST = 2.0
 _REPORT_COST = 3.0
 

@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 from multiprocessing import connection, get_context
 from typing import Any
 
-from hexloc.experiment._lifetime import die_with_parent, ignore_interrupts
+from hexloc._io.processes import die_with_parent, ignore_interrupts
 from hexloc.render import _sink
 
 __all__ = [

@@ -16,7 +16,7 @@ import contextlib
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
-from hexloc.experiment.store import atomic_write_bytes
+from hexloc._io.files import atomic_write_bytes
 
 __all__ = ["capture", "captured_dir", "deliver", "write_files"]
 

@@ -38,6 +38,7 @@ from hexloc.render._style import fit, save, styled
 from hexloc.render.figures_run import draw_cdf, register_run_figure
 from hexloc.results import RunResults
 from hexloc.results import edge as edge_results
+from hexloc.selection import SELECTORS
 
 __all__ = [
     "plot_azimuth_gap",
@@ -46,27 +47,20 @@ __all__ = [
     "plot_error_vs_offset",
 ]
 
-#: Selectors drawn, in this order (others follow), with their labels and markers.
-_SELECTORS = {
-    "alg1": ("Algorithm 1", "*"),
-    "alg1_geometry": ("Algorithm 1, geometry-aware", "P"),
-    "crlb_greedy": ("CRLB greedy", "^"),
-    "oracle": ("oracle (per-trial best N)", "v"),
-    "alg1_los": ("Algorithm 1, LOS-aware", "D"),
-    "empirical": ("empirical N", "D"),
-    "objective": ("objective F(N)", "s"),
-}
+#: Selectors drawn, in this order (others follow); labels and markers are the registered
+#: presentation (:data:`hexloc.selection.SELECTORS`).
+_ORDER = ("alg1", "alg1_geometry", "crlb_greedy", "oracle", "alg1_los", "empirical", "objective")
 _BEST = "best fixed N"
 _PAIR_STYLES = ["-", "--", "-.", ":"]
 
 
 def _order(selectors: Any) -> list[str]:
     have = list(dict.fromkeys(s for s in selectors if s != "fixed"))
-    return [s for s in _SELECTORS if s in have] + [s for s in have if s not in _SELECTORS]
+    return [s for s in _ORDER if s in have] + [s for s in have if s not in _ORDER]
 
 
 def _label(sel: str) -> str:
-    return _SELECTORS.get(sel, (sel, "o"))[0]
+    return SELECTORS.presentation(sel).label
 
 
 def _colour(sel: str, order: list[str]) -> Any:
@@ -137,7 +131,7 @@ def plot_error_vs_offset(res: RunResults, exp: str, out: Path) -> list[Path]:
                         continue
                     x = g["uav_offset"].to_numpy(dtype=float)
                     c = _colour(sel, order)
-                    mk = _SELECTORS.get(sel, (sel, "o"))[1]
+                    mk = SELECTORS.presentation(sel).marker
                     ax.plot(x, g[col], marker=mk, ms=6, color=c, lw=1.2, label=_label(sel))
                     _band(ax, x, g[lo].to_numpy(float), g[hi].to_numpy(float), c)
                     vals.append(g[col].to_numpy(float))

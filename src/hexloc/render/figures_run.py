@@ -29,7 +29,6 @@ Path) -> list[Path]`` (draw from ``res.stats()``, ``res.n_hist``, ``res.cdf_h`` 
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -43,14 +42,15 @@ from matplotlib.patches import Patch
 from matplotlib.ticker import FormatStrFormatter, MaxNLocator, NullFormatter, NullLocator
 
 from hexloc import plugins
+from hexloc._registry import Registry
 from hexloc.render._pool import SHARED, Call, FigureWorkers
 from hexloc.render._sink import captured_dir, write_files
 from hexloc.render._style import fit, save, styled
 from hexloc.results import RunResults, schema
+from hexloc.selection import SELECTORS
 
 __all__ = [
     "DEFAULT_FIGURE_COST",
-    "FIGURE_COSTS",
     "RUN_FIGURES",
     "box_stats",
     "draw_cdf",
@@ -63,14 +63,13 @@ __all__ = [
     "run_figure",
 ]
 
-_DYNAMIC_MARKERS = {
-    "alg1": ("*", 13, "Algorithm 1"),
-    "alg1_geometry": ("P", 9, "Algorithm 1, geometry-aware"),
-    "empirical": ("D", 7, "empirical N"),
-    "objective": ("s", 7, "objective F(N)"),
-    "crlb_greedy": ("^", 8, "CRLB greedy"),
-    "oracle": ("v", 8, "oracle (per-trial best N)"),
-}
+
+def _shown(sel: str) -> tuple[str, float, str]:
+    """(marker, marker size, label) of a selector: its registered presentation."""
+    p = SELECTORS.presentation(sel)
+    return p.marker, p.size, p.label
+
+
 _SELECTOR_STYLES = {"alg1": "-", "empirical": "--", "objective": ":", "crlb_greedy": "-."}
 _SOLVER_STYLES = ["-", "--", "-.", ":"]
 
@@ -178,7 +177,7 @@ def _plot_error_vs_n(data: _FigData, exp: str, out: Path) -> list[Path]:
                 _band(ax, x, g["rmse_lo"].to_numpy(), g["rmse_hi"].to_numpy(), c)
                 allv.append(g["rmse"].to_numpy())
                 for sel, gs in d[d["point"] == pt].groupby("selector"):
-                    mk, ms, _ = _DYNAMIC_MARKERS.get(sel, ("o", 7, sel))
+                    mk, ms, _ = _shown(sel)
                     r = gs.iloc[0]
                     ax.errorbar(
                         r["mean_n"],
@@ -205,7 +204,7 @@ def _plot_error_vs_n(data: _FigData, exp: str, out: Path) -> list[Path]:
         ax.set_xlabel("number of reference nodes N [-]")
     handles, labs = grid[0][0].get_legend_handles_labels()
     for sel in dict.fromkeys(dyn["selector"]):
-        mk, ms, name = _DYNAMIC_MARKERS.get(sel, ("o", 7, sel))
+        mk, ms, name = _shown(sel)
         handles.append(
             Line2D(
                 [],
@@ -268,7 +267,7 @@ def _plot_error_vs_delta(data: _FigData, exp: str, out: Path) -> list[Path]:
                 [],
                 color="0.3",
                 ls=_SELECTOR_STYLES.get(sel, ":"),
-                label=_DYNAMIC_MARKERS.get(sel, ("", 0, sel))[2],
+                label=_shown(sel)[2],
             )
             for sel in sels
         ]
@@ -611,7 +610,7 @@ def _cdf_selections(st: pd.DataFrame, exp: str, solver: str, weights: str) -> li
                 (f"best fixed N = {n}", here & (st["selector"] == "fixed") & (st["n_fixed"] == n))
             )
     for sel in dict.fromkeys(st.loc[here & (st["selector"] != "fixed"), "selector"]):
-        name = _DYNAMIC_MARKERS.get(sel, ("", 0, sel))[2]
+        name = _shown(sel)[2]
         out.append((name, here & (st["selector"] == sel)))
     return out
 
@@ -661,22 +660,25 @@ def _plot_error_cdf(data: _FigData, exp: str, out: Path) -> list[Path]:
 
 # -- the registry of run figures ------------------------------------------------------------
 
-#: name -> (applies(stats of one experiment) -> bool, draw(data, exp, out) -> paths)
-RUN_FIGURES: dict[str, tuple[Callable[[pd.DataFrame], bool], Callable[..., list[Path]]]] = {}
+#: name -> ``draw(res, exp, out) -> paths``; each entry's ``meta`` holds ``applies`` (stats
+#: of one experiment -> bool) and ``cost``. Figures run in the registration order.
+RUN_FIGURES: Registry[Callable[..., list[Path]]] = Registry(
+    "run figure", replaces=lambda old, new: True
+)
+
+#: Relative drawing cost of a run figure not given one (for the order in which workers
+#: take them; about 0.2 s per unit on one core).
+DEFAULT_FIGURE_COST = 2.0
 
 
 def register_run_figure(
-    name: str, applies: Callable[[pd.DataFrame], bool]
+    name: str, applies: Callable[[pd.DataFrame], bool], *, cost: float = DEFAULT_FIGURE_COST
 ) -> Callable[[Callable[..., list[Path]]], Callable[..., list[Path]]]:
     """Register a run figure: ``draw(res: RunResults, exp: str, out: Path) -> paths`` is
     called for every experiment whose group statistics (``res.stats()`` rows of that
-    experiment) satisfy ``applies``. Figures run in the registration order."""
-
-    def deco(func: Callable[..., list[Path]]) -> Callable[..., list[Path]]:
-        RUN_FIGURES[name] = (applies, func)
-        return func
-
-    return deco
+    experiment) satisfy ``applies``; ``cost`` is its relative drawing time (the most
+    expensive are drawn first). Figures run in the registration order."""
+    return RUN_FIGURES.register(name, applies=applies, cost=cost)
 
 
 def _own(func: Callable[[_FigData, str, Path], list[Path]]) -> Callable[..., list[Path]]:
@@ -701,11 +703,15 @@ def _has_delta_sweep(se: pd.DataFrame) -> bool:
     return bool((se["selector"] != "fixed").any() and se["delta_los"].nunique() > 1)
 
 
-register_run_figure("alg1_n", lambda se: bool((se["selector"] == "alg1").any()))(_own(_plot_alg1_n))
-register_run_figure("error_vs_delta", _has_delta_sweep)(_own(_plot_error_vs_delta))
-register_run_figure("error_vs_n", _has_fixed)(_own(_plot_error_vs_n))
-register_run_figure("error_cdf", lambda se: len(se) > 0 and _per_trial(se))(_own(_plot_error_cdf))
-register_run_figure("rmse_vs_crlb", _has_fixed)(_own(_plot_rmse_vs_crlb))
+register_run_figure("alg1_n", lambda se: bool((se["selector"] == "alg1").any()), cost=2.0)(
+    _own(_plot_alg1_n)
+)
+register_run_figure("error_vs_delta", _has_delta_sweep, cost=3.0)(_own(_plot_error_vs_delta))
+register_run_figure("error_vs_n", _has_fixed, cost=2.5)(_own(_plot_error_vs_n))
+register_run_figure("error_cdf", lambda se: len(se) > 0 and _per_trial(se), cost=1.0)(
+    _own(_plot_error_cdf)
+)
+register_run_figure("rmse_vs_crlb", _has_fixed, cost=3.0)(_own(_plot_rmse_vs_crlb))
 
 
 def _alg1_signature(res: RunResults, exp: str) -> Any:
@@ -730,8 +736,8 @@ def plan_run_figures(res: RunResults) -> list[tuple[str, str]]:
     seen_alg1: list[Any] = []
     for exp in dict.fromkeys(st["experiment"]):
         se = st[st["experiment"] == exp]
-        for name, (applies, _) in RUN_FIGURES.items():
-            if not applies(se):
+        for name in RUN_FIGURES.names():
+            if not RUN_FIGURES.meta(name)["applies"](se):
                 continue
             if name == "alg1_n":
                 # Algorithm 1 sees only RSSI, so experiments that share their links
@@ -745,26 +751,21 @@ def plan_run_figures(res: RunResults) -> list[tuple[str, str]]:
     return jobs
 
 
-#: Relative drawing cost of a run figure (for the order in which workers take them; about
-#: 0.2 s per unit on one core). Figures not listed cost :data:`DEFAULT_FIGURE_COST`.
-FIGURE_COSTS = {
-    "alg1_n": 2.0,
-    "error_vs_delta": 3.0,
-    "error_vs_n": 2.5,
-    "error_cdf": 1.0,
-    "rmse_vs_crlb": 3.0,
-}
-DEFAULT_FIGURE_COST = 2.0
-
-
 def run_figure(res: RunResults, name: str, exp: str, module: str) -> list[str]:
-    """Draw the run figure ``name`` of experiment ``exp`` (registered by ``module``, which
-    is imported if it has not registered it yet) into a capture
-    (:func:`hexloc.render._sink.capture`); returns the names of its files."""
+    """Draw the run figure ``name`` of experiment ``exp`` into a capture
+    (:func:`hexloc.render._sink.capture`); returns the names of its files.
+
+    ``module`` registered the figure. A worker process that has not imported it yet
+    loads it: one of hexloc's drawing modules through the package's lazy submodules
+    (:data:`hexloc.render.SUBMODULES`), a plugin's through the run's plugins."""
     if name not in RUN_FIGURES:
-        importlib.import_module(module)
+        from hexloc import render
+
+        prefix = f"{render.__name__}."
+        if module.startswith(prefix) and module[len(prefix) :] in render.SUBMODULES:
+            getattr(render, module[len(prefix) :])
         plugins.ensure_loaded(getattr(res.config, "plugins", None))
-    draw = RUN_FIGURES[name][1]
+    draw = RUN_FIGURES.lookup(name)
     return [p.name for p in draw(res.subset(exp), exp, captured_dir())]
 
 
@@ -773,8 +774,8 @@ def figure_calls(res: RunResults) -> list[Call]:
     (:func:`plan_run_figures`), with the results as the shared object."""
     calls = []
     for name, exp in plan_run_figures(res):
-        module = getattr(RUN_FIGURES[name][1], "__module__", None) or __name__
-        cost = FIGURE_COSTS.get(name, DEFAULT_FIGURE_COST)
+        module = getattr(RUN_FIGURES[name], "__module__", None) or __name__
+        cost = RUN_FIGURES.meta(name)["cost"]
         calls.append(Call(run_figure, (SHARED, name, exp, module), cost, f"{name} of {exp}"))
     return calls
 

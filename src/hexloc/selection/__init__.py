@@ -13,13 +13,16 @@ One idea per module, every public name importable from here:
     What a selector sees: :class:`SelectionInputs`, :func:`candidates`,
     :func:`prepare_inputs`, :func:`prefix_mask`.
 :mod:`~hexloc.selection.selectors`
-    The :class:`Selector` interface and the name registry (:func:`register`, :func:`get`,
-    :func:`available`; :func:`register_selector`, :func:`get_selector` and
-    :data:`SELECTORS` are the same registry), with ``fixed``, ``alg1``, ``empirical`` and
-    ``objective``.
+    The :class:`Selector` interface and the name registry :data:`SELECTORS` (a
+    :class:`hexloc._registry.Registry`; :func:`register` is its decorator, also imported
+    as :func:`register_selector`; :func:`get`, :func:`available`), with ``fixed``,
+    ``alg1``, ``empirical`` and ``objective``.
 :mod:`~hexloc.selection.crlb_greedy`
     ``crlb_greedy``: greedy selection by the CRLB trace (:func:`hexloc.bounds.tdoa_crlb_trace`,
     re-exported here).
+:mod:`~hexloc.selection.geometry`
+    The azimuth-gap metric :func:`azimuth_gap`, :func:`geometry_subset`, and the
+    selectors ``alg1_geometry`` and ``alg1_los``.
 
 A selector maps a :class:`SelectionInputs` to a boolean mask ``[T, C]`` over the candidates
 (nearest by RSSI distance first); candidate 0, the strongest RSSI, is always selected (it is
@@ -36,21 +39,25 @@ References
 
 from __future__ import annotations
 
-import importlib
-import importlib.util
-
-from hexloc.bounds import _schur_sym, _sym_products, _trace_inv_sym, tdoa_crlb_trace
+from hexloc.bounds import tdoa_crlb_trace
 from hexloc.selection.algorithm1 import (
     Alg1Details,
-    _rssi_curves,
     rssi_optimum_finder,
     rssi_optimum_finder_details,
 )
 from hexloc.selection.crlb_greedy import WEAK_ALTITUDE_STD, CrlbGreedySelector
+from hexloc.selection.geometry import (
+    GEOMETRY_WEAK_ALTITUDE_STD,
+    LOS_MAX_LOG_RATIO,
+    ONE_SIDED_GAP,
+    Alg1GeometrySelector,
+    Alg1LosSelector,
+    azimuth_gap,
+    geometry_subset,
+    los_consistent,
+)
 from hexloc.selection.inputs import (
     SelectionInputs,
-    _check_d_rssi,
-    _check_h,
     candidates,
     prefix_mask,
     prepare_inputs,
@@ -79,11 +86,8 @@ from hexloc.selection.selectors import (
     FixedSelector,
     ObjectiveSelector,
     Selector,
-    _check_count_bounds,
-    _CountSelector,
     available,
     get,
-    get_selector,
     register,
     register_selector,
     selector_class,
@@ -91,11 +95,16 @@ from hexloc.selection.selectors import (
 
 __all__ = [
     "ETA_TABLE_STEP",
+    "GEOMETRY_WEAK_ALTITUDE_STD",
+    "LOS_MAX_LOG_RATIO",
+    "ONE_SIDED_GAP",
     "SELECTORS",
     "T1",
     "T2",
     "WEAK_ALTITUDE_STD",
     "Alg1Details",
+    "Alg1GeometrySelector",
+    "Alg1LosSelector",
     "Alg1Selector",
     "AverageOptimum",
     "CrlbGreedySelector",
@@ -109,10 +118,12 @@ __all__ = [
     "SelectionInputs",
     "Selector",
     "available",
+    "azimuth_gap",
     "candidates",
     "d2d_difference",
+    "geometry_subset",
     "get",
-    "get_selector",
+    "los_consistent",
     "objective_curves",
     "optimum_on_average",
     "phi",
@@ -128,20 +139,3 @@ __all__ = [
     "selector_class",
     "tdoa_crlb_trace",
 ]
-
-# Kept importable from here for code written against the single-module layout.
-_PRIVATE = (
-    _CountSelector,
-    _check_count_bounds,
-    _check_d_rssi,
-    _check_h,
-    _rssi_curves,
-    _schur_sym,
-    _sym_products,
-    _trace_inv_sym,
-)
-
-# Further selectors shipped with hexloc that live in modules of their own register
-# themselves on import (when the module is part of this installation).
-if importlib.util.find_spec("hexloc.selection_geometry") is not None:
-    importlib.import_module("hexloc.selection_geometry")

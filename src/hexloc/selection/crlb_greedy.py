@@ -27,7 +27,7 @@ _ALL_PAIRS_MAX = 1 << 14
 WEAK_ALTITUDE_STD = 1.0e3
 
 
-@register("crlb_greedy")
+@register("crlb_greedy", label="CRLB greedy", marker="^", size=8)
 class CrlbGreedySelector(Selector):
     r"""Greedy selection minimising the trace of the TDoA position CRLB at the GPS guess.
 

@@ -11,7 +11,6 @@ user's own selector is one decorated class, see ``docs/plugins.md``.
 from __future__ import annotations
 
 import inspect
-import re
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping
 from functools import lru_cache
@@ -20,6 +19,7 @@ from typing import Any, ClassVar, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from hexloc._registry import Registry, signature_options
 from hexloc.selection.algorithm1 import _rssi_curves, rssi_optimum_finder
 from hexloc.selection.inputs import SelectionInputs, prefix_mask
 from hexloc.selection.objective import EtaSource
@@ -33,7 +33,6 @@ __all__ = [
     "Selector",
     "available",
     "get",
-    "get_selector",
     "register",
     "register_selector",
     "selector_class",
@@ -109,27 +108,32 @@ class _CountSelector(Selector):
         return prefix_mask(n, c)
 
 
-#: Registry name -> selector class.
-SELECTORS: dict[str, type[Selector]] = {}
+def _accepts(cls: Any) -> None:
+    if not (isinstance(cls, type) and issubclass(cls, Selector)):
+        raise TypeError(f"{cls!r} is not a Selector subclass")
 
 
-def _origin(cls: type) -> tuple[str, str]:
-    """Where a class was defined, with a plugin module's content hash left out (a plugin
-    file loaded again after an edit redefines its classes under a new module name)."""
-    return re.sub(r"_[0-9a-f]{12}$", "", cls.__module__), cls.__qualname__
+def _named(name: str, cls: type[Selector]) -> None:
+    cls.name = name
 
 
-def _same_definition(a: type, b: type) -> bool:
-    """The same class, or the same class defined again (a plugin loaded a second time)."""
-    return a is b or _origin(a) == _origin(b)
+#: Registry name -> selector class; options schema: the constructor's parameters.
+SELECTORS: Registry[type[Selector]] = Registry(
+    "selector",
+    options=signature_options,
+    accepts=_accepts,
+    on_register=_named,
+    unknown="selector = {name!r} is not one of {names}",
+)
 
 
-def register(name: str) -> Callable[[type[Selector]], type[Selector]]:
+def register(name: str, **presentation: Any) -> Callable[[type[Selector]], type[Selector]]:
     """Class decorator adding a :class:`Selector` subclass to the registry as ``name``.
 
     The name is what a config's ``selectors = [{ name = ... }]`` refers to; the class's
     ``__init__`` keyword parameters are the selector's config parameters, validated from
-    their type hints.
+    their type hints. ``label``, ``marker``, ``colour`` and ``size`` say how figures draw
+    it (:class:`hexloc._registry.Presentation`; default: its name, a circle).
 
     Parameters
     ----------
@@ -146,30 +150,22 @@ def register(name: str) -> Callable[[type[Selector]], type[Selector]]:
     Examples
     --------
     >>> from hexloc.selection import Selector, prefix_mask, register
-    >>> @register("first_five")
+    >>> @register("first_five", label="first five", marker="x")
     ... class FirstFive(Selector):
     ...     def _select(self, inputs):
     ...         return prefix_mask([5] * inputs.n_trials, inputs.n_candidates)
     """
-    if not isinstance(name, str) or not name:
-        raise ValueError(f"selector name must be a non-empty string, got {name!r}")
+    return SELECTORS.register(name, **presentation)
 
-    def deco(cls: type[Selector]) -> type[Selector]:
-        if not (isinstance(cls, type) and issubclass(cls, Selector)):
-            raise TypeError(f"{cls!r} is not a Selector subclass")
-        old = SELECTORS.get(name)
-        if old is not None and not (_same_definition(old, cls) and old is not cls):
-            raise ValueError(f"selector name {name!r} is already registered")
-        cls.name = name
-        SELECTORS[name] = cls
-        return cls
 
-    return deco
+#: The same decorator under the name a user's selector file imports beside ``Selector``
+#: (``from hexloc.selection import Selector, register_selector``, docs/plugins.md).
+register_selector = register
 
 
 def available() -> list[str]:
     """Sorted names of the registered selectors."""
-    return sorted(SELECTORS)
+    return SELECTORS.available()
 
 
 def selector_class(name: str) -> type[Selector]:
@@ -180,16 +176,7 @@ def selector_class(name: str) -> type[Selector]:
     ValueError
         Unknown name (the message lists the registered ones).
     """
-    try:
-        return SELECTORS[name]
-    except (KeyError, TypeError):
-        raise ValueError(f"selector = {name!r} is not one of {available()}") from None
-
-
-@lru_cache(maxsize=256)
-def _signature(cls: type) -> inspect.Signature:
-    """A class's call signature (built once per class: ``inspect.signature`` is slow)."""
-    return inspect.signature(cls)
+    return SELECTORS.lookup(name)
 
 
 def get(name: str, **params: Any) -> Selector:
@@ -209,9 +196,10 @@ def get(name: str, **params: Any) -> Selector:
     return cls(**params)
 
 
-#: The names the first release used; kept.
-register_selector = register
-get_selector = get
+@lru_cache(maxsize=256)
+def _signature(cls: type) -> inspect.Signature:
+    """A class's call signature (built once per class: ``inspect.signature`` is slow)."""
+    return inspect.signature(cls)
 
 
 def _check_count_bounds(n_min: int, n_cap: int) -> None:
@@ -250,7 +238,7 @@ class FixedSelector(_CountSelector):
         return np.full(inputs.n_trials, self.n, dtype=np.int64)
 
 
-@register("alg1")
+@register("alg1", label="Algorithm 1", marker="*", size=13)
 class Alg1Selector(_CountSelector):
     """Algorithm 1's number of nodes (:func:`rssi_optimum_finder`), nearest by RSSI.
 
@@ -280,7 +268,7 @@ class Alg1Selector(_CountSelector):
         )
 
 
-@register("empirical")
+@register("empirical", label="empirical N", marker="D")
 class EmpiricalSelector(_CountSelector):
     """The paper's empirical solution: a fixed N per configuration, looked up.
 
@@ -357,7 +345,7 @@ class EmpiricalSelector(_CountSelector):
         return np.full(inputs.n_trials, n, dtype=np.int64)
 
 
-@register("objective")
+@register("objective", label="objective F(N)", marker="s")
 class ObjectiveSelector(_CountSelector):
     """The N minimising :math:`F(N)` (Eq. (19) in [1]_) on the trial's own RSSI inputs.
 

@@ -37,13 +37,13 @@ were unusable (see :func:`hexloc.solvers._core.prepare`), gets a NaN position an
 from __future__ import annotations
 
 import functools
-import inspect
 import math
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from hexloc._registry import keyword_options
 from hexloc.bounds import _add_trial_axis, identifiable
 from hexloc.solvers._core import RUNAWAY_FACTOR, TdoaProblem, evaluate, prepare, unpack
 from hexloc.solvers._registry import SOLVERS, RawResult, SolverFunc, available, get, register
@@ -186,10 +186,10 @@ def check_options(method: str, func: SolverFunc, options: dict[str, object]) -> 
 
 @functools.lru_cache(maxsize=256)
 def _keyword_defaults(func: SolverFunc) -> dict[str, object]:
-    """A solver's keyword-only options and their defaults (cached: solve() is called per
-    chunk, and small chunks must stay cheap)."""
-    params = inspect.signature(func).parameters
-    return {k: p.default for k, p in params.items() if p.kind is inspect.Parameter.KEYWORD_ONLY}
+    """A solver's options and their defaults: its options schema
+    (:func:`hexloc._registry.keyword_options`), cached: solve() is called per chunk, and
+    small chunks must stay cheap."""
+    return {k: p.default for k, p in keyword_options(func).items()}
 
 
 def _backend(func: SolverFunc, options: dict[str, object]) -> object:

@@ -42,9 +42,12 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+
+from hexloc._registry import Registry, keyword_options, same_object
 
 __all__ = ["SOLVERS", "RawResult", "SolverFunc", "available", "get", "register"]
 
@@ -82,11 +85,18 @@ class RawResult:
 #: A solver function ``f(problem: TdoaProblem, **options) -> RawResult``.
 SolverFunc = Callable[..., RawResult]
 
-#: Name -> solver function (aliases map to the same function).
-SOLVERS: dict[str, SolverFunc] = {}
+#: Name -> solver function (aliases map to the same function); options schema: the
+#: function's keyword-only parameters.
+SOLVERS: Registry[SolverFunc] = Registry(
+    "solver",
+    options=keyword_options,
+    replaces=same_object,
+    unknown="method must be one of {names}, got {name!r}",
+    taken="solver name {name!r} is already registered",
+)
 
 
-def register(name: str, *aliases: str) -> Callable[[SolverFunc], SolverFunc]:
+def register(name: str, *aliases: str, **presentation: Any) -> Callable[[SolverFunc], SolverFunc]:
     """Decorator adding a solver ``f(problem, **options) -> RawResult`` to the registry.
 
     Parameters
@@ -95,22 +105,16 @@ def register(name: str, *aliases: str) -> Callable[[SolverFunc], SolverFunc]:
         Registry name.
     *aliases : str
         Further names for the same solver.
+    **presentation
+        ``label``, ``marker``, ``colour``, ``size`` of its curves in figures
+        (:class:`hexloc._registry.Presentation`).
 
     Raises
     ------
     ValueError
         If a name is already taken by another function.
     """
-
-    def deco(func: SolverFunc) -> SolverFunc:
-        for key in (name, *aliases):
-            if key in SOLVERS and SOLVERS[key] is not func:
-                raise ValueError(f"solver name {key!r} is already registered")
-        for key in (name, *aliases):
-            SOLVERS[key] = func
-        return func
-
-    return deco
+    return SOLVERS.register(name, *aliases, **presentation)
 
 
 def get(name: str) -> SolverFunc:
@@ -121,12 +125,9 @@ def get(name: str) -> SolverFunc:
     ValueError
         On an unknown name (the message lists the registered ones).
     """
-    try:
-        return SOLVERS[name]
-    except KeyError:
-        raise ValueError(f"method must be one of {available()}, got {name!r}") from None
+    return SOLVERS.lookup(name)
 
 
 def available() -> list[str]:
     """Sorted registry names."""
-    return sorted(SOLVERS)
+    return SOLVERS.available()

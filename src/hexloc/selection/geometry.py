@@ -36,14 +36,10 @@ from itertools import combinations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hexloc.selection import (
-    SelectionInputs,
-    Selector,
-    prefix_mask,
-    register_selector,
-    rssi_optimum_finder,
-    tdoa_crlb_trace,
-)
+from hexloc.bounds import tdoa_crlb_trace
+from hexloc.selection.algorithm1 import rssi_optimum_finder
+from hexloc.selection.inputs import SelectionInputs, prefix_mask
+from hexloc.selection.selectors import Selector, register
 
 __all__ = [
     "GEOMETRY_WEAK_ALTITUDE_STD",
@@ -263,7 +259,7 @@ class _Alg1Count(Selector):
         return np.clip(n, min(3, c), c)
 
 
-@register_selector("alg1_geometry")
+@register("alg1_geometry", label="Algorithm 1, geometry-aware", marker="P", size=9)
 class Alg1GeometrySelector(_Alg1Count):
     r"""Algorithm 1's number of nodes, chosen among the candidates by geometry.
 
@@ -342,7 +338,7 @@ def los_consistent(
         return np.log(d / geo) <= max_log_ratio
 
 
-@register_selector("alg1_los")
+@register("alg1_los", label="Algorithm 1, LOS-aware", marker="D")
 class Alg1LosSelector(_Alg1Count):
     r"""Algorithm 1's number of nodes, preferring candidates whose RSSI looks line-of-sight.
 

@@ -1,7 +1,8 @@
 """How worker processes live and die: with their parent, deaf to the run's interrupts.
 
-Shared by the local pool (:mod:`hexloc.experiment.executors`) and the local Dask
-cluster's worker class (:mod:`hexloc.experiment._dask`).
+Shared by the local pool (:mod:`hexloc.experiment.executors`), the local Dask cluster's
+worker class (:mod:`hexloc.experiment._dask`) and the figure workers
+(:mod:`hexloc.render._pool`).
 """
 
 from __future__ import annotations
