@@ -64,8 +64,8 @@ def _task(trials: int):
 
 def measure(reps: int) -> dict:
     """Median CPU time per chunk of each size, the fit and the 50/1000 ratio."""
+    from hexloc.experiment.pipeline import simulate
     from hexloc.experiment.runner import _rng
-    from hexloc.experiment.scenario import simulate
 
     tasks = {t: _task(t) for t in SIZES}
     for task, key in tasks.values():  # warm caches and compiled kernels

@@ -39,9 +39,9 @@ from pathlib import Path
 
 from hexloc.experiment import parse_config, run, runner
 from hexloc.experiment.executors import DaskExecutor, LocalExecutor
+from hexloc.experiment.pipeline import simulate
 from hexloc.experiment.rng import scenario_key
 from hexloc.experiment.runner import _rng, plan, run_tasks
-from hexloc.experiment.scenario import simulate
 from hexloc.experiment.store import RunStore, encode_table
 
 ROOT = Path(__file__).resolve().parent

@@ -22,9 +22,9 @@ def tables():
     sys.path.insert(0, str(ROOT / "benchmarks"))
     from bench_chunk_overhead import config as bench_config
     from hexloc.experiment import load_config, parse_config
+    from hexloc.experiment.pipeline import simulate
     from hexloc.experiment.rng import scenario_key
     from hexloc.experiment.runner import _rng, plan
-    from hexloc.experiment.scenario import simulate
 
     runs = []
     for path in sorted([*ROOT.glob("configs/*.toml"), *ROOT.glob("tests/data/*tiny.toml")]):

@@ -7,10 +7,11 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import pytest
 
-from hexloc import figures
+from hexloc import render
 from hexloc.experiment import parse_config
 from hexloc.experiment.executors import LocalExecutor
 from hexloc.experiment.runner import run
+from hexloc.render import figures_model
 
 TRIALS = 10
 
@@ -46,8 +47,8 @@ def _check_files(paths: list[Path]) -> None:
 
 @pytest.mark.slow
 def test_model_figures(tmp_path: Path) -> None:
-    eta = figures.plot_eta_surface(tmp_path)
-    d2d = figures.plot_d2d_curves(tmp_path, spacing=90.0, n_draws=200)
+    eta = figures_model.plot_eta_surface(tmp_path)
+    d2d = figures_model.plot_d2d_curves(tmp_path, spacing=90.0, n_draws=200)
     _check_files(eta + d2d)
     assert _names(eta + d2d) == {"eta_surface", "d2d_differences_R90"}
     assert not plt.get_fignums()
@@ -67,7 +68,7 @@ def test_plot_run_fixed_only(tmp_path: Path) -> None:
             }
         ],
     )
-    paths = figures.plot_run(root, d2d_draws=200, workers=1)
+    paths = render.plot_run(root, d2d_draws=200, workers=1)
     _check_files(paths)
     # No Algorithm 1 nor objective: the model figures, which explain them, do not belong.
     assert _names(paths) == {
@@ -94,7 +95,7 @@ def test_plot_run_dynamic_only_with_delta_sweep(tmp_path: Path) -> None:
             }
         ],
     )
-    paths = figures.plot_run(root, d2d_draws=200, workers=1)
+    paths = render.plot_run(root, d2d_draws=200, workers=1)
     _check_files(paths)
     # The d2d figure of the run's own grid (R = 150 m), not the paper's R = 120 m.
     assert _names(paths) == {
@@ -138,7 +139,7 @@ def test_model_figures_follow_the_config(tmp_path: Path) -> None:
 
 def test_plot_run_rejects_non_run(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="not a hexloc run directory"):
-        figures.plot_run(tmp_path)
+        render.plot_run(tmp_path)
 
 
 @pytest.mark.slow
@@ -181,7 +182,7 @@ def test_no_title_of_a_run_figure_is_clipped(tmp_path: Path, monkeypatch) -> Non
             }
         ],
     )
-    paths = figures.plot_run(root, d2d_draws=200, workers=1)
+    paths = render.plot_run(root, d2d_draws=200, workers=1)
     assert "error_vs_n_alg1_vs_greedy" in _names(paths)
     assert len(seen) == len(_names(paths)), "every figure went through save in this process"
     assert {k: v for k, v in seen.items() if v} == {}

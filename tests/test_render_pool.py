@@ -17,11 +17,11 @@ import matplotlib.pyplot as plt
 import pytest
 from PIL import Image
 
-from hexloc import cli, figures, render
+from hexloc import cli, render
 from hexloc.experiment import RunStore, load_config
 from hexloc.experiment.executors import LocalExecutor
 from hexloc.experiment.runner import run
-from hexloc.render import _jobs, _pool, _sink, figures_run
+from hexloc.render import _jobs, _pool, _sink, figures_model, figures_run
 from hexloc.render._pool import SHARED, Call, FigureWorkers, RenderError
 from hexloc.results import collect
 
@@ -204,7 +204,7 @@ def test_a_failed_save_writes_neither_file(tmp_path, monkeypatch):
 
     monkeypatch.setattr(matplotlib.figure.Figure, "savefig", savefig)
     with pytest.raises(OSError):
-        figures.plot_eta_surface(tmp_path / "figs")
+        figures_model.plot_eta_surface(tmp_path / "figs")
     assert not (tmp_path / "figs").exists() or not list((tmp_path / "figs").iterdir())
     assert not plt.get_fignums()
 

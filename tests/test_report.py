@@ -12,11 +12,17 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from hexloc import report
+from hexloc.results import claims
+from hexloc.results.stats import Z95, rmse_summary
 
 TOL = 1e-9  # exact arithmetic up to rounding [m]
 EV_TOL = 1e-4  # evidence numbers are rounded to 4 decimals [m]
 NS = [3, 4, 5, 6]  # fixed N of the hand-built tables; "N = 20" of C3 is N = 6 here
+
+
+def compute_claims(rows: pd.DataFrame, **kw) -> list[dict]:
+    """The claims of per-trial rows in their JSON form (as summary.json carries them)."""
+    return [c.to_dict() for c in claims.compute_claims(claims.moments_of_rows(rows), **kw)]
 
 
 def _trials(v: float, a: float = 0.2) -> list[float]:
@@ -106,7 +112,7 @@ def _by_id(claims: list[dict]) -> dict[str, dict]:
 
 
 def test_claims_all_supported_with_evidence() -> None:
-    c = _by_id(report.compute_claims(_table(GOOD_FIXED, GOOD_ALG1, GOOD_S2)))
+    c = _by_id(compute_claims(_table(GOOD_FIXED, GOOD_ALG1, GOOD_S2)))
     assert [k for k in c] == ["C1", "C2", "C3", "C4"]
     for claim in c.values():
         assert set(claim) == {"id", "statement", "supported", "evidence"}
@@ -146,7 +152,7 @@ def test_claims_each_false() -> None:
     s2 = dict(GOOD_S2)
     s2[(30.0, 90.0, -0.4)] = (2.7, 2.4)  # C4 false: alg1 0.3 m worse at the lowest delta
     s2[(20.0, 60.0, 0.0)] = (3.0, 2.0)  # delta_los = 0 does not enter C4
-    c = _by_id(report.compute_claims(_table(fixed, alg1, s2)))
+    c = _by_id(compute_claims(_table(fixed, alg1, s2)))
     assert not any(claim["supported"] for claim in c.values())
     assert c["C1"]["evidence"]["distinct_best_n"] == [6]
     assert c["C1"]["evidence"]["n_interior"] == 0
@@ -176,15 +182,15 @@ def test_claims_filter_variant_and_not_evaluated() -> None:
     )
     rows = pd.concat([good, other], ignore_index=True)
     # the paper's variant is unaffected by the other solver's rows
-    assert all(c["supported"] for c in report.compute_claims(rows))
-    c = _by_id(report.compute_claims(rows, solver="gauss_newton", weights="rssi"))
+    assert all(c["supported"] for c in compute_claims(rows))
+    c = _by_id(compute_claims(rows, solver="gauss_newton", weights="rssi"))
     assert c["C4"]["evidence"]["evaluated"] is False
     assert c["C4"]["supported"] is False
     assert c["C4"]["evidence"]["summary"].startswith("not evaluated")
     # no setup 2 at all; no rows of a model at all
-    c = _by_id(report.compute_claims(good, setup2=None))
+    c = _by_id(compute_claims(good, setup2=None))
     assert c["C4"]["evidence"]["evaluated"] is False
-    c = _by_id(report.compute_claims(good, measurement="waveform"))
+    c = _by_id(compute_claims(good, measurement="waveform"))
     assert all(not x["evidence"]["evaluated"] for x in c.values())
 
 
@@ -194,7 +200,7 @@ def test_nonfinite_errors_left_out_and_counted() -> None:
     bad["error_3d"] = np.nan
     bad["trial"] = 99
     rows = pd.concat([rows, bad], ignore_index=True)
-    c = _by_id(report.compute_claims(rows))
+    c = _by_id(compute_claims(rows))
     assert c["C1"]["evidence"]["nonfinite"] == 1
     per = {(p["h_uav"], p["spacing"]): p for p in c["C1"]["evidence"]["per_config"]}
     assert per[(20.0, 60.0)]["rmse_best"] == pytest.approx(2.0, abs=EV_TOL)
@@ -212,11 +218,11 @@ def test_rmse_summary_values_and_interval() -> None:
             "converged": [True, False, True, True, True],
         }
     )
-    st = report.rmse_summary(rows, ["g"]).iloc[0]
+    st = rmse_summary(rows, ["g"]).iloc[0]
     ok = e[np.isfinite(e)]
     se = ok**2
     mse = se.mean()
-    half = report.Z95 * se.std(ddof=1) / math.sqrt(se.size)
+    half = Z95 * se.std(ddof=1) / math.sqrt(se.size)
     assert st["trials"] == 5 and st["nonfinite"] == 1 and st["not_converged"] == 1
     assert st["rmse"] == pytest.approx(math.sqrt(mse), abs=TOL)
     assert st["rmse_lo"] == pytest.approx(math.sqrt(max(mse - half, 0.0)), abs=TOL)
@@ -236,7 +242,7 @@ def test_rmse_summary_keeps_null_group_keys() -> None:
             "error_3d": [1.0, 1.0, 2.0, 2.0],
         }
     )
-    st = report.rmse_summary(rows, ["n_fixed"])
+    st = rmse_summary(rows, ["n_fixed"])
     assert len(st) == 2
     assert st["n_fixed"].isna().sum() == 1
     assert sorted(st["rmse"]) == pytest.approx([1.0, 2.0], abs=TOL)

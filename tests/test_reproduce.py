@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from hexloc import figures, report
+from hexloc import render
 from hexloc.cli import app, packaged_config
 from hexloc.experiment import parse_config
 from hexloc.experiment.executors import LocalExecutor
@@ -40,8 +40,8 @@ def _mini_config() -> dict:
 def mini_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[Path], Path]:
     root = tmp_path_factory.mktemp("reproduce") / "paper-mini"
     run(parse_config(_mini_config()), root, executor=LocalExecutor(1))
-    figs = figures.plot_run(root, d2d_draws=500, workers=2)
-    rep = report.write_report(root)
+    figs = render.plot_run(root, d2d_draws=500, workers=2)
+    rep = render.write_report(root)
     return root, figs, rep
 
 

@@ -15,7 +15,7 @@ import pyarrow.dataset as pads
 import pytest
 from matplotlib import cbook
 
-from hexloc import render, report, results
+from hexloc import render, results
 from hexloc.experiment import parse_config
 from hexloc.experiment.executors import LocalExecutor
 from hexloc.experiment.runner import run
@@ -341,9 +341,11 @@ def test_claims_are_typed_and_serialise_as_before() -> None:
     assert c2.evidence.worst_margin == pytest.approx(-0.5, abs=1e-4)
     assert c2.supported and c2.status == "supported"
     assert out[3].status == "not evaluated"
-    legacy = report.compute_claims(rows, setup2=None)
-    assert legacy == [c.to_dict() for c in out]
-    assert legacy[0]["evidence"]["per_config"][0]["gain_vs_n5"] == pytest.approx(0.5, abs=1e-4)
+    as_json = [
+        c.to_dict() for c in claims.compute_claims(claims.moments_of_rows(rows), setup2=None)
+    ]
+    assert as_json == [c.to_dict() for c in out]
+    assert as_json[0]["evidence"]["per_config"][0]["gain_vs_n5"] == pytest.approx(0.5, abs=1e-4)
 
 
 # -- paired comparisons (common random numbers) --------------------------------------------
@@ -608,7 +610,6 @@ def test_import_graph_has_no_cycle() -> None:
     # figures and report never import each other, and the run figures and the report text
     # stay apart
     for a, b in (
-        ("hexloc.figures", "hexloc.report"),
         ("hexloc.render.figures_run", "hexloc.render.markdown"),
         ("hexloc.render.figures_model", "hexloc.render.markdown"),
     ):
@@ -637,8 +638,6 @@ def test_each_module_imports_first_in_a_fresh_process() -> None:
         "hexloc.render",
         "hexloc.render.markdown",
         "hexloc.render.figures_run",
-        "hexloc.figures",
-        "hexloc.report",
         "hexloc.experiment.runner",
     ]
     code = (

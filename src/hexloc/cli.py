@@ -714,7 +714,7 @@ def figure(
     verbose: Verbose = False,
 ) -> None:
     """Draw one of the paper's model figures (no simulation run needed)."""
-    from hexloc import figures
+    from hexloc.render import figures_model as figures
 
     _verbosity(quiet, verbose)
     _check_out_dir(out)

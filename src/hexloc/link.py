@@ -353,7 +353,7 @@ def ebno_from_rssi(rssi_dbm: ArrayLike, params: LinkParams) -> NDArray[np.float6
         Linear E/N0. [-]
     """
     snr_db = np.asarray(rssi_dbm, dtype=float) - params.noise_floor_dbm
-    # Evaluated left to right (the engine's numbers since the first release).
+    # Evaluated left to right: the order the stored rows' numbers are fixed by.
     return 10.0 ** (snr_db / 10.0) * params.bandwidth * params.duration
 
 

@@ -672,10 +672,10 @@ MAX_UAV_OFFSET = 10.0
 #: Highest node (antenna) height: the tallest rooftop mast the channel models cover. [m]
 MAX_NODE_HEIGHT = 300.0
 
-#: The scenario fields of the first release. They always enter a scenario's random-stream
-#: key; a field added since enters only when it differs from its default, so adding a field
-#: never moves the numbers of a config that does not use it.
-_STREAM_FIELDS_V1 = {
+#: The base scenario fields: they always enter a scenario's random-stream key. Any other
+#: field enters only when it differs from its default, so adding a field never moves the
+#: numbers of a config that does not use it.
+_STREAM_BASE_FIELDS = {
     "": {
         "h_uav", "spacing", "rings", "layout", "node_height_min", "node_height_max",
         "delta_los", "channel_mode", "n_max", "altitude_std", "gps_std",
@@ -801,12 +801,13 @@ class ScenarioConfig(_Model):
         return 1 + 3 * k * (k + 1)
 
     def stream_data(self) -> dict[str, Any]:
-        """What a scenario's random streams are keyed by: its JSON dump, without fields
-        added since the first release that are at their default. A layout file stands
-        for its content, so a copy of it at another path draws the same numbers."""
+        """What a scenario's random streams are keyed by: its JSON dump, without the fields
+        outside the base set (:data:`_STREAM_BASE_FIELDS`) that are at their default. A
+        layout file stands for its content, so a copy of it at another path draws the same
+        numbers."""
         data = map_layouts(self.model_dump(mode="json"), lambda f: f"sha256:{_file_digest(f)}")
         default = type(self)().model_dump(mode="json")
-        keep = _STREAM_FIELDS_V1
+        keep = _STREAM_BASE_FIELDS
 
         def prune(d: dict[str, Any], ref: dict[str, Any], part: str) -> dict[str, Any]:
             out = {}

@@ -35,8 +35,8 @@ from hexloc.experiment.config import (
     sweep_points,
 )
 from hexloc.experiment.executors import Executor, LocalExecutor
+from hexloc.experiment.pipeline import ChunkSpec, simulate
 from hexloc.experiment.rng import BlockGenerator, block_seed, scenario_key
-from hexloc.experiment.scenario import ChunkSpec, simulate
 from hexloc.experiment.store import RunStore, encode_table
 
 __all__ = [

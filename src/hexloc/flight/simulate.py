@@ -70,7 +70,7 @@ __all__ = [
     "simulate_flight",
 ]
 
-#: Per-node std a solver and its trackers weight with (see :mod:`hexloc.experiment.scenario`).
+#: Per-node std a solver and its trackers weight with (see :mod:`hexloc.experiment.pipeline`).
 WEIGHTS = ("equal", "rssi", "true")
 
 

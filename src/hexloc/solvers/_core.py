@@ -302,7 +302,7 @@ def node_sum(a: NDArray[np.float64]) -> NDArray[np.float64]:
     ...`` over the whole groups of eight, combined as ``((r0 + r1) + (r2 + r3)) + ((r4 +
     r5) + (r6 + r7))``, then the tail added one by one; otherwise one sequential run. The
     result is added to 0. This is the order in which ``numpy.add.reduce`` sums an axis
-    that is contiguous in memory (the first release's solvers summed so), written out, so
+    that is contiguous in memory (the order the rows' numbers are fixed by), written out, so
     that it does not depend on the layout of ``a`` or on numpy's internals, and the
     compiled kernels can repeat it (:func:`hexloc.solvers._kernels.schedule`).
     """
@@ -329,7 +329,7 @@ def node_dot(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float
     the positions are taken as 6, 4, 2, 0 (7, 5, 3, 1), the rest ascending; each product
     is rounded before it is added (no fused multiply-add); the result is ``0 + (lane 0 +
     lane 1)``. This is the order of numpy's ``einsum`` dot-product loop on x86-64 builds
-    for an axis contiguous in memory (the first release's solvers summed so), written out.
+    for an axis contiguous in memory (the order the rows' numbers are fixed by), written out.
     """
     n = a.shape[0]
     full = n - n % 8
@@ -360,7 +360,7 @@ def evaluate(
     :math:`\mathbf{u}_n = (\mathbf{x} - \mathbf{a}_n)/r_n`. Everything is computed per
     coordinate-major [3, N, K] arrays; sums over the padded node axis are :func:`node_sum`
     (sums) and :func:`node_dot` (dot products), in orders fixed by the node positions
-    alone (the first release's), so that no batch size or memory layout changes a bit and
+    alone, so that no batch size or memory layout changes a bit and
     the compiled kernels repeat them. This function is the solvers' inner loop.
 
     Parameters
