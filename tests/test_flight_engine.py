@@ -376,12 +376,12 @@ def test_console_summary_shows_the_tracker(tiny_run):
 @pytest.mark.slow
 def test_figures_and_report_of_a_flight_run(tiny_run):
     from hexloc import render
-    from hexloc.render import figures_flight, figures_run  # the flight module registers
+    from hexloc.render import _jobs, figures_flight  # the flight module registers
     from hexloc.results import collect
 
     assert figures_flight.is_flight  # imported for its registration, not only in a full run
     res = collect(tiny_run)
-    figures = figures_run.plot_results(res, tiny_run / "figures", workers=1)
+    figures = _jobs.plot_results(res, tiny_run / "figures", workers=1)
     names = {p.name for p in figures}
     for stem in ("flight_map_line", "error_vs_time_line", "flight_cdf_line", "error_vs_sync_line"):
         assert f"{stem}.png" in names and f"{stem}.pdf" in names

@@ -558,12 +558,50 @@ def _import_graph() -> dict[str, set[str]]:
                     f"{base}.{a.name}" if f"{base}.{a.name}" in modules else base
                     for a in node.names
                 ]
+            targets += _dynamic_targets(node)
             for t in targets:
                 while t and t not in modules:
                     t = t.rpartition(".")[0]
                 if t and t != name:
                     graph[name].add(t)
     return graph
+
+
+#: The only modules that may import a module by a name in a string: the plugin loader
+#: (the user's modules) and the one lazy-submodule mechanism.
+DYNAMIC_IMPORTERS = {"hexloc.plugins", "hexloc._lazy"}
+
+
+def _dynamic_targets(node: ast.AST) -> list[str]:
+    """hexloc modules named by a string constant in ``import_module(...)`` or
+    ``find_spec(...)`` (an import the AST's import statements do not show)."""
+    if not isinstance(node, ast.Call) or not node.args:
+        return []
+    f = node.func
+    name = f.attr if isinstance(f, ast.Attribute) else getattr(f, "id", "")
+    arg = node.args[0]
+    if name in ("import_module", "find_spec") and isinstance(arg, ast.Constant):
+        if isinstance(arg.value, str) and arg.value.startswith("hexloc"):
+            return [arg.value]
+    return []
+
+
+def _dynamic_imports() -> dict[str, list[str]]:
+    """Per module, its calls of ``importlib.import_module`` / ``importlib.util.find_spec``
+    (any argument: an f-string hides a hexloc module as well as a constant does)."""
+    out: dict[str, list[str]] = {}
+    for path in SRC.rglob("*.py"):
+        for node in _runtime_nodes(ast.parse(path.read_text(encoding="utf-8"))):
+            if not isinstance(node, ast.Call) or not node.args:
+                continue
+            f = node.func
+            name = f.attr if isinstance(f, ast.Attribute) else getattr(f, "id", "")
+            if name in ("import_module", "find_spec"):
+                arg = node.args[0]
+                if isinstance(arg, ast.Constant) and not str(arg.value).startswith("hexloc"):
+                    continue  # a third-party module (numba), not a hidden edge
+                out.setdefault(_module_name(path), []).append(ast.unparse(node))
+    return out
 
 
 def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
@@ -618,6 +656,33 @@ def test_import_graph_has_no_cycle() -> None:
     for m in graph:
         if m.startswith("hexloc.results"):
             assert not any(t.startswith("hexloc.render") for t in graph[m]), m
+    # render reaches no private module of the engine (shared utilities live in hexloc._io)
+    for m in graph:
+        if m.startswith("hexloc.render"):
+            private = [
+                t
+                for t in graph[m]
+                if t.startswith("hexloc.experiment") and t.rpartition(".")[2].startswith("_")
+            ]
+            assert not private, (m, private)
+            assert "hexloc.experiment.store" not in graph[m], m
+    # the core stages and the neutral utilities import no layer above them
+    for m in ("hexloc._registry", "hexloc._lazy", "hexloc._io.files", "hexloc._io.processes"):
+        assert not {t for t in graph[m] if t != "hexloc"}, (m, graph[m])
+
+
+def test_no_module_imports_hexloc_by_a_name_in_a_string() -> None:
+    """Only the plugin loader and the one lazy mechanism call import_module/find_spec on a
+    module name that is not a literal third-party one: every other dependency between
+    hexloc's modules is an import statement the graph test sees."""
+    bad = {m: calls for m, calls in _dynamic_imports().items() if m not in DYNAMIC_IMPORTERS}
+    assert not bad, bad
+
+
+def test_graph_sees_an_import_module_edge() -> None:
+    tree = ast.parse("import importlib\nimportlib.import_module('hexloc.selection.geometry')")
+    found = [t for n in ast.walk(tree) for t in _dynamic_targets(n)]
+    assert found == ["hexloc.selection.geometry"]
 
 
 def test_cycle_finder_finds_a_cycle() -> None:

@@ -8,11 +8,12 @@ the process that starts the workers (and runs the simulation meanwhile) never lo
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from hexloc.render import _sink
-from hexloc.render._pool import SHARED, Call
+from hexloc.render._pool import SHARED, Call, FigureWorkers
 
 if TYPE_CHECKING:
     from hexloc.experiment.config import RunConfig
@@ -20,12 +21,15 @@ if TYPE_CHECKING:
 
 __all__ = [
     "MODEL_SELECTORS",
+    "figure_calls",
     "jsonable",
     "load",
     "model_calls",
     "model_figures",
     "plan",
+    "plot_results",
     "report_draft",
+    "run_figure",
     "warm_up",
 ]
 
@@ -136,12 +140,62 @@ def plan(res: RunResults, report: bool) -> list[Call]:
     """The calls of the run figures of ``res`` (the shared object), and of the report's
     text if ``report``."""
     load()
-    from hexloc.render import figures_run
 
-    calls = figures_run.figure_calls(res)
+    calls = figure_calls(res)
     if report:
         calls.append(Call(report_draft, (SHARED,), _REPORT_COST, "report.md"))
     return calls
+
+
+def run_figure(res: RunResults, name: str, exp: str) -> list[str]:
+    """Draw the run figure ``name`` of experiment ``exp`` into a capture
+    (:func:`hexloc.render._sink.capture`); returns the names of its files. A worker that
+    does not know the name yet imports the drawing modules (:func:`load`) and the run's
+    plugins (a plugin's figure)."""
+    from hexloc import plugins
+    from hexloc.render import figures_run
+
+    if name not in figures_run.RUN_FIGURES:
+        load()
+        plugins.ensure_loaded(getattr(res.config, "plugins", None))
+    draw = figures_run.RUN_FIGURES.lookup(name)
+    return [p.name for p in draw(res.subset(exp), exp, _sink.captured_dir())]
+
+
+def figure_calls(res: RunResults) -> list[Call]:
+    """The :class:`~hexloc.render._pool.Call` s that draw the run figures of ``res``
+    (:func:`hexloc.render.figures_run.plan_run_figures`), the results the shared object,
+    the most expensive (their registered ``cost``) first."""
+    from hexloc.render import figures_run
+
+    calls = []
+    for name, exp in figures_run.plan_run_figures(res):
+        cost = figures_run.RUN_FIGURES.meta(name)["cost"]
+        calls.append(Call(run_figure, (SHARED, name, exp), cost, f"{name} of {exp}"))
+    return calls
+
+
+def plot_results(
+    res: RunResults,
+    out: str | Path,
+    *,
+    workers: int | None = None,
+    extra: Callable[[], list[Path]] | None = None,
+) -> list[Path]:
+    """Draw every run figure of ``res`` into ``out``; returns the files written.
+
+    ``workers`` processes draw in parallel (default: the cores, at most 4; 1 draws in the
+    calling process), the most expensive figures first; this process writes every file
+    (:class:`~hexloc.render._pool.FigureWorkers`). ``extra`` (e.g. the model figures) is
+    drawn in the calling process first.
+    """
+    out = Path(out)
+    calls = figure_calls(res)
+    paths = extra() if extra else []
+    with FigureWorkers(1 if len(calls) < 3 else workers) as pool:
+        pool.share(res)
+        names = pool.run(calls, lambda i, value, files: _sink.write_files(out, files))
+    return paths + [out / name for v in names for name in v]
 
 
 def jsonable(obj: Any) -> Any:

@@ -41,10 +41,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 from matplotlib.ticker import FormatStrFormatter, MaxNLocator, NullFormatter, NullLocator
 
-from hexloc import plugins
 from hexloc._registry import Registry
-from hexloc.render._pool import SHARED, Call, FigureWorkers
-from hexloc.render._sink import captured_dir, write_files
 from hexloc.render._style import fit, save, styled
 from hexloc.results import RunResults, schema
 from hexloc.selection import SELECTORS
@@ -54,13 +51,10 @@ __all__ = [
     "RUN_FIGURES",
     "box_stats",
     "draw_cdf",
-    "figure_calls",
     "mixture_cdf",
     "n_used_counts",
     "plan_run_figures",
-    "plot_results",
     "register_run_figure",
-    "run_figure",
 ]
 
 
@@ -730,7 +724,8 @@ def _alg1_signature(res: RunResults, exp: str) -> Any:
 
 
 def plan_run_figures(res: RunResults) -> list[tuple[str, str]]:
-    """(figure name, experiment) pairs :func:`plot_results` draws for these results."""
+    """(figure name, experiment) pairs :func:`hexloc.render._jobs.plot_results` draws for
+    these results."""
     st = res.table
     jobs = []
     seen_alg1: list[Any] = []
@@ -749,55 +744,3 @@ def plan_run_figures(res: RunResults) -> list[tuple[str, str]]:
                 seen_alg1.append(key)
             jobs.append((name, exp))
     return jobs
-
-
-def run_figure(res: RunResults, name: str, exp: str, module: str) -> list[str]:
-    """Draw the run figure ``name`` of experiment ``exp`` into a capture
-    (:func:`hexloc.render._sink.capture`); returns the names of its files.
-
-    ``module`` registered the figure. A worker process that has not imported it yet
-    loads it: one of hexloc's drawing modules through the package's lazy submodules
-    (:data:`hexloc.render.SUBMODULES`), a plugin's through the run's plugins."""
-    if name not in RUN_FIGURES:
-        from hexloc import render
-
-        prefix = f"{render.__name__}."
-        if module.startswith(prefix) and module[len(prefix) :] in render.SUBMODULES:
-            getattr(render, module[len(prefix) :])
-        plugins.ensure_loaded(getattr(res.config, "plugins", None))
-    draw = RUN_FIGURES.lookup(name)
-    return [p.name for p in draw(res.subset(exp), exp, captured_dir())]
-
-
-def figure_calls(res: RunResults) -> list[Call]:
-    """The :class:`~hexloc.render._pool.Call` s that draw the run figures of ``res``
-    (:func:`plan_run_figures`), with the results as the shared object."""
-    calls = []
-    for name, exp in plan_run_figures(res):
-        module = getattr(RUN_FIGURES[name], "__module__", None) or __name__
-        cost = RUN_FIGURES.meta(name)["cost"]
-        calls.append(Call(run_figure, (SHARED, name, exp, module), cost, f"{name} of {exp}"))
-    return calls
-
-
-def plot_results(
-    res: RunResults,
-    out: str | Path,
-    *,
-    workers: int | None = None,
-    extra: Callable[[], list[Path]] | None = None,
-) -> list[Path]:
-    """Draw every run figure of ``res`` into ``out``; returns the files written.
-
-    ``workers`` processes draw in parallel (default: the cores, at most 4; 1 draws in the
-    calling process), the most expensive figures first; this process writes every file
-    (:class:`~hexloc.render._pool.FigureWorkers`). ``extra`` (e.g. the model figures) is
-    drawn in the calling process first.
-    """
-    out = Path(out)
-    calls = figure_calls(res)
-    paths = extra() if extra else []
-    with FigureWorkers(1 if len(calls) < 3 else workers) as pool:
-        pool.share(res)
-        names = pool.run(calls, lambda i, value, files: write_files(out, files))
-    return paths + [out / name for v in names for name in v]
