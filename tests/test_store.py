@@ -56,7 +56,7 @@ class _Fault:
 
     def __init__(self, monkeypatch, at: int, err: int) -> None:
         self.calls = 0
-        real = store_mod._write_new
+        real = store_mod.write_new
 
         def write(path, data, *, sync=False):
             if os.path.basename(path).startswith(".chunk-"):
@@ -66,7 +66,7 @@ class _Fault:
                 self.calls += 1
             return real(path, data, sync=sync)
 
-        monkeypatch.setattr(store_mod, "_write_new", write)
+        monkeypatch.setattr(store_mod, "write_new", write)
 
 
 # -- constant cost per chunk ---------------------------------------------------------------

@@ -9,7 +9,7 @@ functions:
 2. node clock offsets (:class:`~hexloc.flight.clock.ClockProcess`);
 3. the ``C`` strongest nodes by RSSI as candidates, ranged with
    :func:`hexloc.link.rssi_ranging`; every selector's mask
-   (:func:`hexloc.selection.get_selector`);
+   (:func:`hexloc.selection.get`);
 4. the reference: the strongest candidate, or with hysteresis the current reference
    until another candidate's RSSI exceeds it by ``hysteresis_db`` (a kept reference that a
    selector left out replaces that selector's weakest selected node, so the count is
@@ -336,7 +336,7 @@ class FlightSimulation:
         keys = [s.key for s in self.selectors]
         if len(set(keys)) != len(keys):
             raise ValueError(f"selector labels must be unique, got {keys}")
-        self._sel = [selection.get_selector(s.name, **dict(s.params)) for s in self.selectors]
+        self._sel = [selection.get(s.name, **dict(s.params)) for s in self.selectors]
 
     # ------------------------------------------------------------------ helpers
     def _own_stds(self, ebno: NDArray, rssi_seen: NDArray, k: NDArray) -> tuple[NDArray, NDArray]:
