@@ -231,7 +231,7 @@ def test_scalar_update_matches_filterpy():
     ekf.update(np.array([z]), jac, hx)
     out = track(a, [EVENT_OUTPUT, EVENT_TDOA, EVENT_OUTPUT], [0.0, dt, dt], [0, 1, 0],
                 [0, 4, 0], [0, z, 0], [1, 0.1, 1], x_init=x0,
-                position_std=[0.2, 0.3, 0.1], params=StreamParams(velocity_std=0.5),
+                position_std=[0.2, 0.3, 0.1], params=StreamParams(velocity_std=0.5, accel_psd=2.0),
                 smooth=False)  # fmt: skip
     # filterpy's P had velocity stds 0.5, 0.5, 0.2; redo with the same initial covariance
     assert out.state.shape == (2, 6)
@@ -471,4 +471,4 @@ accel_psd = ACCEL
     cfg.write_text(text.replace("ACCEL", "-3.0"))
     bad = subprocess.run([*cmd, str(tmp_path / "bad")], capture_output=True, text=True)
     assert bad.returncode == 2
-    assert "trackers.0.accel_psd: is outside [1e-06, 1e+06] m^2/s^3 (got -3.0)" in bad.stderr
+    assert "trackers.0.accel_psd: is outside (0, 1e+06] m^2/s^3 (got -3.0)" in bad.stderr

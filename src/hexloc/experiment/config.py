@@ -67,6 +67,7 @@ from hexloc.errors import ConfigError
 from hexloc.flight.channel import SpatialParams
 from hexloc.flight.clock import ClockParams
 from hexloc.flight.stream import StreamParams
+from hexloc.flight.trackers import TRACKERS
 from hexloc.flight.tracking import EkfParams
 from hexloc.link import LinkParams
 from hexloc.measurement import MeasurementParams
@@ -467,9 +468,10 @@ class TrackerConfig(_Model):
 
     name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_\-]+$")] = "ekf"
     """Label of the tracker's rows (column ``tracker``)."""
-    kind: Literal["stream", "ekf"] = "stream"
-    """The filter: ``stream`` (the default), the localizer's filter, one scalar update per
-    range difference (every other key a field of its parameters); or ``ekf``, the batched
+    kind: str = "stream"
+    """The filter, a registered tracker kind (:data:`hexloc.flight.trackers.TRACKERS`):
+    ``stream`` (the default), the localizer's filter, one scalar update per range
+    difference (every other key a field of its parameters); or ``ekf``, the batched
     vector-update EKF (every other key an EKF option: clock states, the numpy backend)."""
 
     @model_validator(mode="before")
@@ -483,7 +485,13 @@ class TrackerConfig(_Model):
             raise _FieldError(
                 "name", "'snapshot' labels the per-epoch fix; name the tracker otherwise", self.name
             )
-        model = TRACKER_KINDS[self.kind]
+        if self.kind not in TRACKERS:
+            allowed = " or ".join(repr(k) for k in TRACKERS.available())
+            raise _FieldError("kind", f"must be {allowed}", self.kind)
+        model = self._config_model()
+        if model is None:
+            self._registered_params()
+            return self
         try:
             model.model_validate(self.params)
         except ValidationError as err:
@@ -511,10 +519,39 @@ class TrackerConfig(_Model):
         """The filter's options as given."""
         return dict(self.__pydantic_extra__ or {})
 
+    def _config_model(self) -> type[_Model] | None:
+        """hexloc's own kinds have a config model derived from their parameters."""
+        model = TRACKER_KINDS.get(self.kind)
+        if model is None or getattr(model, "__core__", None) is not TRACKERS[self.kind]:
+            return None
+        return model
+
+    def _registered_params(self) -> Any:
+        """The parameters of a plugin's tracker kind, checked by its own class (its options
+        schema from the registry, its ranges by its ``__post_init__``)."""
+        allowed = list(TRACKERS.options(self.kind))
+        for key in self.params:
+            if key not in allowed:
+                raise _FieldError(
+                    key,
+                    f"tracker kind {self.kind!r} has no option {key!r}; it takes {allowed}",
+                    show=False,
+                )
+        try:
+            return TRACKERS[self.kind](**self.params)
+        except ValueError as err:
+            m = re.match(r"(?:tracker|\w+Params)\.(\w+)", str(err))
+            key = m.group(1) if m else "kind"
+            text = re.sub(r"^\S+\s*(=\s*\S+\s*)?", "", str(err))
+            raise _FieldError(key, text, show=False) from None
+
     def to_core(self) -> Any:
-        """The core parameters: :class:`~hexloc.flight.stream.StreamParams` or
-        :class:`~hexloc.flight.EkfParams`."""
-        return TRACKER_KINDS[self.kind].model_validate(self.params).to_core()  # type: ignore[attr-defined]
+        """The core parameters: :class:`~hexloc.flight.stream.StreamParams`,
+        :class:`~hexloc.flight.EkfParams` or a plugin kind's."""
+        model = self._config_model()
+        if model is None:
+            return self._registered_params()
+        return model.model_validate(self.params).to_core()  # type: ignore[attr-defined]
 
 
 #: Largest number of rows a run may plan (trials x points x selectors x solvers).
@@ -662,10 +699,10 @@ MAX_UAV_OFFSET = 10.0
 #: Highest node (antenna) height: the tallest rooftop mast the channel models cover. [m]
 MAX_NODE_HEIGHT = 300.0
 
-#: The scenario fields of the first release. They always enter a scenario's random-stream
-#: key; a field added since enters only when it differs from its default, so adding a field
-#: never moves the numbers of a config that does not use it.
-_STREAM_FIELDS_V1 = {
+#: The base scenario fields: they always enter a scenario's random-stream key. Any other
+#: field enters only when it differs from its default, so adding a field never moves the
+#: numbers of a config that does not use it.
+_STREAM_BASE_FIELDS = {
     "": {
         "h_uav", "spacing", "rings", "layout", "node_height_min", "node_height_max",
         "delta_los", "channel_mode", "n_max", "altitude_std", "gps_std",
@@ -791,12 +828,13 @@ class ScenarioConfig(_Model):
         return 1 + 3 * k * (k + 1)
 
     def stream_data(self) -> dict[str, Any]:
-        """What a scenario's random streams are keyed by: its JSON dump, without fields
-        added since the first release that are at their default. A layout file stands
-        for its content, so a copy of it at another path draws the same numbers."""
+        """What a scenario's random streams are keyed by: its JSON dump, without the fields
+        outside the base set (:data:`_STREAM_BASE_FIELDS`) that are at their default. A
+        layout file stands for its content, so a copy of it at another path draws the same
+        numbers."""
         data = map_layouts(self.model_dump(mode="json"), lambda f: f"sha256:{_file_digest(f)}")
         default = type(self)().model_dump(mode="json")
-        keep = _STREAM_FIELDS_V1
+        keep = _STREAM_BASE_FIELDS
 
         def prune(d: dict[str, Any], ref: dict[str, Any], part: str) -> dict[str, Any]:
             out = {}
@@ -855,7 +893,7 @@ class SelectorConfig(_Model):
         from hexloc import selection
 
         try:
-            cls = selection.selector_class(self.name)
+            cls = selection.SELECTORS.lookup(self.name)
         except ValueError as err:
             raise _FieldError("name", str(err), self.name) from None
         params = dict(self.__pydantic_extra__ or {})
@@ -895,7 +933,7 @@ class SelectorConfig(_Model):
         """The selector class's evaluation kind (``"oracle"``, ``"empirical"``) or None."""
         from hexloc import selection
 
-        return selection.selector_class(self.name).evaluation
+        return selection.SELECTORS.lookup(self.name).evaluation
 
     @property
     def fixed_ns(self) -> list[int]:
@@ -953,12 +991,12 @@ class SolverConfig(_Model):
     def _check_options(self) -> SolverConfig:
         from hexloc import solvers
 
-        if self.method not in solvers.available():
+        if self.method not in solvers.SOLVERS:
             raise _FieldError(
                 "method", f"solver {self.method!r} is not one of {solvers.available()}", self.method
             )
-        params = inspect.signature(solvers.SOLVERS[self.method]).parameters
-        allowed = [k for k, p in params.items() if p.kind is inspect.Parameter.KEYWORD_ONLY]
+        params = solvers.SOLVERS.options(self.method)  # the options schema: keyword-only
+        allowed = list(params)
         for key, value in self.options.items():
             where = f"solver {self.method!r} option {key!r}"
             if key not in allowed:

@@ -9,7 +9,7 @@ functions:
 2. node clock offsets (:class:`~hexloc.flight.clock.ClockProcess`);
 3. the ``C`` strongest nodes by RSSI as candidates, ranged with
    :func:`hexloc.link.rssi_ranging`; every selector's mask
-   (:func:`hexloc.selection.get_selector`);
+   (:func:`hexloc.selection.get`);
 4. the reference: the strongest candidate, or with hysteresis the current reference
    until another candidate's RSSI exceeds it by ``hysteresis_db`` (a kept reference that a
    selector left out replaces that selector's weakest selected node, so the count is
@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hexloc import bounds, link, measurement, selection, selection_geometry
+from hexloc import bounds, link, measurement, selection
 from hexloc import solvers as _solvers
 from hexloc.constants import SPEED_OF_LIGHT
 from hexloc.flight.channel import LinkProcess, SpatialParams
@@ -70,7 +70,7 @@ __all__ = [
     "simulate_flight",
 ]
 
-#: Per-node std a solver and its trackers weight with (see :mod:`hexloc.experiment.scenario`).
+#: Per-node std a solver and its trackers weight with (see :mod:`hexloc.experiment.pipeline`).
 WEIGHTS = ("equal", "rssi", "true")
 
 
@@ -175,7 +175,7 @@ class FlightScenario:
 def _azimuth_gap(positions: ArrayLike, mask: ArrayLike, uav: ArrayLike) -> NDArray[np.float64]:
     """Largest azimuth gap between the selected nodes seen from the UAV. [deg]
 
-    :func:`hexloc.selection_geometry.azimuth_gap` with this module's argument order.
+    :func:`hexloc.selection.geometry.azimuth_gap` with this module's argument order.
 
     Parameters
     ----------
@@ -192,7 +192,7 @@ def _azimuth_gap(positions: ArrayLike, mask: ArrayLike, uav: ArrayLike) -> NDArr
         In (0, 360]; 360 for a single node, NaN for none. Above 180 every node lies in
         one half-plane through the UAV.
     """
-    return selection_geometry.azimuth_gap(positions, uav, np.asarray(mask, dtype=bool))
+    return selection.azimuth_gap(positions, uav, np.asarray(mask, dtype=bool))
 
 
 def position_errors(
@@ -336,7 +336,7 @@ class FlightSimulation:
         keys = [s.key for s in self.selectors]
         if len(set(keys)) != len(keys):
             raise ValueError(f"selector labels must be unique, got {keys}")
-        self._sel = [selection.get_selector(s.name, **dict(s.params)) for s in self.selectors]
+        self._sel = [selection.get(s.name, **dict(s.params)) for s in self.selectors]
 
     # ------------------------------------------------------------------ helpers
     def _own_stds(self, ebno: NDArray, rssi_seen: NDArray, k: NDArray) -> tuple[NDArray, NDArray]:

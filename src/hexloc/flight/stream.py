@@ -38,6 +38,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hexloc._validate import check_fields, limits
+from hexloc.flight.trackers import TRACKERS
 
 __all__ = [
     "EVENT_ALTITUDE",
@@ -54,6 +55,7 @@ __all__ = [
 EVENT_TDOA, EVENT_ALTITUDE, EVENT_OUTPUT = 0, 1, 2
 
 
+@TRACKERS.register("stream", label="stream filter")
 @dataclass(frozen=True)
 class StreamParams:
     """Settings of the asynchronous tracker.
