@@ -948,6 +948,55 @@ def test_every_number_of_every_table_has_an_upper_bound():
     assert "| `scenario.rssi_error_std_db` | [0, 30] dB |" in bounds_markdown()
 
 
+def test_every_number_of_every_builtin_selector_has_an_upper_bound():
+    """A selector's numeric parameters carry their bounds in their hints (which the config
+    checks before anything runs); hints that do not resolve would leave them unchecked."""
+    import inspect
+    import typing
+
+    from hexloc._validate import Limits
+    from hexloc.selection import SELECTORS
+
+    seen = 0
+    for name in SELECTORS:
+        cls = SELECTORS[name]
+        if not cls.__module__.startswith("hexloc."):
+            continue
+        hints = typing.get_type_hints(cls.__init__, include_extras=True)
+        for pname in inspect.signature(cls.__init__).parameters:
+            hint = hints.get(pname)
+            plain = (
+                typing.get_args(hint)[0] if typing.get_origin(hint) is typing.Annotated else hint
+            )
+            if plain not in (int, float, int | None, float | None):
+                continue
+            md = [m for m in getattr(hint, "__metadata__", ()) if isinstance(m, Limits)]
+            assert md and ("le" in md[0] or "lt" in md[0]), (name, pname, hint)
+            seen += 1
+    assert seen >= 8
+
+
+@pytest.mark.parametrize(
+    ("selector", "needle"),
+    [
+        ('{ name = "alg1", n_cap = 1000000000 }', "n_cap is outside [3, 100]"),
+        ('{ name = "fixed", n = [4, 500] }', "n is outside [3, 100]"),
+        ('{ name = "crlb_greedy", min_gain = 2.0 }', "min_gain is outside [0, 1)"),
+        ('{ name = "alg1_los", max_log_ratio = 1e300 }', "max_log_ratio is outside [-10, 10]"),
+    ],
+)
+def test_selector_parameters_have_upper_bounds(hexloc, tmp_path, selector, needle):
+    experiment = _EXPERIMENT.replace(
+        'selectors = [{ name = "fixed", n = [4] }, { name = "alg1" }]', f"selectors = [{selector}]"
+    )
+    cfg = _config(tmp_path, "", experiment)
+    out = tmp_path / "run"
+    r = hexloc("run", cfg, "--out", out, "--workers", "1", "--no-figures")
+    assert r.code == 2, r.err
+    r.one_error_line(cfg.name, needle)
+    assert not out.exists()
+
+
 @pytest.mark.parametrize("std", [-1.0, 0.0, math.nan])
 def test_solve_refuses_a_non_positive_altitude_std(std):
     from hexloc import solvers

@@ -576,8 +576,12 @@ def test_get_selector_errors():
         sel.get("nearest")
     with pytest.raises(ValueError, match="takes"):
         sel.get("fixed", m=3)
-    with pytest.raises(ValueError, match=">= 3"):
+    with pytest.raises(ValueError, match=r"in \[3, 100\]"):
         sel.get("fixed", n=2)
+    with pytest.raises(ValueError, match=r"in \[3, 100\]"):
+        sel.get("fixed", n=101)
+    with pytest.raises(ValueError, match=r"n_cap <= 100"):
+        sel.get("alg1", n_cap=10**9)
     with pytest.raises(ValueError, match="already registered"):
         sel.register_selector("fixed")(sel.FixedSelector)
 

@@ -8,12 +8,20 @@ the predicted range std; nodes are added one at a time from running sums, so a s
 from __future__ import annotations
 
 from functools import lru_cache
+from typing import Annotated
 
 import numpy as np
 from numpy.typing import NDArray
 
+from hexloc._validate import limits
 from hexloc.bounds import _schur_sym, _sym_products, _trace_inv_sym
-from hexloc.selection.inputs import SelectionInputs, prefix_mask
+from hexloc.selection.inputs import (
+    MAX_NODES,
+    NodeCount,
+    OptionalNodeCount,
+    SelectionInputs,
+    prefix_mask,
+)
 from hexloc.selection.selectors import Selector, _check_count_bounds, register
 
 __all__ = ["WEAK_ALTITUDE_STD", "CrlbGreedySelector"]
@@ -64,13 +72,18 @@ class CrlbGreedySelector(Selector):
         Maximum size (clipped to C).
     """
 
-    def __init__(self, min_gain: float = 0.02, n_min: int | None = None, n_cap: int = 20) -> None:
+    def __init__(
+        self,
+        min_gain: Annotated[float, limits(ge=0.0, lt=1.0)] = 0.02,
+        n_min: OptionalNodeCount = None,
+        n_cap: NodeCount = 20,
+    ) -> None:
         if not 0 <= min_gain < 1:
             raise ValueError(f"crlb_greedy: min_gain = {min_gain!r} must be in [0, 1)")
         if n_min is not None:
             _check_count_bounds(n_min, n_cap)
-        elif n_cap < 3:
-            raise ValueError(f"crlb_greedy: n_cap = {n_cap} must be >= 3")
+        elif not 3 <= n_cap <= MAX_NODES:
+            raise ValueError(f"crlb_greedy: n_cap = {n_cap} must be in [3, {MAX_NODES}]")
         self.min_gain, self.n_min, self.n_cap = float(min_gain), n_min, int(n_cap)
 
     def _select(self, inputs: SelectionInputs) -> NDArray[np.bool_]:

@@ -32,13 +32,15 @@ References
 from __future__ import annotations
 
 from itertools import combinations
+from typing import Annotated
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from hexloc._validate import limits
 from hexloc.bounds import tdoa_crlb_trace
 from hexloc.selection.algorithm1 import rssi_optimum_finder
-from hexloc.selection.inputs import SelectionInputs, prefix_mask
+from hexloc.selection.inputs import MAX_NODES, NodeCount, SelectionInputs, prefix_mask
 from hexloc.selection.selectors import Selector, register
 
 __all__ = [
@@ -236,11 +238,11 @@ def geometry_subset(
 class _Alg1Count(Selector):
     """Shared part of the selectors that keep Algorithm 1's number of nodes."""
 
-    def __init__(self, n_min: int = 3, n_cap: int = 20, table=None) -> None:
-        if not 3 <= n_min <= n_cap:
+    def __init__(self, n_min: NodeCount = 3, n_cap: NodeCount = 20, table=None) -> None:
+        if not 3 <= n_min <= n_cap <= MAX_NODES:
             raise ValueError(
                 f"{type(self).name}: n_min = {n_min} and n_cap = {n_cap} must satisfy "
-                "3 <= n_min <= n_cap"
+                f"3 <= n_min <= n_cap <= {MAX_NODES}"
             )
         self.n_min, self.n_cap, self.table = int(n_min), int(n_cap), table
 
@@ -358,7 +360,11 @@ class Alg1LosSelector(_Alg1Count):
     """
 
     def __init__(
-        self, n_min: int = 3, n_cap: int = 20, table=None, max_log_ratio: float = LOS_MAX_LOG_RATIO
+        self,
+        n_min: NodeCount = 3,
+        n_cap: NodeCount = 20,
+        table=None,
+        max_log_ratio: Annotated[float, limits(ge=-10.0, le=10.0)] = LOS_MAX_LOG_RATIO,
     ) -> None:
         super().__init__(n_min=n_min, n_cap=n_cap, table=table)
         if not np.isfinite(max_log_ratio):

@@ -9,19 +9,35 @@ nearest.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Annotated
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hexloc import channel
+from hexloc._validate import limits
 
 __all__ = [
+    "MAX_NODES",
+    "NodeCount",
+    "OptionalNodeCount",
     "SelectionInputs",
     "candidates",
     "prefix_mask",
     "prepare_inputs",
     "rank_by_rssi",
 ]
+
+#: The most nodes a selection ranks or picks (a scenario's ``n_max`` is at most this): the
+#: 12 to 20 of the paper's objective with room for studies of much larger sets. [-]
+MAX_NODES = 100
+
+#: A selector's node count (``n``, ``n_min``, ``n_cap``): an integer in [3, MAX_NODES], the
+#: three nodes a TDoA fix with an altimeter needs at the least. A config checks it before
+#: anything runs.
+NodeCount = Annotated[int, limits(ge=3, le=MAX_NODES, integer=True)]
+#: ... or None (a default that depends on the inputs).
+OptionalNodeCount = Annotated[int | None, limits(ge=3, le=MAX_NODES, integer=True, optional=True)]
 
 
 def _check_d_rssi(d_rssi: ArrayLike) -> NDArray[np.float64]:

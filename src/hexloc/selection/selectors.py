@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 
 from hexloc._registry import Registry, signature_options
 from hexloc.selection.algorithm1 import _rssi_curves, rssi_optimum_finder
-from hexloc.selection.inputs import SelectionInputs, prefix_mask
+from hexloc.selection.inputs import MAX_NODES, NodeCount, SelectionInputs, prefix_mask
 from hexloc.selection.objective import EtaSource
 
 __all__ = [
@@ -203,8 +203,10 @@ def _signature(cls: type) -> inspect.Signature:
 
 
 def _check_count_bounds(n_min: int, n_cap: int) -> None:
-    if not 3 <= n_min <= n_cap:
-        raise ValueError(f"n_min = {n_min} and n_cap = {n_cap} must satisfy 3 <= n_min <= n_cap")
+    if not 3 <= n_min <= n_cap <= MAX_NODES:
+        raise ValueError(
+            f"n_min = {n_min} and n_cap = {n_cap} must satisfy 3 <= n_min <= n_cap <= {MAX_NODES}"
+        )
 
 
 @register("fixed")
@@ -221,9 +223,9 @@ class FixedSelector(_CountSelector):
         nodes, not ``n``).
     """
 
-    def __init__(self, n: int, clip: bool = False) -> None:
-        if isinstance(n, bool) or int(n) != n or n < 3:
-            raise ValueError(f"fixed: n = {n!r} must be an integer >= 3")
+    def __init__(self, n: NodeCount, clip: bool = False) -> None:
+        if isinstance(n, bool) or int(n) != n or not 3 <= n <= MAX_NODES:
+            raise ValueError(f"fixed: n = {n!r} must be an integer in [3, {MAX_NODES}]")
         if not isinstance(clip, bool):
             raise ValueError(f"fixed: clip = {clip!r} must be True or False")
         self.n = int(n)
@@ -252,7 +254,9 @@ class Alg1Selector(_CountSelector):
         :math:`\\bar\\eta` table; default the nominal table of the inputs' mode.
     """
 
-    def __init__(self, n_min: int = 3, n_cap: int = 20, table: EtaSource | None = None) -> None:
+    def __init__(
+        self, n_min: NodeCount = 3, n_cap: NodeCount = 20, table: EtaSource | None = None
+    ) -> None:
         _check_count_bounds(n_min, n_cap)
         self.n_min, self.n_cap, self.table = n_min, n_cap, table
 
@@ -365,7 +369,9 @@ class ObjectiveSelector(_CountSelector):
        TDoA-Based UAV Localization".
     """
 
-    def __init__(self, n_min: int = 3, n_cap: int = 20, table: EtaSource | None = None) -> None:
+    def __init__(
+        self, n_min: NodeCount = 3, n_cap: NodeCount = 20, table: EtaSource | None = None
+    ) -> None:
         _check_count_bounds(n_min, n_cap)
         self.n_min, self.n_cap, self.table = n_min, n_cap, table
 
