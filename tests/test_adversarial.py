@@ -1319,6 +1319,27 @@ def test_a_full_stdout_is_not_reported_as_a_full_disk():
     assert lines == ["hexloc: error: cannot write the output: No space left on device [ENOSPC]"]
 
 
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs /dev/full")
+def test_a_run_into_a_full_stdout_names_the_output_not_the_run(tmp_path):
+    """The run's folder is fine; only the terminal table could not be written."""
+    cfg = _config(tmp_path)
+    out = tmp_path / "run"
+    src = str(Path(__file__).resolve().parents[1] / "src")
+    env = {**os.environ, "PYTHONPATH": src + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    cmd = [sys.executable, "-m", "hexloc", "run", str(cfg), "--out", str(out), "--no-figures"]
+    with open("/dev/full", "w") as full:
+        p = subprocess.run(
+            [*cmd, "--workers", "1"], stdout=full, stderr=subprocess.PIPE, env=env, text=True
+        )
+    assert p.returncode == 1
+    lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert lines == [
+        "hexloc: error: cannot write the output: No space left on device [ENOSPC]; "
+        f"the run is complete in {out}"
+    ], p.stderr
+    assert (out / "summary.json").is_file()
+
+
 # -- the localizer's logs -------------------------------------------------------------------
 
 

@@ -461,10 +461,15 @@ def _verbosity(quiet: bool, verbose: bool) -> int:
     return level
 
 
-def _say(renderable: object) -> None:
-    """Print to stdout unless -q."""
+def _say(renderable: object, **kwargs: Any) -> None:
+    """Print to stdout unless -q; a standard output that cannot take it (full, closed) is
+    recorded, so the error names the output rather than the run's folder."""
     if int(_state.get("verbosity") or 0) >= 0:
-        out_console.print(renderable)
+        try:
+            out_console.print(renderable, **kwargs)
+        except (OSError, ValueError):
+            _state["stdout_failed"] = True
+            raise
 
 
 _PERCENTILES_HELP = "Show the 90 % points of the horizontal and vertical error in the summary."
@@ -582,8 +587,7 @@ def _repair_summary(store):
 
 
 def _print_path(label: str, path: object) -> None:
-    if int(_state.get("verbosity") or 0) >= 0:
-        out_console.print(f"  {label:<18}{path}", markup=False)
+    _say(f"  {label:<18}{path}", markup=False)
 
 
 def _finish(
@@ -600,6 +604,7 @@ def _finish(
 
     verbose = int(_state.get("verbosity") or 0) > 0
     summary = _read_summary(root)
+    _state["complete"] = root  # everything is written; what remains is printing it
     claims = report is not None and summary.get("claims")
     if claims:
         _say(_claims_table(summary))
@@ -835,8 +840,9 @@ def _error(msg: object) -> None:
 
 def _os_error_message(err: OSError) -> str:
     """``<path>: <what> [ERRNO]``, with the path the command was writing if the error has
-    none, and what to do about the common faults."""
-    path = err.filename or _state["path"]
+    none (unless it was the standard output that failed), and what to do about the common
+    faults."""
+    path = err.filename or (None if _state.get("stdout_failed") else _state["path"])
     what = err.strerror or _one_line(err) or type(err).__name__
     code = errno.errorcode.get(err.errno or 0, "")
     if path is None:  # no file involved: the output itself (a full or closed stdout)
@@ -865,6 +871,8 @@ def _resumable_hint() -> str:
     path = _state["path"]
     if not (_state["running"] and isinstance(path, Path)):
         return ""
+    if _state.get("complete"):
+        return f"; the run is complete in {path}"
     try:
         chunks = RunStore(path).records()
     except (OSError, ValueError, StoreError):
