@@ -90,7 +90,7 @@ BASE = (
         ),
         (
             "[[experiments]]\nname='a'\nselectors=[{name='fixed', n=[2]}]\nsolvers=[{}]",
-            r"selectors.0: fixed: n = 2 must be an integer >= 3",
+            r"selectors.0.n: selector .fixed.: n is outside \[3, 100\] \(got 2\)",
         ),
         (
             "[[experiments]]\nname='a'\nselectors=[{name='alg1'}]\nsolvers=[{weights='some'}]",

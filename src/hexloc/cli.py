@@ -952,7 +952,15 @@ def main(argv: list[str] | None = None) -> None:
     argv : list of str, optional
         Arguments after the program name (default: ``sys.argv[1:]``).
     """
-    _state.update(running=False, path=None, signal=None, verbosity=0, pid=os.getpid())
+    _state.update(
+        running=False,
+        path=None,
+        signal=None,
+        verbosity=0,
+        pid=os.getpid(),
+        complete=None,
+        stdout_failed=False,
+    )
     previous = None
     try:
         previous = signal.signal(signal.SIGTERM, _on_sigterm)
