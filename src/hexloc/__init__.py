@@ -15,11 +15,13 @@ works without importing them one by one, and ``import hexloc`` stays cheap):
 from __future__ import annotations
 
 import importlib
-from importlib import metadata as _metadata
 from typing import TYPE_CHECKING, Any
 
 
 def _installed_version() -> str:
+    # importlib.metadata costs more than the rest of ``import hexloc``: only on first use.
+    from importlib import metadata as _metadata
+
     try:
         return _metadata.version("hexloc")
     except _metadata.PackageNotFoundError:  # a source tree on sys.path, not installed
@@ -31,8 +33,9 @@ def _installed_version() -> str:
 
 
 #: The installed version, from git via setuptools-scm (PEP 440, e.g. ``0.2.0`` on a tag,
-#: ``0.2.1.dev3+g1234abc`` three commits after it, ``.dYYYYMMDD`` with uncommitted edits).
-__version__: str = _installed_version()
+#: ``0.2.1.dev3+g1234abc`` three commits after it, ``.dYYYYMMDD`` with uncommitted edits);
+#: looked up on first use of ``hexloc.__version__`` (see ``__getattr__`` below).
+__version__: str
 
 
 def version_info() -> dict[str, str | bool | None]:
@@ -57,7 +60,7 @@ def version_info() -> dict[str, str | bool | None]:
             cid = None
         if cid:
             commit = cid[1:] if cid.startswith("g") else cid
-    return {"version": __version__, "commit": commit, "dirty": dirty}
+    return {"version": __getattr__("__version__"), "commit": commit, "dirty": dirty}
 
 
 def _git_commit() -> tuple[str | None, bool | None]:
@@ -84,13 +87,15 @@ def _git_commit() -> tuple[str | None, bool | None]:
             return None
         return res.stdout.strip() if res.returncode == 0 else None
 
-    top = call("rev-parse", "--show-toplevel")
+    # One call for both (each git call is a process start): the checkout's top folder,
+    # then the commit.
+    found = (call("rev-parse", "--show-toplevel", "HEAD") or "").splitlines()
+    if len(found) != 2:
+        return None, None
+    top, commit = found
     # Only trust git when this package is the checkout's own src/hexloc (not a copy
     # installed into some other repository's virtual environment).
-    if not top or Path(top).resolve() / "src" / "hexloc" != pkg:
-        return None, None
-    commit = call("rev-parse", "HEAD")
-    if commit is None:
+    if Path(top).resolve() / "src" / "hexloc" != pkg:
         return None, None
     status = call("status", "--porcelain", "--untracked-files=no")
     return commit, (None if status is None else bool(status))
@@ -142,10 +147,17 @@ if TYPE_CHECKING:
 
 
 def __getattr__(name: str) -> Any:
+    """The lazy attributes: the subpackages (imported on first use) and ``__version__``
+    (looked up once). This is the package's one mechanism for deferred loading."""
     if name in SUBMODULES:
         return importlib.import_module(f"hexloc.{name}")
+    if name == "__version__":
+        v = globals().get("__version__")
+        if v is None:
+            v = globals()["__version__"] = _installed_version()
+        return v
     raise AttributeError(f"module 'hexloc' has no attribute {name!r}")
 
 
 def __dir__() -> list[str]:
-    return sorted({*globals(), *SUBMODULES})
+    return sorted({*globals(), *SUBMODULES, "__version__"})

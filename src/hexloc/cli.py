@@ -38,16 +38,11 @@ from typing import Annotated, Any
 
 import typer
 from rich.console import Console, Group
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    ProgressColumn,
-    TextColumn,
-    TimeRemainingColumn,
-)
-from rich.table import Column, Table
 from rich.text import Text
+
+# Start-up: ``hexloc --version`` and ``--help`` import typer and rich's console and no
+# more. Every heavier module (rich's progress bar and tables, numpy, pandas, pyarrow,
+# numba, matplotlib, Dask, the engine) is imported inside the command that needs it.
 
 #: Largest ``figure d2d --draws``: the draws are held in memory at once (1e6 draws take
 #: about 100 MB and a few seconds).
@@ -101,23 +96,30 @@ class ChannelMode(StrEnum):
     gpp = "3gpp"
 
 
-class _Rate(ProgressColumn):
-    """Trial-points per second, short enough for one 80-column line."""
+def _rate_column():
+    """A column of trial-points per second, short enough for one 80-column line."""
+    from rich.progress import ProgressColumn
 
-    def render(self, task) -> Text:
-        speed = task.finished_speed or task.speed
-        return Text(f"{speed:,.0f}/s" if speed else "-/s", style="cyan")
+    class _Rate(ProgressColumn):
+        def render(self, task) -> Text:
+            speed = task.finished_speed or task.speed
+            return Text(f"{speed:,.0f}/s" if speed else "-/s", style="cyan")
+
+    return _Rate()
 
 
 #: Widest run name the progress line shows (longer ones end in an ellipsis).
 _NAME_WIDTH = 24
 
 
-def _progress_columns() -> tuple[ProgressColumn, ...]:
+def _progress_columns() -> tuple:
     """The progress line: name, bar (the space left), done/total trial-points, rate, ETA.
 
     Everything but the bar has a bounded width, so the line fits 80 columns and never
     wraps (a wrapped live line is redrawn as a pile of repeated lines)."""
+    from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeRemainingColumn
+    from rich.table import Column
+
     return (
         TextColumn(
             "{task.description}",
@@ -126,7 +128,7 @@ def _progress_columns() -> tuple[ProgressColumn, ...]:
         ),
         BarColumn(bar_width=None),
         MofNCompleteColumn(),
-        _Rate(),
+        _rate_column(),
         TextColumn("ETA"),
         TimeRemainingColumn(),
     )
@@ -189,6 +191,8 @@ def _executor(kind: ExecutorKind, workers: int | None, scheduler: str | None):
 def _run(
     config, out: Path, *, executor, resume: bool, quiet: bool = False, allow_version_change=False
 ):
+    from rich.progress import Progress
+
     from hexloc.experiment import runner
 
     # The bar is for a terminal; a log (stderr not a terminal) gets the count on stdout.
@@ -265,6 +269,7 @@ def _summary_table(summary: dict, *, max_rows: int | None = 24, percentiles: boo
     without breaking a word (cells wrap between numbers). ``max_rows`` caps the rows over
     all tables (``None``: every row)."""
     import pandas as pd
+    from rich.table import Table
 
     df = pd.DataFrame(summary.get("groups") or [])
     title = "RMSE of the 3-D error [m] (mean N used)"
@@ -346,9 +351,11 @@ def _summary_table(summary: dict, *, max_rows: int | None = 24, percentiles: boo
 _VERDICT_STYLE = {"supported": "green", "not supported": "red", "not resolved": "yellow"}
 
 
-def _claims_table(summary: dict) -> Table:
+def _claims_table(summary: dict):
     """Per claim: the verdict (supported, not supported, not resolved at this trial count,
     not evaluated), the deciding margin and its 95 % noise half-width [m], the evidence."""
+    from rich.table import Table
+
     from hexloc.results.claims import deciding_margin, verdict
 
     table = Table(title="The paper's claims (gd, equal weights, crb)", title_justify="left")
