@@ -3,13 +3,16 @@
     figures_model  the paper's model figures (eta surface, d2d differences)
     figures_run    run figures: RMSE vs N, error CDFs, delta_los, Algorithm 1's N, CRLB
     figures_edge   the edge study's run figures (a uav_offset sweep)
-    figures_nlos   the NLOS bias study's figures and report section
+    figures_nlos   the NLOS bias study's figures
     markdown       report.md for any run (the paper's claims for the paper's runs)
     markdown_edge  the edge study's report section
+    markdown_nlos  the NLOS bias study's report section
 
-``figures_run`` and ``markdown`` never import each other; a study module such as
-``figures_nlos`` registers its figures and report section into both; this module composes
-them. :func:`render_run` reads the rows once and makes everything::
+``figures_run`` and ``markdown`` never import each other; a study's modules (such as
+``figures_nlos`` and ``markdown_nlos``) register its figures into the one and its report
+section into the other; this module composes them. The report modules load no plotting
+library, so a report without figures never imports matplotlib.
+:func:`render_run` reads the rows once and makes everything::
 
     from hexloc import render
     out = render.render_run("results/my-run")   # figures/, report.md, summary.json
@@ -63,6 +66,7 @@ _SUBMODULES = frozenset(
         "markdown",
         "markdown_edge",
         "markdown_flight",
+        "markdown_nlos",
     }
 )
 

@@ -22,6 +22,7 @@ __all__ = [
     "MODEL_SELECTORS",
     "jsonable",
     "load",
+    "load_report",
     "model_calls",
     "model_figures",
     "plan",
@@ -37,18 +38,22 @@ _MODEL_COST = 2.0
 _REPORT_COST = 3.0
 
 
+def load_report() -> None:
+    """Import every report module (each registers its report sections); none of them
+    loads a plotting library, so a report without figures never does."""
+    from hexloc.render import markdown, markdown_edge, markdown_flight, markdown_nlos  # noqa: F401
+
+
 def load() -> None:
     """Import every drawing and report module (each registers its figures and report
     sections)."""
+    load_report()
     from hexloc.render import (  # noqa: F401
         figures_edge,
         figures_flight,
         figures_model,
         figures_nlos,
         figures_run,
-        markdown,
-        markdown_edge,
-        markdown_flight,
     )
 
 
@@ -165,7 +170,7 @@ def report_draft(res: RunResults) -> tuple[Any, dict[str, Any]]:
     """``report.md`` but for its figure list (a
     :class:`~hexloc.render.markdown.ReportDraft`), and what the report adds to
     ``summary.json``."""
-    load()
+    load_report()
     from hexloc.render import markdown
 
     paper = markdown.paper_section(res) if markdown.is_paper_run(res) else None

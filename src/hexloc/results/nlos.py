@@ -14,7 +14,8 @@ and the sweep axis ``measurement_nlos_bias_mean`` (constant within a group: its 
 is the group's bias level, which lets figure predicates see a bias sweep).
 
 Every function here takes a :class:`~hexloc.results.RunResults` and returns tables; the
-figures and the report section are drawn by :mod:`hexloc.render.figures_nlos`.
+figures are drawn by :mod:`hexloc.render.figures_nlos`, the report section written by
+:mod:`hexloc.render.markdown_nlos`.
 
 "p90" below is the mean over the pooled sweep points of each point's exact 90th
 percentile of the 3-D error (percentiles do not pool like moments); the RMSE is pooled
