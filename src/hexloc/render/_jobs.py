@@ -40,8 +40,10 @@ _REPORT_COST = 3.0
 
 def load_report() -> None:
     """Import every report module (each registers its report sections); none of them
-    loads a plotting library, so a report without figures never does."""
-    from hexloc.render import markdown, markdown_edge, markdown_flight, markdown_nlos  # noqa: F401
+    loads a plotting library, so a report without figures never does. The NLOS section
+    registers first: the report's sections keep the order they have always had."""
+    from hexloc.render import markdown_nlos  # noqa: F401, I001
+    from hexloc.render import markdown_edge, markdown_flight  # noqa: F401
 
 
 def load() -> None:
