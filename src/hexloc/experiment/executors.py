@@ -54,21 +54,12 @@ class ExecutorError(ValueError):
     """Workers or the cluster failed during a run (one line; stored chunks are kept)."""
 
 
-def _init_worker(parent_pid: int, warm_up: Callable[[], object] | None = None) -> None:
+def _init_worker(parent_pid: int) -> None:
     from threadpoolctl import threadpool_limits
 
     ignore_interrupts()
     die_with_parent(parent_pid)
     threadpool_limits(1)
-    if warm_up is not None:
-        # Loading compiled kernels ahead of the first task; a failure here shows again,
-        # with its own message, in the task that needs them.
-        with contextlib.suppress(Exception):
-            warm_up()
-
-
-def _ready() -> None:
-    """A task that does nothing: submitted once to launch a pool's processes."""
 
 
 class Executor:
@@ -79,12 +70,6 @@ class Executor:
 
     def map_unordered(self, fn: Callable[[Any], Any], tasks: Iterable[Any]) -> Iterator[Any]:
         raise NotImplementedError
-
-    def start(self, n_tasks: int, warm_up: Callable[[], object] | None = None) -> bool:
-        """Start the workers now, ahead of the first task, each running ``warm_up`` first
-        (e.g. loading compiled kernels) while the caller goes on planning. Returns whether
-        they did (then the caller need not warm up itself); the base class does not."""
-        return False
 
     def close(self) -> None:
         pass
@@ -119,21 +104,7 @@ class LocalExecutor(Executor):
         self.n_workers = min(n, cores)
         self._pool: ProcessPoolExecutor | None = None
 
-    def start(self, n_tasks: int, warm_up: Callable[[], object] | None = None) -> bool:
-        """Fork the workers now (see :meth:`Executor.start`), each running ``warm_up``
-        after its own set-up. Only where workers are forked (they inherit ``warm_up`` and
-        everything imported so far, nothing is pickled), with more than one worker and
-        more than one task; never twice."""
-        forked = sys.platform.startswith("linux") and sys.version_info < (3, 12)
-        if self._pool is not None or self.n_workers == 1 or n_tasks <= 1 or not forked:
-            return False
-        pool = self._start(n_tasks, warm_up)
-        pool.submit(_ready)  # a forking pool launches all its processes at the first task
-        return True
-
-    def _start(
-        self, n_tasks: int | None = None, warm_up: Callable[[], object] | None = None
-    ) -> ProcessPoolExecutor:
+    def _start(self, n_tasks: int | None = None) -> ProcessPoolExecutor:
         if self._pool is None:
             # Workers forked from this process start at once with the pipeline imported;
             # they limit their BLAS threads and use nothing of the caller but the task.
@@ -152,14 +123,13 @@ class LocalExecutor(Executor):
                 max_workers=max(1, min(self.n_workers, n_tasks or self.n_workers)),
                 mp_context=ctx,
                 initializer=_init_worker if parent > 0 else _init_forkserver_worker,
-                initargs=(parent, warm_up) if parent > 0 else (),
+                initargs=(parent,) if parent > 0 else (),
             )
         return self._pool
 
     def map_unordered(self, fn, tasks):
         tasks = list(tasks)
-        # A lone task runs here, unless the workers were started (and warmed up) already.
-        if self.n_workers == 1 or (len(tasks) <= 1 and self._pool is None):
+        if self.n_workers == 1 or len(tasks) <= 1:
             for t in tasks:
                 yield fn(t)
             return

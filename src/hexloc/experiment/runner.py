@@ -13,7 +13,6 @@ source, whose delta_los = 0 fixed-N results give the empirical N per (h_uav, spa
 
 from __future__ import annotations
 
-import functools
 import json
 import time
 import warnings
@@ -389,34 +388,7 @@ def _warm_up(config: RunConfig) -> None:
     """Compile (or load) the kernels the run needs here, before workers fork: they then
     start with them ready, and a fresh environment compiles each once, several at a time
     (:func:`hexloc._jit.warm_up_all`)."""
-    from hexloc import _jit
-
-    _jit.warm_up_all(_warm_up_jobs(config))
-
-
-def _start_workers(config: RunConfig, executor: Executor, n_chunks: int) -> bool:
-    """Start the executor's workers now, each loading the run's compiled kernels, while
-    this process plans, checks the store and loads the results layer (which only it
-    needs, to summarise); instead of loading the kernels here first and the workers
-    starting after. Only when every kernel is in numba's cache already: a cold cache is
-    compiled once, here, several kernels at a time (:func:`_warm_up`). Returns whether the
-    workers were started."""
-    from hexloc import _jit
-
-    jobs = _warm_up_jobs(config)
-    if not all(_jit.is_cached(d) for _, disps in jobs for d in disps):
-        return False
-    if not executor.start(n_chunks, functools.partial(_jit.warm_up_all, jobs)):
-        return False
-    from hexloc import results  # noqa: F401  (meanwhile: needed by summarize)
-
-    return True
-
-
-def _warm_up_jobs(config: RunConfig) -> list[tuple[Callable[[], object], list[object]]]:
-    """The warm-up calls of the kernels ``config`` needs, each with its dispatchers (the
-    kernel modules are imported; nothing is compiled or loaded yet)."""
-    from hexloc import bounds, solvers
+    from hexloc import _jit, bounds, solvers
 
     chosen = [sv for e in config.experiments for sv in e.solvers]
     options = {sv.method: sv.options for sv in chosen}
@@ -445,7 +417,7 @@ def _warm_up_jobs(config: RunConfig) -> list[tuple[Callable[[], object], list[ob
         from hexloc.flight.clock_ekf import warm_up as warm_up_clock
 
         jobs.append((warm_up_clock, [_clock_ekf_jit.clock_step_kernel]))
-    return jobs
+    _jit.warm_up_all(jobs)
 
 
 def run(
@@ -515,8 +487,7 @@ def run(
 
     try:
         ex = executor or LocalExecutor()
-        if not _start_workers(config, ex, n_chunks):
-            _warm_up(config)
+        _warm_up(config)
         total = sum(config.trials_of(e) * len(sweep_points(config, e)) for e in config.experiments)
         done_keys: set[str] = set()
         if resume:
