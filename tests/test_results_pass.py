@@ -151,6 +151,24 @@ def test_read_file_fills_missing_columns_and_casts(tmp_path: Path) -> None:
 # -- the pass in workers -----------------------------------------------------------------
 
 
+@pytest.fixture(autouse=True)
+def _workers_for_any_size(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The small run goes to the workers too (by default only large runs do)."""
+    monkeypatch.setattr(streaming, "PARALLEL_MIN_ROWS", 0)
+
+
+@pytest.mark.slow
+def test_a_small_run_reads_here_by_default(
+    small_run: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Below PARALLEL_MIN_ROWS rows, starting the workers' reading costs more than it
+    saves: the rows are read here."""
+    monkeypatch.undo()
+    ex = InProcess(2, 0)
+    results.collect(small_run, executor=ex)
+    assert ex.calls == 0
+
+
 @pytest.mark.parametrize(
     ("workers", "seed", "batch_rows"), [(2, 0, 7), (3, 1, 7), (5, 2, 40), (2, 4, 10**6)]
 )

@@ -58,6 +58,9 @@ EXACT_ROWS_PER_POINT = 3_000_000
 
 #: Mean rows per chunk file from which key texts are read as dictionaries.
 DICTIONARY_MIN_ROWS = 1000
+#: Fewest stored rows the executor's workers reduce (each worker first imports this
+#: layer, about 0.3 s of one core; below this many rows, reading them here is quicker).
+PARALLEL_MIN_ROWS = 200_000
 
 _Q_COLUMNS = ["median", "p90", *schema.percentile_keys(), *schema.EFFICIENCY_KEYS[1:]]
 
@@ -714,7 +717,12 @@ def collect(
     text = keys if n_files and n_stored >= DICTIONARY_MIN_ROWS * n_files else []
     args = (store, cfg, cols, keys, row_filter, batch_rows, records, text)
     plan = None
-    if row_filter is None and executor is not None and getattr(executor, "n_workers", 1) > 1:
+    if (
+        row_filter is None
+        and executor is not None
+        and getattr(executor, "n_workers", 1) > 1
+        and n_stored >= PARALLEL_MIN_ROWS
+    ):
         plan = plan_batches(
             store, cfg, cols, records=records, batch_rows=batch_rows, dictionary=text
         )
