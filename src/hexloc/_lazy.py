@@ -25,17 +25,27 @@ __all__ = ["submodules"]
 
 
 def submodules(
-    package: str, names: Iterable[str], namespace: dict[str, Any]
+    package: str,
+    names: Iterable[str],
+    namespace: dict[str, Any],
+    computed: dict[str, Callable[[], Any]] | None = None,
 ) -> tuple[Callable[[str], Any], Callable[[], list[str]]]:
-    """Module ``__getattr__`` and ``__dir__`` of ``package`` offering ``names`` lazily."""
+    """Module ``__getattr__`` and ``__dir__`` of ``package`` offering ``names`` lazily,
+    and the attributes of ``computed`` (name -> function), each computed on first use and
+    then kept in ``namespace`` (``hexloc.__version__``: the package metadata costs more to
+    load than the rest of ``import hexloc``)."""
     offered = frozenset(names)
+    later = dict(computed or {})
 
     def __getattr__(name: str) -> Any:
         if name in offered:
             return importlib.import_module(f"{package}.{name}")
+        if name in later:
+            value = namespace[name] = later[name]()
+            return value
         raise AttributeError(f"module {package!r} has no attribute {name!r}")
 
     def __dir__() -> list[str]:
-        return sorted({*namespace, *offered})
+        return sorted({*namespace, *offered, *later})
 
     return __getattr__, __dir__

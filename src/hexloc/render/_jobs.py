@@ -24,6 +24,7 @@ __all__ = [
     "figure_calls",
     "jsonable",
     "load",
+    "load_report",
     "model_calls",
     "model_figures",
     "plan",
@@ -41,18 +42,24 @@ _MODEL_COST = 2.0
 _REPORT_COST = 3.0
 
 
+def load_report() -> None:
+    """Import every report module (each registers its report sections); none of them
+    loads a plotting library, so a report without figures never does. The NLOS section
+    registers first: the report's sections keep the order they have always had."""
+    from hexloc.render import markdown_nlos  # noqa: F401, I001
+    from hexloc.render import markdown_edge, markdown_flight  # noqa: F401
+
+
 def load() -> None:
     """Import every drawing and report module (each registers its figures and report
     sections)."""
+    load_report()
     from hexloc.render import (  # noqa: F401
         figures_edge,
         figures_flight,
         figures_model,
         figures_nlos,
         figures_run,
-        markdown,
-        markdown_edge,
-        markdown_flight,
     )
 
 
@@ -219,7 +226,7 @@ def report_draft(res: RunResults) -> tuple[Any, dict[str, Any]]:
     """``report.md`` but for its figure list (a
     :class:`~hexloc.render.markdown.ReportDraft`), and what the report adds to
     ``summary.json``."""
-    load()
+    load_report()
     from hexloc.render import markdown
 
     paper = markdown.paper_section(res) if markdown.is_paper_run(res) else None
