@@ -53,8 +53,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from hexloc.config import sweep_points
 from hexloc.experiment import RunStore, parse_config
-from hexloc.experiment.config import sweep_points
 from hexloc.experiment.runner import plan, run_task
 from hexloc.experiment.store import encode_table
 

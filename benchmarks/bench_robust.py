@@ -58,8 +58,8 @@ def with_nlos_bias(rng, inputs, truth, *, p_nlos=0.3, mean=10.0):
 def pipeline_case(n_trials: int, seed: int, *, bias: float) -> tuple[dict, np.ndarray]:
     """The solve step's inputs for Algorithm 1 and fixed N = 20 (stacked, rssi weights) and
     the true positions, exactly as :func:`hexloc.experiment.pipeline.solve` builds them."""
+    from hexloc.config import ScenarioConfig, SelectorConfig
     from hexloc.experiment import pipeline
-    from hexloc.experiment.config import ScenarioConfig, SelectorConfig
 
     sc = ScenarioConfig.model_validate(
         {"h_uav": 30.0, "spacing": 90.0, "delta_los": -0.4, "measurement": {"nlos_bias_mean": bias}}

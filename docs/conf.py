@@ -121,7 +121,7 @@ API_MODULES = [
     ("hexloc.plugins", "Plugins"),
     ("hexloc.errors", "Errors"),
     ("hexloc.experiment", "Experiment engine"),
-    ("hexloc.experiment.config", "Run configuration"),
+    ("hexloc.config", "Run configuration"),
     ("hexloc.experiment.schema", "Row schema"),
     ("hexloc.experiment.pipeline", "Pipeline steps"),
     ("hexloc.experiment.runner", "Runner"),
@@ -263,11 +263,11 @@ _write_generated_tables()
 
 def _write_limits_table() -> None:
     """``docs/api/_field_limits.md``: the documented range of every checked config field,
-    from the config's single source (``hexloc.experiment.config.field_bounds``: the core
+    from the config's single source (``hexloc.config.field_bounds``: the core
     dataclasses' field limits, the engine's and the config's own), so the table is the
     code's.
     """
-    from hexloc.experiment import config as cfg
+    from hexloc import config as cfg
 
     text = cfg.bounds_markdown()
     path = HERE / "api" / "_field_limits.md"
@@ -281,8 +281,8 @@ _write_limits_table()
 def _write_config_reference() -> None:
     """``docs/api/_config_reference.md``: every config key with its default, unit, allowed
     values and meaning, one table per config table, from
-    :func:`hexloc.experiment.config.config_reference` (the config models themselves)."""
-    from hexloc.experiment.config import config_reference
+    :func:`hexloc.config.config_reference` (the config models themselves)."""
+    from hexloc.config import config_reference
 
     titles = {
         "": "Top level of the file",

@@ -937,7 +937,7 @@ def test_flight_height_conflicting_with_h_uav_is_refused(hexloc, tmp_path, exper
 
 
 def test_every_number_of_every_table_has_an_upper_bound():
-    from hexloc.experiment.config import bounds_markdown, field_bounds
+    from hexloc.config import bounds_markdown, field_bounds
 
     bounds = dict(field_bounds())
     for key in ("scenario.node_height_max", "scenario.altitude_std", "flight.speed"):

@@ -3,7 +3,7 @@ allowed values and meaning, from the models themselves."""
 
 from __future__ import annotations
 
-from hexloc.experiment import config
+from hexloc import config
 
 
 def _rows() -> dict[tuple[str, str], dict[str, str]]:

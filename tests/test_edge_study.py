@@ -16,8 +16,8 @@ import pytest
 from scipy.spatial import Delaunay
 
 from hexloc import deployment
+from hexloc.config import ConfigError, ScenarioConfig, sweep_points
 from hexloc.experiment import load_config, parse_config, pipeline
-from hexloc.experiment.config import ConfigError, ScenarioConfig, sweep_points
 from hexloc.experiment.executors import LocalExecutor
 from hexloc.experiment.runner import plan, run
 from hexloc.render import figures_edge, markdown_edge, write_report

@@ -16,8 +16,8 @@ import pytest
 from typer.testing import CliRunner
 
 from hexloc.cli import app
+from hexloc.config import config_hash, sweep_points
 from hexloc.experiment import ConfigError, RunStore, load_config, parse_config, run
-from hexloc.experiment.config import config_hash, sweep_points
 from hexloc.experiment.executors import DaskExecutor, LocalExecutor
 from hexloc.experiment.rng import BlockGenerator, block_seed
 from hexloc.experiment.runner import plan
@@ -309,7 +309,7 @@ def test_layout_checks(tmp_path):
 def test_config_tables_are_derived_from_the_core_dataclasses():
     import dataclasses
 
-    from hexloc.experiment.config import LinkConfig, MeasurementConfig
+    from hexloc.config import LinkConfig, MeasurementConfig
     from hexloc.link import LinkParams
     from hexloc.measurement import MeasurementParams
 
@@ -356,7 +356,7 @@ def test_stream_key_ignores_fields_added_at_their_default():
     config sets it: the numbers of existing configs stay."""
     from pydantic import create_model
 
-    from hexloc.experiment.config import ScenarioConfig
+    from hexloc.config import ScenarioConfig
 
     cfg = parse_config(tiny())
     sc = cfg.scenario

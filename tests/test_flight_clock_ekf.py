@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from hexloc import deployment
+from hexloc.config import TrackerConfig
 from hexloc.constants import SPEED_OF_LIGHT
-from hexloc.experiment.config import TrackerConfig
 from hexloc.flight import (
     ClockParams,
     ClockProcess,

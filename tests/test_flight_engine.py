@@ -13,8 +13,8 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 
+from hexloc.config import ConfigError, load_config, parse_config
 from hexloc.experiment import schema
-from hexloc.experiment.config import ConfigError, load_config, parse_config
 from hexloc.experiment.executors import LocalExecutor
 from hexloc.experiment.runner import run
 from hexloc.experiment.store import RunStore
@@ -265,7 +265,7 @@ def test_uav_delta_is_the_distance_to_the_nearest_node(tiny_rows):
 @pytest.mark.slow
 def test_engine_rows_equal_the_flight_core(tiny_rows):
     """The chunk's rows are the core's FlightSimulation on the engine's block streams."""
-    from hexloc.experiment.config import sweep_points
+    from hexloc.config import sweep_points
     from hexloc.experiment.flight_pipeline import draw_flight, flight_scenario, selector_specs
     from hexloc.experiment.rng import BlockGenerator, block_seed, scenario_key
     from hexloc.flight import FlightSimulation, SolverSpec

@@ -290,7 +290,7 @@ def test_round_trip_simulated_flight_of_the_paper_system(tmp_path):
     """A flight simulated with the snapshot stages (RSSI, Algorithm 1, RSSI weights) and
     written as a log is located with the same selection and weights: the fixes are the
     simulation's own, to the solver's tolerance."""
-    from hexloc.experiment.config import ScenarioConfig
+    from hexloc.config import ScenarioConfig
     from hexloc.locate.export import export_snapshot_flight
 
     rng = np.random.default_rng(4)

@@ -13,8 +13,8 @@ import pyarrow.dataset as pads
 import pytest
 
 from hexloc import render, results
+from hexloc.config import ConfigError, ScenarioConfig, load_config, sweep_points
 from hexloc.experiment import parse_config
-from hexloc.experiment.config import ConfigError, ScenarioConfig, load_config, sweep_points
 from hexloc.experiment.executors import LocalExecutor
 from hexloc.experiment.pipeline import measure, prepare_links, rank_candidates
 from hexloc.experiment.rng import scenario_key

@@ -15,8 +15,8 @@ import pandas as pd
 import pytest
 
 from hexloc import measurement, plugins, selection, solvers
+from hexloc.config import config_hash
 from hexloc.experiment import ConfigError, RunStore, load_config, run
-from hexloc.experiment.config import config_hash
 from hexloc.experiment.executors import DaskExecutor, LocalExecutor
 from hexloc.experiment.runner import plan, run_task
 

@@ -300,8 +300,8 @@ N_PIPELINE = 2000
 def pipeline_inputs(bias, seed):
     """The solve step's inputs of the NLOS study at h = 30 m, R = 90 m, delta_los = -0.4:
     Algorithm 1's selection and fixed N = 20 stacked, rssi weights; and the truth."""
+    from hexloc.config import ScenarioConfig, SelectorConfig
     from hexloc.experiment import pipeline
-    from hexloc.experiment.config import ScenarioConfig, SelectorConfig
 
     sc = ScenarioConfig.model_validate(
         {"h_uav": 30.0, "spacing": 90.0, "delta_los": -0.4, "measurement": {"nlos_bias_mean": bias}}

@@ -6,8 +6,10 @@ works without importing them one by one, and ``import hexloc`` stays cheap):
 ``channel``, ``deployment``, ``link``, ``selection``, ``measurement``, ``solvers``,
 ``bounds``
     The physical and algorithmic stages, pure batched functions.
+``config``
+    Run configs: TOML validated into typed models.
 ``experiment``
-    Configs, the scenario pipeline, executors and the results store.
+    The scenario pipeline, executors and the results store.
 ``plugins``
     Loading a user's own selectors, solvers and measurement models.
 """
@@ -101,6 +103,7 @@ def _git_commit() -> tuple[str | None, bool | None]:
 SUBMODULES = (
     "bounds",
     "channel",
+    "config",
     "constants",
     "deployment",
     "experiment",
@@ -116,6 +119,7 @@ __all__ = [
     "__version__",
     "bounds",
     "channel",
+    "config",
     "constants",
     "deployment",
     "experiment",
@@ -131,6 +135,7 @@ if TYPE_CHECKING:
     from hexloc import (
         bounds,
         channel,
+        config,
         constants,
         deployment,
         experiment,

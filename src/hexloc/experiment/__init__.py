@@ -1,6 +1,10 @@
-"""Experiment engine: validated configs, batched scenario chunks, executors, results store."""
+"""Experiment engine: batched scenario chunks, executors, results store.
 
-from hexloc.experiment.config import ConfigError, RunConfig, load_config, parse_config
+The engine's entry points include the config's (:func:`~hexloc.config.load_config`,
+:func:`~hexloc.config.parse_config`), whose models live in :mod:`hexloc.config`.
+"""
+
+from hexloc.config import ConfigError, RunConfig, load_config, parse_config
 from hexloc.experiment.runner import run, summarize
 from hexloc.experiment.store import RunStore
 

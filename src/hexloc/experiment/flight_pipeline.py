@@ -41,14 +41,14 @@ import numpy as np
 import pyarrow as pa
 
 from hexloc import deployment
-from hexloc.experiment import schema
-from hexloc.experiment.config import (
+from hexloc.config import (
     FlightConfig,
     ScenarioConfig,
     SelectorConfig,
     SolverConfig,
     axis_columns,
 )
+from hexloc.experiment import schema
 from hexloc.flight import (
     FlightScenario,
     FlightSimulation,

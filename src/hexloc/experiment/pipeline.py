@@ -54,8 +54,7 @@ import numpy as np
 import pyarrow as pa
 
 from hexloc import bounds, deployment, link, measurement, selection, solvers
-from hexloc.experiment import evaluation, schema
-from hexloc.experiment.config import (
+from hexloc.config import (
     FlightConfig,
     ScenarioConfig,
     SelectorConfig,
@@ -63,6 +62,7 @@ from hexloc.experiment.config import (
     TrackerConfig,
     axis_columns,
 )
+from hexloc.experiment import evaluation, schema
 
 __all__ = [
     "STEPS",

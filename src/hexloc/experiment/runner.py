@@ -28,7 +28,7 @@ import pyarrow.dataset as pads
 import pyarrow.parquet as pq
 
 from hexloc import plugins
-from hexloc.experiment.config import (
+from hexloc.config import (
     ConfigError,
     ExperimentConfig,
     RunConfig,

@@ -74,7 +74,7 @@ from hexloc._io.files import (
     tmp_suffix,
     write_new,
 )
-from hexloc.experiment.config import (
+from hexloc.config import (
     ConfigError,
     RunConfig,
     config_hash,
@@ -592,13 +592,13 @@ class RunStore:
     def read_config(self) -> RunConfig:
         import tomllib
 
-        from hexloc.experiment.config import _resolve_layouts, parse_config
+        from hexloc.config import parse_config, resolve_layouts
 
         path = self.root / "config.toml"
         if not path.is_file():
             raise ConfigError(f"{self.root}: no config.toml, not a hexloc run directory")
         data = tomllib.loads(path.read_text(encoding="utf-8"))
-        _resolve_layouts(data, self.root)  # the copies in DIR/inputs/
+        resolve_layouts(data, self.root)  # the copies in DIR/inputs/
         return parse_config(data, source=str(path))
 
     # -- chunk records -----------------------------------------------------------------

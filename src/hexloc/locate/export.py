@@ -42,7 +42,7 @@ def export_snapshot_flight(
         UAV positions of the epochs. [m]
     times : array_like, [E]
         Epoch times. [s]
-    scenario : hexloc.experiment.config.ScenarioConfig, optional
+    scenario : hexloc.config.ScenarioConfig, optional
         Deployment, channel, link and measurement (default: the paper's defaults).
     selector, solver : str
         The node selection and the solver of the simulation's own fixes (RSSI weights).
@@ -54,8 +54,8 @@ def export_snapshot_flight(
         (selected candidates), ``index`` [E, C] (their node indices), ``truth`` [E, 3].
     """
     from hexloc import deployment, link, measurement, selection, solvers
+    from hexloc.config import ScenarioConfig
     from hexloc.experiment import pipeline
-    from hexloc.experiment.config import ScenarioConfig
 
     sc = ScenarioConfig() if scenario is None else scenario
     uav = np.asarray(path, dtype=float)

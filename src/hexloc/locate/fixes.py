@@ -61,7 +61,7 @@ class FixOptions:
     weights : {"rssi", "equal"}
         With RSSI: each anchor's range std predicted from its RSSI by the measurement
         model (the rows then carry per-anchor errors), or one common std.
-    scenario : hexloc.experiment.config.ScenarioConfig, optional
+    scenario : hexloc.config.ScenarioConfig, optional
         With RSSI: the link budget and measurement model that turn RSSI into a distance and
         a predicted std, the grid spacing and the nominal height Algorithm 1 uses (default:
         the paper's link and model, the spacing estimated as the median distance between
@@ -188,7 +188,7 @@ def _select_by_rssi(
     """Each window's anchors chosen by ``opt.selector`` from their RSSI, and each anchor's
     RSSI-predicted range std ([W, M] each; NaN where an anchor has no RSSI)."""
     from hexloc import link, measurement, selection
-    from hexloc.experiment.config import ScenarioConfig
+    from hexloc.config import ScenarioConfig
 
     sc = ScenarioConfig() if opt.scenario is None else opt.scenario
     lp, mp = sc.link_params(), sc.measurement_params()

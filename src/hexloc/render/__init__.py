@@ -40,7 +40,7 @@ from hexloc.render._pool import SHARED, Call, FigureWorkers, RenderError
 from hexloc.render._sink import write_files
 
 if TYPE_CHECKING:
-    from hexloc.experiment.config import RunConfig
+    from hexloc.config import RunConfig
     from hexloc.results import RunResults
 
 __all__ = [

@@ -16,7 +16,7 @@ from hexloc.render import _sink
 from hexloc.render._pool import SHARED, Call, FigureWorkers
 
 if TYPE_CHECKING:
-    from hexloc.experiment.config import RunConfig
+    from hexloc.config import RunConfig
     from hexloc.results import RunResults
 
 __all__ = [
@@ -108,7 +108,7 @@ def model_figures(config: RunConfig) -> tuple[list[str], list[float]]:
     fixed-N study gets neither figure), and only points on the hexagonal grid get a d2d
     figure (a custom layout has no grid spacing to draw).
     """
-    from hexloc.experiment.config import sweep_points
+    from hexloc.config import sweep_points
 
     modes: set[str] = set()
     spacings: set[float] = set()

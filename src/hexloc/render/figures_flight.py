@@ -101,7 +101,7 @@ def _point_label(res: RunResults, exp: str, point: int) -> str:
 
 
 def _scenario(res: RunResults, exp: str, point: int) -> Any:
-    from hexloc.experiment.config import sweep_points
+    from hexloc.config import sweep_points
 
     e = next(x for x in res.config.experiments if x.name == exp)
     return sweep_points(res.config, e)[int(point)].scenario

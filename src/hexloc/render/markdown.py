@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from hexloc.experiment.config import sweep_points
+from hexloc.config import sweep_points
 from hexloc.results import RunResults, stats
 from hexloc.results.claims import (
     CLAIM_STATEMENTS,

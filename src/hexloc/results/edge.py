@@ -27,7 +27,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.dataset as pads
 
-from hexloc.experiment.config import ScenarioConfig, sweep_points
+from hexloc.config import ScenarioConfig, sweep_points
 from hexloc.results.io import iter_point_batches, open_run
 from hexloc.results.schema import register_mean_column
 from hexloc.results.stats import ONE_SIDED_GAP

@@ -39,7 +39,7 @@ MAP_COLUMNS = [
 
 
 def flight_experiments(config: Any) -> dict[str, Any]:
-    """Experiment name -> its :class:`~hexloc.experiment.config.FlightConfig`, for the
+    """Experiment name -> its :class:`~hexloc.config.FlightConfig`, for the
     flight experiments of a run config."""
     if config is None:
         return {}

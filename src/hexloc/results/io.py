@@ -18,7 +18,7 @@ import pyarrow as pa
 import pyarrow.dataset as pads
 import pyarrow.parquet as pq
 
-from hexloc.experiment.config import RunConfig, sweep_points
+from hexloc.config import RunConfig, sweep_points
 from hexloc.experiment.store import RunStore
 
 __all__ = [

@@ -68,7 +68,7 @@ def has_bias_sweep(se: pd.DataFrame) -> bool:
 def group_bias(res: RunResults) -> np.ndarray:
     """The NLOS bias level of every group of ``res.table``, from the run's config (a swept
     value, an experiment's scenario value or the run's default). [m], [G]"""
-    from hexloc.experiment.config import sweep_points
+    from hexloc.config import sweep_points
 
     level = {}
     for e in res.config.experiments:

@@ -33,7 +33,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.compute as pc
 
-from hexloc.experiment.config import RunConfig, sweep_points
+from hexloc.config import RunConfig, sweep_points
 from hexloc.experiment.store import RunStore
 from hexloc.results import schema, stats
 from hexloc.results.io import (

@@ -1,0 +1,41 @@
+"""The config package's shape: modules of one concern each, and entry points that work
+whichever hexloc module was imported first."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import hexloc.config
+
+#: A module past this many lines is usually two.
+MAX_MODULE_LINES = 600
+
+
+def test_every_config_module_is_at_most_600_lines() -> None:
+    folder = Path(hexloc.config.__file__).parent
+    sizes = {p.name: len(p.read_text(encoding="utf-8").splitlines()) for p in folder.glob("*.py")}
+    assert len(sizes) > 1
+    too_long = {name: n for name, n in sizes.items() if n > MAX_MODULE_LINES}
+    assert not too_long, too_long
+
+
+def test_the_package_exports_what_its_all_names() -> None:
+    for name in hexloc.config.__all__:
+        assert hasattr(hexloc.config, name), name
+
+
+def test_parse_config_knows_the_oracle_in_a_fresh_process() -> None:
+    """The oracle selector is registered by the experiment layer: the config loads it when
+    a selector is validated, so ``hexloc.config`` imported alone accepts it."""
+    code = (
+        "from hexloc.config import parse_config\n"
+        "d = {'trials': 10, 'chunk_size': 10, 'rng_block': 10, 'experiments': [{'name': 'a',"
+        " 'selectors': [{'name': 'fixed', 'n': [4, 6]}, {'name': 'oracle'}],"
+        " 'solvers': [{'method': 'gauss_newton'}]}]}\n"
+        "print(parse_config(d).experiments[0].selectors[1].name)\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "oracle"
