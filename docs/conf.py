@@ -264,7 +264,7 @@ _write_generated_tables()
 def _write_limits_table() -> None:
     """``docs/api/_field_limits.md``: the documented range of every checked config field,
     from the config's single source (``hexloc.config.field_bounds``: the core
-    dataclasses' field limits, the engine's and the config's own), so the table is the
+    dataclasses' field limits and the config's own), so the table is the
     code's.
     """
     from hexloc import config as cfg

@@ -39,3 +39,35 @@ def test_parse_config_knows_the_oracle_in_a_fresh_process() -> None:
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == "oracle"
+
+
+def test_derived_tables_take_each_bound_from_the_core_field() -> None:
+    """A key made from a core dataclass has no range of its own: its limits are the core
+    field's ``limits()`` metadata, and every limited core field reaches a key."""
+    import dataclasses
+
+    from hexloc.config import (
+        ClockConfig,
+        EkfConfig,
+        LinkConfig,
+        MeasurementConfig,
+        SpatialConfig,
+        StreamConfig,
+    )
+
+    for model in (
+        LinkConfig,
+        MeasurementConfig,
+        ClockConfig,
+        SpatialConfig,
+        StreamConfig,
+        EkfConfig,
+    ):
+        declared = [dict(f.metadata) for f in dataclasses.fields(model.__core__) if f.metadata]
+        taken = list(model.__core_limits__.values())
+        assert all(any(md == d for d in declared) for md in taken), model.__name__
+        assert all(any(md == d for md in taken) for d in declared), model.__name__
+        for key, md in model.__core_limits__.items():
+            # a pair's two keys each carry the pair's bounds for one number
+            one = {k: v for k, v in md.items() if k != "pair"}
+            assert dict(model.model_fields[key].metadata[0]) == one, (model.__name__, key)

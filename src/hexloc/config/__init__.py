@@ -54,7 +54,6 @@ from hexloc.config.algorithms import (
     StreamConfig,
     TrackerConfig,
 )
-from hexloc.config.base import ENGINE_LIMITS
 from hexloc.config.derive import attribute_docs
 from hexloc.config.flight import MAX_EPOCHS, FlightConfig
 from hexloc.config.layouts import map_layouts, resolve_layouts
@@ -81,7 +80,6 @@ from hexloc.config.scenario import (
 from hexloc.errors import ConfigError
 
 __all__ = [
-    "ENGINE_LIMITS",
     "MAX_COORDINATE",
     "MAX_EPOCHS",
     "MAX_ROWS",

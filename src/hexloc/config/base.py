@@ -24,13 +24,6 @@ from pydantic import BaseModel, ConfigDict, ValidationError, create_model, model
 
 from hexloc._validate import Limits, limits, value_problem
 
-#: Bounds the engine adds to fields the core accepts unbounded: they size arrays (taps,
-#: correlator samples, the receiver's search window) and so bound a chunk's memory.
-ENGINE_LIMITS: dict[str, dict[str, dict[str, float]]] = {
-    "LinkParams": {"n_paths": {"le": 64}},
-    "MeasurementParams": {"oversampling": {"le": 64}, "prior_halfwidth": {"le": 1e-3}},
-}
-
 
 class _FieldError(ValueError):
     """A validator's error that belongs to one field of the model it validates."""
@@ -187,8 +180,6 @@ def _field_at(model: type[BaseModel], loc: Sequence[Any]) -> tuple[Any, dict[str
     """The model field a validation error's ``loc`` names, with the core dataclass's
     limits of that field (``{}`` for a model's own field); None where ``loc`` leaves
     the models (a dict's key, an option)."""
-    from hexloc._validate import field_limits
-
     cur: Any = model
     field = None
     md: dict[str, Any] = {}
@@ -198,15 +189,7 @@ def _field_at(model: type[BaseModel], loc: Sequence[Any]) -> tuple[Any, dict[str
         if cur is None or part not in cur.model_fields:
             return None
         field = cur.model_fields[part]
-        core = getattr(cur, "__core__", None)
-        if core is not None:
-            name = "rician_k_range" if part in ("rician_k_min", "rician_k_max") else part
-            md = {
-                **field_limits(core).get(name, {}),
-                **ENGINE_LIMITS.get(core.__name__, {}).get(name, {}),
-            }
-        else:
-            md = {}
+        md = dict(getattr(cur, "__core_limits__", {}).get(part, {}))
         cur = _nested_model(field.annotation)
     return (field, md) if field is not None else None
 

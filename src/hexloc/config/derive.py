@@ -17,7 +17,7 @@ from typing import Annotated, Any, get_type_hints
 from pydantic import Field, create_model, model_validator
 
 from hexloc._validate import Limits
-from hexloc.config.base import ENGINE_LIMITS, _FieldError, _Model
+from hexloc.config.base import _FieldError, _Model
 
 # ----------------------------------------------------------------------------------------
 # Config tables derived from the core parameter dataclasses
@@ -48,8 +48,11 @@ def derive_config(
 ) -> type[_Model]:
     """A config model with the fields (names, types, defaults) of the dataclass ``core``.
 
-    Types and defaults come from the dataclass; values are checked by building the core
-    object (its ``__post_init__`` is the one place a field's range is stated), and its
+    Types and defaults come from the dataclass, and each field's range and unit from its
+    ``limits()`` metadata, the one statement of them: the model checks it strictly before
+    anything is coerced, and the reference and bounds tables read it (the model's
+    ``__core_limits__``, config key -> limits). The core object is then built (its
+    ``__post_init__`` enforces the same metadata, and any check across fields), and its
     ``ValueError`` becomes an error at the key it names. ``split`` turns a tuple field
     into two config keys (``rician_k_range`` -> ``rician_k_min``, ``rician_k_max``);
     ``check`` validates further (e.g. a measurement model's options by its signature).
@@ -57,14 +60,14 @@ def derive_config(
     split = dict(split or {})
     meanings = attribute_docs(core)
     hints = get_type_hints(core)
-    engine = ENGINE_LIMITS.get(core.__name__, {})
     fields: dict[str, Any] = {}
+    core_limits: dict[str, Limits] = {}  # config key -> its core field's limits
     owner: dict[str, str] = {}  # core field -> config key its errors are reported at
     for f in dataclasses.fields(core):
         default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
         # The field's own limits (the core's single statement of its range and unit),
-        # tightened by the engine's; checked strictly before the core object is built.
-        md = Limits({**f.metadata, **engine.get(f.name, {})}) if f.metadata else None
+        # checked strictly before the core object is built.
+        md = Limits(f.metadata) if f.metadata else None
         if f.name in split:
             lo_key, hi_key = split[f.name]
             lo, hi = default
@@ -73,12 +76,13 @@ def derive_config(
             fields[lo_key] = (Annotated[float, one], Field(lo, description=f"Lower end: {what}"))
             fields[hi_key] = (Annotated[float, one], Field(hi, description=f"Upper end: {what}"))
             owner[f.name] = lo_key
+            if md is not None:
+                core_limits[lo_key] = core_limits[hi_key] = md
             continue
         tp = hints[f.name]
         if md is not None:
             tp = Annotated[tp, md]
-        elif f.name in engine:
-            tp = Annotated[tp, Field(**engine[f.name])]
+            core_limits[f.name] = md
         fields[f.name] = (tp, Field(default, description=meanings.get(f.name)))
         owner[f.name] = f.name
 
@@ -113,6 +117,7 @@ def derive_config(
     )
     model.to_core = lambda self: build(self.model_dump())  # type: ignore[attr-defined]
     model.__core__ = core  # type: ignore[attr-defined]
+    model.__core_limits__ = core_limits  # type: ignore[attr-defined]
     return model
 
 

@@ -10,7 +10,7 @@ from pydantic import BaseModel
 
 from hexloc._validate import Limits
 from hexloc.config.algorithms import EkfConfig, StreamConfig, TrackerConfig
-from hexloc.config.base import _UNIT_AT_END, ENGINE_LIMITS, _bounds_of, _limits_of, _nested_model
+from hexloc.config.base import _UNIT_AT_END, _bounds_of, _limits_of, _nested_model
 from hexloc.config.flight import MAX_EPOCHS, FlightConfig
 from hexloc.config.run import MAX_ROWS, ExperimentConfig, RunConfig
 from hexloc.config.scenario import MAX_COORDINATE
@@ -102,18 +102,13 @@ def config_reference() -> list[dict[str, str]]:
         or the meaning's trailing ``[unit]``; ``-`` for a pure number), ``allowed`` and
         ``meaning``.
     """
-    from hexloc._validate import field_limits
-
     out: list[dict[str, str]] = []
 
     def walk(model: type[BaseModel], table: str) -> None:
-        core = getattr(model, "__core__", None)
-        limits = field_limits(core) if core is not None else {}
-        extra = ENGINE_LIMITS.get(core.__name__, {}) if core is not None else {}
+        core_limits = getattr(model, "__core_limits__", {})
         nested: list[tuple[type[BaseModel], str]] = []
         for name, field in model.model_fields.items():
-            core_name = "rician_k_range" if name in ("rician_k_min", "rician_k_max") else name
-            md = {**limits.get(core_name, {}), **extra.get(core_name, {})}
+            md = dict(core_limits.get(name, {}))
             allowed, unit = _bounds_of(field, md)
             meaning = " ".join((field.description or "").split())
             m = _UNIT_AT_END.search(meaning)

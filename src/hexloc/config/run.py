@@ -167,10 +167,6 @@ class RunConfig(_Model):
         if len(set(names)) != len(names):
             raise ValueError("experiment names must be unique")
         for e in self.experiments:
-            if e.trials is not None and e.trials > MAX_TRIALS:
-                raise ValueError(
-                    f"experiments.{e.name}.trials = {e.trials} exceeds {MAX_TRIALS:.0e}"
-                )
             for s in e.selectors:
                 if s.evaluation != "empirical" or s.source is None:
                     continue
