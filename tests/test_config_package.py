@@ -71,3 +71,21 @@ def test_derived_tables_take_each_bound_from_the_core_field() -> None:
             # a pair's two keys each carry the pair's bounds for one number
             one = {k: v for k, v in md.items() if k != "pair"}
             assert dict(model.model_fields[key].metadata[0]) == one, (model.__name__, key)
+
+
+def test_rows_carry_the_row_constants_of_their_scenario() -> None:
+    """Every row of a chunk holds :func:`row_constants` of its sweep point's scenario, and
+    a sweep over one of those keys adds no axis column."""
+    from hexloc.config import ROW_SCENARIO_COLUMNS, axis_columns, load_config, row_constants
+    from hexloc.experiment.pipeline import simulate
+    from hexloc.experiment.rng import scenario_key
+    from hexloc.experiment.runner import _rng, plan
+
+    run = load_config(Path(__file__).parent / "data" / "tiny.toml", trials=20)
+    task = plan(run, run.experiments[0])[0]
+    sc = task.spec.scenario
+    table = simulate(task.spec, _rng(task, scenario_key(sc.stream_data())))
+    for column, value in row_constants(sc).items():
+        assert set(table.column(column).to_pylist()) == {value}, column
+    axes = {key: None for key in ROW_SCENARIO_COLUMNS.values()}
+    assert axis_columns(sc, axes) == {}

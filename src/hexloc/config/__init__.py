@@ -62,11 +62,13 @@ from hexloc.config.reference import bounds_markdown, config_reference, field_bou
 from hexloc.config.run import (
     MAX_ROWS,
     MAX_TRIALS,
+    ROW_SCENARIO_COLUMNS,
     ExperimentConfig,
     RunConfig,
     SweepPoint,
     axis_columns,
     empirical_sources,
+    row_constants,
     sweep_points,
 )
 from hexloc.config.scenario import (
@@ -84,6 +86,7 @@ __all__ = [
     "MAX_EPOCHS",
     "MAX_ROWS",
     "MAX_TRIALS",
+    "ROW_SCENARIO_COLUMNS",
     "TRACKER_KINDS",
     "ClockConfig",
     "ConfigError",
@@ -112,5 +115,6 @@ __all__ = [
     "map_layouts",
     "parse_config",
     "resolve_layouts",
+    "row_constants",
     "sweep_points",
 ]

@@ -253,15 +253,35 @@ class SweepPoint(_Model):
         return axis_columns(self.scenario, self.axes)
 
 
-#: Scenario fields that every row already carries as a column of its own.
-_ROW_FIELDS = {"h_uav", "spacing", "delta_los", "channel_mode", "measurement.model"}
+#: The scenario's own row columns, snapshot and flight alike: column -> the scenario key
+#: it holds. A sweep over one of these keys adds no axis column.
+ROW_SCENARIO_COLUMNS = {
+    "h_uav": "h_uav",
+    "spacing": "spacing",
+    "delta_los": "delta_los",
+    "channel_mode": "channel_mode",
+    "measurement": "measurement.model",
+}
+
+
+def row_constants(scenario: ScenarioConfig) -> dict[str, Any]:
+    """The columns of :data:`ROW_SCENARIO_COLUMNS` with ``scenario``'s values (the same
+    for every row of a sweep point)."""
+    out = {}
+    for column, key in ROW_SCENARIO_COLUMNS.items():
+        value: Any = scenario
+        for part in key.split("."):
+            value = getattr(value, part)
+        out[column] = value
+    return out
 
 
 def axis_columns(scenario: ScenarioConfig, axes: dict[str, Any]) -> dict[str, Any]:
     """See :meth:`SweepPoint.axis_columns`."""
+    row_keys = set(ROW_SCENARIO_COLUMNS.values())
     out = {}
     for key in axes:
-        if key in _ROW_FIELDS:
+        if key in row_keys:
             continue
         value: Any = scenario
         for part in key.split("."):
