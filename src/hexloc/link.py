@@ -40,7 +40,9 @@ __all__ = [
     "draw_links",
     "draw_taps",
     "ebno_from_rssi",
+    "link_budget",
     "mean_path_loss_model_db",
+    "read_rssi",
     "rssi_ranging",
 ]
 
@@ -303,10 +305,59 @@ def draw_links(
 
     p_los = np.broadcast_to(channel.los_probability(d2d, h, delta_los=delta_los, mode=mode), shape)
     los = rng.random(shape) < p_los
+    z = rng.standard_normal(shape) if params.shadowing else None
+    return link_budget(rng, d2d, d3d, h, p_los, los, z, params, mode=mode, taps=taps)
+
+
+def link_budget(
+    rng: np.random.Generator,
+    d2d: NDArray[np.float64],
+    d3d: NDArray[np.float64],
+    h: NDArray[np.float64],
+    p_los: NDArray[np.float64],
+    los: NDArray[np.bool_],
+    shadow_normal: NDArray[np.float64] | None,
+    params: LinkParams,
+    *,
+    mode: str = "paper",
+    taps: bool = True,
+) -> Links:
+    r"""The links of a batch whose LOS states and shadowing draws are given.
+
+    The second half of :func:`draw_links`: the path loss of each link's state, the
+    shadowing :math:`X_\sigma = \sigma_{SF}(h, \text{state})\,z`, the link budget (RSSI,
+    SNR, E/N0) and the fast fading (Rician factors, then the taps). :func:`draw_links`
+    draws the states and ``z`` independently per link; a flight
+    (:class:`hexloc.flight.channel.LinkProcess`) gives its spatially correlated ones.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        For the Rician factors and the taps.
+    d2d, d3d : ndarray, [T, M]
+        Horizontal and 3-D UAV-node distance. [m]
+    h : ndarray, [T, 1]
+        UAV height. [m]
+    p_los : ndarray, [T, M]
+        LOS probability the states follow. [-]
+    los : ndarray of bool, [T, M]
+        Link states.
+    shadow_normal : ndarray, [T, M], or None
+        Standard-normal shadowing draws; None when ``params.shadowing`` is off. [-]
+    params : LinkParams
+    mode : {"paper", "3gpp"}
+    taps : bool
+        Draw the multipath taps.
+
+    Returns
+    -------
+    Links
+    """
+    shape = d2d.shape
     pl = channel.path_loss_db(d2d, d3d, h, params.fc, los=los, mode=mode)
-    if params.shadowing:
+    if shadow_normal is not None:
         sigma = channel.shadow_fading_std_db(h, los=los, mode=mode)
-        shadow = sigma * rng.standard_normal(shape)
+        shadow = sigma * shadow_normal
     else:
         shadow = np.zeros(shape)
     rssi = params.tx_power_dbm - pl - shadow
@@ -330,6 +381,31 @@ def draw_links(
         tap_delays=delays,
         tap_gains=gains,
     )
+
+
+def read_rssi(
+    rng: np.random.Generator, rssi_dbm: NDArray[np.float64], error_std_db: float
+) -> NDArray[np.float64]:
+    """The RSSI the UAV reads: the links' RSSI plus a Gaussian reading error.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        One ``rssi_dbm.shape`` block of standard normals, drawn only if
+        ``error_std_db > 0``.
+    rssi_dbm : ndarray, [T, M]
+        The links' RSSI. [dBm]
+    error_std_db : float
+        Std of the reading error (0: exact, nothing drawn). [dB]
+
+    Returns
+    -------
+    ndarray, [T, M]
+        [dBm]
+    """
+    if error_std_db > 0:
+        return rssi_dbm + error_std_db * rng.standard_normal(rssi_dbm.shape)
+    return rssi_dbm
 
 
 def ebno_from_rssi(rssi_dbm: ArrayLike, params: LinkParams) -> NDArray[np.float64]:

@@ -225,44 +225,20 @@ class LinkProcess:
         # LOS iff g < Phi^-1(p); for independent epochs (g = w) this is u < p exactly.
         with np.errstate(divide="ignore"):
             los = g < ndtri(p_los)
-        pl = channel.path_loss_db(d2d, d3d, h, p.fc, los=los, mode=self.mode)
+        z = None
         if p.shadowing:
-            sigma = channel.shadow_fading_std_db(h, los=los, mode=self.mode)
             n = rng.standard_normal(shape)
             if self._g_sf is None:
                 z = n
             else:
                 d_sf = np.where(los, sp.shadowing_los, sp.shadowing_nlos)
                 z = _ar1(self._g_sf, n, ar1_coefficient(moved, d_sf))
-            shadow = sigma * z
             self._g_sf = z
-        else:
-            shadow = np.zeros(shape)
-        # The link budget of hexloc.link.draw_links (RSSI, SNR, E/N0), same arithmetic.
-        rssi = p.tx_power_dbm - pl - shadow
-        snr_db = rssi - p.noise_floor_dbm
-        ebno = 10.0 ** (snr_db / 10.0) * (p.bandwidth * p.duration)
-        lo, hi = p.rician_k_range
-        k = rng.uniform(lo, hi, size=shape)
-        delays, gains = link.draw_taps(rng, k, p) if taps else (None, None)
-
         self._g_los = g
         self._prev = uav.copy()
         self.epoch += 1
-        return link.Links(
-            d2d=d2d,
-            d3d=d3d,
-            los=los,
-            p_los=np.array(p_los),
-            path_loss_db=pl,
-            shadowing_db=shadow,
-            rssi_dbm=rssi,
-            snr_db=snr_db,
-            ebno=ebno,
-            rician_k=k,
-            tap_delays=delays,
-            tap_gains=gains,
-        )
+        # The snapshot's link budget and fast fading, with this epoch's states and draws.
+        return link.link_budget(rng, d2d, d3d, h, p_los, los, z, p, mode=self.mode, taps=taps)
 
 
 def _ar1(prev: NDArray, w: NDArray, rho: NDArray) -> NDArray:
