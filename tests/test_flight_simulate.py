@@ -18,7 +18,12 @@ from hexloc.flight import (
     make_trajectory,
     simulate_flight,
 )
-from hexloc.flight.simulate import _azimuth_gap as azimuth_gap
+from hexloc.selection import azimuth_gap as _gap
+
+
+def azimuth_gap(positions, mask, uav):
+    return _gap(positions, uav, mask)
+
 
 TOL_SAME = 1e-9  # [m]: the same computation batched differently
 TOL_SOLVER = 1e-5  # [m]: weights equal up to rounding; Gauss-Newton stops within ~1e-6 m

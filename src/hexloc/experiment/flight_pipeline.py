@@ -40,8 +40,7 @@ from collections.abc import Sequence
 import numpy as np
 import pyarrow as pa
 
-from hexloc import deployment
-from hexloc.experiment import schema
+from hexloc.experiment import chunk, schema
 from hexloc.experiment.config import (
     FlightConfig,
     ScenarioConfig,
@@ -58,7 +57,7 @@ from hexloc.flight import (
     block_rows,
     make_trajectory,
 )
-from hexloc.flight.simulate import FlightBlock
+from hexloc.flight.outputs import FlightBlock
 
 __all__ = [
     "MAP_TRIAL",
@@ -80,16 +79,10 @@ def selector_specs(
     ``(selector, n_fixed)`` (-1: not a fixed N)."""
     specs: list[SelectorSpec] = []
     labels: dict[str, tuple[str, int]] = {}
-    for s in selectors:
-        if s.name == "fixed":
-            for n in s.fixed_ns:
-                sp = SelectorSpec("fixed", {**s.params, "n": n}, label=f"fixed{n}")
-                specs.append(sp)
-                labels[sp.key] = ("fixed", n)
-        else:
-            sp = SelectorSpec(s.name, s.params)
-            specs.append(sp)
-            labels[sp.key] = (s.name, -1)
+    for s, n, params in chunk.expand_selectors(tuple(selectors)):
+        sp = SelectorSpec(s.name, params, label=None if n is None else f"{s.name}{n}")
+        specs.append(sp)
+        labels[sp.key] = (s.name, -1 if n is None else n)
     return specs, labels
 
 
@@ -115,25 +108,18 @@ def flight_scenario(sc: ScenarioConfig, fl: FlightConfig) -> FlightScenario:
 
 
 def layout_of(sc: ScenarioConfig) -> np.ndarray:
-    """The deployment's node layout ``[M, 2]`` or ``[M, 3]`` (the hex grid or the layout
-    file), as the snapshot pipeline builds it. [m]"""
-    if sc.layout is not None:
-        return deployment.as_layout(sc.layout)
-    k = sc.rings if sc.rings is not None else deployment.default_rings(sc.n_max)
-    return deployment.hex_grid(sc.spacing, k)
+    """The deployment's node layout ``[M, 2]`` or ``[M, 3]``, the snapshot's
+    (:func:`hexloc.experiment.chunk.layout`). [m]"""
+    return chunk.layout(sc)[0]
 
 
 def draw_flight(
     sc: ScenarioConfig, fl: FlightConfig, n_trials: int, rng: np.random.Generator
 ) -> tuple[np.ndarray, Trajectory]:
-    """Draw the nodes ``[T, M, 3]`` and then the trajectories of ``n_trials`` flights."""
-    layout = layout_of(sc)
-    if layout.shape[1] == 3:
-        nodes = np.broadcast_to(layout, (n_trials, *layout.shape)).copy()
-    else:
-        nodes = deployment.draw_nodes(
-            rng, layout, n_trials, height_range=(sc.node_height_min, sc.node_height_max)
-        )
+    """Draw the nodes ``[T, M, 3]`` as a snapshot does
+    (:func:`hexloc.experiment.chunk.draw_nodes`), then the trajectories of ``n_trials``
+    flights."""
+    nodes = chunk.draw_nodes(sc, n_trials, rng)
     options = {"height": sc.h_uav, **fl.options}
     traj = make_trajectory(
         fl.trajectory, rng, n_trials, rate=fl.rate, duration=fl.duration, **options
@@ -213,15 +199,8 @@ def simulate_flight_chunk(spec, rng: np.random.Generator) -> pa.Table:
         for k, v in _block_columns(block, nodes, spec.trial_start, labels).items():
             parts.setdefault(k, []).append(v)
     columns = {k: np.concatenate(v) for k, v in parts.items()}
-    constants = {
-        "experiment": spec.experiment,
-        "point": spec.point,
-        "h_uav": sc.h_uav,
-        "spacing": sc.spacing,
-        "delta_los": sc.delta_los,
-        "channel_mode": sc.channel_mode,
-        "measurement": sc.measurement.model,
-    }
+    # A flight starts where its trajectory says: no uav_offset (null in its rows).
+    constants = chunk.row_constants(spec.experiment, spec.point, sc)
     n = columns["trial"].size
     for c in schema.ROW_COLUMNS:
         # Per-trial columns without a flight meaning (iterations, cost, the SNRs,

@@ -47,7 +47,6 @@ array to the dict :func:`score` (per mask: :func:`_mask_stats`) returns.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -55,6 +54,7 @@ import pyarrow as pa
 
 from hexloc import bounds, deployment, link, measurement, selection, solvers
 from hexloc.experiment import evaluation, schema
+from hexloc.experiment.chunk import draw_nodes, expand_selectors, layout, row_constants
 from hexloc.experiment.config import (
     FlightConfig,
     ScenarioConfig,
@@ -63,6 +63,7 @@ from hexloc.experiment.config import (
     TrackerConfig,
     axis_columns,
 )
+from hexloc.measurement import links as measure_links
 
 __all__ = [
     "STEPS",
@@ -72,6 +73,9 @@ __all__ = [
     "Mask",
     "Measured",
     "Solved",
+    "draw_nodes",
+    "expand_selectors",
+    "layout",
     "measure",
     "oracle_rows",
     "prepare_links",
@@ -108,21 +112,6 @@ class ChunkSpec:
     trackers: tuple[TrackerConfig, ...] = ()
 
 
-@lru_cache(maxsize=16)
-def _layout(
-    spacing: float, rings: int | None, layout: str | None, n_max: int
-) -> tuple[np.ndarray, tuple[float, float]]:
-    """Node layout and the centre of the UAV disc: the hex grid's centre node, or for a
-    custom layout the node nearest to the layout's horizontal centroid."""
-    if layout is not None:
-        xy = deployment.as_layout(layout)
-        centroid = xy[:, :2].mean(axis=0)
-        c = xy[np.argmin(np.hypot(*(xy[:, :2] - centroid).T)), :2]
-        return xy, (float(c[0]), float(c[1]))
-    k = rings if rings is not None else deployment.default_rings(n_max)
-    return deployment.hex_grid(spacing, k), (0.0, 0.0)
-
-
 # ----------------------------------------------------------------------------------------
 # The steps
 # ----------------------------------------------------------------------------------------
@@ -157,13 +146,8 @@ class LinkStage:
 def prepare_links(sc: ScenarioConfig, n_trials: int, rng: np.random.Generator) -> LinkStage:
     """Draw the deployment, the UAV, its links and side information (in this order)."""
     lp = sc.link_params()
-    layout, centre = _layout(sc.spacing, sc.rings, sc.layout, sc.n_max)
-    if layout.shape[1] == 3:
-        nodes = np.broadcast_to(layout, (n_trials, *layout.shape)).copy()
-    else:
-        nodes = deployment.draw_nodes(
-            rng, layout, n_trials, height_range=(sc.node_height_min, sc.node_height_max)
-        )
+    xy, centre = layout(sc)
+    nodes = draw_nodes(sc, n_trials, rng)
     uav = deployment.draw_uav(
         rng,
         n_trials,
@@ -173,7 +157,7 @@ def prepare_links(sc: ScenarioConfig, n_trials: int, rng: np.random.Generator) -
         placement=sc.uav_placement,
         offset=sc.uav_offset,
         bearing=sc.uav_bearing,
-        layout=layout,
+        layout=xy,
         area_scale=sc.uav_area_scale,
     )
     links = link.draw_links(
@@ -182,9 +166,7 @@ def prepare_links(sc: ScenarioConfig, n_trials: int, rng: np.random.Generator) -
     h_meas, x0 = measurement.side_information(
         rng, uav, altitude_std=sc.altitude_std, gps_std=sc.gps_std
     )
-    rssi_seen = links.rssi_dbm
-    if sc.rssi_error_std_db > 0:
-        rssi_seen = rssi_seen + sc.rssi_error_std_db * rng.standard_normal(rssi_seen.shape)
+    rssi_seen = link.read_rssi(rng, links.rssi_dbm, sc.rssi_error_std_db)
     return LinkStage(nodes, uav, links, h_meas, x0, rssi_seen)
 
 
@@ -230,10 +212,7 @@ def rank_candidates(sc: ScenarioConfig, st: LinkStage) -> Candidates:
         return np.take_along_axis(a, idx.reshape(idx.shape + (1,) * (a.ndim - 2)), axis=1)
 
     seen = take(st.rssi_seen)
-    d_rssi = link.rssi_ranging(seen, st.h_meas, lp, mode=sc.channel_mode)
-    # Equal RSSIs map to equal distances up to the root finder's tolerance; keep the
-    # candidate axis non-decreasing exactly.
-    d_rssi = np.maximum.accumulate(d_rssi, axis=1)
+    d_rssi = selection.candidate_distances(seen, st.h_meas, lp, mode=sc.channel_mode)
     lk = st.links
     return Candidates(
         index=idx,
@@ -269,29 +248,12 @@ class Measured:
 def measure(sc: ScenarioConfig, cand: Candidates, rng: np.random.Generator) -> Measured:
     """Measure every candidate link once (taps drawn only for the ``waveform`` model)."""
     lp, mp = sc.link_params(), sc.measurement_params()
-    lk = measurement.link_kwargs(lp)
-    tap_delays = tap_gains = None
-    if mp.model == "waveform":
-        tap_delays, tap_gains = link.draw_taps(rng, cand.rician_k, lp)
-    pseudo = measurement.measure_ranges(
-        rng,
-        mp,
-        cand.d3d,
-        cand.ebno,
-        rician_k=cand.rician_k,
-        tap_delays=tap_delays,
-        tap_gains=tap_gains,
-        los=cand.los,
-        **lk,
+    pseudo = measure_links.measure_links(
+        rng, mp, lp, cand.d3d, cand.ebno, cand.rician_k, los=cand.los
     )
-    std_kw = {"bandwidth": lk["bandwidth"], "max_excess_delay": lk["max_excess_delay"]}
-    true_std = measurement.total_range_std(
-        mp, measurement.range_error_std(mp, cand.ebno, rician_k=cand.rician_k, **std_kw)
-    )
-    ebno_seen = link.ebno_from_rssi(cand.rssi_seen, lp)
-    rssi_std = measurement.total_range_std(
-        mp, measurement.predicted_range_std(mp, ebno_seen, **std_kw)
-    )
+    own, predicted = measure_links.ranging_stds(mp, lp, cand.ebno, cand.rician_k, cand.rssi_seen)
+    true_std = measurement.total_range_std(mp, own)
+    rssi_std = measurement.total_range_std(mp, predicted)
     return Measured(measurement.range_differences(pseudo), true_std, rssi_std)
 
 
@@ -326,16 +288,11 @@ def select(specs: tuple[SelectorConfig, ...], inputs: selection.SelectionInputs)
     """The masks every solver shares, one per selector and per fixed N; evaluation
     selectors are evaluated later (the empirical N depends on the solver, the oracle on
     the results)."""
-    out = []
-    for s in specs:
-        if s.evaluation is not None:
-            continue
-        if s.name == "fixed":
-            for n in s.fixed_ns:
-                out.append(Mask("fixed", n, selection.get("fixed", **{**s.params, "n": n})(inputs)))
-            continue
-        out.append(Mask(s.name, None, selection.get(s.name, **s.params)(inputs)))
-    return out
+    return [
+        Mask(s.name, n, selection.get(s.name, **params)(inputs))
+        for s, n, params in expand_selectors(specs)
+        if s.evaluation is None
+    ]
 
 
 def _empirical_mask(
@@ -381,12 +338,9 @@ def solve(
     def tile(a: np.ndarray) -> np.ndarray:
         return np.broadcast_to(a, (s, *a.shape)).reshape(s * a.shape[0], *a.shape[1:])
 
-    if sv.weights == "true":
-        w = tile(meas.true_std)
-    elif sv.weights == "rssi":
-        w = tile(meas.rssi_std)
-    else:
-        w = np.broadcast_to(mean_rssi_std[:, None], stacked.shape)
+    w = measure_links.weight_std(sv.weights, meas.true_std, meas.rssi_std, mean_rssi_std)
+    if w.shape[0] != stacked.shape[0]:
+        w = tile(w)
     sol = solvers.solve(
         sv.method,
         tile(cand.positions),
@@ -415,7 +369,7 @@ def _mask_stats(
         "n_los": (cand.los & mask).sum(axis=1),
         "n_nlos": (~cand.los & mask).sum(axis=1),
         "mean_snr_db": np.where(mask, cand.snr_db, 0.0).sum(axis=1) / n_used,
-        "mean_rssi_std": np.where(mask, meas.rssi_std, 0.0).sum(axis=1) / n_used,
+        "mean_rssi_std": measure_links.mean_selected_std(meas.rssi_std, mask),
         "azimuth_gap": selection.azimuth_gap(cand.positions, st.uav, mask),
     }
 
@@ -449,7 +403,7 @@ def score(
         return np.broadcast_to(a, (s, *a.shape)).reshape(s * a.shape[0], *a.shape[1:])
 
     err = sol.position - tile(st.uav)
-    delta = np.min(np.hypot(*(st.nodes[:, :, :2] - st.uav[:, None, :2]).transpose(2, 0, 1)), axis=1)
+    delta = np.min(deployment.horizontal_distances(st.nodes, st.uav), axis=1)
     per_row = {k: np.concatenate([m[k] for m in per_mask]) for k in per_mask[0]}
     return {
         "selector": np.repeat(np.array([m.selector for m in solved.masks], dtype=object), t),
@@ -563,13 +517,7 @@ def simulate(spec: ChunkSpec, rng: np.random.Generator) -> pa.Table:
             rows.add(oracle_rows(block, spec.n_trials, o.name))
 
     constants = {
-        "experiment": spec.experiment,
-        "point": spec.point,
-        "h_uav": sc.h_uav,
-        "spacing": sc.spacing,
-        "delta_los": sc.delta_los,
-        "channel_mode": sc.channel_mode,
-        "measurement": sc.measurement.model,
+        **row_constants(spec.experiment, spec.point, sc),
         "uav_offset": sc.uav_offset,
     }
     return schema.to_table(constants, rows.arrays(), axis_columns(sc, spec.axes))

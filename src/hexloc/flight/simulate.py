@@ -52,9 +52,20 @@ from hexloc.constants import SPEED_OF_LIGHT
 from hexloc.flight.channel import LinkProcess, SpatialParams
 from hexloc.flight.clock import ClockParams, ClockProcess, offset_std
 from hexloc.flight.clock_ekf import ClockTdoaEkf
+from hexloc.flight.outputs import (
+    FlightBlock,
+    FlightResult,
+    TrackBlock,
+    _append,
+    _tb,
+    block_rows,
+    position_errors,
+)
 from hexloc.flight.stream import StreamFilter, StreamParams
 from hexloc.flight.tracking import EkfParams, TdoaEkf
 from hexloc.flight.trajectory import Trajectory
+from hexloc.measurement import links as measure_links
+from hexloc.measurement.links import WEIGHTS
 
 __all__ = [
     "WEIGHTS",
@@ -69,9 +80,6 @@ __all__ = [
     "position_errors",
     "simulate_flight",
 ]
-
-#: Per-node std a solver and its trackers weight with (see :mod:`hexloc.experiment.pipeline`).
-WEIGHTS = ("equal", "rssi", "true")
 
 
 @dataclass(frozen=True)
@@ -172,123 +180,6 @@ class FlightScenario:
             raise ValueError(f"rssi_error_std_db = {self.rssi_error_std_db!r} must be >= 0 [dB]")
 
 
-def _azimuth_gap(positions: ArrayLike, mask: ArrayLike, uav: ArrayLike) -> NDArray[np.float64]:
-    """Largest azimuth gap between the selected nodes seen from the UAV. [deg]
-
-    :func:`hexloc.selection.geometry.azimuth_gap` with this module's argument order.
-
-    Parameters
-    ----------
-    positions : array_like, [T, N, 3]
-        Node positions. [m]
-    mask : array_like of bool, [T, N]
-        Selected nodes.
-    uav : array_like, [T, 3]
-        True UAV position. [m]
-
-    Returns
-    -------
-    ndarray, [T]
-        In (0, 360]; 360 for a single node, NaN for none. Above 180 every node lies in
-        one half-plane through the UAV.
-    """
-    return selection.azimuth_gap(positions, uav, np.asarray(mask, dtype=bool))
-
-
-def position_errors(
-    estimate: ArrayLike, truth: ArrayLike
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """3-D, horizontal and vertical errors ``[...]`` of estimates ``[..., 3]``. [m]"""
-    d = np.asarray(estimate, dtype=float) - np.asarray(truth, dtype=float)
-    return np.linalg.norm(d, axis=-1), np.hypot(d[..., 0], d[..., 1]), np.abs(d[..., 2])
-
-
-@dataclass
-class TrackBlock:
-    r"""Per-epoch outputs of one (selector, solver) pair over a block of ``B`` epochs.
-
-    Attributes
-    ----------
-    snapshot : ndarray, [T, B, 3]
-        Snapshot fix (NaN where the solver found none). [m]
-    snapshot_converged : ndarray of bool, [T, B]
-    tracked : dict of str -> ndarray, [T, B, 3]
-        Each tracker's position after the epoch's update. [m]
-    tdoa_accepted : dict of str -> ndarray of bool, [T, B]
-        The tracker's TDoA update was applied (False: gated, unusable, or epoch 0).
-    nis : dict of str -> ndarray, [T, B]
-        The tracker's normalised innovation squared (NaN at epoch 0). [-]
-    resets : dict of str -> ndarray of bool, [T, B]
-        The tracker restarted from the snapshot fix (see ``EkfParams.reset_after``).
-    n_used, n_los : ndarray of int, [T, B]
-        Selected nodes, and how many of them are in LOS.
-    azimuth_gap : ndarray, [T, B]
-        Of the selected nodes from the true position. [deg]
-    crlb_3d : ndarray, [T, B]
-        :math:`\sqrt{\mathrm{tr}\,\mathrm{CRLB}}` of the epoch's selected nodes at the true
-        position, the bound of the snapshot fix (:func:`hexloc.bounds.tdoa_crlb_3d`); each
-        node's std is its ranging std and its clock offset's std at that epoch
-        (:func:`hexloc.flight.clock.offset_std`) in quadrature, whatever the solvers are
-        told. [m]
-    """
-
-    snapshot: NDArray[np.float64]
-    snapshot_converged: NDArray[np.bool_]
-    tracked: dict[str, NDArray[np.float64]]
-    tdoa_accepted: dict[str, NDArray[np.bool_]]
-    nis: dict[str, NDArray[np.float64]]
-    resets: dict[str, NDArray[np.bool_]]
-    n_used: NDArray[np.int_]
-    n_los: NDArray[np.int_]
-    azimuth_gap: NDArray[np.float64]
-    crlb_3d: NDArray[np.float64]
-
-
-@dataclass
-class FlightBlock:
-    """Outputs of a block of consecutive epochs.
-
-    Attributes
-    ----------
-    epochs : ndarray of int, [B]
-    times : ndarray, [B]
-        [s]
-    truth : ndarray, [T, B, 3]
-        [m]
-    ref_changed : ndarray of bool, [T, B]
-        The reference node differs from the previous epoch's (False at epoch 0).
-    reference : ndarray of int, [T, B]
-        Index of the reference node in the deployment.
-    tracks : dict of (selector key, solver method, weights) -> TrackBlock
-    """
-
-    epochs: NDArray[np.int_]
-    times: NDArray[np.float64]
-    truth: NDArray[np.float64]
-    ref_changed: NDArray[np.bool_]
-    reference: NDArray[np.int_]
-    tracks: dict[tuple[str, str, str], TrackBlock]
-
-
-@dataclass
-class FlightResult:
-    """A whole flight batch: :class:`FlightBlock` fields concatenated over all epochs."""
-
-    times: NDArray[np.float64]
-    truth: NDArray[np.float64]
-    ref_changed: NDArray[np.bool_]
-    reference: NDArray[np.int_]
-    tracks: dict[tuple[str, str, str], TrackBlock]
-
-    def errors(
-        self, key: tuple[str, str, str], tracker: str = "snapshot"
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-        """(error_3d, error_h, error_v), each ``[T, E]``, of ``"snapshot"`` or a tracker. [m]"""
-        tb = self.tracks[key]
-        est = tb.snapshot if tracker == "snapshot" else tb.tracked[tracker]
-        return position_errors(est, self.truth)
-
-
 class FlightSimulation:
     """A flight batch, run block by block (see the module docstring).
 
@@ -337,265 +228,234 @@ class FlightSimulation:
         if len(set(keys)) != len(keys):
             raise ValueError(f"selector labels must be unique, got {keys}")
         self._sel = [selection.get(s.name, **dict(s.params)) for s in self.selectors]
+        # The clocks' offsets replace the measurement's own sync draw (drawn all the same).
+        self._mp_no_sync = dataclasses.replace(self.sc.measurement_params, sync_std=0.0)
 
-    # ------------------------------------------------------------------ helpers
-    def _own_stds(self, ebno: NDArray, rssi_seen: NDArray, k: NDArray) -> tuple[NDArray, NDArray]:
-        """(true std, rssi-predicted std) of the candidates' ranging alone, no clock term.
-        [m]"""
+    # ------------------------------------------------------------------ the steps
+    def _draw_epoch(
+        self, rng: np.random.Generator, e: int, links: LinkProcess, clocks: ClockProcess
+    ) -> dict[str, NDArray]:
+        """Steps 1, 2 and 5 of epoch ``e``, every random draw of it (trial axis first): the
+        links, the side information and the RSSI read as a snapshot draws them, the
+        clocks, the candidates by RSSI and their pseudo-ranges with the clock offsets."""
         sc = self.sc
-        mp = sc.measurement_params
-        lp = sc.link_params
-        lk = measurement.link_kwargs(lp)
-        kw = {"bandwidth": lk["bandwidth"], "max_excess_delay": lk["max_excess_delay"]}
-        own = measurement.range_error_std(mp, ebno, rician_k=k, **kw)
-        snr_seen = rssi_seen - lp.noise_floor_dbm
-        ebno_seen = 10.0 ** (snr_seen / 10.0) * lp.bandwidth * lp.duration
-        pred = measurement.predicted_range_std(mp, ebno_seen, **kw)
-        return own, pred
-
-    def _stds(
-        self, ebno: NDArray, rssi_seen: NDArray, k: NDArray, elapsed: NDArray
-    ) -> tuple[NDArray, NDArray]:
-        """(true std, rssi-predicted std) of the candidates, clock term included. [m]"""
-        sc = self.sc
-        mp = sc.measurement_params
-        own, pred = self._own_stds(ebno, rssi_seen, k)
-        if sc.clock_aware:
-            clk = SPEED_OF_LIGHT * offset_std(sc.clock, mp.sync_std, elapsed)[:, None]
-            return np.sqrt(own**2 + clk**2), np.sqrt(pred**2 + clk**2)
-        return measurement.total_range_std(mp, own), measurement.total_range_std(mp, pred)
-
-    def _track_step(
-        self,
-        f: TdoaEkf,
-        dt: float,
-        anchors: NDArray,
-        rd: NDArray,
-        std: NDArray,
-        mask: NDArray,
-        h_meas: NDArray,
-        fix: NDArray,
-    ) -> tuple[NDArray, NDArray, NDArray]:
-        """One epoch of one tracker: predict, gated TDoA update, altimeter, track reset
-        (:meth:`~hexloc.flight.tracking.TdoaEkf.step`).
-
-        Returns (accepted, nis, reset), each ``[T]``.
-        """
-        return f.step(
-            dt, anchors, rd, std, mask, h_meas, self.sc.altitude_std, fix, self.sc.gps_std
+        uav = self.traj.positions[:, e]
+        t = float(self.traj.times[e])
+        lk = links.step(rng, uav)
+        h_meas, x0 = measurement.side_information(
+            rng, uav, altitude_std=sc.altitude_std, gps_std=sc.gps_std
         )
+        rssi_seen = link.read_rssi(rng, lk.rssi_dbm, sc.rssi_error_std_db)
+        theta = clocks.step(rng, t)
+        idx = selection.rank_by_rssi(rssi_seen, sc.n_max)
+        rows = np.arange(idx.shape[0])[:, None]
+        ebno, k = lk.ebno[rows, idx], lk.rician_k[rows, idx]
+        pseudo = measure_links.measure_links(
+            rng, self._mp_no_sync, sc.link_params, lk.d3d[rows, idx], ebno, k
+        )
+        return {
+            "uav": uav,
+            "idx": idx,
+            "rssi": rssi_seen[rows, idx],
+            "pos": self.nodes[rows, idx],
+            "ebno": ebno,
+            "k": k,
+            "los": lk.los[rows, idx],
+            "pseudo": pseudo + SPEED_OF_LIGHT * theta[rows, idx],
+            "h_meas": h_meas,
+            "x0": x0,
+            "elapsed": clocks.elapsed(t),
+        }
+
+    def _weigh_and_select(self, st: dict[str, NDArray]) -> _Weighed:
+        """Step 3, batched over the block's ``[B*T]`` rows: the RSSI distances, the std of
+        the weights rules and the bound, and every selector's mask."""
+        sc = self.sc
+        mp = sc.measurement_params
+        own = measure_links.ranging_stds(mp, sc.link_params, st["ebno"], st["k"], st["rssi"])
+        # The clock offset's actual spread at the epoch (the bound's, and the weights' if
+        # the solvers know the clock model).
+        clk = SPEED_OF_LIGHT * offset_std(sc.clock, mp.sync_std, st["elapsed"])[:, None]
+        if sc.clock_aware:
+            told = (np.sqrt(own[0] ** 2 + clk**2), np.sqrt(own[1] ** 2 + clk**2))
+        else:
+            told = (
+                measurement.total_range_std(mp, own[0]),
+                measurement.total_range_std(mp, own[1]),
+            )
+        d_rssi = selection.candidate_distances(
+            st["rssi"], st["h_meas"], sc.link_params, mode=sc.mode
+        )
+        inputs = selection.SelectionInputs(
+            d_rssi, st["h_meas"], st["pos"], st["x0"], told[1], sc.altitude_std,
+            spacing=sc.spacing, h_true=sc.h_nominal, mode=sc.mode,
+        )  # fmt: skip
+        masks = [s.select(inputs) for s in self._sel]
+        return _Weighed(told, own, np.sqrt(own[0] ** 2 + clk**2), masks)
+
+    def _references(
+        self, per: dict[str, list[NDArray]], ref_node: NDArray
+    ) -> tuple[NDArray, NDArray, NDArray]:
+        """Step 4, sequential over the block's epochs: each epoch's reference column
+        ``[B, T]``, whether it changed and its node; ``ref_node`` ``[T]`` (-1 before the
+        first epoch) is updated in place."""
+        n_b, n_t = len(per["idx"]), ref_node.shape[0]
+        h = self.sc.hysteresis_db
+        ref_col = np.zeros((n_b, n_t), dtype=np.intp)
+        changed = np.zeros((n_b, n_t), dtype=bool)
+        refs = np.zeros((n_b, n_t), dtype=np.intp)
+        for j in range(n_b):
+            idx = per["idx"][j]
+            col = np.zeros(n_t, dtype=np.intp)
+            if h is not None and h > 0:
+                hit = idx == ref_node[:, None]
+                present = hit.any(axis=1)
+                jp = np.argmax(hit, axis=1)
+                r = per["rssi"][j]
+                stay = present & (r[:, 0] <= r[np.arange(n_t), jp] + h)
+                col = np.where(stay, jp, 0)
+            new = idx[np.arange(n_t), col]
+            changed[j] = (ref_node >= 0) & (new != ref_node)
+            ref_node[:] = new
+            ref_col[j] = col
+            refs[j] = new
+        return ref_col, changed, refs
+
+    def _track(
+        self,
+        key: tuple[str, str, str],
+        name: str,
+        params: Any,
+        ep: NDArray,
+        filters: dict[tuple, Any],
+        g: _Geometry,
+        sol: _solvers.Solution,
+        w_o: NDArray,
+        w_own_o: NDArray | None,
+    ) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+        """Step 6 for one tracker, sequential over the block's epochs: (position
+        ``[T, B, 3]``, TDoA accepted, NIS, reset ``[T, B]``). At epoch 0 the filter starts
+        from the snapshot fix (the GPS guess where it failed)."""
+        sc, times, st = self.sc, self.traj.times, g.st
+        n_b, n_t = ep.size, self.traj.n_trials
+        pos = np.empty((n_b, n_t, 3))
+        accepted = np.zeros((n_b, n_t), dtype=bool)
+        nis = np.full((n_b, n_t), np.nan)
+        reset = np.zeros((n_b, n_t), dtype=bool)
+        fkey = (key, name)
+        clock_states = getattr(params, "clock_states", False)
+        for j, e in enumerate(ep):
+            s = slice(j * n_t, (j + 1) * n_t)
+            if e == 0:
+                start = sol.position[s]
+                start = np.where(np.isfinite(start), start, st["x0"][s])
+                if isinstance(params, StreamParams):
+                    filters[fkey] = StreamFilter.from_position(start, sc.gps_std, params)
+                elif clock_states:
+                    filters[fkey] = ClockTdoaEkf.from_position(
+                        start, sc.gps_std, params, self.nodes.shape[1], sc.clock,
+                        sc.measurement_params.sync_std, st["elapsed"][s],
+                    )  # fmt: skip
+                else:
+                    filters[fkey] = TdoaEkf.from_position(start, sc.gps_std, params)
+            else:
+                dt = times[e] - times[e - 1]
+                args = (
+                    dt, g.anchors[s], g.rd[s], (w_own_o if clock_states else w_o)[s],
+                    g.mask_o[s], st["h_meas"][s], sc.altitude_std, sol.position[s], sc.gps_std,
+                )  # fmt: skip
+                if clock_states:
+                    args += (g.ids_o[s], st["elapsed"][s])
+                accepted[j], nis[j], reset[j] = filters[fkey].step(*args)
+            pos[j] = filters[fkey].position
+        return pos.transpose(1, 0, 2), accepted.T, nis.T, reset.T
+
+    def _pair(
+        self,
+        spec: SelectorSpec,
+        sv: SolverSpec,
+        g: _Geometry,
+        wt: _Weighed,
+        stats: dict[str, NDArray],
+        ep: NDArray,
+        filters: dict[tuple, Any],
+    ) -> TrackBlock:
+        """Step 6 for one (selector, solver) pair: the snapshot fix of every row of the
+        block, then every tracker's steps."""
+        sc = self.sc
+        nb, n_t = ep.size, self.traj.n_trials
+        mean = measure_links.mean_selected_std(wt.told[1], g.mask)
+        w_o = np.take_along_axis(
+            measure_links.weight_std(sv.weights, *wt.told, mean), g.order, axis=1
+        )
+        w_own_o = None
+        if any(getattr(p, "clock_states", False) for p in self.trackers.values()):
+            mean_own = measure_links.mean_selected_std(wt.own[1], g.mask)
+            w_own = measure_links.weight_std(sv.weights, *wt.own, mean_own)
+            w_own_o = np.take_along_axis(w_own, g.order, axis=1)
+        sol = _solvers.solve(
+            sv.method,
+            g.anchors,
+            g.rd,
+            range_std=w_o,
+            x0=g.st["x0"],
+            altitude=g.st["h_meas"],
+            altitude_std=sc.altitude_std,
+            mask=g.mask_o,
+            **dict(sv.options),
+        )
+        key = (spec.key, sv.method, sv.weights)
+        tb = TrackBlock(
+            snapshot=_tb(sol.position, nb, n_t),
+            snapshot_converged=_tb(sol.converged, nb, n_t),
+            tracked={},
+            tdoa_accepted={},
+            nis={},
+            resets={},
+            **{k: _tb(v, nb, n_t) for k, v in stats.items()},
+        )
+        for name, params in self.trackers.items():
+            out = self._track(key, name, params, ep, filters, g, sol, w_o, w_own_o)
+            tb.tracked[name], tb.tdoa_accepted[name], tb.nis[name], tb.resets[name] = out
+        return tb
 
     # ------------------------------------------------------------------ the run
     def blocks(self, rng: np.random.Generator) -> Iterator[FlightBlock]:
         """Run the flight and yield its outputs block by block."""
-        sc = self.sc
-        traj = self.traj
+        sc, traj = self.sc, self.traj
         n_t, n_e = traj.n_trials, traj.n_epochs
-        m = self.nodes.shape[1]
-        c = min(sc.n_max, m)
-        mp = sc.measurement_params
-        mp_no_sync = dataclasses.replace(mp, sync_std=0.0)
-        lp = sc.link_params
-        lk = measurement.link_kwargs(lp)
-        links_proc = LinkProcess(
-            self.nodes, lp, spatial=sc.spatial, delta_los=sc.delta_los, mode=sc.mode
+        links = LinkProcess(
+            self.nodes, sc.link_params, spatial=sc.spatial, delta_los=sc.delta_los, mode=sc.mode
         )
-        clocks = ClockProcess(n_t, m, sc.clock, mp.sync_std)
+        clocks = ClockProcess(n_t, self.nodes.shape[1], sc.clock, sc.measurement_params.sync_std)
         ref_node = np.full(n_t, -1)
-        filters: dict[tuple, TdoaEkf | ClockTdoaEkf] = {}
-        rows = np.arange(n_t)[:, None]
-        hyst = sc.hysteresis_db is not None and sc.hysteresis_db > 0
-
+        filters: dict[tuple, Any] = {}
         for b0 in range(0, n_e, sc.epoch_block):
             ep = np.arange(b0, min(b0 + sc.epoch_block, n_e))
-            nb = ep.size
-            per: dict[str, list[np.ndarray]] = {}
-
-            # 1-2, 5: random draws, epoch by epoch.
+            per: dict[str, list[NDArray]] = {}
             for e in ep:
-                uav = traj.positions[:, e]
-                links = links_proc.step(rng, uav)
-                h_meas, x0 = measurement.side_information(
-                    rng, uav, altitude_std=sc.altitude_std, gps_std=sc.gps_std
-                )
-                rssi_seen = links.rssi_dbm
-                if sc.rssi_error_std_db > 0:
-                    rssi_seen = rssi_seen + sc.rssi_error_std_db * rng.standard_normal(
-                        rssi_seen.shape
-                    )
-                theta = clocks.step(rng, float(traj.times[e]))
-                idx = np.argsort(-rssi_seen, axis=1, kind="stable")[:, :c]
-                d3d = links.d3d[rows, idx]
-                ebno = links.ebno[rows, idx]
-                k_c = links.rician_k[rows, idx]
-                tap_delays = tap_gains = None
-                if mp.model == "waveform":
-                    tap_delays, tap_gains = link.draw_taps(rng, k_c, lp)
-                pseudo = measurement.measure_ranges(
-                    rng, mp_no_sync, d3d, ebno, rician_k=k_c, tap_delays=tap_delays,
-                    tap_gains=tap_gains, **lk,
-                )  # fmt: skip
-                pseudo = pseudo + SPEED_OF_LIGHT * theta[rows, idx]
-                _append(
-                    per,
-                    uav=uav,
-                    idx=idx,
-                    rssi=rssi_seen[rows, idx],
-                    pos=self.nodes[rows, idx],
-                    ebno=ebno,
-                    k=k_c,
-                    los=links.los[rows, idx],
-                    pseudo=pseudo,
-                    h_meas=h_meas,
-                    x0=x0,
-                    elapsed=clocks.elapsed(float(traj.times[e])),
-                )
+                _append(per, **self._draw_epoch(rng, e, links, clocks))
             st = {name: np.concatenate(v, axis=0) for name, v in per.items()}  # [B*T, ...]
-
-            # 3: ranging, weights, selector masks, batched over the block.
-            d_rssi = link.rssi_ranging(st["rssi"], st["h_meas"], lp, mode=sc.mode)
-            d_rssi = np.maximum.accumulate(d_rssi, axis=1)
-            true_std, rssi_std = self._stds(st["ebno"], st["rssi"], st["k"], st["elapsed"])
-            own_std = self._own_stds(st["ebno"], st["rssi"], st["k"])
-            clock_trackers = any(getattr(p, "clock_states", False) for p in self.trackers.values())
-            # The bound's std: ranging and the clock offset's actual spread at the epoch.
-            clk = SPEED_OF_LIGHT * offset_std(sc.clock, mp.sync_std, st["elapsed"])[:, None]
-            bound_std = np.sqrt(own_std[0] ** 2 + clk**2)
-            inputs = selection.SelectionInputs(
-                d_rssi=d_rssi,
-                h_meas=st["h_meas"],
-                positions=st["pos"],
-                x0=st["x0"],
-                range_std=rssi_std,
-                altitude_std=sc.altitude_std,
-                spacing=sc.spacing,
-                h_true=sc.h_nominal,
-                mode=sc.mode,
-            )
-            masks = [s.select(inputs) for s in self._sel]
-
-            # 4: the reference, sequential over the epochs.
-            ref_col = np.zeros((nb, n_t), dtype=np.intp)
-            changed = np.zeros((nb, n_t), dtype=bool)
-            refs = np.zeros((nb, n_t), dtype=np.intp)
-            for j in range(nb):
-                idx = per["idx"][j]
-                col = np.zeros(n_t, dtype=np.intp)
-                if hyst:
-                    hit = idx == ref_node[:, None]
-                    present = hit.any(axis=1)
-                    jp = np.argmax(hit, axis=1)
-                    r = per["rssi"][j]
-                    stay = present & (r[:, 0] <= r[np.arange(n_t), jp] + sc.hysteresis_db)
-                    col = np.where(stay, jp, 0)
-                new = idx[np.arange(n_t), col]
-                changed[j] = (ref_node >= 0) & (new != ref_node)
-                ref_node = new
-                ref_col[j] = col
-                refs[j] = new
-            rc = ref_col.reshape(-1)  # [B*T]
-
-            # Order: reference first, then the other candidates in RSSI order.
-            jj = np.arange(c - 1)
-            order = np.concatenate([rc[:, None], jj + (jj >= rc[:, None])], axis=1)
-            anchors = np.take_along_axis(st["pos"], order[..., None], axis=1)
-            rd = measurement.range_differences(st["pseudo"], rc)
-            ids_o = np.take_along_axis(st["idx"], order, axis=1)  # each column's node
-            bound_o = np.take_along_axis(bound_std, order, axis=1)
-            uav_b = st["uav"]
+            wt = self._weigh_and_select(st)
+            ref_col, changed, refs = self._references(per, ref_node)
             tracks: dict[tuple[str, str, str], TrackBlock] = {}
-
-            for spec, mask in zip(self.selectors, masks, strict=True):
-                mask = mask.copy()
-                missing = ~mask[np.arange(mask.shape[0]), rc]
-                if np.any(missing):
-                    # Replace the weakest selected node by the kept reference.
-                    last = c - 1 - np.argmax(mask[:, ::-1], axis=1)
-                    i = np.flatnonzero(missing)
-                    mask[i, last[i]] = last[i] == 0
-                    mask[i, rc[i]] = True
-                mask_o = np.take_along_axis(mask, order, axis=1)
-                n_used = mask.sum(axis=1)
-                n_los = (st["los"] & mask).sum(axis=1)
-                gap = _azimuth_gap(st["pos"], mask, uav_b)
-                crlb = bounds.tdoa_crlb_3d(
-                    anchors, uav_b, bound_o, mask_o[None], altitude_std=sc.altitude_std
-                )[0]
-                for sv in self.solvers:
-                    w = _weights(sv.weights, true_std, rssi_std, mask, n_used)
-                    w_o = np.take_along_axis(w, order, axis=1)
-                    if clock_trackers:
-                        w_own = _weights(sv.weights, *own_std, mask, n_used)
-                        w_own_o = np.take_along_axis(w_own, order, axis=1)
-                    sol = _solvers.solve(
-                        sv.method,
-                        anchors,
-                        rd,
-                        range_std=w_o,
-                        x0=st["x0"],
-                        altitude=st["h_meas"],
+            for spec, mask in zip(self.selectors, wt.masks, strict=True):
+                g = _Geometry.of(st, _keep_reference(mask, ref_col.reshape(-1)))
+                stats = {
+                    "n_used": g.mask.sum(axis=1),
+                    "n_los": (st["los"] & g.mask).sum(axis=1),
+                    "azimuth_gap": selection.azimuth_gap(st["pos"], st["uav"], g.mask),
+                    "crlb_3d": bounds.tdoa_crlb_3d(
+                        g.anchors,
+                        st["uav"],
+                        np.take_along_axis(wt.bound, g.order, axis=1),
+                        g.mask_o[None],
                         altitude_std=sc.altitude_std,
-                        mask=mask_o,
-                        **dict(sv.options),
-                    )
-                    key = (spec.key, sv.method, sv.weights)
-                    tb = TrackBlock(
-                        snapshot=_tb(sol.position, nb, n_t),
-                        snapshot_converged=_tb(sol.converged, nb, n_t),
-                        tracked={},
-                        tdoa_accepted={},
-                        nis={},
-                        resets={},
-                        n_used=_tb(n_used, nb, n_t),
-                        n_los=_tb(n_los, nb, n_t),
-                        azimuth_gap=_tb(gap, nb, n_t),
-                        crlb_3d=_tb(crlb, nb, n_t),
-                    )
-                    # 6: trackers, sequential over the epochs.
-                    for name, params in self.trackers.items():
-                        flags = np.zeros((nb, n_t), dtype=bool)
-                        out = [
-                            np.empty((nb, n_t, 3)),
-                            flags,
-                            np.full((nb, n_t), np.nan),
-                            flags.copy(),
-                        ]
-                        for j, e in enumerate(ep):
-                            s = slice(j * n_t, (j + 1) * n_t)
-                            fkey = (key, name)
-                            if e == 0:
-                                start = sol.position[s]
-                                start = np.where(np.isfinite(start), start, st["x0"][s])
-                                if isinstance(params, StreamParams):
-                                    filters[fkey] = StreamFilter.from_position(
-                                        start, sc.gps_std, params
-                                    )
-                                elif params.clock_states:
-                                    filters[fkey] = ClockTdoaEkf.from_position(
-                                        start, sc.gps_std, params, m, sc.clock, mp.sync_std,
-                                        st["elapsed"][s],
-                                    )  # fmt: skip
-                                else:
-                                    filters[fkey] = TdoaEkf.from_position(start, sc.gps_std, params)
-                            elif getattr(params, "clock_states", False):
-                                out[1][j], out[2][j], out[3][j] = filters[fkey].step(
-                                    traj.times[e] - traj.times[e - 1], anchors[s], rd[s],
-                                    w_own_o[s], mask_o[s], st["h_meas"][s], sc.altitude_std,
-                                    sol.position[s], sc.gps_std, ids_o[s], st["elapsed"][s],
-                                )  # fmt: skip
-                            else:
-                                step = self._track_step(
-                                    filters[fkey], traj.times[e] - traj.times[e - 1],
-                                    anchors[s], rd[s], w_o[s], mask_o[s], st["h_meas"][s],
-                                    sol.position[s],
-                                )  # fmt: skip
-                                out[1][j], out[2][j], out[3][j] = step
-                            out[0][j] = filters[fkey].position
-                        tb.tracked[name] = out[0].transpose(1, 0, 2)
-                        tb.tdoa_accepted[name] = out[1].T
-                        tb.nis[name] = out[2].T
-                        tb.resets[name] = out[3].T
-                    tracks[key] = tb
+                    )[0],
+                }
+                for sv in self.solvers:
+                    tb = self._pair(spec, sv, g, wt, stats, ep, filters)
+                    tracks[(spec.key, sv.method, sv.weights)] = tb
             yield FlightBlock(
                 epochs=ep,
                 times=traj.times[ep],
@@ -607,114 +467,64 @@ class FlightSimulation:
 
     def run(self, rng: np.random.Generator) -> FlightResult:
         """Run all epochs and concatenate the blocks."""
-        blocks = list(self.blocks(rng))
-
-        def cat(arrs: list[np.ndarray]) -> np.ndarray:
-            return np.concatenate(arrs, axis=1)
-
-        tracks = {}
-        for key in blocks[0].tracks:
-            tbs = [b.tracks[key] for b in blocks]
-            names = tbs[0].tracked.keys()
-            tracks[key] = TrackBlock(
-                snapshot=cat([t.snapshot for t in tbs]),
-                snapshot_converged=cat([t.snapshot_converged for t in tbs]),
-                tracked={n: cat([t.tracked[n] for t in tbs]) for n in names},
-                tdoa_accepted={n: cat([t.tdoa_accepted[n] for t in tbs]) for n in names},
-                nis={n: cat([t.nis[n] for t in tbs]) for n in names},
-                resets={n: cat([t.resets[n] for t in tbs]) for n in names},
-                n_used=cat([t.n_used for t in tbs]),
-                n_los=cat([t.n_los for t in tbs]),
-                azimuth_gap=cat([t.azimuth_gap for t in tbs]),
-                crlb_3d=cat([t.crlb_3d for t in tbs]),
-            )
-        return FlightResult(
-            times=self.traj.times,
-            truth=self.traj.positions,
-            ref_changed=cat([b.ref_changed for b in blocks]),
-            reference=cat([b.reference for b in blocks]),
-            tracks=tracks,
+        return FlightResult.from_blocks(
+            self.traj.times, self.traj.positions, list(self.blocks(rng))
         )
 
 
-def _weights(
-    rule: str, true_std: NDArray, rssi_std: NDArray, mask: NDArray, n_used: NDArray
-) -> NDArray:
-    """The per-node std a solver weights with under ``rule`` (``true``: the true std;
-    ``rssi``: the RSSI-predicted one; else the mean predicted std of the selected nodes
-    for all), ``[B*T, C]``. [m]"""
-    if rule == "true":
-        return true_std
-    if rule == "rssi":
-        return rssi_std
-    mean = np.where(mask, rssi_std, 0.0).sum(axis=1) / n_used
-    return np.broadcast_to(mean[:, None], mask.shape)
+@dataclass(frozen=True)
+class _Weighed:
+    """Step 3's outputs, ``[B*T, C]``: the (true, rssi) std the solvers are told, the
+    ranging's own (true, rssi) std without the clock term, the bound's std, the masks."""
+
+    told: tuple[NDArray, NDArray]
+    own: tuple[NDArray, NDArray]
+    bound: NDArray
+    masks: list[NDArray]
 
 
-def _append(store: dict[str, list[np.ndarray]], **arrays: np.ndarray) -> None:
-    for name, v in arrays.items():
-        store.setdefault(name, []).append(v)
+@dataclass(frozen=True)
+class _Geometry:
+    """One selector's solve inputs over the block, ``[B*T, ...]``: the candidates reordered
+    reference first (``order``), then the others in RSSI order."""
+
+    st: dict[str, NDArray]
+    mask: NDArray
+    order: NDArray
+    anchors: NDArray
+    rd: NDArray
+    ids_o: NDArray
+    mask_o: NDArray
+
+    @classmethod
+    def of(cls, st: dict[str, NDArray], mask_ref: tuple[NDArray, NDArray]) -> _Geometry:
+        mask, rc = mask_ref
+        jj = np.arange(mask.shape[1] - 1)
+        order = np.concatenate([rc[:, None], jj + (jj >= rc[:, None])], axis=1)
+        return cls(
+            st=st,
+            mask=mask,
+            order=order,
+            anchors=np.take_along_axis(st["pos"], order[..., None], axis=1),
+            rd=measurement.range_differences(st["pseudo"], rc),
+            ids_o=np.take_along_axis(st["idx"], order, axis=1),
+            mask_o=np.take_along_axis(mask, order, axis=1),
+        )
 
 
-def _tb(a: np.ndarray, nb: int, n_t: int) -> np.ndarray:
-    """``[B*T, ...]`` (epoch-major) to ``[T, B, ...]``."""
-    a = np.asarray(a)
-    return np.swapaxes(a.reshape(nb, n_t, *a.shape[1:]), 0, 1)
-
-
-def block_rows(block: FlightBlock, trial_start: int = 0) -> dict[str, np.ndarray]:
-    """Flat per-epoch rows of a block: one per trial, epoch, (selector, solver) and tracker.
-
-    The tracker column is ``"snapshot"`` for the per-epoch fix, else the tracker's name.
-    Rows are ordered by (selector, solver), tracker, trial, epoch.
-
-    Parameters
-    ----------
-    block : FlightBlock
-    trial_start : int
-        Global index of the block's first trial.
-
-    Returns
-    -------
-    dict of str -> ndarray, each [R]
-        ``selector``, ``solver``, ``weights``, ``tracker`` (str); ``trial``, ``epoch``,
-        ``n_used``, ``n_los`` (int); ``t`` [s], ``error_3d``, ``error_h``, ``error_v`` [m],
-        ``azimuth_gap`` [deg], ``crlb_3d`` [m] (float; the bound of the snapshot fix,
-        :attr:`TrackBlock.crlb_3d`, NaN on a tracker's rows: a filter fuses epochs, the
-        bound of one epoch is not its bound); ``ref_changed``, ``converged`` (bool: the
-        snapshot solver converged, or the tracker's TDoA update was applied at that epoch).
-    """
-    n_t, n_b = block.ref_changed.shape
-    trial = np.repeat(np.arange(trial_start, trial_start + n_t), n_b)
-    epoch = np.tile(block.epochs, n_t)
-    t = np.tile(block.times, n_t)
-    cols: dict[str, list[np.ndarray]] = {}
-    for (sel, method, weights), tb in block.tracks.items():
-        estimates = [("snapshot", tb.snapshot, tb.snapshot_converged)]
-        estimates += [(n, tb.tracked[n], tb.tdoa_accepted[n]) for n in tb.tracked]
-        for name, est, flag in estimates:
-            e3, eh, ev = position_errors(est, block.truth)
-            n_r = n_t * n_b
-            _append(
-                cols,
-                selector=np.full(n_r, sel, dtype=object),
-                solver=np.full(n_r, method, dtype=object),
-                weights=np.full(n_r, weights, dtype=object),
-                tracker=np.full(n_r, name, dtype=object),
-                trial=trial,
-                epoch=epoch,
-                t=t,
-                error_3d=e3.ravel(),
-                error_h=eh.ravel(),
-                error_v=ev.ravel(),
-                n_used=tb.n_used.ravel(),
-                n_los=tb.n_los.ravel(),
-                azimuth_gap=tb.azimuth_gap.ravel(),
-                crlb_3d=tb.crlb_3d.ravel() if name == "snapshot" else np.full(n_r, np.nan),
-                ref_changed=block.ref_changed.ravel(),
-                converged=np.asarray(flag).ravel(),
-            )
-    return {k: np.concatenate(v) for k, v in cols.items()}
+def _keep_reference(mask: NDArray, rc: NDArray) -> tuple[NDArray, NDArray]:
+    """A selector's mask ``[B*T, C]`` with the reference column ``rc`` ``[B*T]`` in it: a
+    kept reference the selector left out replaces its weakest selected node (so the count
+    is the selector's)."""
+    mask = mask.copy()
+    c = mask.shape[1]
+    missing = ~mask[np.arange(mask.shape[0]), rc]
+    if np.any(missing):
+        last = c - 1 - np.argmax(mask[:, ::-1], axis=1)
+        i = np.flatnonzero(missing)
+        mask[i, last[i]] = last[i] == 0
+        mask[i, rc[i]] = True
+    return mask, rc
 
 
 def simulate_flight(

@@ -62,7 +62,7 @@ def export_snapshot_flight(
     t = np.asarray(times, dtype=float)
     e_n = uav.shape[0]
     lp = sc.link_params()
-    layout, _ = pipeline._layout(sc.spacing, sc.rings, sc.layout, sc.n_max)
+    layout, _ = pipeline.layout(sc)
     one = deployment.draw_nodes(
         rng, layout, 1, height_range=(sc.node_height_min, sc.node_height_max)
     )

@@ -58,6 +58,7 @@ from hexloc.selection.geometry import (
 )
 from hexloc.selection.inputs import (
     SelectionInputs,
+    candidate_distances,
     candidates,
     prefix_mask,
     prepare_inputs,
@@ -119,6 +120,7 @@ __all__ = [
     "Selector",
     "available",
     "azimuth_gap",
+    "candidate_distances",
     "candidates",
     "d2d_difference",
     "geometry_subset",

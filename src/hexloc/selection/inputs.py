@@ -13,10 +13,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hexloc import channel
+from hexloc import channel, link
 
 __all__ = [
     "SelectionInputs",
+    "candidate_distances",
     "candidates",
     "prefix_mask",
     "prepare_inputs",
@@ -92,6 +93,36 @@ def rank_by_rssi(rssi_dbm: ArrayLike, n_max: int = 20) -> NDArray[np.intp]:
     if n_max < 1:
         raise ValueError(f"n_max = {n_max} must be positive")
     return np.argsort(-r, axis=1, kind="stable")[:, : min(int(n_max), r.shape[1])]
+
+
+def candidate_distances(
+    rssi_ranked: ArrayLike,
+    h_meas: ArrayLike,
+    params: link.LinkParams,
+    *,
+    mode: str = "paper",
+) -> NDArray[np.float64]:
+    """RSSI distances of candidates ranked strongest first (:func:`rank_by_rssi`).
+
+    :func:`hexloc.link.rssi_ranging`, kept non-decreasing along the candidate axis exactly
+    (equal RSSIs map to equal distances only up to the root finder's tolerance).
+
+    Parameters
+    ----------
+    rssi_ranked : array_like, [T, C]
+        The RSSI the UAV reads, strongest first. [dBm]
+    h_meas : array_like, [T]
+        Altimeter reading. [m]
+    params : hexloc.link.LinkParams
+    mode : {"paper", "3gpp"}
+
+    Returns
+    -------
+    ndarray, [T, C]
+        [m]
+    """
+    d_rssi = link.rssi_ranging(rssi_ranked, h_meas, params, mode=mode)
+    return np.maximum.accumulate(d_rssi, axis=1)
 
 
 def _optional(
