@@ -65,7 +65,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from hexloc.constants import SPEED_OF_LIGHT
 from hexloc.flight.clock import ClockParams
-from hexloc.flight.tracking import EkfParams, _dt, _kernel_array, gate_threshold
+from hexloc.flight.cv_model import _dt, _kernel_array, gate_threshold
+from hexloc.flight.tracking import EkfParams
 
 __all__ = ["ClockTdoaEkf", "clock_prior", "warm_up"]
 

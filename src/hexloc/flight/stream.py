@@ -327,7 +327,7 @@ class StreamFilter:
         from scipy.special import gammainccinv
 
         from hexloc.flight._stream_jit import epoch_kernel
-        from hexloc.flight.tracking import gate_threshold
+        from hexloc.flight.cv_model import gate_threshold
 
         a = np.ascontiguousarray(anchors, dtype=float)
         t_n, n_n = a.shape[:2]

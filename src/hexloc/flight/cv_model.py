@@ -1,0 +1,137 @@
+r"""The filters' models: constant-velocity motion, TDoA measurement, innovation gate.
+
+Shared by the batched EKF (:mod:`hexloc.flight.tracking`), its clock-state variant
+(:mod:`hexloc.flight.clock_ekf`) and the asynchronous filter (:mod:`hexloc.flight.stream`).
+State :math:`(x, y, z, v_x, v_y, v_z)` [m, m/s]; ``T`` trials, ``N`` nodes (node 0 the
+reference).
+
+Motion model: constant velocity driven by white acceleration of PSD :math:`q`
+[m²/s³] per axis (the discretised continuous white-noise acceleration model, Bar-Shalom,
+Li & Kirubarajan, Sec. 6.2.2), for any step :math:`\Delta t` (per trial if needed):
+
+.. math::
+    F = \begin{pmatrix} I & \Delta t\, I \\ 0 & I \end{pmatrix}, \qquad
+    Q = q \begin{pmatrix} \tfrac{\Delta t^3}{3} I & \tfrac{\Delta t^2}{2} I \\
+    \tfrac{\Delta t^2}{2} I & \Delta t\, I \end{pmatrix}
+
+TDoA update: the epoch's range differences :math:`d_n = r_n - r_0` to the selected nodes
+(node 0 the reference), :math:`h_n(\mathbf{x}) = \lVert\mathbf{p} - \mathbf{a}_n\rVert -
+\lVert\mathbf{p} - \mathbf{a}_0\rVert`, Jacobian rows :math:`(\mathbf{u}_n -
+\mathbf{u}_0)^T` (unit vectors from the nodes to the UAV) and zeros for the velocity, and
+the full covariance with the common reference term
+
+.. math:: R = \operatorname{diag}(s_1^2 .. s_{N-1}^2) + s_0^2\,\mathbf{1}\mathbf{1}^T.
+
+References: Bar-Shalom, Li & Kirubarajan, *Estimation with Applications to Tracking and
+Navigation*, Wiley, 2001, Sec. 6.2.2.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = [
+    "cv_process_noise",
+    "cv_transition",
+    "gate_threshold",
+    "tdoa_covariance",
+    "tdoa_model",
+]
+
+
+def _dt(dt: ArrayLike, n: int) -> NDArray[np.float64]:
+    d = np.broadcast_to(np.asarray(dt, dtype=float), (n,))
+    if not np.all(np.isfinite(d) & (d >= 0)):
+        raise ValueError("dt must be finite and >= 0 [s]")
+    return d
+
+
+def _kernel_array(value: ArrayLike, shape: tuple[int, ...], dtype: type = np.float64) -> NDArray:
+    """``value`` broadcast to ``shape`` as a writable C-contiguous array (a view where it
+    already is one), so that every call gives the compiled kernels the same argument
+    types (numba compiles a separate version for read-only or strided arrays)."""
+    a = np.asarray(value, dtype=dtype)
+    if a.shape != shape:
+        a = np.broadcast_to(a, shape)
+    if not (a.flags.c_contiguous and a.flags.writeable):
+        a = np.array(a, dtype=dtype, order="C")
+    return a
+
+
+def cv_transition(dt: ArrayLike, n_trials: int = 1) -> NDArray[np.float64]:
+    """Constant-velocity transition matrices ``F`` ``[T, 6, 6]`` for steps ``dt`` [s]."""
+    d = _dt(dt, n_trials)
+    f = np.broadcast_to(np.eye(6), (n_trials, 6, 6)).copy()
+    for i in range(3):
+        f[:, i, i + 3] = d
+    return f
+
+
+def cv_process_noise(dt: ArrayLike, accel_psd: float, n_trials: int = 1) -> NDArray[np.float64]:
+    """White-acceleration process noise ``Q`` ``[T, 6, 6]`` for steps ``dt`` [s], PSD q."""
+    d = _dt(dt, n_trials)
+    q = np.zeros((n_trials, 6, 6))
+    for i in range(3):
+        q[:, i, i] = accel_psd * d**3 / 3.0
+        q[:, i, i + 3] = q[:, i + 3, i] = accel_psd * d**2 / 2.0
+        q[:, i + 3, i + 3] = accel_psd * d
+    return q
+
+
+def tdoa_model(
+    position: NDArray[np.float64], anchors: NDArray[np.float64], mask: NDArray[np.bool_]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Predicted range differences and their Jacobian with respect to the state.
+
+    Parameters
+    ----------
+    position : ndarray, [T, 3]
+        [m]
+    anchors : ndarray, [T, N, 3]
+        Node 0 the reference. [m]
+    mask : ndarray of bool, [T, N]
+
+    Returns
+    -------
+    hx : ndarray, [T, N-1]
+        :math:`\\lVert p - a_n\\rVert - \\lVert p - a_0\\rVert`, 0 where masked. [m]
+    jac : ndarray, [T, N-1, 6]
+        Rows :math:`(u_n - u_0, 0, 0, 0)`, zero where masked. [-]
+    """
+    diff = position[:, None, :] - anchors  # [T, N, 3]
+    rng_ = np.linalg.norm(diff, axis=2)
+    u = diff / rng_[..., None]
+    used = mask[:, 1:]
+    hx = np.where(used, rng_[:, 1:] - rng_[:, :1], 0.0)
+    jac = np.zeros((*hx.shape, 6))
+    jac[..., :3] = np.where(used[..., None], u[:, 1:] - u[:, :1], 0.0)
+    return hx, jac
+
+
+def tdoa_covariance(range_std: NDArray[np.float64], mask: NDArray[np.bool_]) -> NDArray[np.float64]:
+    r"""Range-difference covariance ``[T, N-1, N-1]``, identity rows/columns where masked.
+
+    .. math:: R_{ij} = s_0^2 + \delta_{ij} s_{i}^2 \text{ for used } i, j. \quad [m^2]
+    """
+    used = mask[:, 1:]
+    s0 = np.where(mask[:, 0], range_std[:, 0], 0.0) ** 2
+    own = np.where(used, range_std[:, 1:] ** 2, 1.0)
+    r = (used[:, :, None] & used[:, None, :]) * s0[:, None, None]
+    idx = np.arange(used.shape[1])
+    r[:, idx, idx] += own
+    return r
+
+
+@lru_cache(maxsize=64)
+def gate_threshold(probability: float, max_dof: int) -> NDArray[np.float64]:
+    """:math:`\\chi^2` quantiles of ``probability`` for 0..max_dof degrees of freedom
+    (index 0 holds ``inf``: nothing to gate)."""
+    out = np.full(max_dof + 1, np.inf)
+    if max_dof >= 1:
+        from scipy.stats import chi2  # imported when needed: scipy.stats costs 0.4 s
+
+        out[1:] = chi2.ppf(probability, np.arange(1, max_dof + 1))
+    return out
