@@ -5,13 +5,15 @@
 1. :func:`prepare_links` - deployment, UAV (:func:`hexloc.deployment.draw_uav` with the
    scenario's placement, ``uav_offset``, ``uav_bearing``, ``uav_area_scale``), links, the
    UAV's side information and the RSSI it sees (:mod:`hexloc.deployment`,
-   :func:`hexloc.link.draw_links`, :func:`hexloc.measurement.side_information`);
+   :func:`hexloc.link.draw_links`, :func:`hexloc.measurement.side_information`,
+   :func:`hexloc.link.read_rssi`; the nodes from :mod:`hexloc.experiment.chunk`);
 2. :func:`rank_candidates` - the ``C`` strongest nodes and their RSSI distances
-   (:func:`hexloc.selection.rank_by_rssi`, :func:`hexloc.link.rssi_ranging`);
+   (:func:`hexloc.selection.rank_by_rssi`, :func:`hexloc.selection.candidate_distances`);
 3. :func:`measure` - one measurement per candidate link, shared by every selector and
    solver, and the per-node std of the ``true`` and ``rssi`` weights
-   (:func:`hexloc.measurement.measure_ranges`, :func:`~hexloc.measurement.range_differences`,
-   :func:`~hexloc.measurement.range_error_std`, :func:`~hexloc.measurement.predicted_range_std`);
+   (:func:`hexloc.measurement.links.measure_links`,
+   :func:`~hexloc.measurement.links.ranging_stds`,
+   :func:`~hexloc.measurement.range_differences`);
 4. :func:`select` - every selector's mask (:func:`hexloc.selection.get`); evaluation
    selectors (``oracle``, ``empirical``, see :mod:`hexloc.experiment.evaluation`) are left
    to the later steps;
@@ -35,6 +37,8 @@ Weights are the per-node range std a solver is given:
     The measurement model's prediction from the UAV's RSSI-based E/N0 estimate.
 ``true``
     The model's own std (an oracle).
+
+A flight (:mod:`hexloc.flight.simulate`) runs the same stage functions per epoch.
 
 The position bound stored with every row (``crlb_3d``) is sqrt(trace CRLB) at the true
 position with the model's own std of the selected nodes and the altimeter prior

@@ -1,23 +1,28 @@
 r"""A batch of flights end to end: links, selection, TDoA, snapshot fixes and tracking.
 
-Per epoch :math:`e` (time :math:`t_e`), for all trials at once, with the public stage
-functions:
+Per epoch :math:`e` (time :math:`t_e`), for all trials at once, with the stage functions
+a snapshot runs (:mod:`hexloc.experiment.pipeline`) and the flight's own processes; the
+named steps of :meth:`FlightSimulation.blocks` are ``_draw_epoch`` (1, 2, 5: every draw),
+``_weigh_and_select`` (3), ``_references`` (4) and ``_pair`` / ``_track`` (6):
 
 1. spatially consistent links at the UAV's position (:class:`~hexloc.flight.channel.
    LinkProcess`), the altimeter reading and a GPS guess
    (:func:`hexloc.measurement.side_information`), optionally an RSSI reading error;
 2. node clock offsets (:class:`~hexloc.flight.clock.ClockProcess`);
-3. the ``C`` strongest nodes by RSSI as candidates, ranged with
-   :func:`hexloc.link.rssi_ranging`; every selector's mask
+3. the ``C`` strongest nodes by RSSI as candidates
+   (:func:`hexloc.selection.rank_by_rssi`), ranged with
+   :func:`hexloc.selection.candidate_distances`, their std
+   (:func:`hexloc.measurement.links.ranging_stds`); every selector's mask
    (:func:`hexloc.selection.get`);
 4. the reference: the strongest candidate, or with hysteresis the current reference
    until another candidate's RSSI exceeds it by ``hysteresis_db`` (a kept reference that a
    selector left out replaces that selector's weakest selected node, so the count is
    the selector's);
-5. one pseudo-range per candidate (:func:`hexloc.measurement.measure_ranges` without its
-   own sync draw, plus :math:`c\,\theta_n(t_e)` of the node's clock), range differences
+5. one pseudo-range per candidate (:func:`hexloc.measurement.links.measure_links` without
+   its own sync draw, plus :math:`c\,\theta_n(t_e)` of the node's clock), range differences
    to the reference;
-6. the snapshot fix of every solver (:func:`hexloc.solvers.solve`) from the epoch's GPS
+6. the snapshot fix of every solver (:func:`hexloc.solvers.solve`, weighted by
+   :func:`hexloc.measurement.links.weight_std`) from the epoch's GPS
    guess, and every tracker's EKF step (:class:`~hexloc.flight.tracking.TdoaEkf`:
    predict, gated TDoA update, altimeter update). A tracker starts at epoch 0 from that
    epoch's snapshot fix (the GPS guess where the fix failed) and updates from epoch 1.
