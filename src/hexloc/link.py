@@ -32,6 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hexloc import channel
+from hexloc._ranging import _D2D_TABLE_MAX, _model_at_heights, _solve_increasing
 from hexloc._validate import check_fields, limits
 
 __all__ = [
@@ -40,7 +41,9 @@ __all__ = [
     "draw_links",
     "draw_taps",
     "ebno_from_rssi",
+    "link_budget",
     "mean_path_loss_model_db",
+    "read_rssi",
     "rssi_ranging",
 ]
 
@@ -303,10 +306,59 @@ def draw_links(
 
     p_los = np.broadcast_to(channel.los_probability(d2d, h, delta_los=delta_los, mode=mode), shape)
     los = rng.random(shape) < p_los
+    z = rng.standard_normal(shape) if params.shadowing else None
+    return link_budget(rng, d2d, d3d, h, p_los, los, z, params, mode=mode, taps=taps)
+
+
+def link_budget(
+    rng: np.random.Generator,
+    d2d: NDArray[np.float64],
+    d3d: NDArray[np.float64],
+    h: NDArray[np.float64],
+    p_los: NDArray[np.float64],
+    los: NDArray[np.bool_],
+    shadow_normal: NDArray[np.float64] | None,
+    params: LinkParams,
+    *,
+    mode: str = "paper",
+    taps: bool = True,
+) -> Links:
+    r"""The links of a batch whose LOS states and shadowing draws are given.
+
+    The second half of :func:`draw_links`: the path loss of each link's state, the
+    shadowing :math:`X_\sigma = \sigma_{SF}(h, \text{state})\,z`, the link budget (RSSI,
+    SNR, E/N0) and the fast fading (Rician factors, then the taps). :func:`draw_links`
+    draws the states and ``z`` independently per link; a flight
+    (:class:`hexloc.flight.channel.LinkProcess`) gives its spatially correlated ones.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        For the Rician factors and the taps.
+    d2d, d3d : ndarray, [T, M]
+        Horizontal and 3-D UAV-node distance. [m]
+    h : ndarray, [T, 1]
+        UAV height. [m]
+    p_los : ndarray, [T, M]
+        LOS probability the states follow. [-]
+    los : ndarray of bool, [T, M]
+        Link states.
+    shadow_normal : ndarray, [T, M], or None
+        Standard-normal shadowing draws; None when ``params.shadowing`` is off. [-]
+    params : LinkParams
+    mode : {"paper", "3gpp"}
+    taps : bool
+        Draw the multipath taps.
+
+    Returns
+    -------
+    Links
+    """
+    shape = d2d.shape
     pl = channel.path_loss_db(d2d, d3d, h, params.fc, los=los, mode=mode)
-    if params.shadowing:
+    if shadow_normal is not None:
         sigma = channel.shadow_fading_std_db(h, los=los, mode=mode)
-        shadow = sigma * rng.standard_normal(shape)
+        shadow = sigma * shadow_normal
     else:
         shadow = np.zeros(shape)
     rssi = params.tx_power_dbm - pl - shadow
@@ -330,6 +382,31 @@ def draw_links(
         tap_delays=delays,
         tap_gains=gains,
     )
+
+
+def read_rssi(
+    rng: np.random.Generator, rssi_dbm: NDArray[np.float64], error_std_db: float
+) -> NDArray[np.float64]:
+    """The RSSI the UAV reads: the links' RSSI plus a Gaussian reading error.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        One ``rssi_dbm.shape`` block of standard normals, drawn only if
+        ``error_std_db > 0``.
+    rssi_dbm : ndarray, [T, M]
+        The links' RSSI. [dBm]
+    error_std_db : float
+        Std of the reading error (0: exact, nothing drawn). [dB]
+
+    Returns
+    -------
+    ndarray, [T, M]
+        [dBm]
+    """
+    if error_std_db > 0:
+        return rssi_dbm + error_std_db * rng.standard_normal(rssi_dbm.shape)
+    return rssi_dbm
 
 
 def ebno_from_rssi(rssi_dbm: ArrayLike, params: LinkParams) -> NDArray[np.float64]:
@@ -361,12 +438,9 @@ def ebno_from_rssi(rssi_dbm: ArrayLike, params: LinkParams) -> NDArray[np.float6
 # RSSI ranging
 # ----------------------------------------------------------------------------------------
 
-_D2D_TABLE_MAX = 4000.0  # the channel's distance validity; the eta table clips there [m]
 RANGING_MAX_DISTANCE = 1e5  # upper end of the ranging search [m]
 _GRID = 33  # bracketing grid points per height row [-]
 _CHUNK = 1 << 23  # elements per chunk of the bracketing compare [-]
-_XTOL = 1e-9  # bracket width on log(d3d) at which the root finder stops [-]
-_FTOL = 1e-8  # path-loss residual at which the root finder stops [dB]
 
 EtaFunction = Callable[[ArrayLike, ArrayLike], NDArray[np.float64]]
 
@@ -573,101 +647,3 @@ def rssi_ranging(
         *args,
     )
     return np.exp(u).reshape(shape)
-
-
-def _model_at_heights(
-    h: NDArray[np.float64], fc: float, table: channel.EtaTable, mode: str
-) -> tuple[Callable[..., NDArray[np.float64]], tuple[NDArray, NDArray]]:
-    """:func:`mean_path_loss_model_db` at ``u = ln d3d`` for links of fixed heights ``h``
-    ``[n]``, split into what depends on the height alone (computed here, once) and a
-    function ``f(u, fl, ix)`` of the per-link rows of the returned arrays ``fl`` ``[n, 8]``
-    and ``ix`` ``[n, 2]``, which a root finder subsets as it converges.
-
-    Every element gets exactly the operations of :func:`mean_path_loss_model_db` with the
-    default table calls (:meth:`hexloc.channel.EtaTable.__call__`,
-    :func:`hexloc.channel.mean_path_loss_constant_db`), in the same order."""
-    h_tab = channel._check_h(np.clip(h, *channel.height_range(mode)), mode)
-    base0, base1, w, w1, d1_eta = table._prepare(h_tab)
-    d1, p1 = channel.d1_p1(h_tab, mode=mode)
-    a_los, a_nlos = channel._constant_terms_db(h_tab, channel._check_fc(fc), mode)
-    fl = np.stack(np.broadcast_arrays(h**2, w, w1, d1_eta, d1, p1, a_los, a_nlos), axis=1)
-    ix = np.stack([base0, base1], axis=1)
-
-    def f(u: NDArray, fl: NDArray, ix: NDArray) -> NDArray:
-        h2, w, w1, d1_eta, d1, p1, a_los, a_nlos = (fl[:, k] for k in range(8))
-        d3d = np.exp(u)
-        d2d = np.minimum(np.sqrt(np.maximum(d3d**2 - h2, 0.0)), _D2D_TABLE_MAX)
-        eta = table._evaluate(
-            (ix[:, 0], ix[:, 1], w, w1, d1_eta), np.minimum(d2d, channel._D2D_MAX)
-        )
-        p = channel._los_probability_d1_p1(d2d, d1, p1)
-        a = a_nlos * (1.0 - p) + a_los * p
-        return a + 10.0 * eta * np.log10(d3d)
-
-    return f, (fl, ix)
-
-
-def _solve_increasing(
-    f: Callable[..., NDArray],
-    a: NDArray,
-    b: NDArray,
-    fa: NDArray,
-    fb: NDArray,
-    *args: NDArray,
-    xtol: float = _XTOL,
-    ftol: float = _FTOL,
-    max_iter: int = 200,
-) -> NDArray:
-    """Vectorised root of an increasing ``f(u, *args)`` on ``[a, b]``, elementwise (1-D).
-
-    ``fa``, ``fb`` are ``f`` at ``a`` and ``b``. Chandrupatla's bracketing method
-    (inverse quadratic interpolation where it is safe, bisection otherwise;
-    T. R. Chandrupatla, Adv. Eng. Softw. 28, 1997), the first step regula falsi, on the
-    shrinking set of unconverged elements. Where ``f(a) >= 0`` the result is ``a``, where
-    ``f(b) <= 0`` it is ``b``. Otherwise it stops when the bracket is narrower than about
-    ``2 xtol`` or a residual is at most ``ftol``, and returns the bracket end with the
-    smaller residual; the worst case is bisection's.
-    """
-    out = np.empty(a.shape)
-    low = fa >= 0
-    high = ~low & (fb <= 0)
-    out[low] = a[low]
-    out[high] = b[high]
-    idx = np.flatnonzero(~(low | high))
-    x1, x2, f1, f2 = b[idx], a[idx], fb[idx], fa[idx]  # x1 newest point, [x1, x2] brackets
-    x3, f3 = x2, f2
-    args = tuple(x[idx] for x in args)
-    t = np.clip(f1 / (f1 - f2), 0.01, 0.99)  # first step: regula falsi
-    for _ in range(max_iter):
-        if idx.size == 0:
-            break
-        xt = x1 + t * (x2 - x1)
-        ft = f(xt, *args)
-        same = np.sign(ft) == np.sign(f1)
-        x3 = np.where(same, x1, x2)
-        f3 = np.where(same, f1, f2)
-        x2 = np.where(same, x2, x1)
-        f2 = np.where(same, f2, f1)
-        x1, f1 = xt, ft
-        best1 = np.abs(f1) < np.abs(f2)
-        xm = np.where(best1, x1, x2)
-        fm = np.where(best1, f1, f2)
-        tol = 4 * np.finfo(float).eps * np.abs(xm) + xtol
-        with np.errstate(divide="ignore", invalid="ignore"):  # NaN/inf steps are not taken
-            tl = tol / np.abs(x2 - x1)
-            done = (tl > 0.5) | (np.abs(fm) <= ftol)
-            xi = (x1 - x2) / (x3 - x2)
-            phi = (f1 - f2) / (f3 - f2)
-            iqi = (phi**2 < xi) & ((1 - phi) ** 2 < 1 - xi)
-            t_iqi = f1 / (f2 - f1) * f3 / (f2 - f3) + (x3 - x1) / (x2 - x1) * f1 / (
-                f3 - f1
-            ) * f2 / (f3 - f2)
-        t = np.clip(np.where(iqi & np.isfinite(t_iqi), t_iqi, 0.5), tl, 1 - tl)
-        if np.any(done):
-            out[idx[done]] = xm[done]
-            keep = ~done
-            idx, x1, x2, x3, f1, f2, f3, t = (x[keep] for x in (idx, x1, x2, x3, f1, f2, f3, t))
-            args = tuple(x[keep] for x in args)
-    if idx.size:  # pragma: no cover - bisection alone converges well within max_iter
-        raise RuntimeError("rssi_ranging root finder did not converge")
-    return out
