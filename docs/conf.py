@@ -96,6 +96,7 @@ API_MODULES = [
     ("hexloc.selection.geometry", "Geometry-aware selection"),
     ("hexloc.measurement", "TDoA measurement models"),
     ("hexloc.measurement.waveform", "The waveform model"),
+    ("hexloc.measurement.links", "Ranging stds and weights of the selected links"),
     ("hexloc.solvers", "Position solvers"),
     ("hexloc.solvers.gd", "Gradient descent"),
     ("hexloc.solvers.gauss_newton", "Gauss-Newton"),
@@ -107,6 +108,8 @@ API_MODULES = [
     ("hexloc.flight.trajectory", "Trajectories"),
     ("hexloc.flight.channel", "Spatially consistent links"),
     ("hexloc.flight.clock", "Node clocks"),
+    ("hexloc.flight.trackers", "Tracker registry"),
+    ("hexloc.flight.cv_model", "The filters' motion, measurement and gate models"),
     ("hexloc.flight.tracking", "The EKF"),
     ("hexloc.flight.clock_ekf", "The EKF with clock states"),
     ("hexloc.flight.simulate", "Flight batches"),
@@ -120,10 +123,11 @@ API_MODULES = [
     ("hexloc.locate.export", "A simulated flight of the paper's system as a log"),
     ("hexloc.plugins", "Plugins"),
     ("hexloc.errors", "Errors"),
-    ("hexloc.experiment", "Experiment engine"),
     ("hexloc.config", "Run configuration"),
+    ("hexloc.experiment", "Experiment engine"),
     ("hexloc.experiment.schema", "Row schema"),
     ("hexloc.experiment.pipeline", "Pipeline steps"),
+    ("hexloc.experiment.chunk", "What both pipelines build a chunk from"),
     ("hexloc.experiment.runner", "Runner"),
     ("hexloc.experiment.executors", "Executors"),
     ("hexloc.experiment.store", "Run directory"),
@@ -167,13 +171,21 @@ def _write_api_pages() -> None:
     api.mkdir(exist_ok=True)
     present = [(n, t) for n, t in API_MODULES if _find_spec(n) is not None]
     modules = {n: importlib.import_module(n) for n, _ in present}
+    # An object whose own module has no page is described on the first page (in the
+    # order above) that offers it.
+    owner: dict[int, str] = {}
+    for name, _ in present:
+        for attr in _public_names(modules[name]):
+            obj = getattr(modules[name], attr, None)
+            if getattr(obj, "__module__", None) not in modules:
+                owner.setdefault(id(obj), name)
     for name, _ in present:
         module = modules[name]
         exclude = []
         for attr in _public_names(module):
             obj = getattr(module, attr, None)
             home = getattr(obj, "__module__", None)
-            if home != name and home in modules:
+            if home != name and (home in modules or owner.get(id(obj), name) != name):
                 exclude.append(attr)
             elif isinstance(obj, types.GenericAlias):
                 # A type alias (e.g. ``ChunkRecord = dict[str, Any]``): autodoc would

@@ -1,4 +1,4 @@
-"""The tracker registry: a config's ``trackers = [{ kind = ... }]`` names one of these.
+"""The tracker registry: the filter kinds a config's ``trackers`` can name.
 
 An entry is a tracker's parameter class (a frozen dataclass whose fields are its options,
 the options schema a config checks, and whose ``__post_init__`` refuses bad values in one
