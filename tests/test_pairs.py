@@ -184,6 +184,72 @@ def test_per_row_least_squares_is_efficient():
     )
 
 
+@pytest.mark.parametrize("method", ["gd", "chan"])
+@pytest.mark.parametrize("alt_std", [None, 0.02], ids=["no-altimeter", "altimeter"])
+@pytest.mark.parametrize("sd", [0.01, 0.1])
+def test_gd_and_chan_on_per_row_errors_sit_on_the_bound(method, alt_std, sd):
+    """20 arbitrary ordered pairs of the room, independent per-row errors: the descent and
+    Chan & Ho on the weighted star values reach the pairwise CRLB (chan within 10 %, its
+    closed form's second-order terms; measured 0.98-1.04)."""
+    rng = np.random.default_rng(11)
+    t_n = 1000
+    every = np.array([(i, j) for i in range(8) for j in range(8) if i != j])
+    pairs = every[rng.permutation(len(every))[:20]]
+    p = rng.uniform([-2, -3, 0.5], [3, 2.5, 2.0], (t_n, 3))
+    a = np.broadcast_to(ROOM, (t_n, 8, 3)).copy()
+    d = _rd(a, p, pairs) + sd * rng.normal(size=(t_n, len(pairs)))
+    alt = None if alt_std is None else p[:, 2] + alt_std * rng.normal(size=t_n)
+    x0 = p + rng.normal(0, 0.5, (t_n, 3))
+    got = solve_pairs(method, a, pairs, d, pair_std=sd, x0=x0, altitude=alt,
+                      altitude_std=alt_std)  # fmt: skip
+    assert got.converged.all()
+    rmse = np.sqrt(np.mean(np.sum((got.position - p) ** 2, axis=1)))
+    crlb = tdoa_crlb_pairs(a, pairs, p, pair_std=sd, altitude_std=alt_std)
+    ratio = rmse / np.sqrt(np.mean(np.trace(crlb, axis1=1, axis2=2)))
+    assert ratio < (1 + EFFICIENCY_RTOL if method == "gd" else 1.1), ratio
+    assert ratio > 1 - EFFICIENCY_RTOL
+
+
+@pytest.mark.parametrize("method", ["gd", "chan"])
+def test_per_row_errors_on_a_star_are_the_star_solver(method):
+    """Pairs (0, n) with independent per-row errors are the star problem whose reference
+    has no error of its own: the pairwise method gives the star solver's answer."""
+    rng = np.random.default_rng(12)
+    t_n = 50
+    pairs = np.stack([np.zeros(7, int), np.arange(1, 8)], -1)
+    p = rng.uniform([-2, -3, 0.5], [3, 2.5, 2.0], (t_n, 3))
+    a = np.broadcast_to(ROOM, (t_n, 8, 3)).copy()
+    sd = rng.uniform(0.02, 0.1, (t_n, 7))
+    d = _rd(a, p, pairs) + sd * rng.normal(size=sd.shape)
+    x0 = p + 0.3
+    got = solve_pairs(method, a, pairs, d, pair_std=sd, x0=x0)
+    std = np.concatenate([np.full((t_n, 1), 1e-9), sd], axis=1)
+    ref = solve(method, a, d, range_std=std, x0=x0)
+    np.testing.assert_allclose(got.position, ref.position, atol=1e-6)
+
+
+def test_gd_on_per_row_errors_matches_scipy_and_comes_back_from_far():
+    """The descent's minimum is SciPy's; from the KIT-ISAS start (9, 8, 2) on 100
+    sensors every trial converges, to Gauss-Newton's estimate."""
+    a, _, r, cons, _, x0 = _kit(t_n=200, seed=4)
+    d = r[:, cons[:, 1]] - r[:, cons[:, 0]]
+    gd = solve_pairs("gd", a, cons, d, pair_std=1.0, x0=x0)
+    gn = solve_pairs("gauss_newton", a, cons, d, pair_std=1.0, x0=x0)
+    assert gd.converged.mean() >= 0.995 and not np.any(gd.converged & ~np.isfinite(gd.cost))
+    both = gd.converged & gn.converged
+    np.testing.assert_allclose(gd.position[both], gn.position[both], atol=1e-4)
+    for t in range(3):
+
+        def res(x, t=t):
+            h = np.linalg.norm(x - a[t, cons[:, 1]], axis=1) - np.linalg.norm(
+                x - a[t, cons[:, 0]], axis=1
+            )
+            return d[t] - h
+
+        ref = least_squares(res, x0[t], xtol=1e-14, ftol=1e-14, gtol=1e-14).x
+        np.testing.assert_allclose(gd.position[t], ref, atol=1e-5)
+
+
 @pytest.mark.parametrize("method", ["huber", "tukey", "fde"])
 def test_robust_methods_refuse_gross_rows(method):
     """10 % of rows off by 2-5 m: the robust fix stays near the clean one."""
@@ -221,7 +287,11 @@ def test_unbatched_call_and_errors():
         solve_pairs("gauss_newton", ROOM, [[0, 1], [2, 3], [4, 5], [6, 7]], np.zeros(4),
                     range_std=np.ones(8), x0=np.zeros(3))  # fmt: skip
     with pytest.raises(ValueError, match="per-anchor errors"):
-        solve_pairs("chan", ROOM, pairs, d, pair_std=0.1, x0=np.zeros(3))
+        solve_pairs("pseudorange", ROOM, pairs, d, pair_std=0.1, x0=np.zeros(3))
+    with pytest.raises(ValueError, match="no option 'xtol'"):
+        solve_pairs("gd", ROOM, pairs, d, pair_std=0.1, x0=np.zeros(3), xtol=1e-3)
+    with pytest.raises(ValueError, match="needs altitude"):
+        solve_pairs("chan_altitude", ROOM, pairs, d, pair_std=0.1, x0=np.zeros(3))
     with pytest.raises(ValueError, match="not both"):
         solve_pairs("gauss_newton", ROOM, pairs, d, pair_std=0.1, range_std=np.ones(8),
                     x0=np.zeros(3))  # fmt: skip

@@ -27,7 +27,9 @@ connected pair set is *exactly* the star problem of its anchors with the values
 :math:`\operatorname{cov}\mathbf{d} = \operatorname{diag}(s_k^2)`. The compiled pairwise kernel
 (:mod:`hexloc.solvers._pairs_jit`) solves it: least squares (``gauss_newton``/``lm``), the
 M-estimators ``huber`` and ``tukey`` (each row its own residual, so one multipath row is
-down-weighted alone), and fault detection and exclusion (``fde``) on the rows.
+down-weighted alone), and fault detection and exclusion (``fde``) on the rows; ``gd`` and
+Chan & Ho (``chan``, ``chan_altitude``) run on the weighted star values that a connected
+pair set is a sufficient statistic for (:mod:`hexloc.solvers._pairs_methods`).
 
 The Jacobian row of pair :math:`k` is :math:`(\mathbf{u}_{j_k} - \mathbf{u}_{i_k})^T`, the
 bound :func:`hexloc.bounds.tdoa_crlb_pairs`.
@@ -47,6 +49,14 @@ __all__ = ["PAIR_METHODS", "PairSolution", "reduce_to_star", "solve_pairs"]
 
 #: Methods of the per-pair-error kernel and their loss codes.
 PAIR_METHODS = {"gauss_newton": 0, "lm": 0, "huber": 1, "tukey": 2, "fde": 3}
+
+#: Methods solved on per-pair errors outside the kernel, with their options and defaults
+#: (:mod:`hexloc.solvers._pairs_methods`).
+OTHER_PAIR_METHODS = {
+    "gd": {"max_iter": 1000, "gtol": 1e-10, "c1": 1e-4, "alpha_range": (1e-3, 1e3)},
+    "chan": {"n_reweight": 3},
+    "chan_altitude": {"n_reweight": 3},
+}
 
 #: Options of the per-pair kernel and their defaults.
 PAIR_OPTIONS = {
@@ -212,8 +222,10 @@ def solve_pairs(
         With ``range_std``: any registered solver (the pair set is reduced exactly to its
         star problem, see :func:`reduce_to_star`). With ``pair_std`` (or neither, which
         means equal per-pair errors): ``"gauss_newton"`` (``"lm"``), ``"huber"``,
-        ``"tukey"`` (least squares, then Huber, then Tukey from the Huber estimate) or
-        ``"fde"``.
+        ``"tukey"`` (least squares, then Huber, then Tukey from the Huber estimate),
+        ``"fde"``, ``"gd"`` or ``"chan"`` (``"chan_altitude"``; on the weighted star values
+        the pairs are a sufficient statistic for, see
+        :mod:`hexloc.solvers._pairs_methods`).
     anchors : array_like, [T, M, 3] or [M, 3]
         Anchor positions. [m]
     pairs : array_like of int, [T, K, 2] or [K, 2]
@@ -319,10 +331,13 @@ def _solve_pair_errors(method, anchors, pairs, range_diff, pair_std, x0, altitud
     from hexloc.solvers._core import RUNAWAY_FACTOR
     from hexloc.solvers._pairs_jit import pairs_kernel
 
+    if method in OTHER_PAIR_METHODS:
+        return _solve_pair_errors_other(method, anchors, pairs, range_diff, pair_std, x0,
+                                        altitude, altitude_std, mask, options)  # fmt: skip
     if method not in PAIR_METHODS:
         raise ValueError(
             f"solver {method!r} takes pairs with per-anchor errors (range_std) only; with "
-            f"per-row errors use one of {sorted(PAIR_METHODS)}"
+            f"per-row errors use one of {sorted([*PAIR_METHODS, *OTHER_PAIR_METHODS])}"
         )
     for key in options:
         if key not in PAIR_OPTIONS:
@@ -425,4 +440,91 @@ def _solve_pair_errors(method, anchors, pairs, range_diff, pair_std, x0, altitud
         covariance=cov,
         row_weight=np.where(ok[:, None], row_w, 0.0),
         residual=np.where(ok[:, None], resid, np.nan),
+    )
+
+
+def _solve_pair_errors_other(method, anchors, pairs, range_diff, pair_std, x0, altitude,
+                             altitude_std, mask, options):  # fmt: skip
+    """``gd`` and Chan & Ho on per-pair errors (:mod:`hexloc.solvers._pairs_methods`)."""
+    from hexloc.solvers._pairs_methods import chan_pairs, gd_pairs, pair_cost
+
+    defaults = OTHER_PAIR_METHODS[method]
+    for key in options:
+        if key not in defaults:
+            raise ValueError(
+                f"solver {method!r} on pairs has no option {key!r} (it takes {list(defaults)})"
+            )
+    opt = {**defaults, **options}
+    for key, low in (("max_iter", 1), ("n_reweight", 0)):
+        v = opt.get(key, low)
+        if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < low:
+            raise ValueError(f"solver option {key} = {v!r} must be an integer >= {low}")
+    if method == "chan_altitude" and altitude is None:
+        raise ValueError("method 'chan_altitude' needs altitude and altitude_std")
+    anchors, pi, pj, d, used = _inputs(anchors, pairs, range_diff, mask)
+    t_n, k_n = d.shape
+    std = np.ones((t_n, k_n)) if pair_std is None else _batch("pair_std", pair_std, (t_n, k_n))
+    if np.any(used & ~(std > 0)):
+        raise ValueError("pair_std must be positive and finite in every used row")
+    x0 = _batch("x0", x0, (t_n, 3))
+    t = np.arange(t_n)[:, None]
+    used &= np.isfinite(d) & np.isfinite(std)
+    used &= np.all(np.isfinite(anchors[t, pi]), -1) & np.all(np.isfinite(anchors[t, pj]), -1)
+    w = np.where(used, 1.0 / np.where(used, std, 1.0) ** 2, 0.0)
+    if altitude is not None:
+        h = _batch("altitude", altitude, (t_n,))
+        sh = _batch("altitude_std", altitude_std, (t_n,))
+        alt_ok = np.isfinite(h) & np.isfinite(sh) & (sh > 0)
+        alt = np.where(alt_ok, h, 0.0)
+        alt_w = np.where(alt_ok, 1.0 / np.where(alt_ok, sh, 1.0) ** 2, 0.0)
+    else:
+        alt, alt_w = np.zeros(t_n), np.zeros(t_n)
+    clean = np.where(np.isfinite(anchors), anchors, 0.0)
+    pairs_used = np.stack([pi, pj], -1)
+    _, _, _, _, order, groups = reduce_to_star(
+        clean, pairs_used, np.where(used, d, 0.0), np.ones(anchors.shape[:2]), used
+    )
+    ref, connected = order[:, 0], groups == 1
+    # centre each trial on its reference anchor, for conditioning (heights as they are)
+    origin = clean[np.arange(t_n), ref].copy()
+    origin[:, 2] = 0.0
+    a = clean - origin[:, None, :]
+    x0c = x0 - origin
+    good_x0 = np.all(np.isfinite(x0), axis=1)
+
+    def closed_form():
+        return chan_pairs(a, pi, pj, d, w, np.where(good_x0[:, None], x0c, 0.0), alt, alt_w,
+                          ref, connected, n_reweight=int(opt.get("n_reweight", 3)))[0]  # fmt: skip
+
+    if method == "gd":
+        pos, conv, iters = gd_pairs(
+            a, pi, pj, d, w, np.where(good_x0[:, None], x0c, np.nan), alt, alt_w, closed_form,
+            max_iter=int(opt["max_iter"]), gtol=float(opt["gtol"]), c1=float(opt["c1"]),
+            alpha_range=opt["alpha_range"],
+        )  # fmt: skip
+        conv &= good_x0
+    else:
+        pos = closed_form()
+        conv = np.all(np.isfinite(pos), axis=1)
+        iters = np.where(conv, 2, 0)
+    fin = np.all(np.isfinite(pos), axis=1)
+    safe = np.where(fin[:, None], pos, 0.0)
+    cost, _, normal = pair_cost(a, pi, pj, d, w, alt, alt_w, safe)
+    # identifiable at the estimate: the information matrix is well conditioned
+    eig = np.linalg.eigvalsh(np.where(fin[:, None, None], normal, np.eye(3)))
+    ident = fin & (eig[:, 0] > 1e-12 * np.maximum(eig[:, 2], 1e-300))
+    cov = np.full((t_n, 3, 3), np.nan)
+    if ident.any():
+        cov[ident] = np.linalg.inv(normal[ident])
+    position = np.where(fin[:, None], pos + origin, np.nan)
+    h_mod, _ = _model(anchors, pi, pj, np.where(fin[:, None], position, 0.0))
+    return PairSolution(
+        position=position,
+        converged=conv & ident,
+        iterations=np.asarray(iters, dtype=int),
+        cost=np.where(fin, cost, np.nan),
+        n_excluded=np.zeros(t_n, dtype=int),
+        covariance=cov,
+        row_weight=np.where(fin[:, None], used.astype(float), 0.0),
+        residual=np.where(fin[:, None] & used, d - h_mod, np.nan),
     )
