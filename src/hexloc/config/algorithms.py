@@ -45,13 +45,7 @@ class TrackerConfig(_Model):
     EKF, every other key an option of :class:`EkfConfig`, which also offers clock states
     and a numpy backend)."""
 
-    model_config = ConfigDict(
-        extra="allow",
-        frozen=True,
-        validate_default=True,
-        allow_inf_nan=False,
-        use_attribute_docstrings=True,
-    )
+    model_config = ConfigDict(extra="allow")  # the rest of _Model's settings stand
 
     name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_\-]+$")] = "ekf"
     """Label of the tracker's rows (column ``tracker``)."""
@@ -158,13 +152,7 @@ class SelectorConfig(_Model):
     all. ``oracle`` takes, per trial, the fixed N with the lowest error.
     """
 
-    model_config = ConfigDict(
-        extra="allow",
-        frozen=True,
-        validate_default=True,
-        allow_inf_nan=False,
-        use_attribute_docstrings=True,
-    )
+    model_config = ConfigDict(extra="allow")  # the rest of _Model's settings stand
 
     name: str
     """A registered selector (``fixed``, ``alg1``, ``objective``, ``crlb_greedy``,

@@ -47,13 +47,7 @@ class FlightConfig(_Model):
     changes no number, only speed and memory).
     """
 
-    model_config = ConfigDict(
-        extra="allow",
-        frozen=True,
-        validate_default=True,
-        allow_inf_nan=False,
-        use_attribute_docstrings=True,
-    )
+    model_config = ConfigDict(extra="allow")  # the rest of _Model's settings stand
 
     trajectory: str = "line"
     """Trajectory kind: ``line``, ``waypoints``, ``lawnmower`` or ``random_waypoint``."""

@@ -65,7 +65,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from hexloc.constants import SPEED_OF_LIGHT
 from hexloc.flight.clock import ClockParams
-from hexloc.flight.cv_model import _dt, _kernel_array, gate_threshold
+from hexloc.flight.cv_model import _dt, _kernel_array, altitude_update, gate_threshold
 from hexloc.flight.tracking import EkfParams
 
 __all__ = ["ClockTdoaEkf", "clock_prior", "warm_up"]
@@ -377,19 +377,7 @@ class ClockTdoaEkf:
     def update_altitude(self, altitude: ArrayLike, altitude_std: float | ArrayLike) -> None:
         """Altimeter update with readings ``[T]`` and std :math:`\\sigma_h` [m] (a trial
         whose reading is not finite is left as it is)."""
-        n = self.n_trials
-        z = np.broadcast_to(np.asarray(altitude, dtype=float), (n,))
-        var = np.broadcast_to(np.asarray(altitude_std, dtype=float), (n,)) ** 2
-        ok = np.isfinite(z) & np.all(np.isfinite(self.x), axis=1)
-        s = self.P[:, 2, 2] + var
-        k = self.P[:, :, 2] / s[:, None]  # [T, D]
-        y = np.where(ok, z - self.x[:, 2], 0.0)
-        a = self.P - k[:, :, None] * self.P[:, None, 2, :]
-        p_new = (
-            a - a[:, :, 2:3] * k[:, None, :] + var[:, None, None] * k[:, :, None] * k[:, None, :]
-        )
-        self.x = np.where(ok[:, None], self.x + k * y[:, None], self.x)
-        self.P = np.where(ok[:, None, None], p_new, self.P)
+        self.x, self.P = altitude_update(self.x, self.P, altitude, altitude_std)
 
     def step(
         self,

@@ -34,6 +34,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
+    "altitude_update",
     "cv_process_noise",
     "cv_transition",
     "gate_threshold",
@@ -135,3 +136,35 @@ def gate_threshold(probability: float, max_dof: int) -> NDArray[np.float64]:
 
         out[1:] = chi2.ppf(probability, np.arange(1, max_dof + 1))
     return out
+
+
+def altitude_update(
+    x: NDArray[np.float64], p: NDArray[np.float64], altitude: ArrayLike, altitude_std: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    r"""The batched altimeter update of a state whose third component is the height.
+
+    Scalar update, :math:`H = e_z`: :math:`S = P_{zz} + \sigma_h^2`, :math:`K = P e_z / S`,
+    Joseph's form :math:`(I - K e_z^T) P (I - K e_z^T)^T + \sigma_h^2 K K^T` written out.
+    A trial whose reading or state is not finite is left as it is.
+
+    Parameters
+    ----------
+    x : ndarray, [T, D]
+    p : ndarray, [T, D, D]
+    altitude, altitude_std : array_like, [T] or scalar
+        Readings and their std. [m]
+
+    Returns
+    -------
+    (x, P), the updated state and covariance.
+    """
+    n = x.shape[0]
+    z = np.broadcast_to(np.asarray(altitude, dtype=float), (n,))
+    var = np.broadcast_to(np.asarray(altitude_std, dtype=float), (n,)) ** 2
+    ok = np.isfinite(z) & np.all(np.isfinite(x), axis=1)
+    s = p[:, 2, 2] + var
+    k = p[:, :, 2] / s[:, None]  # [T, D]
+    y = np.where(ok, z - x[:, 2], 0.0)
+    a = p - k[:, :, None] * p[:, None, 2, :]
+    p_new = a - a[:, :, 2:3] * k[:, None, :] + var[:, None, None] * k[:, :, None] * k[:, None, :]
+    return np.where(ok[:, None], x + k * y[:, None], x), np.where(ok[:, None, None], p_new, p)

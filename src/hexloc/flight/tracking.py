@@ -74,6 +74,7 @@ from hexloc._validate import check_fields, limits
 from hexloc.flight.cv_model import (
     _dt,
     _kernel_array,
+    altitude_update,
     cv_process_noise,
     cv_transition,
     gate_threshold,
@@ -474,21 +475,7 @@ class TdoaEkf:
             z, sd = _kernel_array(altitude, (n,)), _kernel_array(altitude_std, (n,))
             self.x, self.P = altitude_kernel(*self._state(), z, sd)
             return
-        z = np.broadcast_to(np.asarray(altitude, dtype=float), (n,))
-        sd = np.broadcast_to(np.asarray(altitude_std, dtype=float), (n,))
-        ok = np.isfinite(z) & np.all(np.isfinite(self.x), axis=1)
-        # Scalar update, H = e_z: S = P_zz + sigma_h^2, K = P e_z / S; Joseph's form
-        # (I - K e_z^T) P (I - K e_z^T)^T + sigma_h^2 K K^T written out.
-        var = sd**2
-        s = self.P[:, 2, 2] + var
-        k = self.P[:, :, 2] / s[:, None]  # [T, 6]
-        y = np.where(ok, z - self.x[:, 2], 0.0)
-        a = self.P - k[:, :, None] * self.P[:, None, 2, :]
-        p_new = (
-            a - a[:, :, 2:3] * k[:, None, :] + var[:, None, None] * k[:, :, None] * k[:, None, :]
-        )
-        self.x = np.where(ok[:, None], self.x + k * y[:, None], self.x)
-        self.P = np.where(ok[:, None, None], p_new, self.P)
+        self.x, self.P = altitude_update(self.x, self.P, altitude, altitude_std)
 
     def step(
         self,
