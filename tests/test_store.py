@@ -16,6 +16,7 @@ import pytest
 import hexloc
 from hexloc.experiment import ConfigError, RunStore, parse_config, run
 from hexloc.experiment import store as store_mod
+from hexloc.experiment import store_chunks as store_chunks_mod
 from hexloc.experiment.executors import LocalExecutor
 from hexloc.experiment.runner import RunWarning
 from hexloc.experiment.store import StoreError, encode_table
@@ -56,7 +57,7 @@ class _Fault:
 
     def __init__(self, monkeypatch, at: int, err: int) -> None:
         self.calls = 0
-        real = store_mod.write_new
+        real = store_chunks_mod.write_new
 
         def write(path, data, *, sync=False):
             if os.path.basename(path).startswith(".chunk-"):
@@ -66,7 +67,7 @@ class _Fault:
                 self.calls += 1
             return real(path, data, sync=sync)
 
-        monkeypatch.setattr(store_mod, "write_new", write)
+        monkeypatch.setattr(store_chunks_mod, "write_new", write)
 
 
 # -- constant cost per chunk ---------------------------------------------------------------
