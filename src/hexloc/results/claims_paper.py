@@ -1,0 +1,376 @@
+"""The paper's claims C1-C4, one evaluator each, on pooled group statistics.
+
+Each ``_cN`` takes the groups its claim compares (pooled by :func:`hexloc.results.claims.
+compute_claims`, which selects the variant and calls them) and returns a
+:class:`~hexloc.results.claim_types.Claim` with its evidence: the margins by which the
+claim holds or fails, and their 95 % noise half-widths, paired where the compared groups
+share their trials (see :mod:`hexloc.results.claims`).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from hexloc.results import claim_types as ct
+from hexloc.results import stats
+from hexloc.results.claim_types import Claim, Counts, Interval, _ci, _f
+
+_EXCLUDED_C3 = (30.0, 60.0)
+
+
+def _noise(a_lo: Any, a_hi: Any, b_lo: Any, b_hi: Any) -> float | None:
+    """95 % half-width of a difference of two RMSEs, treating them as independent (the
+    compared results are paired, so this overstates the noise: a conservative yardstick)."""
+    try:
+        return _f(math.hypot((a_hi - a_lo) / 2, (b_hi - b_lo) / 2))
+    except TypeError:
+        return None
+
+
+def _paired_noise(
+    paired: pd.DataFrame | None,
+    a: tuple[str, int | None],
+    b: tuple[str, int | None],
+    by: list[str],
+) -> dict[tuple, tuple[float | None, float | None, Interval, int]]:
+    """Paired comparisons of selector ``a`` minus ``b`` (name, fixed N or None for any)
+    in ``paired`` (already one experiment, variant and delta_los range), pooled over the
+    sweep points of each ``by`` value: ``{by values: (RMSE half-width [m], MSE
+    difference [m^2], its 95 % interval, paired trials)}``."""
+    if paired is None or paired.empty:
+        return {}
+
+    def side(df: pd.DataFrame, s: str, sel: tuple[str, int | None]) -> pd.Series:
+        ok = df[f"selector_{s}"] == sel[0]
+        if sel[1] is not None:
+            ok &= df[f"n_fixed_{s}"] == sel[1]
+        return ok
+
+    same = paired[
+        (paired["solver_a"] == paired["solver_b"]) & (paired["weights_a"] == paired["weights_b"])
+    ]
+    fwd = same[side(same, "a", a) & side(same, "b", b)]
+    rev = same[side(same, "a", b) & side(same, "b", a)].rename(columns={"sa": "sb", "sb": "sa"})
+    both = pd.concat([fwd, rev])
+    if both.empty:
+        return {}
+    pooled = both.groupby(by)[stats.PAIRED_COLUMNS].sum().reset_index()
+    st = stats.paired_finalize(pooled)
+    out = {}
+    for r in st.itertuples(index=False):
+        k = tuple(float(getattr(r, c)) for c in by)
+        out[k] = (
+            _f(r.rmse_diff_half),
+            _f(r.mse_diff),
+            _ci(r.mse_diff_lo, r.mse_diff_hi),
+            int(r.n_pair),
+        )
+    return out
+
+
+def _resolved(margin: float | None, noise: float | None) -> bool:
+    """Whether the deciding margin is larger than its 95 % noise half-width."""
+    if margin is None or noise is None:
+        return False
+    return abs(margin) > noise
+
+
+def _not_evaluated(cid: str, why: str) -> Claim:
+    return Claim(cid, supported=False, evaluated=False, summary=f"not evaluated: {why}")
+
+
+def _counts(df: pd.DataFrame) -> Counts:
+    return Counts(
+        int(df["trials"].sum()), int(df["nonfinite"].sum()), int(df["not_converged"].sum())
+    )
+
+
+def _best_fixed(fixed: pd.DataFrame) -> pd.DataFrame:
+    ok = fixed[np.isfinite(fixed["rmse"])]
+    idx = ok.groupby(["h_uav", "spacing"])["rmse"].idxmin()
+    return ok.loc[idx].sort_values(["h_uav", "spacing"])
+
+
+def _hr(h: float, r: float) -> str:
+    return f"(h={h:g}, R={r:g})"
+
+
+def _c1(fixed: pd.DataFrame, paired: pd.DataFrame | None = None) -> Claim:
+    if fixed.empty:
+        return _not_evaluated("C1", "no fixed-N rows at delta_los = 0")
+    n_lo, n_hi = int(fixed["n_fixed"].min()), int(fixed["n_fixed"].max())
+    if n_hi - n_lo < 2:
+        return _not_evaluated("C1", f"fixed N only {n_lo}..{n_hi}: no interior N")
+    per = []
+    for b in _best_fixed(fixed).itertuples():
+        here = fixed[(fixed["h_uav"] == b.h_uav) & (fixed["spacing"] == b.spacing)]
+        at_hi = here[here["n_fixed"] == n_hi]
+        r_hi = float(at_hi["rmse"].iloc[0]) if len(at_hi) else math.nan
+        noise = (
+            _noise(b.rmse_lo, b.rmse_hi, at_hi["rmse_lo"].iloc[0], at_hi["rmse_hi"].iloc[0])
+            if len(at_hi)
+            else None
+        )
+        pn = _paired_noise(paired, ("fixed", int(b.n_fixed)), ("fixed", n_hi), ["h_uav", "spacing"])
+        p = pn.get((float(b.h_uav), float(b.spacing)))
+        if p is not None:
+            noise = p[0]
+        per.append(
+            ct.BestFixedN(
+                h_uav=float(b.h_uav),
+                spacing=float(b.spacing),
+                best_n=int(b.n_fixed),
+                rmse_best=_f(b.rmse),
+                rmse_best_ci=_ci(b.rmse_lo, b.rmse_hi),
+                n_max=n_hi,
+                rmse_n_max=_f(r_hi),
+                gain_vs_n_max=_f(r_hi - b.rmse),
+                noise=noise,
+                interior=bool(n_lo < b.n_fixed < n_hi),
+                # the largest N minus the best, as gain_vs_n_max
+                paired_mse_diff=None if p is None or p[1] is None else _f(-p[1]),
+                paired_mse_ci=(None, None) if p is None else _neg(p[2]),
+            )
+        )
+    best_ns = sorted({p.best_n for p in per})
+    interior = [p for p in per if p.interior]
+    differs = len(best_ns) > 1
+    ok = differs and bool(interior)
+    listed = ", ".join(f"{_hr(p.h_uav, p.spacing)} N={p.best_n}" for p in per)
+    parts = [f"best fixed N per (h, R): {listed}"]
+    if not differs:
+        parts.append(f"the same N = {best_ns[0]} everywhere")
+    if not interior:
+        parts.append(f"no best N strictly inside {n_lo}..{n_hi}")
+    else:
+        g = max(interior, key=lambda p: p.gain_vs_n_max or 0.0)
+        parts.append(
+            f"{len(interior)} of {len(per)} interior; largest gain over N = {n_hi}: "
+            f"{g.gain_vs_n_max:.3f} m at {_hr(g.h_uav, g.spacing)}"
+        )
+    ev = ct.C1Evidence(
+        n_range=(n_lo, n_hi),
+        distinct_best_n=tuple(best_ns),
+        n_interior=len(interior),
+        resolved=any((p.gain_vs_n_max or 0.0) > (p.noise or math.inf) for p in interior),
+        per_config=tuple(per),
+    )
+    text = ("supported: " if ok else "not supported: ") + "; ".join(parts)
+    return Claim("C1", ok, True, text, evidence=ev, counts=_counts(fixed))
+
+
+def _c2(fixed: pd.DataFrame) -> Claim:
+    if fixed.empty:
+        return _not_evaluated("C2", "no fixed-N rows at delta_los = 0")
+    best = _best_fixed(fixed)
+    hs = sorted(best["h_uav"].unique())
+    lo, hi = (20.0, 30.0) if {20.0, 30.0} <= set(hs) else (hs[0], hs[-1])
+    if lo == hi:
+        return _not_evaluated("C2", "only one height in the rows")
+    per = []
+    for r in sorted(best["spacing"].unique()):
+        a = best[(best["h_uav"] == lo) & (best["spacing"] == r)]
+        b = best[(best["h_uav"] == hi) & (best["spacing"] == r)]
+        if a.empty or b.empty:
+            continue
+        a, b = a.iloc[0], b.iloc[0]
+        per.append(
+            ct.HeightComparison(
+                spacing=float(r),
+                h_low=float(lo),
+                h_high=float(hi),
+                rmse_low=_f(a.rmse),
+                rmse_high=_f(b.rmse),
+                ci_low=_ci(a.rmse_lo, a.rmse_hi),
+                ci_high=_ci(b.rmse_lo, b.rmse_hi),
+                margin=_f(b.rmse - a.rmse),
+                noise=_noise(a.rmse_lo, a.rmse_hi, b.rmse_lo, b.rmse_hi),
+            )
+        )
+    if not per:
+        return _not_evaluated("C2", f"no spacing with both h = {lo:g} and {hi:g} m")
+    worst = max(per, key=lambda p: p.margin)
+    ok = all(p.margin < 0 for p in per)
+    fails = [p for p in per if p.margin >= 0]
+    if ok:
+        text = (
+            f"supported: h = {hi:g} m is better at every R; smallest advantage "
+            f"{-worst.margin:.3f} m at R = {worst.spacing:g} m"
+        )
+    else:
+        text = (
+            f"not supported at {len(fails)} of {len(per)} R: worst at R = "
+            f"{worst.spacing:g} m, where h = {hi:g} m is {worst.margin:.3f} m worse "
+            f"({worst.rmse_high:.3f} vs {worst.rmse_low:.3f} m)"
+        )
+    ev = ct.C2Evidence(
+        heights=(float(lo), float(hi)),
+        worst_margin=worst.margin,
+        worst_noise=worst.noise,
+        resolved=_resolved(worst.margin, worst.noise),
+        per_spacing=tuple(per),
+    )
+    return Claim("C2", ok, True, text, evidence=ev, counts=_counts(fixed))
+
+
+def _neg(ci: Interval) -> Interval:
+    lo, hi = ci
+    return (None if hi is None else -hi, None if lo is None else -lo)
+
+
+def _c3(st: pd.DataFrame, paired: pd.DataFrame | None = None) -> Claim:
+    fixed = st[st["selector"] == "fixed"]
+    alg = st[st["selector"] == "alg1"]
+    if fixed.empty or alg.empty:
+        return _not_evaluated("C3", "needs fixed-N and alg1 rows at delta_los = 0")
+    n_hi = int(fixed["n_fixed"].max())
+    pn = _paired_noise(paired, ("alg1", None), ("fixed", n_hi), ["h_uav", "spacing"])
+    per: list[ct.Alg1VsLargestN] = []
+    excluded: list[ct.Alg1VsLargestN] = []
+    for a in alg.sort_values(["h_uav", "spacing"]).itertuples():
+        f = fixed[
+            (fixed["h_uav"] == a.h_uav)
+            & (fixed["spacing"] == a.spacing)
+            & (fixed["n_fixed"] == n_hi)
+        ]
+        if f.empty:
+            continue
+        f = f.iloc[0]
+        p = pn.get((float(a.h_uav), float(a.spacing)))
+        rec = ct.Alg1VsLargestN(
+            h_uav=float(a.h_uav),
+            spacing=float(a.spacing),
+            n_max=n_hi,
+            rmse_alg1=_f(a.rmse),
+            rmse_alg1_ci=_ci(a.rmse_lo, a.rmse_hi),
+            rmse_n_max=_f(f.rmse),
+            rmse_n_max_ci=_ci(f.rmse_lo, f.rmse_hi),
+            rmse_margin=_f(a.rmse - f.rmse),
+            noise=p[0] if p else _noise(a.rmse_lo, a.rmse_hi, f.rmse_lo, f.rmse_hi),
+            mean_n_alg1=_f(a.mean_n, 3),
+            nonfinite_alg1=int(a.nonfinite),
+            holds=bool(a.rmse <= f.rmse and a.mean_n < n_hi),
+            paired_mse_diff=p[1] if p else None,
+            paired_mse_ci=p[2] if p else (None, None),
+        )
+        (excluded if (a.h_uav, a.spacing) == _EXCLUDED_C3 else per).append(rec)
+    if not per:
+        return _not_evaluated("C3", f"no (h, R) with both alg1 and fixed N = {n_hi}")
+    fails = [p for p in per if not p.holds]
+    worst = max(per, key=lambda p: p.rmse_margin)
+    ok = not fails
+    if ok:
+        text = (
+            f"supported at all {len(per)} (h, R): Algorithm 1 at most N = {n_hi}'s RMSE, "
+            f"closest at {_hr(worst.h_uav, worst.spacing)} ({worst.rmse_margin:+.3f} m); "
+            f"mean N {min(p.mean_n_alg1 for p in per):.1f}..{max(p.mean_n_alg1 for p in per):.1f}"
+        )
+    else:
+        bits = []
+        for p in fails:
+            why = []
+            if p.rmse_margin > 0:
+                why.append(f"RMSE {p.rmse_margin:.3f} m above N = {n_hi}")
+            if p.mean_n_alg1 >= n_hi:
+                why.append(f"mean N {p.mean_n_alg1:.2f}")
+            bits.append(f"{_hr(p.h_uav, p.spacing)}: {', '.join(why)}")
+        text = f"not supported at {len(fails)} of {len(per)} (h, R): " + "; ".join(bits)
+    ev = ct.C3Evidence(
+        n_compared=n_hi,
+        worst_rmse_margin=worst.rmse_margin,
+        worst_noise=worst.noise,
+        resolved=_resolved(worst.rmse_margin, worst.noise),
+        per_config=tuple(per),
+        excluded=tuple(excluded),
+    )
+    return Claim("C3", ok, True, text, evidence=ev, counts=_counts(alg))
+
+
+def _c4(m2: pd.DataFrame, name: str, paired: pd.DataFrame | None = None) -> Claim:
+    if m2.empty:
+        return _not_evaluated("C4", f"no rows of experiment {name!r} for this variant")
+    keys = ["h_uav", "spacing", "delta_los", "selector"]
+    st = stats.pool(m2[m2["selector"].isin(["alg1", "empirical"])], keys)
+    if set(st["selector"]) != {"alg1", "empirical"}:
+        return _not_evaluated("C4", f"{name!r} lacks alg1 or empirical rows")
+    wide = st.pivot_table(
+        index=["h_uav", "spacing", "delta_los"],
+        columns="selector",
+        values=["rmse", "rmse_lo", "rmse_hi", "mean_n", "nonfinite"],
+    ).dropna()
+    if wide.empty:
+        return _not_evaluated("C4", "alg1 and empirical share no (h, R, delta_los)")
+    d_lo = float(wide.index.get_level_values("delta_los").min())
+    pn = _paired_noise(
+        paired, ("alg1", None), ("empirical", None), ["h_uav", "spacing", "delta_los"]
+    )
+    per = []
+    for (h, r, d), w in wide.iterrows():
+        if not np.isclose(d, d_lo):
+            continue
+        p = pn.get((float(h), float(r), float(d)))
+        per.append(
+            ct.Alg1VsEmpirical(
+                h_uav=float(h),
+                spacing=float(r),
+                rmse_alg1=_f(w[("rmse", "alg1")]),
+                rmse_alg1_ci=_ci(w[("rmse_lo", "alg1")], w[("rmse_hi", "alg1")]),
+                rmse_empirical=_f(w[("rmse", "empirical")]),
+                rmse_empirical_ci=_ci(w[("rmse_lo", "empirical")], w[("rmse_hi", "empirical")]),
+                empirical_n=_f(w[("mean_n", "empirical")], 3),
+                mean_n_alg1=_f(w[("mean_n", "alg1")], 3),
+                margin=_f(w[("rmse", "alg1")] - w[("rmse", "empirical")]),
+                noise=p[0]
+                if p
+                else _noise(
+                    w[("rmse_lo", "alg1")],
+                    w[("rmse_hi", "alg1")],
+                    w[("rmse_lo", "empirical")],
+                    w[("rmse_hi", "empirical")],
+                ),
+                paired_mse_diff=p[1] if p else None,
+                paired_mse_ci=p[2] if p else (None, None),
+            )
+        )
+    margins = wide[("rmse", "alg1")] - wide[("rmse", "empirical")]
+    by_delta = (margins < 0).groupby(level="delta_los").agg(["sum", "size"])
+    mean_margin = margins.groupby(level="delta_los").mean()
+    sweep = tuple(
+        ct.DeltaSweep(
+            delta_los=_f(d, 3),
+            alg1_wins=int(row["sum"]),
+            configs=int(row["size"]),
+            mean_margin=_f(mean_margin.loc[d]),
+        )
+        for d, row in by_delta.iterrows()
+    )
+    worst = max(per, key=lambda p: p.margin)
+    fails = [p for p in per if p.margin >= 0]
+    ok = not fails
+    where = _hr(worst.h_uav, worst.spacing)
+    if ok:
+        text = (
+            f"supported at delta_los = {d_lo:+.1f}: Algorithm 1 below the empirical N at all "
+            f"{len(per)} (h, R); smallest advantage {-worst.margin:.3f} m at {where}"
+        )
+    else:
+        text = (
+            f"not supported at delta_los = {d_lo:+.1f}: Algorithm 1 is not below the "
+            f"empirical N at {len(fails)} of {len(per)} (h, R); worst at {where}, "
+            f"{worst.margin:+.3f} m ({worst.rmse_alg1:.3f} vs {worst.rmse_empirical:.3f} m)"
+        )
+    ev = ct.C4Evidence(
+        delta_los=d_lo,
+        worst_margin=worst.margin,
+        worst_noise=worst.noise,
+        resolved=_resolved(worst.margin, worst.noise),
+        per_config=tuple(per),
+        by_delta_los=sweep,
+    )
+    return Claim(
+        "C4", ok, True, text, evidence=ev, counts=_counts(st[np.isclose(st["delta_los"], d_lo)])
+    )
