@@ -8,7 +8,9 @@ node heights uniform in [0, 5] m, and the UAV horizontally uniform in the disc o
 nearest node, lies in :math:`[0, R/2]`.
 
 Arbitrary layouts (an ``(M, 2)`` or ``(M, 3)`` array, or a CSV file of node coordinates)
-are accepted wherever a hex grid is: see :func:`as_layout` and :func:`load_layout`.
+are accepted wherever a hex grid is: see :func:`as_layout` and :func:`load_layout`. The
+lattice itself is built in :mod:`hexloc.lattice`, layouts are read in :mod:`hexloc.layouts`;
+this module offers their names.
 
 Beyond the paper, :func:`draw_uav` can move the disc off the centre (by a fraction of the
 layout radius :math:`r_K`, :func:`layout_radius`, toward and past the edge, where every
@@ -28,14 +30,23 @@ References
 from __future__ import annotations
 
 import math
-import numbers
 import os
 from dataclasses import dataclass
 from functools import lru_cache
-from pathlib import Path
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from hexloc.lattice import (
+    _check_count,
+    _check_spacing,
+    _geometric_rings,
+    default_rings,
+    hex_grid,
+    hex_node_count,
+    rings_for,
+)
+from hexloc.layouts import as_layout, load_layout
 
 __all__ = [
     "PLACEMENTS",
@@ -59,180 +70,6 @@ __all__ = [
 #: UAV placements :func:`draw_uav` knows: the paper's disc (optionally moved off the centre)
 #: and the whole deployment area.
 PLACEMENTS = ("disc", "area")
-
-_MIN_NODES = 3  # fewest nodes a layout may have (a TDoA fix needs a reference and two more)
-
-
-# ----------------------------------------------------------------------------------------
-# Hexagonal lattice
-# ----------------------------------------------------------------------------------------
-
-
-def _check_spacing(spacing: float) -> float:
-    try:
-        s = float(spacing)
-    except (TypeError, ValueError):
-        raise ValueError(f"spacing = {spacing!r} must be a positive number [m]") from None
-    if not (math.isfinite(s) and s > 0):
-        raise ValueError(f"spacing = {spacing!r} must be positive and finite [m]")
-    return s
-
-
-def _check_count(value: object, name: str, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise ValueError(f"{name} = {value!r} must be an integer")
-    v = int(value)
-    if v < minimum:
-        raise ValueError(f"{name} = {v} must be >= {minimum}")
-    return v
-
-
-def hex_node_count(rings: int) -> int:
-    r"""Number of nodes of a hexagonal grid with ``rings`` rings: :math:`1 + 3K(K + 1)`."""
-    k = _check_count(rings, "rings", 0)
-    return 1 + 3 * k * (k + 1)
-
-
-def _hex_grid_unit(rings: int) -> tuple[NDArray[np.float64], NDArray[np.intp]]:
-    """Unit-spacing hex grid and the ring index of each node."""
-    corners = np.stack(
-        [np.cos(np.arange(7) * np.pi / 3), np.sin(np.arange(7) * np.pi / 3)], axis=1
-    )  # (7, 2): corner 6 == corner 0, closes the walk
-    pts = [np.zeros((1, 2))]
-    ring = [np.zeros(1, dtype=np.intp)]
-    for k in range(1, rings + 1):
-        j = np.arange(k)[:, None] / k  # (k, 1): steps along one side
-        sides = [k * (corners[i] + j * (corners[i + 1] - corners[i])) for i in range(6)]
-        pts.append(np.concatenate(sides, axis=0))
-        ring.append(np.full(6 * k, k, dtype=np.intp))
-    return np.concatenate(pts, axis=0), np.concatenate(ring)
-
-
-def hex_grid(spacing: float, rings: int) -> NDArray[np.float64]:
-    r"""Horizontal node positions of a hexagonal lattice around a centre node at the origin.
-
-    The lattice has nearest-neighbour spacing :math:`R` and :math:`K` rings, so
-    :math:`M = 1 + 3K(K + 1)` nodes. Ring :math:`k` is the hexagon with corners
-    :math:`c_i = kR\,(\cos 60^\circ i, \sin 60^\circ i)`, :math:`i = 0..5`, and :math:`k`
-    nodes per side.
-
-    Order (deterministic): the centre node first, then ring by ring (``k = 1..K``); within
-    ring :math:`k` counter-clockwise from the corner on the positive x axis, side by side,
-    node :math:`j = 0..k-1` of side :math:`i` at :math:`c_i + (j/k)(c_{i+1} - c_i)`. Ring
-    :math:`k` therefore occupies indices :math:`3k(k-1) + 1 .. 3k(k+1)`, and a rotation
-    by 60 degrees maps ring node ``q`` to ring node ``(q + k) mod 6k``.
-
-    Parameters
-    ----------
-    spacing : float
-        Nearest-neighbour distance :math:`R` (the paper's coverage). [m]
-    rings : int
-        Number of rings :math:`K` around the centre node, ``>= 0``.
-
-    Returns
-    -------
-    ndarray, [M, 2]
-        Node ``x, y``. [m]
-
-    Raises
-    ------
-    ValueError
-        If ``spacing <= 0`` or ``rings`` is negative or not an integer.
-
-    References
-    ----------
-    .. [1] Fang et al., Eq. ``eq:Dnaps`` (ring :math:`k` holds nodes
-           :math:`3k^2 - 3k + 1 < N \le 3k^2 + 3k + 1`).
-    """
-    s = _check_spacing(spacing)
-    k = _check_count(rings, "rings", 0)
-    xy, _ = _hex_grid_unit(k)
-    return s * xy
-
-
-def rings_for(n_nodes: int, spacing: float | None = None) -> int:
-    r"""Smallest number of rings :math:`K` with :math:`1 + 3K(K + 1) \ge` ``n_nodes``.
-
-    Parameters
-    ----------
-    n_nodes : int
-        Number of nodes the grid must hold, ``>= 1``.
-    spacing : float, optional
-        Grid spacing. [m] The count is scale-free, so it does not change the answer; it is
-        accepted (and validated) so that call sites can pass a scenario's spacing through.
-
-    Returns
-    -------
-    int
-        :math:`K = \lceil (\sqrt{(4n - 1)/3} - 1)/2 \rceil`, computed exactly.
-
-    See Also
-    --------
-    default_rings : the grid size the experiments use (geometric need plus a margin).
-    """
-    n = _check_count(n_nodes, "n_nodes", 1)
-    if spacing is not None:
-        _check_spacing(spacing)
-    k = max(0, math.ceil((math.sqrt((4 * n - 1) / 3) - 1) / 2) - 1)
-    while hex_node_count(k) < n:  # exact integer fix-up of the float estimate
-        k += 1
-    return k
-
-
-@lru_cache(maxsize=64)
-def _geometric_rings(n_nearest: int) -> int:
-    """Smallest K such that, for every UAV position in the R/2 disc, the ``n_nearest``
-    nearest nodes of the infinite lattice (ties included) all lie within ring K.
-
-    Scale-free, so computed at R = 1 on a dense polar grid of UAV positions over the
-    30-degree sector that the lattice's symmetry (6-fold rotation and mirror) maps onto
-    the whole disc, boundary included.
-    """
-    big = rings_for(n_nearest) + 3
-    xy, ring = _hex_grid_unit(big)
-    r = np.linspace(0.0, 0.5, 101)
-    a = np.linspace(0.0, np.pi / 6, 61)
-    rr, aa = np.meshgrid(r, a, indexing="ij")
-    p = np.stack([rr.ravel() * np.cos(aa.ravel()), rr.ravel() * np.sin(aa.ravel())], axis=1)
-    d = np.linalg.norm(p[:, None, :] - xy[None, :, :], axis=-1)  # (P, M)
-    d_n = np.partition(d, n_nearest - 1, axis=1)[:, n_nearest - 1]
-    within = d <= d_n[:, None] + 1e-9
-    need = int(np.max(np.where(within, ring[None, :], 0)))
-    if need >= big:  # pragma: no cover - the big grid is far larger than needed
-        raise RuntimeError("geometric ring search grid too small")
-    return need
-
-
-def default_rings(n_max: int = 20, margin_rings: int = 1) -> int:
-    r"""Number of rings the experiments use for at most ``n_max`` selected nodes.
-
-    The deployment needs :math:`K` "large enough that at least :math:`N_m` + a margin of
-    nodes surround the UAV". The choice here is geometric: :math:`K_g`, the smallest
-    :math:`K` such that for every UAV position in the :math:`R/2` disc the ``n_max``
-    geometrically nearest nodes of the infinite lattice all lie inside the grid, plus
-    ``margin_rings`` whole rings. The margin matters because selection ranks nodes by RSSI,
-    not by distance: a near node in deep NLOS (or with strong shadowing) ranks behind
-    farther ones, so the ``n_max`` strongest must still have alternatives beyond the
-    ``n_max`` nearest, all around the UAV.
-
-    For ``n_max = 20``: :math:`K_g = 3` (37 nodes), so the default is :math:`K = 4`
-    (61 nodes). The result is scale-free (it does not depend on :math:`R`).
-
-    Parameters
-    ----------
-    n_max : int
-        Largest number of nodes a selector may pick (:math:`N_m`, default 20), ``>= 1``.
-    margin_rings : int
-        Extra rings beyond the geometric need, ``>= 0``.
-
-    Returns
-    -------
-    int
-        :math:`K_g + ` ``margin_rings``.
-    """
-    n = _check_count(n_max, "n_max", 1)
-    m = _check_count(margin_rings, "margin_rings", 0)
-    return _geometric_rings(n) + m
 
 
 # ----------------------------------------------------------------------------------------
@@ -519,133 +356,6 @@ def draw_uav(
         out[:, :2] = c + shift + scale * (xy - c)
     out[:, 2] = h
     return out
-
-
-# ----------------------------------------------------------------------------------------
-# Custom layouts
-# ----------------------------------------------------------------------------------------
-
-
-def _validate_layout(a: NDArray[np.float64], where: str) -> NDArray[np.float64]:
-    if a.ndim != 2 or a.shape[1] not in (2, 3):
-        raise ValueError(f"{where}: layout must have shape (M, 2) or (M, 3), got {a.shape}")
-    if a.shape[0] < _MIN_NODES:
-        raise ValueError(f"{where}: layout needs at least {_MIN_NODES} nodes, got {a.shape[0]}")
-    bad = ~np.isfinite(a).all(axis=1)
-    if np.any(bad):
-        raise ValueError(f"{where}: node {int(np.argmax(bad))} has a non-finite coordinate")
-    _, first, counts = np.unique(a, axis=0, return_index=True, return_counts=True)
-    if np.any(counts > 1):
-        dup = a[first[np.argmax(counts > 1)]]
-        raise ValueError(f"{where}: duplicate node at {tuple(float(v) for v in dup)}")
-    return a
-
-
-def as_layout(layout: ArrayLike | str | os.PathLike) -> NDArray[np.float64]:
-    """Validate a node layout given as an array or as a CSV path (see :func:`load_layout`).
-
-    Parameters
-    ----------
-    layout : array_like, [M, 2] or [M, 3], or str or path-like
-        Node ``x, y[, z]`` [m], or a CSV file of them.
-
-    Returns
-    -------
-    ndarray, [M, 2] or [M, 3]
-        A float copy of the layout.
-
-    Raises
-    ------
-    ValueError
-        If the shape is not ``(M, 2)`` or ``(M, 3)``, there are fewer than 3 nodes, a
-        coordinate is not finite, or two nodes coincide (identical rows).
-    """
-    if isinstance(layout, str | os.PathLike):
-        return load_layout(layout)
-    try:
-        a = np.array(layout, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError("layout must be a numeric (M, 2) or (M, 3) array") from None
-    return _validate_layout(a, "layout")
-
-
-_HEADER_NAMES = ("x", "y", "z")
-
-
-def load_layout(path: str | os.PathLike) -> NDArray[np.float64]:
-    """Read a node layout from a CSV file.
-
-    Format: one node per line, comma-separated numbers ``x, y, z`` [m], or ``x, y`` (then
-    the result has 2 columns and :func:`draw_nodes` draws the heights). Blank lines and
-    lines starting with ``#`` are skipped. An optional header line names the columns with
-    ``x``, ``y`` and optionally ``z`` (case-insensitive, any order, each once); columns
-    are returned in ``x, y, z`` order. Without a header the first data line fixes the
-    number of columns (2 or 3) and every line must have the same.
-
-    Parameters
-    ----------
-    path : str or path-like
-        CSV file.
-
-    Returns
-    -------
-    ndarray, [M, 3] or [M, 2]
-        Node coordinates. [m]
-
-    Raises
-    ------
-    ValueError
-        One line naming the file and line number for a malformed line, e.g.
-        ``layout.csv line 4: expected 3 numbers, got 'a,b'``; or for an invalid layout
-        (see :func:`as_layout`).
-    """
-    name = os.fspath(path)
-    try:
-        text = Path(name).read_text(encoding="utf-8")
-    except OSError as e:
-        raise ValueError(f"{name}: cannot read layout ({e.strerror or e})") from None
-    order: list[int] | None = None  # permutation of file columns into x, y, z
-    n_cols: int | None = None
-    rows: list[list[float]] = []
-    for lineno, raw in enumerate(text.splitlines(), start=1):
-        line = raw.strip()
-        if not line or line.startswith("#"):
-            continue
-        fields = [f.strip() for f in line.split(",")]
-        if n_cols is None:  # first content line: a header or the first data row
-            names = [f.lower() for f in fields]
-            if all(f in _HEADER_NAMES for f in names):
-                if (
-                    len(set(names)) != len(names)
-                    or not {"x", "y"} <= set(names)
-                    or len(names) not in (2, 3)
-                ):
-                    raise ValueError(
-                        f"{name} line {lineno}: header must name x, y and optionally z "
-                        f"once each, got {line!r}"
-                    )
-                n_cols = len(names)
-                order = [names.index(c) for c in _HEADER_NAMES[:n_cols]]
-                continue
-            if len(fields) not in (2, 3):
-                raise ValueError(
-                    f"{name} line {lineno}: expected 2 or 3 numbers (x, y[, z]), got {line!r}"
-                )
-            n_cols = len(fields)
-        try:
-            if len(fields) != n_cols:
-                raise ValueError
-            vals = [float(f) for f in fields]
-            if not all(math.isfinite(v) for v in vals):
-                raise ValueError
-        except ValueError:
-            raise ValueError(
-                f"{name} line {lineno}: expected {n_cols} numbers, got {line!r}"
-            ) from None
-        rows.append(vals if order is None else [vals[i] for i in order])
-    if not rows:
-        raise ValueError(f"{name}: no nodes found")
-    return _validate_layout(np.array(rows, dtype=float), name)
 
 
 # ----------------------------------------------------------------------------------------
