@@ -16,7 +16,7 @@ from hexloc import results
 from hexloc.experiment import RunStore, parse_config
 from hexloc.experiment.executors import LocalExecutor
 from hexloc.experiment.runner import run
-from hexloc.results import io, streaming
+from hexloc.results import io, reduction, streaming
 
 
 @pytest.fixture(scope="module")
@@ -241,17 +241,17 @@ def test_key_texts_read_as_dictionaries_give_the_same_results(
 def test_codes_of_dictionary_texts_by_hand() -> None:
     a = pa.array(["b", None, "a"]).dictionary_encode()
     b = pa.DictionaryArray.from_arrays(pa.array([0, 0], pa.int32()), pa.array(["b", "c"]))
-    codes, values = streaming._dictionary_codes(pa.chunked_array([a, b]))
+    codes, values = reduction._dictionary_codes(pa.chunked_array([a, b]))
     # A null is "", the unused "c" is dropped; every row's code names its value.
     assert sorted(values) == ["", "a", "b"]
     assert [values[i] for i in codes] == ["b", "", "a", "b", "b"]
     one = pa.chunked_array([b.slice(0, 1), b.slice(1, 1)])
-    assert streaming._dictionary_codes(one) == (None, ["b"])
+    assert reduction._dictionary_codes(one) == (None, ["b"])
     nulls = pa.chunked_array([pa.nulls(3, pa.dictionary(pa.int32(), pa.string()))])
-    assert streaming._dictionary_codes(nulls) == (None, [""])
+    assert reduction._dictionary_codes(nulls) == (None, [""])
     # "" and null are one group, as when the text is read plain.
     both = pa.array(["", None, "x"]).dictionary_encode()
-    codes, values = streaming._dictionary_codes(pa.chunked_array([both]))
+    codes, values = reduction._dictionary_codes(pa.chunked_array([both]))
     assert [values[i] for i in codes] == ["", "", "x"]
     assert codes[0] == codes[1]
 
