@@ -1,10 +1,12 @@
 """Figures and report.md, from a run's compact results (:mod:`hexloc.results`).
 
     figures_model  the paper's model figures (eta surface, d2d differences)
-    figures_run    run figures: RMSE vs N, error CDFs, delta_los, Algorithm 1's N, CRLB
+    figures_run    the run figures' registry: RMSE vs N, error CDFs, delta_los, Algorithm 1's
+                   N, CRLB (drawn in figures_rmse and figures_dist)
     figures_edge   the edge study's run figures (a uav_offset sweep)
     figures_nlos   the NLOS bias study's figures
-    markdown       report.md for any run (the paper's claims for the paper's runs)
+    markdown       report.md for any run
+    markdown_claims  the paper's claims, robustness and discussion for the paper's runs
     markdown_edge  the edge study's report section
     markdown_nlos  the NLOS bias study's report section
 

@@ -6,16 +6,19 @@ import functools
 import io
 import textwrap
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
 matplotlib.use("Agg")
 
 import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.ticker import FormatStrFormatter, NullFormatter, NullLocator
 
 from hexloc.render import _sink
 
-__all__ = ["clipped_titles", "fit", "keep_titles_inside", "save", "styled"]
+__all__ = ["band", "clipped_titles", "fit", "keep_titles_inside", "log_if_wide", "save", "styled"]
 
 # A fixed title height: matplotlib otherwise measures every axis' tick labels at each draw
 # to place the title above them, a third of the drawing time of these small panels.
@@ -173,3 +176,23 @@ def fit(
         wspace=wspace / aw,
         hspace=hspace / ah,
     )
+
+
+def band(
+    ax: Any, x: np.ndarray, lo: np.ndarray, hi: np.ndarray, colour: Any, *, alpha: float = 0.18
+) -> None:
+    """Shade the 95 % band ``lo..hi`` over ``x`` where both ends are finite."""
+    ok = np.isfinite(lo) & np.isfinite(hi)
+    if ok.any():
+        ax.fill_between(x[ok], lo[ok], hi[ok], color=colour, alpha=alpha, lw=0)
+
+
+def log_if_wide(ax: Any, values: np.ndarray) -> None:
+    """A log y axis (plain number labels) when the positive ``values`` span more than 8x."""
+    v = values[np.isfinite(values) & (values > 0)]
+    if v.size and v.max() / v.min() > 8.0:
+        ax.set_yscale("log")
+        ax.yaxis.set_major_formatter(FormatStrFormatter("%g"))
+        ax.yaxis.set_minor_formatter(NullFormatter())
+        # Unlabelled minor ticks of a log axis cost a Tick object each at every draw.
+        ax.yaxis.set_minor_locator(NullLocator())

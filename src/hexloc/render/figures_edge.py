@@ -34,7 +34,7 @@ from matplotlib.patches import Circle, Polygon
 from matplotlib.ticker import FormatStrFormatter, NullFormatter, NullLocator
 
 from hexloc import deployment
-from hexloc.render._style import fit, save, styled
+from hexloc.render._style import band, fit, log_if_wide, save, styled
 from hexloc.render.figures_run import draw_cdf, register_run_figure
 from hexloc.results import RunResults
 from hexloc.results import edge as edge_results
@@ -80,21 +80,6 @@ def _offset_colours(offsets: list[float]) -> dict[float, Any]:
     return {o: cmap(0.9 * i / n) for i, o in enumerate(offsets)}
 
 
-def _log_if_wide(ax: Any, values: np.ndarray) -> None:
-    v = values[np.isfinite(values) & (values > 0)]
-    if v.size and v.max() / v.min() > 8.0:
-        ax.set_yscale("log")
-        ax.yaxis.set_major_formatter(FormatStrFormatter("%g"))
-        ax.yaxis.set_minor_formatter(NullFormatter())
-        ax.yaxis.set_minor_locator(NullLocator())
-
-
-def _band(ax: Any, x: np.ndarray, lo: np.ndarray, hi: np.ndarray, colour: Any) -> None:
-    ok = np.isfinite(lo) & np.isfinite(hi)
-    if ok.any():
-        ax.fill_between(x[ok], lo[ok], hi[ok], color=colour, alpha=0.15, lw=0)
-
-
 @styled
 def plot_error_vs_offset(res: RunResults, exp: str, out: Path) -> list[Path]:
     """RMSE (3-D) and p90 of the horizontal error versus ``uav_offset``."""
@@ -133,7 +118,7 @@ def plot_error_vs_offset(res: RunResults, exp: str, out: Path) -> list[Path]:
                     c = _colour(sel, order)
                     mk = SELECTORS.presentation(sel).marker
                     ax.plot(x, g[col], marker=mk, ms=6, color=c, lw=1.2, label=_label(sel))
-                    _band(ax, x, g[lo].to_numpy(float), g[hi].to_numpy(float), c)
+                    band(ax, x, g[lo].to_numpy(float), g[hi].to_numpy(float), c, alpha=0.15)
                     vals.append(g[col].to_numpy(float))
                 if not bsub.empty:
                     x = bsub["uav_offset"].to_numpy(dtype=float)
@@ -144,7 +129,7 @@ def plot_error_vs_offset(res: RunResults, exp: str, out: Path) -> list[Path]:
                                     xytext=(2, -8), textcoords="offset points")  # fmt: skip
                     vals.append(bsub[col].to_numpy(float))
                 if vals:
-                    _log_if_wide(ax, np.concatenate(vals))
+                    log_if_wide(ax, np.concatenate(vals))
                 ax.axvline(1.0, color="0.6", lw=0.8, ls=":")
                 ax.grid(alpha=0.3)
                 ax.set_title(f"{where}, {solver}/{weights}", fontsize=8)
