@@ -14,6 +14,7 @@ from hexloc.results.claim_types import _at_zero, _f
 __all__ = ["Optimum", "WeightingBest", "optimum_under_weighting"]
 
 
+@dataclass(frozen=True)
 class WeightingBest:
     """One solver/weights: its best fixed N and the CRLB there. [m]"""
 
