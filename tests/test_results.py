@@ -203,7 +203,7 @@ def test_report_line_of_the_per_trial_efficiency() -> None:
     smallest and the largest fixed N, at delta_los = 0 only, beside the ratio of means."""
     from types import SimpleNamespace
 
-    from hexloc.render.markdown import _per_trial_efficiency
+    from hexloc.render.markdown_claims import _per_trial_efficiency
 
     st = pd.DataFrame(
         {
