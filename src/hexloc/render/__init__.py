@@ -1,5 +1,7 @@
 """Figures and report.md, from a run's compact results (:mod:`hexloc.results`).
 
+Its modules::
+
     figures_model  the paper's model figures (eta surface, d2d differences)
     figures_run    the run figures' registry: RMSE vs N, error CDFs, delta_los, Algorithm 1's
                    N, CRLB (drawn in figures_rmse and figures_dist)
