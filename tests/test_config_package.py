@@ -1,15 +1,11 @@
-"""The package's shape: modules of one concern each (the config package's and the modules
-split by concern stay at most 600 lines), and entry points that work whichever hexloc
-module was imported first."""
+"""The package's shape: modules of one concern each (at most 600 lines), and entry points
+that work whichever hexloc module was imported first."""
 
 from __future__ import annotations
 
-import importlib.util
 import subprocess
 import sys
 from pathlib import Path
-
-import pytest
 
 import hexloc.config
 
@@ -25,38 +21,16 @@ def test_every_config_module_is_at_most_600_lines() -> None:
     assert not too_long, too_long
 
 
-#: Modules split by concern (and the modules split off them): each holds one idea.
-SPLIT_MODULES = (
-    "hexloc.cli",
-    "hexloc._cli_output",
-    "hexloc._cli_errors",
-    "hexloc.deployment",
-    "hexloc.lattice",
-    "hexloc.layouts",
-    "hexloc.experiment.store",
-    "hexloc.experiment.store_chunks",
-    "hexloc.experiment._store_lock",
-    "hexloc.results.claims",
-    "hexloc.results.claim_types",
-    "hexloc.results.claims_paper",
-    "hexloc.results.claims_optimum",
-    "hexloc.results.streaming",
-    "hexloc.results.reduction",
-    "hexloc.render.markdown",
-    "hexloc.render.markdown_claims",
-    "hexloc.render.figures_run",
-    "hexloc.render.figures_rmse",
-    "hexloc.render.figures_dist",
-    "hexloc.render._run_common",
-)
-
-
-@pytest.mark.parametrize("name", SPLIT_MODULES)
-def test_split_modules_are_at_most_600_lines(name: str) -> None:
-    spec = importlib.util.find_spec(name)
-    assert spec is not None and spec.origin is not None, name
-    n = len(Path(spec.origin).read_text(encoding="utf-8").splitlines())
-    assert n <= MAX_MODULE_LINES, f"{name}: {n} lines"
+def test_every_module_of_the_package_is_at_most_600_lines() -> None:
+    """Modules of one idea each: none of the package's modules is past the limit."""
+    root = Path(hexloc.config.__file__).parents[1]
+    sizes = {
+        str(p.relative_to(root)): len(p.read_text(encoding="utf-8").splitlines())
+        for p in root.rglob("*.py")
+    }
+    assert len(sizes) > 100
+    too_long = {name: n for name, n in sizes.items() if n > MAX_MODULE_LINES}
+    assert not too_long, too_long
 
 
 def test_the_package_exports_what_its_all_names() -> None:
