@@ -30,6 +30,7 @@ import numpy as np
 
 from hexloc.bounds import spd_solve
 from hexloc.solvers.chan import _minimal, _stage2_linear, _stage2_squares
+from hexloc.solvers.gd import next_step
 
 __all__ = ["chan_pairs", "cost_change", "gd_pairs", "pair_cost"]
 
@@ -187,13 +188,7 @@ def _descend(anchors, pi, pj, d, w, alt, alt_w, x0, valid, max_iter, gtol, c1, l
                              e, ri, rj, x[idx, 2] - alt[idx])  # fmt: skip
         slope = 2.0 * np.sum(grad * direction, axis=1)
         accept = (change <= c1 * alpha * slope) & np.isfinite(c_new)
-        y = g_new - grad
-        sy = np.sum(step * y, axis=1)
-        s_ps = np.sum(step**2 / precond, axis=1)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            bb = np.where(sy > 0, s_ps / sy, 1.0)
-        bb = np.clip(np.where(np.isfinite(bb), bb, 1.0), lo, hi)
-        alpha = np.where(accept, bb, 0.5 * alpha)
+        alpha = next_step(step, g_new - grad, precond, accept, alpha, lo, hi)
         x[idx[accept]] = x_new[accept]
         cost = np.where(accept, c_new, cost)
         grad = np.where(accept[:, None], g_new, grad)

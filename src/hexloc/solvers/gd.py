@@ -181,6 +181,18 @@ def gradient_descent(
     return _restart(p, run(p), run)
 
 
+def next_step(step, y, precond, accept, alpha, lo, hi):
+    r"""The next step lengths [K]: Barzilai-Borwein in the preconditioner's metric after an
+    accepted step (``step`` [K, 3], ``y`` the change of the half gradient [K, 3], ``1`` where
+    :math:`s^T y \le 0`, clipped to ``[lo, hi]``), half the last one after a refused step."""
+    sy = np.sum(step * y, axis=1)
+    s_ps = np.sum(step**2 / precond, axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        bb = np.where(sy > 0, s_ps / sy, 1.0)
+    bb = np.clip(np.where(np.isfinite(bb), bb, 1.0), lo, hi)
+    return np.where(accept, bb, 0.5 * alpha)
+
+
 def _descend(p: TdoaProblem, max_iter, gtol, c1, lo, hi, backend) -> RawResult:
     """One descent from ``p.x0`` (the rules of :func:`gradient_descent`)."""
     if backend == "numba":
@@ -234,13 +246,7 @@ def _descend(p: TdoaProblem, max_iter, gtol, c1, lo, hi, backend) -> RawResult:
         accept = (change <= c1 * alpha * slope) & np.isfinite(new.cost)
 
         # Accepted: Barzilai-Borwein step for the next direction.
-        y = new.grad - state.grad
-        sy = np.sum(step * y, axis=1)
-        s_ps = np.sum(step**2 / precond, axis=1)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            bb = np.where(sy > 0, s_ps / sy, 1.0)
-        bb = np.clip(np.where(np.isfinite(bb), bb, 1.0), lo, hi)
-        alpha = np.where(accept, bb, 0.5 * alpha)
+        alpha = next_step(step, new.grad - state.grad, precond, accept, alpha, lo, hi)
         x[idx[accept]] = x_new[accept]
         grad = np.where(accept[:, None], new.grad, state.grad)
         direction = -precond * grad

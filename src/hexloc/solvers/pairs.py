@@ -324,6 +324,21 @@ def _solve_node_errors(solve, method, anchors, pairs, range_diff, range_std, x0,
     )
 
 
+def _row_inputs(anchors, pairs, range_diff, pair_std, x0, mask):
+    """The inputs of a solve with per-row errors, checked: anchors, pair indices, values,
+    the used rows (finite values and anchors), the rows' stds and the start."""
+    anchors, pi, pj, d, used = _inputs(anchors, pairs, range_diff, mask)
+    t_n, k_n = d.shape
+    std = np.ones((t_n, k_n)) if pair_std is None else _batch("pair_std", pair_std, (t_n, k_n))
+    if np.any(used & ~(std > 0)):
+        raise ValueError("pair_std must be positive and finite in every used row")
+    x0 = _batch("x0", x0, (t_n, 3))
+    t = np.arange(t_n)[:, None]
+    used &= np.isfinite(d) & np.isfinite(std)
+    used &= np.all(np.isfinite(anchors[t, pi]), -1) & np.all(np.isfinite(anchors[t, pj]), -1)
+    return anchors, pi, pj, d, used, std, x0
+
+
 def _solve_pair_errors(method, anchors, pairs, range_diff, pair_std, x0, altitude, altitude_std,
                        mask, options):  # fmt: skip
     from scipy.special import gammainccinv
@@ -347,21 +362,16 @@ def _solve_pair_errors(method, anchors, pairs, range_diff, pair_std, x0, altitud
     opt = {**PAIR_OPTIONS, **options}
     if isinstance(opt["max_iter"], bool) or int(opt["max_iter"]) < 1:  # type: ignore[arg-type]
         raise ValueError(f"solver option max_iter = {opt['max_iter']!r} must be an integer >= 1")
-    anchors, pi, pj, d, used = _inputs(anchors, pairs, range_diff, mask)
+    anchors, pi, pj, d, used, std, x0 = _row_inputs(anchors, pairs, range_diff, pair_std, x0,
+                                                    mask)  # fmt: skip
     t_n, k_n = d.shape
-    std = np.ones((t_n, k_n)) if pair_std is None else _batch("pair_std", pair_std, (t_n, k_n))
-    if np.any(used & ~(std > 0)):
-        raise ValueError("pair_std must be positive and finite in every used row")
-    x0 = _batch("x0", x0, (t_n, 3))
-    t = np.arange(t_n)[:, None]
-    used &= np.isfinite(d) & np.isfinite(std)
-    used &= np.all(np.isfinite(anchors[t, pi]), -1) & np.all(np.isfinite(anchors[t, pj]), -1)
     has_alt = altitude is not None
     if has_alt:
         h = _batch("altitude", altitude, (t_n,))
         sh = _batch("altitude_std", altitude_std, (t_n,))
         alt_ok = np.isfinite(h) & np.isfinite(sh) & (sh > 0)
     # centre each trial on its used anchors, for conditioning
+    t = np.arange(t_n)[:, None]
     w_a = np.zeros(anchors.shape[:2])
     np.add.at(w_a, (np.broadcast_to(t, pi.shape)[used], pi[used]), 1.0)
     np.add.at(w_a, (np.broadcast_to(t, pj.shape)[used], pj[used]), 1.0)
@@ -461,15 +471,9 @@ def _solve_pair_errors_other(method, anchors, pairs, range_diff, pair_std, x0, a
             raise ValueError(f"solver option {key} = {v!r} must be an integer >= {low}")
     if method == "chan_altitude" and altitude is None:
         raise ValueError("method 'chan_altitude' needs altitude and altitude_std")
-    anchors, pi, pj, d, used = _inputs(anchors, pairs, range_diff, mask)
-    t_n, k_n = d.shape
-    std = np.ones((t_n, k_n)) if pair_std is None else _batch("pair_std", pair_std, (t_n, k_n))
-    if np.any(used & ~(std > 0)):
-        raise ValueError("pair_std must be positive and finite in every used row")
-    x0 = _batch("x0", x0, (t_n, 3))
-    t = np.arange(t_n)[:, None]
-    used &= np.isfinite(d) & np.isfinite(std)
-    used &= np.all(np.isfinite(anchors[t, pi]), -1) & np.all(np.isfinite(anchors[t, pj]), -1)
+    anchors, pi, pj, d, used, std, x0 = _row_inputs(anchors, pairs, range_diff, pair_std, x0,
+                                                    mask)  # fmt: skip
+    t_n = d.shape[0]
     w = np.where(used, 1.0 / np.where(used, std, 1.0) ** 2, 0.0)
     if altitude is not None:
         h = _batch("altitude", altitude, (t_n,))
