@@ -38,16 +38,16 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
-from hexloc._jit import drop_stale_caches
+from hexloc._jit import drop_stale_caches, njit
 
 _JIT = {"cache": True, "error_model": "numpy"}
 
 
 @njit(**_JIT)
-def _finite_row(v, n):
-    for i in range(n):
+def _finite_row(v):
+    """All of ``v`` [n] finite (the length from the array, so one compiled version)."""
+    for i in range(v.shape[0]):
         if not np.isfinite(v[i]):
             return False
     return True
@@ -82,15 +82,15 @@ def _tdoa1(x, p, anchors, z, s, mask, has_gate, thr, idx, g, y, dd, ls, rhs, c, 
     ``[N, 4]``, ``[6, 3]`` x 3, ``[6, 6]``).
     """
     n = anchors.shape[0]
-    if not (mask[0] and _finite_row(anchors[0], 3) and np.isfinite(s[0]) and s[0] > 0):
+    if not (mask[0] and _finite_row(anchors[0]) and np.isfinite(s[0]) and s[0] > 0):
         return False, np.nan
-    if not _finite_row(x, 6):
+    if not _finite_row(x):
         return False, np.nan
     k = 0
     for j in range(1, n):
         if (
             mask[j]
-            and _finite_row(anchors[j], 3)
+            and _finite_row(anchors[j])
             and np.isfinite(s[j])
             and s[j] > 0
             and np.isfinite(z[j - 1])
@@ -254,7 +254,7 @@ def _predict_tdoa1(
 @njit(**_JIT)
 def _altitude1(x, p, z, sd, k, row):
     """One trial's altimeter update, in place, in the numpy path's operation order."""
-    if not (np.isfinite(z) and _finite_row(x, 6)):
+    if not (np.isfinite(z) and _finite_row(x)):
         return
     var = sd**2
     s = p[2, 2] + var
@@ -357,7 +357,7 @@ def step_kernel(
         )  # fmt: skip
         _altitude1(xt, pt, alt[t], alt_sd[t], k, row)
         mo[t] = 0 if acc[t] else mo[t] + 1
-        if reset_after > 0 and mo[t] >= reset_after and _finite_row(fix[t], 3):
+        if reset_after > 0 and mo[t] >= reset_after and _finite_row(fix[t]):
             _reset1(xt, pt, fix[t], sp, sv)
             reset[t] = True
             mo[t] = 0

@@ -25,9 +25,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
-from hexloc._jit import drop_stale_caches
+from hexloc._jit import drop_stale_caches, njit
 from hexloc.solvers._kernels import compact, identifiable, norm3
 
 #: Method codes of :func:`robust_kernel`.
@@ -317,7 +316,10 @@ def robust_kernel(
     x = np.empty(4)
     x_keep = np.empty(4)
     last = -1
-    final, tune = PLAIN, 0.0
+    # The method codes as run-time integers: literal arguments would compile a copy of
+    # _fit and _weights per code (numba specialises on literal values).
+    plain, huber, tukey = np.int64(PLAIN), np.int64(HUBER), np.int64(TUKEY)
+    final, tune = plain, 0.0
     normal = np.empty(6)
     for t in range(t_n):
         if not valid[t]:
@@ -348,24 +350,24 @@ def robust_kernel(
             e[k] = e[k] - x[3]  # = rho - r - b0, the fits' state at x
         # A fit that only starts the next one stops at the looser start_tol.
         tol = start_tol if (kind == HUBER or kind == TUKEY) else xtol
-        its, status = _fit(PLAIN, 0.0, m, a, rho, wn, sn, active, x, has_alt, alt, aw, max_iter,
+        its, status = _fit(plain, 0.0, m, a, rho, wn, sn, active, x, has_alt, alt, aw, max_iter,
                            tol, lambda_max, min_nodes, bufs)  # fmt: skip
         total = its
         conv = status == 1
         if kind == HUBER or kind == TUKEY:
             tol = start_tol if kind == TUKEY else xtol
-            its, status = _fit(HUBER, k_huber, m, a, rho, wn, sn, active, x, has_alt, alt, aw,
+            its, status = _fit(huber, k_huber, m, a, rho, wn, sn, active, x, has_alt, alt, aw,
                                max_iter, tol, lambda_max, min_nodes, bufs)  # fmt: skip
             total += its
             conv = conv and status == 1
-            final, tune = HUBER, k_huber
+            final, tune = huber, k_huber
             if kind == TUKEY:
                 x_keep[:] = x
-                its, status = _fit(TUKEY, c_tukey, m, a, rho, wn, sn, active, x, has_alt, alt,
+                its, status = _fit(tukey, c_tukey, m, a, rho, wn, sn, active, x, has_alt, alt,
                                    aw, max_iter, xtol, lambda_max, min_nodes, bufs)  # fmt: skip
                 total += its
                 if status == 1:
-                    final, tune = TUKEY, c_tukey
+                    final, tune = tukey, c_tukey
                 else:
                     # The redescending fit left too few nodes or did not settle: keep the
                     # Huber solution it started from.
@@ -384,7 +386,7 @@ def robust_kernel(
             n_act = m
             trace_all = -1.0
             while True:
-                _weights(PLAIN, m, e, wn, sn, active, 0.0, ww)
+                _weights(plain, m, e, wn, sn, active, 0.0, ww)
                 _sums(m, d, r, e, ww, x, has_alt, alt, aw, g, big)
                 trace_now = _position_trace(big)
                 if trace_all < 0.0:
@@ -432,7 +434,7 @@ def robust_kernel(
                 last = worst
                 n_act -= 1
                 x_keep[:] = x
-                its, status = _fit(PLAIN, 0.0, m, a, rho, wn, sn, active, x, has_alt, alt, aw,
+                its, status = _fit(plain, 0.0, m, a, rho, wn, sn, active, x, has_alt, alt, aw,
                                    max_iter, xtol, lambda_max, min_nodes, bufs)  # fmt: skip
                 total += its
                 if status != 1:
@@ -449,7 +451,7 @@ def robust_kernel(
         if kind == HUBER or kind == TUKEY:
             n_pos = _weights(final, m, e, wn, sn, active, tune, ww)
         else:
-            n_pos = _weights(PLAIN, m, e, wn, sn, active, 0.0, ww)
+            n_pos = _weights(plain, m, e, wn, sn, active, 0.0, ww)
         cost = _sums(m, d, r, e, ww, x, has_alt, alt, aw, g, big)
         bb = big[3, 3]
         normal[0] = big[0, 0] - big[0, 3] * big[0, 3] / bb
