@@ -102,3 +102,54 @@ def test_sources_digest_covers_every_kernel_module():
     modules.discard("_jit.py")
     assert modules == set(_jit.KERNEL_SOURCES)
     assert len(_jit.sources_digest()) == 64
+
+
+UNCACHED = """
+import numpy as np
+import hexloc.flight._ekf_jit, hexloc.solvers._gn_jit, hexloc.solvers._robust_jit
+from hexloc import _jit
+from hexloc.bounds import tdoa_crlb_3d
+
+a = np.array([[[0.0, 0, 0], [60, 0, 2], [30, 52, 1], [-30, 52, 3], [0, -60, 1]]])
+args = (a, np.array([[10.0, 10, 20]]), np.ones((1, 5)), np.ones((1, 1, 5), bool))
+got = tdoa_crlb_3d(*args, altitude_std=1.0)
+ref = tdoa_crlb_3d(*args, altitude_std=1.0, backend="numpy")
+assert np.allclose(got, ref, rtol=1e-12), (got, ref)
+assert not _jit.caching()
+print("ran")
+"""
+
+
+def test_an_unwritable_kernel_cache_still_runs_with_one_warning(tmp_path):
+    """A read-only installation with NUMBA_CACHE_DIR and the home directory unwritable:
+    the kernels compile without numba's cache, with one warning for the whole process."""
+    import shutil
+    from pathlib import Path
+
+    import hexloc
+
+    pkg = tmp_path / "src" / "hexloc"
+    shutil.copytree(
+        Path(hexloc.__file__).parent, pkg, ignore=shutil.ignore_patterns("__pycache__")
+    )
+    for d in [pkg, *(p for p in pkg.rglob("*") if p.is_dir())]:
+        (d / "__pycache__").write_text("")  # a file: no cache directory can be made here
+    blocked = tmp_path / "not-a-dir"
+    blocked.write_text("")
+    env = {
+        **os.environ,
+        "PYTHONPATH": str(tmp_path / "src"),
+        "NUMBA_CACHE_DIR": str(blocked / "numba"),
+        "HOME": str(blocked / "home"),
+        "XDG_CACHE_HOME": str(blocked / "cache"),
+    }
+    res = subprocess.run(
+        [sys.executable, "-W", "always", "-c", UNCACHED],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert res.stdout.strip() == "ran"
+    assert res.stderr.count("KernelCacheWarning") == 1, res.stderr[-2000:]

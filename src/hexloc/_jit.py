@@ -2,7 +2,10 @@
 
 Every kernel is compiled with ``cache=True``: the first run in an environment compiles it
 (seconds per kernel) and writes numba's cache next to the module (or under
-``NUMBA_CACHE_DIR``); later runs load it in a fraction of a second. The engine warms the
+``NUMBA_CACHE_DIR``); later runs load it in a fraction of a second. Where numba finds no writable place for
+its cache (a read-only installation, ``NUMBA_CACHE_DIR`` and the home directory not
+writable), :func:`njit` compiles without it, with one :class:`KernelCacheWarning` per
+process: everything runs, each process compiling what it uses. The engine warms the
 kernels a run needs up in its own process before it starts workers, so forked workers
 inherit them. :func:`warm_up_all` does that; when several kernels are not in the cache
 yet and the machine has more than one core, it compiles all but one of them in forked
@@ -20,9 +23,18 @@ import signal
 import sys
 import threading
 import time
+import warnings
 from collections.abc import Callable, Sequence
 
-__all__ = ["drop_stale_caches", "is_cached", "sources_digest", "warm_up_all"]
+__all__ = [
+    "KernelCacheWarning",
+    "caching",
+    "drop_stale_caches",
+    "is_cached",
+    "njit",
+    "sources_digest",
+    "warm_up_all",
+]
 
 #: Every module of compiled kernels, relative to the package (see :func:`drop_stale_caches`).
 KERNEL_SOURCES = (
@@ -36,6 +48,57 @@ KERNEL_SOURCES = (
     "flight/_clock_ekf_jit.py",
     "flight/_stream_jit.py",
 )
+
+
+class KernelCacheWarning(UserWarning):
+    """numba's on-disk cache cannot be written: kernels compile in every process."""
+
+
+#: Set when a kernel had to be compiled without the on-disk cache (see :func:`njit`).
+_UNCACHED: list[str] = []
+
+
+def caching() -> bool:
+    """False once a kernel of this process had to be compiled without numba's cache."""
+    return not _UNCACHED
+
+
+def njit(*args: object, **options: object) -> Callable:
+    """``numba.njit`` that falls back to no on-disk cache when none can be written.
+
+    With ``cache=True`` numba looks for a writable cache directory when the function is
+    decorated (``NUMBA_CACHE_DIR``, the package's ``__pycache__``, the user's cache
+    directory) and raises if there is none. Then this compiles the function without the
+    cache and warns once per process (:class:`KernelCacheWarning`): a read-only
+    installation still runs, paying the compile time in every process.
+    """
+    import numba
+
+    def decorate(func: Callable) -> Callable:
+        if not options.get("cache"):
+            return numba.njit(**options)(func)
+        try:
+            return numba.njit(**options)(func)
+        except RuntimeError as err:
+            if "no locator available" not in str(err):
+                raise
+        if not _UNCACHED:
+            where = os.environ.get("NUMBA_CACHE_DIR") or "unset"
+            warnings.warn(
+                "numba cannot write its cache (NUMBA_CACHE_DIR="
+                f"{where}, the package directory and the user cache are not writable): "
+                "compiled kernels are compiled again in every process",
+                KernelCacheWarning,
+                stacklevel=3,
+            )
+        _UNCACHED.append(getattr(func, "__qualname__", "?"))
+        return numba.njit(**{**options, "cache": False})(func)
+
+    if len(args) == 1 and callable(args[0]) and not options:
+        return decorate(args[0])
+    if args:
+        raise TypeError("njit takes keyword options only (no explicit signatures)")
+    return decorate
 
 
 def is_cached(dispatcher: object) -> bool:
@@ -101,6 +164,7 @@ def _fork_ok() -> bool:
         and (os.cpu_count() or 1) > 1
         and threading.active_count() == 1
         and os.environ.get("HEXLOC_SERIAL_COMPILE") is None
+        and caching()  # a child's compiled kernels reach the parent only through the cache
     )
 
 

@@ -23,9 +23,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
-from hexloc._jit import drop_stale_caches
+from hexloc._jit import drop_stale_caches, njit
 from hexloc.flight._ekf_jit import _predict1 as _predict
 
 #: Share of refused range differences (averaged over the recovery time) above which the

@@ -12,9 +12,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
-from hexloc._jit import drop_stale_caches
+from hexloc._jit import drop_stale_caches, njit
 from hexloc.solvers._kernels import (
     SCHEDULE_BOUNDS,
     check,

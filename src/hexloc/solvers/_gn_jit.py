@@ -11,9 +11,8 @@ solved in. The final checks (run-away, identifiability) run inside the kernel.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
-from hexloc._jit import drop_stale_caches
+from hexloc._jit import drop_stale_caches, njit
 from hexloc.solvers._kernels import (
     SCHEDULE_BOUNDS,
     check,

@@ -23,10 +23,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from hexloc._bounds_jit import identifiable
-from hexloc._jit import drop_stale_caches
+from hexloc._jit import drop_stale_caches, njit
 from hexloc.solvers._kernels import solve3
 
 #: Loss codes of :func:`pairs_kernel`.
