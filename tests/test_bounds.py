@@ -251,3 +251,38 @@ def test_one_problem_without_a_trial_axis(altitude_std):
         tdoa_crlb(anchors[0], position, std[0])
     with pytest.raises(ValueError, match=r"range_std must have shape \(6,\)"):
         tdoa_crlb(anchors[0], position[0], std[0, :4])
+
+
+#: Agreement of the structured (diagonal plus rank-one, Sherman-Morrison) inverse of the
+#: range-difference covariance with the dense inverse, relative to its largest entry:
+#: rounding of a matrix with condition number below ~1e3.
+STRUCTURED_INVERSE_RTOL = 1e-12
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_structured_inverse_of_the_star_covariance_equals_the_dense_one(compiled):
+    """C = diag(s_n^2) + s_0^2 11^T over the used nodes; the solvers and the bound apply
+    C^-1 = W - gamma W11^TW (W = diag(s_n^-2)) instead of inverting C."""
+    from hexloc.bounds import range_difference_weights
+    from hexloc.solvers._core import prepare
+
+    rng = np.random.default_rng(11)
+    n_trials, n_nodes = 200, 12
+    anchors, position, std = random_geometry(rng, n_trials, n_nodes)
+    mask = rng.random((n_trials, n_nodes)) < 0.7
+    mask[:, 0] = True
+    if compiled:  # the solvers' compiled prologue
+        p = prepare(anchors, np.zeros((n_trials, n_nodes - 1)), range_std=std, x0=position,
+                    mask=mask, compiled=True)  # fmt: skip
+        w, gamma = p.weights, p.gamma
+    else:
+        w, gamma = range_difference_weights(std, mask)
+    for t in range(n_trials):
+        used = np.flatnonzero(mask[t, 1:])
+        s2 = std[t, 1:][used] ** 2
+        dense = np.linalg.inv(np.diag(s2) + std[t, 0] ** 2)
+        wt = w[t, used]
+        structured = np.diag(wt) - gamma[t] * np.outer(wt, wt)
+        scale = np.max(np.abs(dense))
+        np.testing.assert_allclose(structured, dense, rtol=0, atol=STRUCTURED_INVERSE_RTOL * scale)
+        assert np.all(w[t][~mask[t, 1:]] == 0.0)  # masked nodes carry no weight
