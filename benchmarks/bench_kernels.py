@@ -128,7 +128,7 @@ def cases(inputs: dict, truth: np.ndarray, n_numpy: int) -> dict:
         return numpy_gn(sub["anchors"], sub["range_diff"], sub["range_std"], sub["x0"],
                         sub["altitude"], alt_std)  # fmt: skip
 
-    masks = np.ones((1,) + a.shape[:2], dtype=bool)
+    masks = np.ones((1, *a.shape[:2]), dtype=bool)
 
     def crlb():
         return tdoa_crlb_3d(a, truth, inputs["range_std"], masks, altitude_std=1.0)

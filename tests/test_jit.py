@@ -129,9 +129,7 @@ def test_an_unwritable_kernel_cache_still_runs_with_one_warning(tmp_path):
     import hexloc
 
     pkg = tmp_path / "src" / "hexloc"
-    shutil.copytree(
-        Path(hexloc.__file__).parent, pkg, ignore=shutil.ignore_patterns("__pycache__")
-    )
+    shutil.copytree(Path(hexloc.__file__).parent, pkg, ignore=shutil.ignore_patterns("__pycache__"))
     for d in [pkg, *(p for p in pkg.rglob("*") if p.is_dir())]:
         (d / "__pycache__").write_text("")  # a file: no cache directory can be made here
     blocked = tmp_path / "not-a-dir"

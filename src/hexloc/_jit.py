@@ -2,15 +2,16 @@
 
 Every kernel is compiled with ``cache=True``: the first run in an environment compiles it
 (seconds per kernel) and writes numba's cache next to the module (or under
-``NUMBA_CACHE_DIR``); later runs load it in a fraction of a second. Where numba finds no writable place for
-its cache (a read-only installation, ``NUMBA_CACHE_DIR`` and the home directory not
-writable), :func:`njit` compiles without it, with one :class:`KernelCacheWarning` per
-process: everything runs, each process compiling what it uses. The engine warms the
-kernels a run needs up in its own process before it starts workers, so forked workers
-inherit them. :func:`warm_up_all` does that; when several kernels are not in the cache
-yet and the machine has more than one core, it compiles all but one of them in forked
-child processes at the same time (each writes the cache), compiles the last one itself,
-and then loads the others from the cache. Kernels whose cache exists are loaded directly.
+``NUMBA_CACHE_DIR``); later runs load it in a fraction of a second. Where numba finds no
+writable place for its cache (a read-only installation, ``NUMBA_CACHE_DIR`` and the home
+directory not writable), :func:`njit` compiles without it, with one
+:class:`KernelCacheWarning` per process: everything runs, each process compiling what it
+uses. The engine warms the kernels a run needs up in its own process before it starts
+workers, so forked workers inherit them. :func:`warm_up_all` does that; when several
+kernels are not in the cache yet and the machine has more than one core, it compiles all
+but one of them in forked child processes at the same time (each writes the cache),
+compiles the last one itself, and then loads the others from the cache (without a cache,
+all in its own process). Kernels whose cache exists are loaded directly.
 """
 
 from __future__ import annotations

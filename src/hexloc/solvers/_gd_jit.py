@@ -16,12 +16,11 @@ import numpy as np
 from hexloc._jit import drop_stale_caches, njit
 from hexloc.solvers._kernels import (
     SCHEDULE_BOUNDS,
+    begin_trial,
     check,
-    compact,
     cost_change,
     evaluate,
     norm3,
-    schedule,
 )
 
 
@@ -64,14 +63,14 @@ def gd_kernel(
     x_new = np.empty(3)
     pre = np.empty(3)
     dirn = np.empty(3)
+    prev = -1
     for t in range(t_n):
         if not valid[t]:
             continue
-        m = compact(mask[t], anchors[t], range_diff[t], weights[t], a, rd, w)
-        schedule(mask[t], slot, order, bounds)
+        m, alt, aw = begin_trial(t, prev, mask, anchors, range_diff, weights, has_alt, altitude,
+                                 alt_w, a, rd, w, slot, order, bounds)  # fmt: skip
+        prev = t
         gam = gamma[t]
-        alt = altitude[t] if has_alt else 0.0
-        aw = alt_w[t] if has_alt else 0.0
         x = pos[t]
         cost = evaluate(m, a, rd, w, gam, x, has_alt, alt, aw, d, r, e, grad, normal, slot,
                         order, bounds, buf, acc)  # fmt: skip

@@ -8,7 +8,8 @@ reference bit for bit:
 * :func:`prepare_kernel` - :func:`hexloc.solvers._core.prepare` after its shape checks
   (sanitising, centring, weights; the sum of weights in numpy's pairwise order);
 * :func:`compact` - a trial's used nodes packed to the front (kernels loop over the ``m``
-  used nodes only, not over the padded ``N``);
+  used nodes only, not over the padded ``N``); :func:`begin_trial`, the prologue every
+  compiled solver runs per trial, calls it and :func:`schedule`;
 * :func:`schedule` - where each used node's terms enter the sums over nodes: at its padded
   position in the orders of :func:`hexloc.solvers._core.node_sum` and
   :func:`~hexloc.solvers._core.node_dot` (the masked nodes' exact zeros are left out,
@@ -162,6 +163,32 @@ def compact(mask_t, anchors_t, rd_t, w_t, a, rd, w):
                 w[m - 1] = w_t[n - 1]
             m += 1
     return m
+
+
+@njit(cache=True, error_model="numpy")
+def begin_trial(t, prev, mask, anchors, range_diff, weights, has_alt, altitude, alt_w, a, rd, w,
+                slot, order, bounds):  # fmt: skip
+    """The per-trial prologue of the compiled solvers (``gd``, ``gauss_newton``, the
+    robust ones): trial ``t``'s used nodes packed (:func:`compact`) and, if ``slot`` is
+    not empty, their places in the sums over nodes (:func:`schedule`), which are kept
+    when trial ``prev`` (the previous one scheduled, -1 for none) had the same mask.
+
+    Returns ``(m, alt, aw)``: the number of used nodes, the altimeter reading and its
+    weight (0 without the altimeter).
+    """
+    m = compact(mask[t], anchors[t], range_diff[t], weights[t], a, rd, w)
+    if slot.shape[0] > 0:
+        same = prev >= 0
+        if same:
+            for n in range(mask.shape[1]):
+                if mask[t, n] != mask[prev, n]:
+                    same = False
+                    break
+        if not same:
+            schedule(mask[t], slot, order, bounds)
+    if has_alt:
+        return m, altitude[t], alt_w[t]
+    return m, 0.0, 0.0
 
 
 #: Length of the ``bounds`` array of :func:`schedule`.

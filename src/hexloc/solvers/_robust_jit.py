@@ -2,7 +2,7 @@ r"""Compiled kernel of the pseudo-range solvers (:mod:`hexloc.solvers.robust`, n
 
 One kernel for the four methods (``kind`` 0 plain, 1 Huber, 2 Tukey, 3 fault detection and
 exclusion), so it compiles once, on first use of any of them. Per trial it packs the used
-nodes (:func:`hexloc.solvers._kernels.compact`), works on
+nodes (:func:`hexloc.solvers._kernels.begin_trial`, the solvers' shared prologue), works on
 :math:`\boldsymbol\theta = (x, y, z, b_0)` with the residuals
 :math:`e_n = \rho_n - \lVert\mathbf{x} - \mathbf{a}_n\rVert - b_0` of every used node
 (:math:`\rho_0 = 0`, :math:`\rho_n = r_n - r_0` measured) and the weighted cost
@@ -27,7 +27,7 @@ import math
 import numpy as np
 
 from hexloc._jit import drop_stale_caches, njit
-from hexloc.solvers._kernels import compact, identifiable, norm3
+from hexloc.solvers._kernels import begin_trial, identifiable, norm3
 
 #: Method codes of :func:`robust_kernel`.
 PLAIN, HUBER, TUKEY, FDE = 0, 1, 2, 3
@@ -321,12 +321,12 @@ def robust_kernel(
     plain, huber, tukey = np.int64(PLAIN), np.int64(HUBER), np.int64(TUKEY)
     final, tune = plain, 0.0
     normal = np.empty(6)
+    no_slots = np.empty(0, dtype=np.int64)  # the pseudo-range sums need no schedule
     for t in range(t_n):
         if not valid[t]:
             continue
-        m = compact(mask[t], anchors[t], range_diff[t], weights[t], a, rd, w)
-        alt = altitude[t] if has_alt else 0.0
-        aw = alt_w[t] if has_alt else 0.0
+        m, alt, aw = begin_trial(t, -1, mask, anchors, range_diff, weights, has_alt, altitude,
+                                 alt_w, a, rd, w, no_slots, no_slots, no_slots)  # fmt: skip
         min_nodes = 3 if has_alt else 4
         rho[0] = 0.0
         wn[0] = ref_weight[t]
