@@ -63,13 +63,11 @@ def gd_kernel(
     x_new = np.empty(3)
     pre = np.empty(3)
     dirn = np.empty(3)
-    prev = -1
     for t in range(t_n):
         if not valid[t]:
             continue
-        m, alt, aw = begin_trial(t, prev, mask, anchors, range_diff, weights, has_alt, altitude,
-                                 alt_w, a, rd, w, slot, order, bounds)  # fmt: skip
-        prev = t
+        m, alt, aw = begin_trial(t, mask, anchors, range_diff, weights, has_alt, altitude, alt_w,
+                                 a, rd, w, slot, order, bounds)  # fmt: skip
         gam = gamma[t]
         x = pos[t]
         cost = evaluate(m, a, rd, w, gam, x, has_alt, alt, aw, d, r, e, grad, normal, slot,

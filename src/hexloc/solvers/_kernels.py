@@ -165,27 +165,19 @@ def compact(mask_t, anchors_t, rd_t, w_t, a, rd, w):
     return m
 
 
-@njit(cache=True, error_model="numpy")
-def begin_trial(t, prev, mask, anchors, range_diff, weights, has_alt, altitude, alt_w, a, rd, w,
-                slot, order, bounds):  # fmt: skip
+@njit(cache=True, error_model="numpy", inline="always")
+def begin_trial(t, mask, anchors, range_diff, weights, has_alt, altitude, alt_w, a, rd, w, slot,
+                order, bounds):  # fmt: skip
     """The per-trial prologue of the compiled solvers (``gd``, ``gauss_newton``, the
     robust ones): trial ``t``'s used nodes packed (:func:`compact`) and, if ``slot`` is
-    not empty, their places in the sums over nodes (:func:`schedule`), which are kept
-    when trial ``prev`` (the previous one scheduled, -1 for none) had the same mask.
+    not empty, their places in the sums over nodes (:func:`schedule`).
 
     Returns ``(m, alt, aw)``: the number of used nodes, the altimeter reading and its
     weight (0 without the altimeter).
     """
     m = compact(mask[t], anchors[t], range_diff[t], weights[t], a, rd, w)
     if slot.shape[0] > 0:
-        same = prev >= 0
-        if same:
-            for n in range(mask.shape[1]):
-                if mask[t, n] != mask[prev, n]:
-                    same = False
-                    break
-        if not same:
-            schedule(mask[t], slot, order, bounds)
+        schedule(mask[t], slot, order, bounds)
     if has_alt:
         return m, altitude[t], alt_w[t]
     return m, 0.0, 0.0

@@ -325,8 +325,8 @@ def robust_kernel(
     for t in range(t_n):
         if not valid[t]:
             continue
-        m, alt, aw = begin_trial(t, -1, mask, anchors, range_diff, weights, has_alt, altitude,
-                                 alt_w, a, rd, w, no_slots, no_slots, no_slots)  # fmt: skip
+        m, alt, aw = begin_trial(t, mask, anchors, range_diff, weights, has_alt, altitude, alt_w,
+                                 a, rd, w, no_slots, no_slots, no_slots)  # fmt: skip
         min_nodes = 3 if has_alt else 4
         rho[0] = 0.0
         wn[0] = ref_weight[t]
