@@ -26,7 +26,9 @@ Ratios are to the numpy Gauss-Newton's per-solve time measured in the same run.
 Compile time on an empty cache: each kernel's first call in a fresh subprocess with its
 own empty ``NUMBA_CACHE_DIR`` (what a fresh install pays; helpers shared between kernels
 count for each), then a second subprocess on the cache that wrote (the load time), and
-the hexloc kernel modules a ``gauss_newton``-only process imports.
+the hexloc kernel modules such a process imports; and the first run's compile phase of
+three small configs (the engine's warm-up, :data:`FIRST_RUNS`: the kernels a run uses,
+several compiled at a time on a multi-core machine).
 
 Output: a table on stdout and ``benchmarks/out/kernels.json``. Times depend on the machine
 and its load; the JSON records the host.
@@ -206,11 +208,27 @@ print(json.dumps({"first": t1 - t0, "second": time.perf_counter() - t1, "modules
 
 COMPILE_TARGETS = ("gauss_newton", "gd", "huber", "crlb", "ekf")
 
+_FIRST_RUN_SNIPPET = r"""
+import json, sys, time
+from hexloc.experiment import load_config
+from hexloc.experiment.runner import _warm_up
+config = load_config(sys.argv[1])
+t0 = time.perf_counter()
+_warm_up(config)
+print(json.dumps({"first": time.perf_counter() - t0, "modules": []}))
+"""
+
+#: Configs whose first run's compile phase (the engine's warm-up) is timed on an empty cache.
+FIRST_RUNS = ("tests/data/tiny.toml", "tests/data/nlos_tiny.toml", "tests/data/flight_tiny.toml")
+
 
 def compile_times(repeat: int) -> dict:
     src = str(HERE.parent / "src")
     out = {}
-    for which in COMPILE_TARGETS:
+    targets = [(w, _COMPILE_SNIPPET, w) for w in COMPILE_TARGETS]
+    targets += [(f"first run {Path(c).stem}", _FIRST_RUN_SNIPPET, str(HERE.parent / c))
+                for c in FIRST_RUNS]  # fmt: skip
+    for which, snippet, arg in targets:
         cold, warm, mods = [], [], []
         for _ in range(repeat):
             with tempfile.TemporaryDirectory(prefix="hexloc-numba-") as cache:
@@ -218,7 +236,7 @@ def compile_times(repeat: int) -> dict:
                            PYTHONPATH=src)  # fmt: skip
                 for sink in (cold, warm):
                     res = subprocess.run(
-                        [sys.executable, "-c", _COMPILE_SNIPPET, which],
+                        [sys.executable, "-c", snippet, arg],
                         env=env, capture_output=True, text=True, check=True,
                     )  # fmt: skip
                     rec = json.loads(res.stdout.strip().splitlines()[-1])
