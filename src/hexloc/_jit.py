@@ -189,13 +189,24 @@ def _wait(pid: int, deadline: float) -> None:
 def warm_up_all(jobs: Sequence[tuple[Callable[[], object], Sequence[object]]]) -> None:
     """Run warm-up callables, compiling cold ones in parallel.
 
+    A cold job whose kernels an earlier cold job compiles too (``huber``, ``tukey`` and
+    ``fde`` share one kernel) is not compiled beside it: it runs after, on the cache.
+
     Parameters
     ----------
     jobs : sequence of (callable, dispatchers)
         Each callable compiles (or loads) the kernels ``dispatchers`` by calling them.
     """
-    cold = [fn for fn, disps in jobs if not all(is_cached(d) for d in disps)]
-    warm = [fn for fn, disps in jobs if all(is_cached(d) for d in disps)]
+    cold: list[Callable[[], object]] = []
+    warm: list[Callable[[], object]] = []
+    covered: set[int] = set()
+    for fn, disps in jobs:
+        ids = {id(d) for d in disps}
+        if all(is_cached(d) for d in disps) or (ids and ids <= covered):
+            warm.append(fn)
+        else:
+            cold.append(fn)
+            covered |= ids
     children: list[int] = []
     if len(cold) > 1 and _fork_ok():
         for fn in cold[1:]:
