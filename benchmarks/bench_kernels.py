@@ -15,7 +15,7 @@ preparation included), ``--repeat`` times interleaved, medians reported:
   the solver kernel, no Python validation);
 * a plain batched numpy Gauss-Newton written here (:func:`numpy_gn`: dense inverse of the
   range-difference covariance, ``np.linalg.solve`` of the 3x3 normal equations, undamped,
-  an active set of unconverged trials), on the first ``--numpy-trials`` trials;
+  an active set of unconverged trials), on the same trials (``--numpy-trials`` fewer);
 * ``gd``, ``huber``, ``tukey``, ``fde``;
 * the bound (:func:`hexloc.bounds.tdoa_crlb_3d`, one mask per trial);
 * the tracker's update (:meth:`hexloc.flight.tracking.TdoaEkf.step`: prediction, gated
@@ -255,7 +255,7 @@ def compile_times(repeat: int) -> dict:
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--trials", type=int, default=200_000)
-    ap.add_argument("--numpy-trials", type=int, default=20_000)
+    ap.add_argument("--numpy-trials", type=int, default=200_000)
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--compile-repeat", type=int, default=1)
     ap.add_argument("--quick", action="store_true", help="20,000 trials, 3 repeats")
