@@ -2,7 +2,7 @@
 
 Run from the repository root, one thread::
 
-    NUMBA_NUM_THREADS=1 .venv/bin/python benchmarks/bench_kernels.py            # ~2-3 min
+    NUMBA_NUM_THREADS=1 .venv/bin/python benchmarks/bench_kernels.py            # ~5 min
     NUMBA_NUM_THREADS=1 .venv/bin/python benchmarks/bench_kernels.py --quick    # ~40 s
     NUMBA_NUM_THREADS=1 .venv/bin/python benchmarks/bench_kernels.py --no-compile
 
