@@ -2,12 +2,16 @@
 
 Every kernel is compiled with ``cache=True``: the first run in an environment compiles it
 (seconds per kernel) and writes numba's cache next to the module (or under
-``NUMBA_CACHE_DIR``); later runs load it in a fraction of a second. The engine warms the
-kernels a run needs up in its own process before it starts workers, so forked workers
-inherit them. :func:`warm_up_all` does that; when several kernels are not in the cache
-yet and the machine has more than one core, it compiles all but one of them in forked
-child processes at the same time (each writes the cache), compiles the last one itself,
-and then loads the others from the cache. Kernels whose cache exists are loaded directly.
+``NUMBA_CACHE_DIR``); later runs load it in a fraction of a second. Where numba finds no
+writable place for its cache (a read-only installation, ``NUMBA_CACHE_DIR`` and the home
+directory not writable), :func:`njit` compiles without it, with one
+:class:`KernelCacheWarning` per process: everything runs, each process compiling what it
+uses. The engine warms the kernels a run needs up in its own process before it starts
+workers, so forked workers inherit them. :func:`warm_up_all` does that; when several
+kernels are not in the cache yet and the machine has more than one core, it compiles all
+but one of them in forked child processes at the same time (each writes the cache),
+compiles the last one itself, and then loads the others from the cache (without a cache,
+all in its own process). Kernels whose cache exists are loaded directly.
 """
 
 from __future__ import annotations
@@ -20,9 +24,18 @@ import signal
 import sys
 import threading
 import time
+import warnings
 from collections.abc import Callable, Sequence
 
-__all__ = ["drop_stale_caches", "is_cached", "sources_digest", "warm_up_all"]
+__all__ = [
+    "KernelCacheWarning",
+    "caching",
+    "drop_stale_caches",
+    "is_cached",
+    "njit",
+    "sources_digest",
+    "warm_up_all",
+]
 
 #: Every module of compiled kernels, relative to the package (see :func:`drop_stale_caches`).
 KERNEL_SOURCES = (
@@ -36,6 +49,57 @@ KERNEL_SOURCES = (
     "flight/_clock_ekf_jit.py",
     "flight/_stream_jit.py",
 )
+
+
+class KernelCacheWarning(UserWarning):
+    """numba's on-disk cache cannot be written: kernels compile in every process."""
+
+
+#: Set when a kernel had to be compiled without the on-disk cache (see :func:`njit`).
+_UNCACHED: list[str] = []
+
+
+def caching() -> bool:
+    """False once a kernel of this process had to be compiled without numba's cache."""
+    return not _UNCACHED
+
+
+def njit(*args: object, **options: object) -> Callable:
+    """``numba.njit`` that falls back to no on-disk cache when none can be written.
+
+    With ``cache=True`` numba looks for a writable cache directory when the function is
+    decorated (``NUMBA_CACHE_DIR``, the package's ``__pycache__``, the user's cache
+    directory) and raises if there is none. Then this compiles the function without the
+    cache and warns once per process (:class:`KernelCacheWarning`): a read-only
+    installation still runs, paying the compile time in every process.
+    """
+    import numba
+
+    def decorate(func: Callable) -> Callable:
+        if not options.get("cache"):
+            return numba.njit(**options)(func)
+        try:
+            return numba.njit(**options)(func)
+        except RuntimeError as err:
+            if "no locator available" not in str(err):
+                raise
+        if not _UNCACHED:
+            where = os.environ.get("NUMBA_CACHE_DIR") or "unset"
+            warnings.warn(
+                "numba cannot write its cache (NUMBA_CACHE_DIR="
+                f"{where}, the package directory and the user cache are not writable): "
+                "compiled kernels are compiled again in every process",
+                KernelCacheWarning,
+                stacklevel=3,
+            )
+        _UNCACHED.append(getattr(func, "__qualname__", "?"))
+        return numba.njit(**{**options, "cache": False})(func)
+
+    if len(args) == 1 and callable(args[0]) and not options:
+        return decorate(args[0])
+    if args:
+        raise TypeError("njit takes keyword options only (no explicit signatures)")
+    return decorate
 
 
 def is_cached(dispatcher: object) -> bool:
@@ -101,6 +165,7 @@ def _fork_ok() -> bool:
         and (os.cpu_count() or 1) > 1
         and threading.active_count() == 1
         and os.environ.get("HEXLOC_SERIAL_COMPILE") is None
+        and caching()  # a child's compiled kernels reach the parent only through the cache
     )
 
 
@@ -124,13 +189,24 @@ def _wait(pid: int, deadline: float) -> None:
 def warm_up_all(jobs: Sequence[tuple[Callable[[], object], Sequence[object]]]) -> None:
     """Run warm-up callables, compiling cold ones in parallel.
 
+    A cold job whose kernels an earlier cold job compiles too (``huber``, ``tukey`` and
+    ``fde`` share one kernel) is not compiled beside it: it runs after, on the cache.
+
     Parameters
     ----------
     jobs : sequence of (callable, dispatchers)
         Each callable compiles (or loads) the kernels ``dispatchers`` by calling them.
     """
-    cold = [fn for fn, disps in jobs if not all(is_cached(d) for d in disps)]
-    warm = [fn for fn, disps in jobs if all(is_cached(d) for d in disps)]
+    cold: list[Callable[[], object]] = []
+    warm: list[Callable[[], object]] = []
+    covered: set[int] = set()
+    for fn, disps in jobs:
+        ids = {id(d) for d in disps}
+        if all(is_cached(d) for d in disps) or (ids and ids <= covered):
+            warm.append(fn)
+        else:
+            cold.append(fn)
+            covered |= ids
     children: list[int] = []
     if len(cold) > 1 and _fork_ok():
         for fn in cold[1:]:

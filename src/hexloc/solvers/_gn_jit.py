@@ -11,17 +11,15 @@ solved in. The final checks (run-away, identifiability) run inside the kernel.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
-from hexloc._jit import drop_stale_caches
+from hexloc._jit import drop_stale_caches, njit
 from hexloc.solvers._kernels import (
     SCHEDULE_BOUNDS,
+    begin_trial,
     check,
-    compact,
     cost_change,
     evaluate,
     norm3,
-    schedule,
     solve3,
 )
 
@@ -68,11 +66,9 @@ def gauss_newton_kernel(
     for t in range(t_n):
         if not valid[t]:
             continue
-        m = compact(mask[t], anchors[t], range_diff[t], weights[t], a, rd, w)
-        schedule(mask[t], slot, order, bounds)
+        m, alt, aw = begin_trial(t, mask, anchors, range_diff, weights, has_alt, altitude, alt_w,
+                                 a, rd, w, slot, order, bounds)  # fmt: skip
         gam = gamma[t]
-        alt = altitude[t] if has_alt else 0.0
-        aw = alt_w[t] if has_alt else 0.0
         x = pos[t]
         cost = evaluate(m, a, rd, w, gam, x, has_alt, alt, aw, d, r, e, grad, normal, slot,
                         order, bounds, buf, acc)  # fmt: skip
