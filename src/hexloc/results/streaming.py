@@ -332,11 +332,12 @@ def _pairs_of_point(groups: dict[tuple, _Group], keys: list[str]) -> list[dict[s
             continue
         t = np.concatenate(g.trials)
         e = np.concatenate(g.errors)
-        if np.unique(t).size != t.size:
+        order = np.argsort(t, kind="stable")
+        ts = t[order]
+        if ts.size > 1 and np.any(ts[1:] == ts[:-1]):  # a trial twice: not pairable
             continue
-        order = np.argsort(t)
         sk = tuple(g.key[i] for i in side)
-        parts.setdefault(tuple(g.key[i] for i in rest), []).append((sk, t[order], e[order]))
+        parts.setdefault(tuple(g.key[i] for i in rest), []).append((sk, ts, e[order]))
     out = []
     for pk, members in parts.items():
         members.sort(key=lambda m: (m[0][0] == "fixed", str(m[0][0]), m[0][1], *map(str, m[0][2:])))
