@@ -104,21 +104,6 @@ def _git_commit() -> tuple[str | None, bool | None]:
     return commit, (None if status is None else bool(status))
 
 
-#: The subpackages ``hexloc.<name>`` gives on first use.
-SUBMODULES = (
-    "bounds",
-    "channel",
-    "config",
-    "constants",
-    "deployment",
-    "experiment",
-    "link",
-    "measurement",
-    "plugins",
-    "selection",
-    "solvers",
-)
-
 __all__ = [
     "SUBMODULES",
     "__version__",
@@ -135,6 +120,9 @@ __all__ = [
     "solvers",
     "version_info",
 ]
+
+#: The subpackages ``hexloc.<name>`` gives on first use: the public names but these three.
+SUBMODULES = tuple(n for n in __all__ if n not in ("SUBMODULES", "__version__", "version_info"))
 
 if TYPE_CHECKING:
     from hexloc import (

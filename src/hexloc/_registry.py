@@ -41,6 +41,7 @@ __all__ = [
     "plugin_reload",
     "same_object",
     "signature_options",
+    "subclass_hooks",
 ]
 
 T = TypeVar("T")
@@ -113,6 +114,21 @@ def keyword_options(obj: Callable[..., Any]) -> dict[str, inspect.Parameter]:
     whose positional arguments are the data (``solver(problem, *, max_iter=...)``)."""
     params = inspect.signature(obj).parameters
     return {k: p for k, p in params.items() if p.kind is inspect.Parameter.KEYWORD_ONLY}
+
+
+def subclass_hooks(base: type) -> dict[str, Callable[..., None]]:
+    """``accepts`` and ``on_register`` of a registry of ``base``'s subclasses (selectors,
+    measurement models): it holds subclasses only, and each learns its name as
+    ``cls.name``."""
+
+    def accepts(obj: Any) -> None:
+        if not (isinstance(obj, type) and issubclass(obj, base)):
+            raise TypeError(f"{obj!r} is not a {base.__name__} subclass")
+
+    def named(name: str, cls: type) -> None:
+        cls.name = name  # type: ignore[attr-defined]
+
+    return {"accepts": accepts, "on_register": named}
 
 
 def _no_options(obj: Any) -> dict[str, inspect.Parameter]:

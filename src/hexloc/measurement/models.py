@@ -44,26 +44,9 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hexloc._registry import Registry, keyword_options
+from hexloc._registry import Registry, keyword_options, subclass_hooks
 from hexloc._validate import check_fields, limits
 from hexloc.constants import SPEED_OF_LIGHT
-
-__all__ = [
-    "DETECTORS",
-    "EXPECTED_RICIAN_K",
-    "MODELS",
-    "PULSES",
-    "CrbDenseModel",
-    "CrbModel",
-    "MeasurementModel",
-    "MeasurementParams",
-    "available",
-    "crb_range_std",
-    "get",
-    "get_model",
-    "register",
-    "register_functions",
-]
 
 DETECTORS = ("peak", "first_path")
 PULSES = ("sinc", "rrc")
@@ -71,27 +54,6 @@ PULSES = ("sinc", "rrc")
 #: Mean of the paper's Rician K range U(0.1, 3.0): the K a UAV assumes when it predicts
 #: a ``crb_dense`` std without knowing the link's own K. [-]
 EXPECTED_RICIAN_K = 1.55
-
-
-def _accepts(cls: Any) -> None:
-    if not (isinstance(cls, type) and issubclass(cls, MeasurementModel)):
-        raise TypeError(f"{cls!r} is not a MeasurementModel subclass")
-
-
-def _named(name: str, cls: type[MeasurementModel]) -> None:
-    cls.name = name
-
-
-#: Registered measurement models, name -> class; options schema: the keyword parameters
-#: of the class after ``params`` (:attr:`MeasurementParams.options`).
-MODELS: Registry[type[MeasurementModel]] = Registry(
-    "measurement model",
-    options=keyword_options,
-    accepts=_accepts,
-    on_register=_named,
-    unknown="{kind} {name!r} is not one of {names}",
-    taken="{kind} {name!r} is already registered",
-)
 
 
 def register(name: str, **presentation: Any):
@@ -123,22 +85,6 @@ def register(name: str, **presentation: Any):
         If another class holds the name.
     """
     return MODELS.register(name, **presentation)
-
-
-def available() -> list[str]:
-    """Sorted names of the registered measurement models."""
-    return MODELS.available()
-
-
-def get(name: str) -> type[MeasurementModel]:
-    """The model class registered as ``name``.
-
-    Raises
-    ------
-    ValueError
-        Unknown name (the message lists the registered ones).
-    """
-    return MODELS.lookup(name)
 
 
 def register_functions(
@@ -481,6 +427,24 @@ class MeasurementModel:
             ebno, bandwidth=bandwidth, rician_k=rician_k, max_excess_delay=max_excess_delay
         )
         return std * rng.standard_normal(true_range.shape)
+
+
+#: Registered measurement models, name -> class; options schema: the keyword parameters
+#: of the class after ``params`` (:attr:`MeasurementParams.options`).
+MODELS: Registry[type[MeasurementModel]] = Registry(
+    "measurement model",
+    options=keyword_options,
+    **subclass_hooks(MeasurementModel),
+    unknown="{kind} {name!r} is not one of {names}",
+    taken="{kind} {name!r} is already registered",
+)
+
+#: Sorted names of the registered measurement models: ``available() -> list[str]``.
+available = MODELS.available
+
+#: The model class registered as ``name``: ``get(name)``; an unknown name raises
+#: ``ValueError`` listing the registered ones.
+get = MODELS.lookup
 
 
 @register("crb")

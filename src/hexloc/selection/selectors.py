@@ -19,7 +19,7 @@ from typing import Any, ClassVar, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from hexloc._registry import Registry, signature_options
+from hexloc._registry import Registry, signature_options, subclass_hooks
 from hexloc.selection.algorithm1 import _rssi_curves, rssi_optimum_finder
 from hexloc.selection.inputs import MAX_NODES, NodeCount, SelectionInputs, prefix_mask
 from hexloc.selection.objective import EtaSource
@@ -108,21 +108,11 @@ class _CountSelector(Selector):
         return prefix_mask(n, c)
 
 
-def _accepts(cls: Any) -> None:
-    if not (isinstance(cls, type) and issubclass(cls, Selector)):
-        raise TypeError(f"{cls!r} is not a Selector subclass")
-
-
-def _named(name: str, cls: type[Selector]) -> None:
-    cls.name = name
-
-
 #: Registry name -> selector class; options schema: the constructor's parameters.
 SELECTORS: Registry[type[Selector]] = Registry(
     "selector",
     options=signature_options,
-    accepts=_accepts,
-    on_register=_named,
+    **subclass_hooks(Selector),
     unknown="selector = {name!r} is not one of {names}",
 )
 
@@ -163,20 +153,12 @@ def register(name: str, **presentation: Any) -> Callable[[type[Selector]], type[
 register_selector = register
 
 
-def available() -> list[str]:
-    """Sorted names of the registered selectors."""
-    return SELECTORS.available()
+#: Sorted names of the registered selectors: ``available() -> list[str]``.
+available = SELECTORS.available
 
-
-def selector_class(name: str) -> type[Selector]:
-    """The class registered as ``name``.
-
-    Raises
-    ------
-    ValueError
-        Unknown name (the message lists the registered ones).
-    """
-    return SELECTORS.lookup(name)
+#: The class registered as ``name``: ``selector_class(name)``; an unknown name raises
+#: ``ValueError`` listing the registered ones.
+selector_class = SELECTORS.lookup
 
 
 def get(name: str, **params: Any) -> Selector:
