@@ -65,7 +65,14 @@ from numpy.typing import ArrayLike, NDArray
 
 from hexloc.constants import SPEED_OF_LIGHT
 from hexloc.flight.clock import ClockParams
-from hexloc.flight.cv_model import _dt, _kernel_array, altitude_update, gate_threshold
+from hexloc.flight.cv_model import (
+    Epoch,
+    EpochFilter,
+    StepResult,
+    _dt,
+    _kernel_array,
+    gate_threshold,
+)
 from hexloc.flight.tracking import EkfParams
 
 __all__ = ["ClockTdoaEkf", "clock_prior", "warm_up"]
@@ -101,7 +108,7 @@ def clock_prior(
     return var_b, sr**2 * tau, np.full(tau.shape, sr**2)
 
 
-class ClockTdoaEkf:
+class ClockTdoaEkf(EpochFilter):
     """Batched TDoA EKF with per-node clock offset and drift states; see the module
     docstring.
 
@@ -124,6 +131,9 @@ class ClockTdoaEkf:
     x, P, misses, manoeuvre
         As for :class:`~hexloc.flight.tracking.TdoaEkf`.
     """
+
+    #: Its step takes ``node_ids`` and ``elapsed``.
+    clock_inputs = True
 
     def __init__(
         self,
@@ -341,14 +351,18 @@ class ClockTdoaEkf:
         return accept, nis
 
     def _step_compiled(
-        self, d, anchors, range_diff, range_std, mask, altitude, altitude_std, fix, fix_std,
-        node_ids, tau, synced,
-    ) -> tuple[NDArray[np.bool_], NDArray[np.float64], NDArray[np.bool_]]:  # fmt: skip
+        self, d: NDArray[np.float64], epoch: Epoch, tau: NDArray[np.float64],
+        synced: NDArray[np.bool_],
+    ) -> StepResult:  # fmt: skip
         """:meth:`step` by the compiled kernel (:mod:`hexloc.flight._clock_ekf_jit`)."""
         from hexloc.flight._clock_ekf_jit import clock_step_kernel
 
+        range_diff, range_std, mask, altitude, altitude_std, fix, fix_std, node_ids = (
+            epoch.range_diff, epoch.range_std, epoch.mask, epoch.altitude, epoch.altitude_std,
+            epoch.fix, epoch.fix_std, epoch.node_ids,
+        )  # fmt: skip
         n_t, dim = self.x.shape
-        a = np.asarray(anchors, dtype=float)
+        a = np.asarray(epoch.anchors, dtype=float)
         if a.ndim != 3 or a.shape[0] != n_t or a.shape[2] != 3 or a.shape[1] < 1:
             raise ValueError(f"anchors must have shape ({n_t}, N, 3), got {a.shape}")
         n = a.shape[1]
@@ -374,80 +388,39 @@ class ClockTdoaEkf:
         )  # fmt: skip
         return acc, nis, reset
 
-    def update_altitude(self, altitude: ArrayLike, altitude_std: float | ArrayLike) -> None:
-        """Altimeter update with readings ``[T]`` and std :math:`\\sigma_h` [m] (a trial
-        whose reading is not finite is left as it is)."""
-        self.x, self.P = altitude_update(self.x, self.P, altitude, altitude_std)
-
-    def step(
-        self,
-        dt: ArrayLike,
-        anchors: ArrayLike,
-        range_diff: ArrayLike,
-        range_std: ArrayLike,
-        mask: ArrayLike | None,
-        altitude: ArrayLike,
-        altitude_std: float | ArrayLike,
-        fix: ArrayLike,
-        fix_std: float,
-        node_ids: ArrayLike,
-        elapsed: ArrayLike,
-    ) -> tuple[NDArray[np.bool_], NDArray[np.float64], NDArray[np.bool_]]:
-        """One epoch, as :meth:`hexloc.flight.tracking.TdoaEkf.step`, with the clock
-        states resynchronised where a sync happened since the previous epoch.
-
-        Parameters
-        ----------
-        dt, anchors, range_diff, mask, altitude, altitude_std, fix, fix_std
-            As for :meth:`hexloc.flight.tracking.TdoaEkf.step`.
-        range_std : array_like, [T, N]
-            Ranging std without any clock term. [m]
-        node_ids : array_like of int, [T, N]
-            Each column's node in the network.
-        elapsed : array_like, [T]
-            Time since the last sync at this epoch. [s]
-
-        Returns
-        -------
-        accepted, nis, reset
-            As for the plain filter.
-        """
+    def step_epoch(self, epoch: Epoch) -> StepResult:
+        """One epoch (:meth:`EpochFilter.step <hexloc.flight.cv_model.EpochFilter.step>`),
+        as :meth:`hexloc.flight.tracking.TdoaEkf.step`, with the clock states
+        resynchronised where a sync happened since the previous epoch (``epoch.elapsed``
+        below ``epoch.dt``) and ``epoch.range_std`` without any clock term."""
+        dt, anchors, range_diff, range_std, mask, node_ids = (
+            epoch.dt, epoch.anchors, epoch.range_diff, epoch.range_std, epoch.mask,
+            epoch.node_ids,
+        )  # fmt: skip
         n = self.n_trials
         d = _dt(dt, n)
-        tau = np.broadcast_to(np.asarray(elapsed, dtype=float), (n,))
+        tau = np.broadcast_to(np.asarray(epoch.elapsed, dtype=float), (n,))
         synced = tau < d - 1e-12  # a sync in (t - dt, t]
         qm = float(self.params.manoeuvre_psd)
         if self.params.backend == "numba":
-            return self._step_compiled(
-                d, anchors, range_diff, range_std, mask, altitude, altitude_std, fix, fix_std,
-                node_ids, tau, synced,
-            )  # fmt: skip
-        x0, p0 = self.x, self.P
-        self.predict(d)
-        self.resync(synced, tau)
-        acc, nis = self.update_tdoa(anchors, range_diff, range_std, mask, node_ids)
-        man = ~acc & np.isfinite(nis) & (qm > 0.0)
-        if np.any(man):
-            xc, pc = self.x, self.P
-            self.x, self.P = x0, p0
-            self.predict(d, qm)
+            return self._step_compiled(d, epoch, tau, synced)
+
+        def advance(psd: float | None) -> None:
+            self.predict(d, psd)
             self.resync(synced, tau)
-            acc_m, nis_m = self.update_tdoa(anchors, range_diff, range_std, mask, node_ids)
-            self.x = np.where(man[:, None], self.x, xc)
-            self.P = np.where(man[:, None, None], self.P, pc)
-            acc = np.where(man, acc_m, acc)
-            nis = np.where(man, nis_m, nis)
-        self.manoeuvre = man
-        self.update_altitude(altitude, altitude_std)
-        self.misses = np.where(acc, 0, self.misses + 1)
+
+        acc, nis = self._predict_update(
+            advance, lambda: self.update_tdoa(anchors, range_diff, range_std, mask, node_ids),
+            qm, epoch,
+        )  # fmt: skip
         reset = np.zeros(n, dtype=bool)
         ra = self.params.reset_after
         if ra is not None:
-            fx = np.asarray(fix, dtype=float)
+            fx = np.asarray(epoch.fix, dtype=float)
             reset = (self.misses >= ra) & np.all(np.isfinite(fx), axis=1)
             if np.any(reset):
                 sp = self.params.position_std
-                sp = float(fix_std) if sp is None else sp
+                sp = float(epoch.fix_std) if sp is None else sp
                 self.x[:, :3] = np.where(reset[:, None], fx, self.x[:, :3])
                 self._kinematic_prior(reset, sp)
                 self.resync(reset, tau)

@@ -28,12 +28,16 @@ Navigation*, Wiley, 2001, Sec. 6.2.2.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
+    "Epoch",
+    "EpochFilter",
     "altitude_update",
     "cv_process_noise",
     "cv_transition",
@@ -168,3 +172,159 @@ def altitude_update(
     a = p - k[:, :, None] * p[:, None, 2, :]
     p_new = a - a[:, :, 2:3] * k[:, None, :] + var[:, None, None] * k[:, :, None] * k[:, None, :]
     return np.where(ok[:, None], x + k * y[:, None], x), np.where(ok[:, None, None], p_new, p)
+
+
+@dataclass(frozen=True)
+class Epoch:
+    """One epoch's inputs to a tracker, as :meth:`EpochFilter.step` takes them.
+
+    Attributes
+    ----------
+    dt, anchors, range_diff, range_std, mask, altitude, altitude_std, fix, fix_std
+        As for :meth:`EpochFilter.step`.
+    node_ids, elapsed
+        The clock-state filter's two further inputs (``None`` for the others).
+    """
+
+    dt: ArrayLike
+    anchors: ArrayLike
+    range_diff: ArrayLike
+    range_std: ArrayLike
+    mask: ArrayLike | None
+    altitude: ArrayLike
+    altitude_std: float | ArrayLike
+    fix: ArrayLike
+    fix_std: float
+    node_ids: ArrayLike | None = None
+    elapsed: ArrayLike | None = None
+
+
+StepResult = tuple[NDArray[np.bool_], NDArray[np.float64], NDArray[np.bool_]]
+
+
+class EpochFilter:
+    """What the flight engine calls on every tracker: :meth:`step`, one epoch.
+
+    A tracker implements :meth:`step_epoch` on the :class:`Epoch` record; ``clock_inputs``
+    says whether it takes the clock states' ``node_ids`` and ``elapsed``. The EKFs'
+    numpy references share :meth:`_predict_update`, the cruise-then-manoeuvre update.
+    """
+
+    #: The filter takes ``node_ids`` and ``elapsed`` (it has clock states).
+    clock_inputs = False
+    x: NDArray[np.float64]
+    P: NDArray[np.float64]
+    misses: NDArray[np.int64]
+    manoeuvre: NDArray[np.bool_]
+
+    def step(
+        self,
+        dt: ArrayLike,
+        anchors: ArrayLike,
+        range_diff: ArrayLike,
+        range_std: ArrayLike,
+        mask: ArrayLike | None,
+        altitude: ArrayLike,
+        altitude_std: float | ArrayLike,
+        fix: ArrayLike,
+        fix_std: float,
+        node_ids: ArrayLike | None = None,
+        elapsed: ArrayLike | None = None,
+    ) -> StepResult:
+        """One epoch: predict by ``dt``, the gated TDoA update with the manoeuvre fallback
+        (``params.manoeuvre_psd``: if the gate refuses the update, predict again from the
+        previous state with that PSD and retry; that prediction stands if the retry is
+        refused too), the altimeter update, then the track reset (``params.reset_after``).
+        :attr:`manoeuvre` says which trials used the manoeuvre model.
+
+        Parameters
+        ----------
+        dt : float or array_like [T]
+            Time since the previous epoch. [s]
+        anchors : array_like, [T, N, 3]
+            The epoch's nodes, node 0 the reference. [m]
+        range_diff : array_like, [T, N-1]
+            Range differences :math:`r_n - r_0`. [m]
+        range_std : array_like, [T, N]
+            Each node's ranging std (the clock-state filter: without any clock term). [m]
+        mask : array_like of bool, [T, N], optional
+            The nodes used (``None``: all).
+        altitude : array_like, [T]
+            Altimeter readings (NaN: none this epoch). [m]
+        altitude_std : float or array_like [T]
+            [m]
+        fix : array_like, [T, 3]
+            The epoch's snapshot fix a reset restarts from (NaN: no fix, no reset). [m]
+        fix_std : float
+            The reset's position prior std unless ``params.position_std`` is set. [m]
+        node_ids : array_like of int, [T, N]
+            The clock-state filter only: each column's node in the network.
+        elapsed : array_like, [T]
+            The clock-state filter only: time since the last sync at this epoch. [s]
+
+        Returns
+        -------
+        accepted : ndarray of bool, [T]
+            The TDoA update was applied.
+        nis : ndarray, [T]
+            Its normalised innovation squared (NaN where it could not be formed; the
+            asynchronous filter: the mean over the epoch's rows). [-]
+        reset : ndarray of bool, [T]
+            The trial restarted from ``fix`` after ``reset_after`` consecutive epochs
+            without an accepted TDoA update (:attr:`misses`).
+
+        Raises
+        ------
+        ValueError
+            ``node_ids`` and ``elapsed`` missing for the clock-state filter, or given to
+            another.
+        """
+        clock = (node_ids is not None, elapsed is not None)
+        if clock != (self.clock_inputs,) * 2:
+            need = "needs" if self.clock_inputs else "takes no"
+            raise ValueError(f"{type(self).__name__}.step {need} node_ids and elapsed")
+        return self.step_epoch(
+            Epoch(
+                dt, anchors, range_diff, range_std, mask, altitude, altitude_std, fix,
+                fix_std, node_ids, elapsed,
+            )
+        )  # fmt: skip
+
+    def step_epoch(self, epoch: Epoch) -> StepResult:
+        """:meth:`step` on its inputs as one record."""
+        raise NotImplementedError
+
+    def update_altitude(self, altitude: ArrayLike, altitude_std: float | ArrayLike) -> None:
+        """Altimeter update with readings ``[T]`` and std :math:`\\sigma_h` [m]
+        (a trial whose reading is not finite is left as it is)."""
+        self.x, self.P = altitude_update(self.x, self.P, altitude, altitude_std)
+
+    def _predict_update(
+        self,
+        advance: Callable[[float | None], None],
+        update: Callable[[], tuple[NDArray[np.bool_], NDArray[np.float64]]],
+        manoeuvre_psd: float,
+        epoch: Epoch,
+    ) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
+        """The numpy references' epoch up to the reset: ``advance(psd)`` (``None``: the
+        cruise PSD) and ``update()`` -> (accepted, NIS), then the retry with the
+        manoeuvre PSD where the gate refused (every trial retried, batched; the others'
+        results dropped), the altimeter update and :attr:`misses`. Returns
+        (accepted, NIS)."""
+        x0, p0 = self.x, self.P
+        advance(None)
+        acc, nis = update()
+        man = ~acc & np.isfinite(nis) & (manoeuvre_psd > 0.0)
+        if np.any(man):
+            xc, pc = self.x, self.P
+            self.x, self.P = x0, p0
+            advance(manoeuvre_psd)
+            acc_m, nis_m = update()
+            self.x = np.where(man[:, None], self.x, xc)
+            self.P = np.where(man[:, None, None], self.P, pc)
+            acc = np.where(man, acc_m, acc)
+            nis = np.where(man, nis_m, nis)
+        self.manoeuvre = man
+        self.update_altitude(epoch.altitude, epoch.altitude_std)
+        self.misses = np.where(acc, 0, self.misses + 1)
+        return acc, nis

@@ -38,6 +38,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hexloc._validate import check_fields, limits
+from hexloc.flight.cv_model import Epoch, EpochFilter, StepResult
 from hexloc.flight.trackers import TRACKERS
 
 __all__ = [
@@ -259,7 +260,7 @@ def track(
     )
 
 
-class StreamFilter:
+class StreamFilter(EpochFilter):
     """This filter over a batch of simulated flights, one epoch at a time.
 
     The flight engine (:class:`hexloc.flight.FlightSimulation`) gives each epoch's star
@@ -309,27 +310,19 @@ class StreamFilter:
         """[T, 3] [m]"""
         return self.x[:, :3].copy()
 
-    def step(
-        self,
-        dt: ArrayLike,
-        anchors: ArrayLike,
-        range_diff: ArrayLike,
-        range_std: ArrayLike,
-        mask: ArrayLike | None,
-        altitude: ArrayLike,
-        altitude_std: float | ArrayLike,
-        fix: ArrayLike,
-        fix_std: float,
-    ) -> tuple[NDArray[np.bool_], NDArray[np.float64], NDArray[np.bool_]]:
-        """One epoch (the arguments of :meth:`hexloc.flight.tracking.TdoaEkf.step`).
-
-        Returns (accepted [T], mean NIS of the epoch's rows [T], reset [T])."""
+    def step_epoch(self, epoch: Epoch) -> StepResult:
+        """One epoch (:meth:`EpochFilter.step <hexloc.flight.cv_model.EpochFilter.step>`);
+        the NIS returned is the mean over the epoch's rows."""
         from scipy.special import gammainccinv
 
         from hexloc.flight._stream_jit import epoch_kernel
         from hexloc.flight.cv_model import gate_threshold
 
-        a = np.ascontiguousarray(anchors, dtype=float)
+        dt, range_diff, range_std, mask, altitude, altitude_std, fix, fix_std = (
+            epoch.dt, epoch.range_diff, epoch.range_std, epoch.mask, epoch.altitude,
+            epoch.altitude_std, epoch.fix, epoch.fix_std,
+        )  # fmt: skip
+        a = np.ascontiguousarray(epoch.anchors, dtype=float)
         t_n, n_n = a.shape[:2]
         c = np.ascontiguousarray
         m = np.ones((t_n, n_n), dtype=bool) if mask is None else c(mask, dtype=bool)

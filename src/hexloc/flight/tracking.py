@@ -72,9 +72,11 @@ from numpy.typing import ArrayLike, NDArray
 
 from hexloc._validate import check_fields, limits
 from hexloc.flight.cv_model import (
+    Epoch,
+    EpochFilter,
+    StepResult,
     _dt,
     _kernel_array,
-    altitude_update,
     cv_process_noise,
     cv_transition,
     gate_threshold,
@@ -188,7 +190,7 @@ class EkfParams:
         check_fields(self)  # the upper bounds
 
 
-class TdoaEkf:
+class TdoaEkf(EpochFilter):
     """Batched constant-velocity EKF; see the module docstring.
 
     Parameters
@@ -475,76 +477,30 @@ class TdoaEkf:
             z, sd = _kernel_array(altitude, (n,)), _kernel_array(altitude_std, (n,))
             self.x, self.P = altitude_kernel(*self._state(), z, sd)
             return
-        self.x, self.P = altitude_update(self.x, self.P, altitude, altitude_std)
+        super().update_altitude(altitude, altitude_std)
 
-    def step(
-        self,
-        dt: ArrayLike,
-        anchors: ArrayLike,
-        range_diff: ArrayLike,
-        range_std: ArrayLike,
-        mask: ArrayLike | None,
-        altitude: ArrayLike,
-        altitude_std: float | ArrayLike,
-        fix: ArrayLike,
-        fix_std: float,
-    ) -> tuple[NDArray[np.bool_], NDArray[np.float64], NDArray[np.bool_]]:
-        """One epoch: :meth:`predict` and :meth:`update_tdoa`, with the manoeuvre fallback
-        (``params.manoeuvre_psd``: if the gate refuses the update, predict again from the
-        previous state with that PSD and retry; that prediction stands if the retry is
-        refused too), :meth:`update_altitude`, then the track reset
-        (``params.reset_after``). :attr:`manoeuvre` says which trials used the manoeuvre
-        model.
-
-        Parameters
-        ----------
-        dt : float or array_like [T]
-            Time since the previous epoch. [s]
-        anchors, range_diff, range_std, mask
-            As for :meth:`update_tdoa`.
-        altitude : array_like, [T]
-            Altimeter readings (NaN: none this epoch). [m]
-        altitude_std : float or array_like [T]
-            [m]
-        fix : array_like, [T, 3]
-            The epoch's snapshot fix a reset restarts from (NaN: no fix, no reset). [m]
-        fix_std : float
-            The reset's position prior std unless ``params.position_std`` is set. [m]
-
-        Returns
-        -------
-        accepted : ndarray of bool, [T]
-            The TDoA update was applied.
-        nis : ndarray, [T]
-            Its normalised innovation squared (NaN where it could not be formed). [-]
-        reset : ndarray of bool, [T]
-            The trial restarted from ``fix`` after ``reset_after`` consecutive epochs
-            without an accepted TDoA update (:attr:`misses`).
-        """
+    def step_epoch(self, epoch: Epoch) -> StepResult:
+        """One epoch (:meth:`EpochFilter.step <hexloc.flight.cv_model.EpochFilter.step>`)
+        by the compiled kernel or the numpy reference: :meth:`predict` and
+        :meth:`update_tdoa` with the manoeuvre fallback, :meth:`update_altitude`, the
+        reset."""
+        dt, anchors, range_diff, range_std, mask = (
+            epoch.dt, epoch.anchors, epoch.range_diff, epoch.range_std, epoch.mask,
+        )  # fmt: skip
         ra = self.params.reset_after
         qm = float(self.params.manoeuvre_psd)
         if not self.compiled:
-            x0, p0 = self.x, self.P
-            self.predict(dt)
-            acc, nis = self.update_tdoa(anchors, range_diff, range_std, mask)
-            man = ~acc & np.isfinite(nis) & (qm > 0.0)
-            if np.any(man):  # every trial retried (batched), the others' results dropped
-                xc, pc = self.x, self.P
-                self.x, self.P = x0, p0
-                self.predict(dt, qm)
-                acc_m, nis_m = self.update_tdoa(anchors, range_diff, range_std, mask)
-                self.x = np.where(man[:, None], self.x, xc)
-                self.P = np.where(man[:, None, None], self.P, pc)
-                acc = np.where(man, acc_m, acc)
-                nis = np.where(man, nis_m, nis)
-            self.manoeuvre = man
-            self.update_altitude(altitude, altitude_std)
-            self.misses = np.where(acc, 0, self.misses + 1)
+            acc, nis = self._predict_update(
+                lambda psd: self.predict(dt, psd),
+                lambda: self.update_tdoa(anchors, range_diff, range_std, mask),
+                qm,
+                epoch,
+            )
             reset = np.zeros(acc.shape, dtype=bool)
             if ra is not None:
-                fx = np.asarray(fix, dtype=float)
+                fx = np.asarray(epoch.fix, dtype=float)
                 reset = (self.misses >= ra) & np.all(np.isfinite(fx), axis=1)
-                self.reset(reset, fx, fix_std)
+                self.reset(reset, fx, epoch.fix_std)
             return acc, nis, reset
         from hexloc.flight._ekf_jit import step_kernel
 
@@ -553,11 +509,11 @@ class TdoaEkf:
         a, z, s, m = self._tdoa_inputs(anchors, range_diff, range_std, mask)
         gated, thr = self._gate(a.shape[1])
         p = self.params
-        sp = p.position_std if p.position_std is not None else float(fix_std)
+        sp = p.position_std if p.position_std is not None else float(epoch.fix_std)
         self.x, self.P, self.misses, acc, nis, reset, self.manoeuvre = step_kernel(
             *self._state(), k(self.misses, (n_t,), np.int64), k(_dt(dt, n_t), (n_t,)),
-            float(p.accel_psd), qm, a, z, s, m, gated, thr, k(altitude, (n_t,)),
-            k(altitude_std, (n_t,)), 0 if ra is None else int(ra), k(fix, (n_t, 3)),
+            float(p.accel_psd), qm, a, z, s, m, gated, thr, k(epoch.altitude, (n_t,)),
+            k(epoch.altitude_std, (n_t,)), 0 if ra is None else int(ra), k(epoch.fix, (n_t, 3)),
             float(sp), float(p.velocity_std),
         )  # fmt: skip
         return acc, nis, reset
