@@ -2,7 +2,8 @@
 
 Shared by the local pool (:mod:`hexloc.experiment.executors`), the local Dask cluster's
 worker class (:mod:`hexloc.experiment._dask`) and the figure workers
-(:mod:`hexloc.render._pool`).
+(:mod:`hexloc.render._pool`); :class:`WorkerPool` is how the two pools end as context
+managers.
 """
 
 from __future__ import annotations
@@ -14,12 +15,34 @@ import signal
 import sys
 import threading
 import time
+from typing import Self
 
-__all__ = ["WATCHDOG_INTERVAL", "die_with_parent", "ignore_interrupts"]
+__all__ = ["WATCHDOG_INTERVAL", "WorkerPool", "die_with_parent", "ignore_interrupts"]
 
 #: Seconds between two checks of a worker's watchdog that its parent is still alive.
 WATCHDOG_INTERVAL = 0.2
 _PR_SET_PDEATHSIG = 1
+
+
+class WorkerPool:
+    """A pool's life as a context manager: on an exception its workers are killed
+    (:meth:`terminate`), else stopped in order (:meth:`close`)."""
+
+    def close(self) -> None:
+        pass
+
+    def terminate(self) -> None:
+        """Stop at once (interrupt, error): running work is abandoned, not awaited."""
+        self.close()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, exc_type: object, *exc: object) -> None:
+        if exc_type is not None:
+            self.terminate()
+        else:
+            self.close()
 
 
 def die_with_parent(parent_pid: int) -> None:

@@ -45,7 +45,7 @@ from concurrent.futures.process import BrokenProcessPool
 from multiprocessing import get_context
 from typing import Any
 
-from hexloc._io.processes import die_with_parent, ignore_interrupts
+from hexloc._io.processes import WorkerPool, die_with_parent, ignore_interrupts
 
 __all__ = ["DaskExecutor", "Executor", "ExecutorError", "LocalExecutor", "make_executor"]
 
@@ -62,7 +62,7 @@ def _init_worker(parent_pid: int) -> None:
     threadpool_limits(1)
 
 
-class Executor:
+class Executor(WorkerPool):
     """Runs a function over tasks and yields results as they finish (any order)."""
 
     name = "base"
@@ -70,22 +70,6 @@ class Executor:
 
     def map_unordered(self, fn: Callable[[Any], Any], tasks: Iterable[Any]) -> Iterator[Any]:
         raise NotImplementedError
-
-    def close(self) -> None:
-        pass
-
-    def terminate(self) -> None:
-        """Stop at once (interrupt, error): running chunks are abandoned, not awaited."""
-        self.close()
-
-    def __enter__(self) -> Executor:
-        return self
-
-    def __exit__(self, exc_type: object, *exc: object) -> None:
-        if exc_type is not None:
-            self.terminate()
-        else:
-            self.close()
 
 
 class LocalExecutor(Executor):

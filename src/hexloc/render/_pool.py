@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 from multiprocessing import connection, get_context
 from typing import Any
 
-from hexloc._io.processes import die_with_parent, ignore_interrupts
+from hexloc._io.processes import WorkerPool, die_with_parent, ignore_interrupts
 from hexloc.render import _sink
 
 __all__ = [
@@ -179,7 +179,7 @@ class _Proc:
     sharing: int = 0  # generation of the shared object last sent to it
 
 
-class FigureWorkers:
+class FigureWorkers(WorkerPool):
     """Worker processes that run :class:`Call` s and hand back the files they draw.
 
     Parameters
@@ -297,15 +297,6 @@ class FigureWorkers:
             with contextlib.suppress(OSError):
                 p.conn.close()
         self._procs = []
-
-    def __enter__(self) -> FigureWorkers:
-        return self
-
-    def __exit__(self, exc_type: object, *exc: object) -> None:
-        if exc_type is not None:
-            self.terminate()
-        else:
-            self.close()
 
     # -- work ----------------------------------------------------------------------------
 

@@ -43,6 +43,37 @@ def _solver_colour(pairs: list[tuple[str, str]]) -> dict[tuple[str, str], str]:
     return {p: _COLOURS[i % len(_COLOURS)] for i, p in enumerate(pairs)}
 
 
+def _column(
+    axs: Any,
+    t: pd.DataFrame,
+    pairs: list[tuple[str, str]],
+    colour: dict[tuple[str, str], str],
+    x_col: str,
+    title: str,
+    x_label: str,
+) -> None:
+    """One column of a study figure: RMSE with its 95 % band (top, log scale) and p90
+    (bottom) versus ``x_col``, a line per solver/weights pair."""
+    for pair in pairs:
+        g = t[(t["solver"] == pair[0]) & (t["weights"] == pair[1])].sort_values(x_col)
+        x = g[x_col].to_numpy(dtype=float)
+        c = colour[pair]
+        axs[0].plot(x, g["rmse"], marker="o", ms=3, color=c, label=f"{pair[0]}/{pair[1]}")
+        axs[0].fill_between(x, g["rmse_lo"], g["rmse_hi"], color=c, alpha=0.15, lw=0)
+        axs[1].plot(x, g["p90"], marker="o", ms=3, color=c)
+    axs[0].set_title(title)
+    axs[1].set_xlabel(x_label)
+    axs[0].set_yscale("log")  # a diverging solver must not flatten the others
+    for ax in axs:
+        ax.grid(alpha=0.3)
+
+
+def _labels(axs: Any) -> None:
+    axs[0][0].set_ylabel("RMSE of the 3-D error [m]")
+    axs[1][0].set_ylabel("p90 of the 3-D error [m]")
+    axs[0][-1].legend(fontsize=7, loc="upper left")
+
+
 @styled
 def plot_nlos_vs_bias(res: RunResults, exp: str, out: Path) -> list[Path]:
     """RMSE and p90 versus the NLOS bias level per selector and solver (see module)."""
@@ -55,21 +86,8 @@ def plot_nlos_vs_bias(res: RunResults, exp: str, out: Path) -> list[Path]:
     fig, axs = plt.subplots(2, len(sels), figsize=(3.2 * len(sels) + 0.9, 6.0), squeeze=False)
     for j, (sel, nf) in enumerate(sels):
         ts = t[(t["selector"] == sel) & (t["n_fixed"] == nf)]
-        for pair in pairs:
-            g = ts[(ts["solver"] == pair[0]) & (ts["weights"] == pair[1])].sort_values(_nlos.BIAS)
-            x = g[_nlos.BIAS].to_numpy(dtype=float)
-            c = colour[pair]
-            axs[0][j].plot(x, g["rmse"], marker="o", ms=3, color=c, label=f"{pair[0]}/{pair[1]}")
-            axs[0][j].fill_between(x, g["rmse_lo"], g["rmse_hi"], color=c, alpha=0.15, lw=0)
-            axs[1][j].plot(x, g["p90"], marker="o", ms=3, color=c)
-        axs[0][j].set_title(_label(sel, nf))
-        axs[1][j].set_xlabel("NLOS bias mean [m]")
-        axs[0][j].set_yscale("log")  # a diverging solver must not flatten the others
-        for ax in axs[:, j]:
-            ax.grid(alpha=0.3)
-    axs[0][0].set_ylabel("RMSE of the 3-D error [m]")
-    axs[1][0].set_ylabel("p90 of the 3-D error [m]")
-    axs[0][-1].legend(fontsize=7, loc="upper left")
+        _column(axs[:, j], ts, pairs, colour, _nlos.BIAS, _label(sel, nf), "NLOS bias mean [m]")
+    _labels(axs)
     fig.suptitle(
         f"{exp}: error versus NLOS bias, pooled over the other sweep axes (bands: 95 % CI)",
         fontsize=10,
@@ -95,21 +113,11 @@ def plot_nlos_vs_delta(res: RunResults, exp: str, out: Path) -> list[Path]:
     )
     for j, b in enumerate(levels):
         tb = t[t[_nlos.BIAS] == b]
-        for pair in pairs:
-            g = tb[(tb["solver"] == pair[0]) & (tb["weights"] == pair[1])].sort_values("delta_los")
-            x = g["delta_los"].to_numpy(dtype=float)
-            c = colour[pair]
-            axs[0][j].plot(x, g["rmse"], marker="o", ms=3, color=c, label=f"{pair[0]}/{pair[1]}")
-            axs[0][j].fill_between(x, g["rmse_lo"], g["rmse_hi"], color=c, alpha=0.15, lw=0)
-            axs[1][j].plot(x, g["p90"], marker="o", ms=3, color=c)
-        axs[0][j].set_title(f"NLOS bias mean {b:g} m")
-        axs[1][j].set_xlabel("LOS-probability modification ΔLOS [-]")
-        axs[0][j].set_yscale("log")
-        for ax in axs[:, j]:
-            ax.grid(alpha=0.3)
-    axs[0][0].set_ylabel("RMSE of the 3-D error [m]")
-    axs[1][0].set_ylabel("p90 of the 3-D error [m]")
-    axs[0][-1].legend(fontsize=7, loc="upper left")
+        _column(
+            axs[:, j], tb, pairs, colour, "delta_los", f"NLOS bias mean {b:g} m",
+            "LOS-probability modification ΔLOS [-]",
+        )  # fmt: skip
+    _labels(axs)
     fig.suptitle(
         f"{exp}: {sel} under LOS modification and NLOS bias, pooled over h and R", fontsize=10
     )

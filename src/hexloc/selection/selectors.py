@@ -191,6 +191,17 @@ def _check_count_bounds(n_min: int, n_cap: int) -> None:
         )
 
 
+class _RssiCountSelector(_CountSelector):
+    """A count from the trial's RSSI distances and an :math:`\\bar\\eta` table, within
+    ``[n_min, n_cap]`` (Algorithm 1 and the objective's minimum)."""
+
+    def __init__(
+        self, n_min: NodeCount = 3, n_cap: NodeCount = 20, table: EtaSource | None = None
+    ) -> None:
+        _check_count_bounds(n_min, n_cap)
+        self.n_min, self.n_cap, self.table = n_min, n_cap, table
+
+
 @register("fixed")
 class FixedSelector(_CountSelector):
     """The ``n`` nearest candidates by RSSI distance.
@@ -223,7 +234,7 @@ class FixedSelector(_CountSelector):
 
 
 @register("alg1", label="Algorithm 1", marker="*", size=13)
-class Alg1Selector(_CountSelector):
+class Alg1Selector(_RssiCountSelector):
     """Algorithm 1's number of nodes (:func:`rssi_optimum_finder`), nearest by RSSI.
 
     :math:`N_m` is the number of candidates C.
@@ -235,12 +246,6 @@ class Alg1Selector(_CountSelector):
     table : callable, optional
         :math:`\\bar\\eta` table; default the nominal table of the inputs' mode.
     """
-
-    def __init__(
-        self, n_min: NodeCount = 3, n_cap: NodeCount = 20, table: EtaSource | None = None
-    ) -> None:
-        _check_count_bounds(n_min, n_cap)
-        self.n_min, self.n_cap, self.table = n_min, n_cap, table
 
     def count(self, inputs: SelectionInputs) -> NDArray[np.int64]:
         return rssi_optimum_finder(
@@ -332,7 +337,7 @@ class EmpiricalSelector(_CountSelector):
 
 
 @register("objective", label="objective F(N)", marker="s")
-class ObjectiveSelector(_CountSelector):
+class ObjectiveSelector(_RssiCountSelector):
     """The N minimising :math:`F(N)` (Eq. (19) in [1]_) on the trial's own RSSI inputs.
 
     :math:`d_{2D}` from ``d_rssi`` and ``h_meas`` as in step 2 of Algorithm 1,
@@ -350,12 +355,6 @@ class ObjectiveSelector(_CountSelector):
     .. [1] Z. Fang et al., "Lightweight Node Selection in Hexagonal Grid Topology for
        TDoA-Based UAV Localization".
     """
-
-    def __init__(
-        self, n_min: NodeCount = 3, n_cap: NodeCount = 20, table: EtaSource | None = None
-    ) -> None:
-        _check_count_bounds(n_min, n_cap)
-        self.n_min, self.n_cap, self.table = n_min, n_cap, table
 
     def count(self, inputs: SelectionInputs) -> NDArray[np.int64]:
         c = inputs.n_candidates
