@@ -30,7 +30,7 @@ from hexloc.render._run_common import (
 from hexloc.render._style import fit, save, styled
 from hexloc.results import RunResults, schema
 
-__all__ = ["box_stats", "draw_cdf", "mixture_cdf", "n_used_counts"]
+__all__ = ["box_stats", "cdf_axes", "draw_cdf", "mixture_cdf", "n_used_counts"]
 
 # -- distributions from the compact results ----------------------------------------------
 
@@ -108,6 +108,18 @@ def draw_cdf(
         return
     x = np.geomspace(max(pos.min(), 1e-4), pos.max(), n_points)
     ax.plot(x, mixture_cdf(q, w, x), **plot_kw)
+
+
+def cdf_axes(ax: Any) -> None:
+    """Dress ``ax`` for error CDFs: log x axis with plain tick labels, the 90 % line dotted,
+    y in [0, 1], a light grid."""
+    ax.set_xscale("log")
+    ax.xaxis.set_major_formatter(FormatStrFormatter("%g"))
+    ax.xaxis.set_minor_formatter(NullFormatter())
+    ax.xaxis.set_minor_locator(NullLocator())
+    ax.axhline(0.9, color="0.5", lw=0.8, ls=":")
+    ax.set_ylim(0.0, 1.0)
+    ax.grid(alpha=0.3)
 
 
 # -- figures -----------------------------------------------------------------------------
@@ -263,13 +275,7 @@ def _plot_error_cdf(data: _FigData, exp: str, out: Path) -> list[Path]:
             for ax, axis in zip(row, ("h", "v"), strict=True):
                 draw_cdf(ax, data.res, mask, axis=axis, color=c, ls=ls, lw=1.2)
     for ax, what in zip(row, ("horizontal", "vertical"), strict=True):
-        ax.set_xscale("log")
-        ax.xaxis.set_major_formatter(FormatStrFormatter("%g"))
-        ax.xaxis.set_minor_formatter(NullFormatter())
-        ax.xaxis.set_minor_locator(NullLocator())
-        ax.axhline(0.9, color="0.5", lw=0.8, ls=":")
-        ax.set_ylim(0.0, 1.0)
-        ax.grid(alpha=0.3)
+        cdf_axes(ax)
         ax.set_xlabel(f"{what} error [m]")
     row[0].set_ylabel("fraction of trials [-]")
     handles = [Line2D([], [], color=c, label=lab) for lab, c in colour.items()]

@@ -31,11 +31,10 @@ import numpy as np
 import pandas as pd
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Polygon
-from matplotlib.ticker import FormatStrFormatter, NullFormatter, NullLocator
 
 from hexloc import deployment
 from hexloc.render._style import band, fit, log_if_wide, save, styled
-from hexloc.render.figures_run import draw_cdf, register_run_figure
+from hexloc.render.figures_run import cdf_axes, draw_cdf, register_run_figure
 from hexloc.results import RunResults
 from hexloc.results import edge as edge_results
 from hexloc.selection import SELECTORS
@@ -78,6 +77,16 @@ def _offset_colours(offsets: list[float]) -> dict[float, Any]:
     cmap = plt.get_cmap("viridis")
     n = max(len(offsets) - 1, 1)
     return {o: cmap(0.9 * i / n) for i, o in enumerate(offsets)}
+
+
+def _finish(
+    fig: Any, out: Path, name: str, title: str, fontsize: float = 10, **margins: float
+) -> list[Path]:
+    """Title ``fig``, fit its margins (:func:`hexloc.render._style.fit`) and save it as
+    ``name``."""
+    fig.suptitle(title, fontsize=fontsize)
+    fit(fig, **margins)
+    return save(fig, out, name, tight=False)
 
 
 @styled
@@ -138,13 +147,11 @@ def plot_error_vs_offset(res: RunResults, exp: str, out: Path) -> list[Path]:
                 if i == len(pairs) - 1:
                     ax.set_xlabel("uav_offset [x r_K] (dotted: outer ring)")
     grid[0][0].legend(fontsize=6, loc="upper left")
-    fig.suptitle(
+    title = (
         f"{exp}: error versus the offset of the UAV's disc (95 % intervals shaded; "
-        "numbers: the best fixed N)",
-        fontsize=10,
+        "numbers: the best fixed N)"
     )
-    fit(fig, left=0.7, wspace=0.7)
-    return save(fig, out, f"edge_error_vs_offset_{exp}", tight=False)
+    return _finish(fig, out, f"edge_error_vs_offset_{exp}", title, left=0.7, wspace=0.7)
 
 
 @styled
@@ -194,13 +201,11 @@ def plot_azimuth_gap(res: RunResults, exp: str, out: Path) -> list[Path]:
     grid[0][-1].legend(title="uav_offset", fontsize=6, title_fontsize=7, loc="upper left")
     sv = next(e for e in res.config.experiments if e.name == exp).solvers[0]
     note = f" (oracle: {sv.method}/{sv.weights})" if "oracle" in sels else ""
-    fig.suptitle(
+    title = (
         f"{exp}: azimuth gap of the selected nodes seen from the UAV; right of the dotted "
-        f"line every node lies on one side{note}",
-        fontsize=9,
+        f"line every node lies on one side{note}"
     )
-    fit(fig, top=0.75, hspace=0.95)
-    return save(fig, out, f"edge_azimuth_gap_{exp}", tight=False)
+    return _finish(fig, out, f"edge_azimuth_gap_{exp}", title, 9, top=0.75, hspace=0.95)
 
 
 def _geometry(sc: Any) -> tuple[np.ndarray, np.ndarray, float]:
@@ -277,9 +282,8 @@ def plot_deployment(res: RunResults, exp: str, out: Path) -> list[Path]:
             ],
         ]
         ax.legend(handles=handles, fontsize=6, loc="upper left")
-    fig.suptitle(f"{exp}: where the UAV is drawn for each offset", fontsize=10)
-    fit(fig, left=0.8, top=0.5)
-    return save(fig, out, f"edge_deployment_{exp}", tight=False)
+    title = f"{exp}: where the UAV is drawn for each offset"
+    return _finish(fig, out, f"edge_deployment_{exp}", title, left=0.8, top=0.5)
 
 
 def _cdf_offsets(offsets: list[float]) -> list[tuple[str, float]]:
@@ -334,13 +338,7 @@ def plot_error_cdf_edge(res: RunResults, exp: str, out: Path) -> list[Path]:
                     lab = name if is_best else _label(name)
                     draw_cdf(ax, res, mask, axis=axis, color=c, lw=1.2,
                              ls="--" if is_best else "-", label=lab)  # fmt: skip
-                ax.set_xscale("log")
-                ax.xaxis.set_major_formatter(FormatStrFormatter("%g"))
-                ax.xaxis.set_minor_formatter(NullFormatter())
-                ax.xaxis.set_minor_locator(NullLocator())
-                ax.axhline(0.9, color="0.5", lw=0.8, ls=":")
-                ax.set_ylim(0, 1)
-                ax.grid(alpha=0.3)
+                cdf_axes(ax)
                 what = "horizontal" if axis == "h" else "vertical"
                 ax.set_title(f"{title}: uav_offset = {o:g}, {solver}/{weights}", fontsize=8)
                 ax.set_xlabel(f"{what} error [m]", fontsize=8)
@@ -348,13 +346,11 @@ def plot_error_cdf_edge(res: RunResults, exp: str, out: Path) -> list[Path]:
                     ax.set_ylabel("fraction of trials [-]", fontsize=8)
                 if j == len(cols) - 1:
                     ax.legend(fontsize=6, loc="lower right")
-    fig.suptitle(
+    title = (
         f"{exp}: error CDFs at the centre, the edge and outside (pooled over the other "
-        "sweep axes; dotted: 90 %)",
-        fontsize=10,
+        "sweep axes; dotted: 90 %)"
     )
-    fit(fig, top=0.6, hspace=0.85)
-    return save(fig, out, f"edge_error_cdf_{exp}", tight=False)
+    return _finish(fig, out, f"edge_error_cdf_{exp}", title, top=0.6, hspace=0.85)
 
 
 _applies = edge_results.has_offset_sweep

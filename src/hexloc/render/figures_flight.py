@@ -100,6 +100,15 @@ def _point_label(res: RunResults, exp: str, point: int) -> str:
     )
 
 
+def _shown_pair(res: RunResults, exp: str) -> tuple[pd.DataFrame, pd.Series, int]:
+    """The experiment's groups, the first group of :func:`_first_pair` (the pair the
+    per-trial figures show) and its ``n_fixed`` as the stored rows hold it (-1 for a
+    dynamic selector)."""
+    se = res.table[res.table["experiment"] == exp]
+    pair = se[_first_pair(se)].iloc[0]
+    return se, pair, -1 if pd.isna(pair.n_fixed) else int(pair.n_fixed)
+
+
 def _scenario(res: RunResults, exp: str, point: int) -> Any:
     from hexloc.config import sweep_points
 
@@ -114,13 +123,11 @@ def plot_flight_map(res: RunResults, exp: str, out: Path) -> list[Path]:
 
     if res.root is None:
         return []
-    se = res.table[res.table["experiment"] == exp]
-    pair = se[_first_pair(se)].iloc[0]
+    _, pair, nf = _shown_pair(res, exp)
     rows = rflight.map_rows(res.root, exp, MAP_TRIAL)
     if rows.empty:
         return []
     point = int(rows["point"].min())
-    nf = -1 if pd.isna(pair.n_fixed) else int(pair.n_fixed)
     rows = rows[
         (rows["point"] == point)
         & (rows["selector"] == pair.selector)
@@ -203,11 +210,9 @@ def plot_error_vs_time(res: RunResults, exp: str, out: Path) -> list[Path]:
     """Median and 90 % band of the 3-D error per epoch, per estimate and sweep point."""
     if res.root is None:
         return []
-    se = res.table[res.table["experiment"] == exp]
-    pair = se[_first_pair(se)].iloc[0]
+    se, pair, nf = _shown_pair(res, exp)
     warm = rflight.flight_warmups(res.config).get(exp, 0.0)
     cols = ["selector", "n_fixed", "solver", "weights", "tracker", "epoch", "t", "error_3d"]
-    nf = -1 if pd.isna(pair.n_fixed) else int(pair.n_fixed)
     import pyarrow.dataset as pads
 
     where = (
