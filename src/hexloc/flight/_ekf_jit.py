@@ -54,6 +54,15 @@ def _finite_row(v):
 
 
 @njit(**_JIT)
+def _copy_state(x_to, p_to, x_from, p_from):
+    """``x_to[:6], p_to[:6, :6] = x_from, p_from`` element by element."""
+    for i in range(6):
+        x_to[i] = x_from[i]
+        for j in range(6):
+            p_to[i, j] = p_from[i, j]
+
+
+@njit(**_JIT)
 def _predict1(x, p, dt, q):
     """One trial's constant-velocity prediction, in place."""
     for i in range(3):
@@ -230,20 +239,14 @@ def _predict_tdoa1(
     others are :func:`_tdoa1`'s.
     """
     if qm > 0.0:
-        for i in range(6):
-            xs[i] = x[i]
-            for j in range(6):
-                ps[i, j] = p[i, j]
+        _copy_state(xs, ps, x, p)
     _predict1(x, p, dt, q)
     acc, nis = _tdoa1(
         x, p, anchors, z, s, mask, has_gate, thr, idx, g, y, dd, ls, rhs, c, cw, cv, m
     )
     if acc or not qm > 0.0 or not np.isfinite(nis):
         return acc, nis, False
-    for i in range(6):
-        x[i] = xs[i]
-        for j in range(6):
-            p[i, j] = ps[i, j]
+    _copy_state(x, p, xs, ps)
     _predict1(x, p, dt, qm)
     acc, nis = _tdoa1(
         x, p, anchors, z, s, mask, has_gate, thr, idx, g, y, dd, ls, rhs, c, cw, cv, m

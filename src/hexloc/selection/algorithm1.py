@@ -5,10 +5,8 @@ the intermediate results of every step.
 
 References
 ----------
-.. [1] Z. Fang, B. Han, W. Chen, H. D. Schotten, "Lightweight Node Selection in Hexagonal
-       Grid Topology for TDoA-Based UAV Localization", Sec. III-IV, Eqs. (15)-(28),
-       Algorithm 1. Equation numbers are counted from the paper's source; the LaTeX
-       labels (``eq:phid2dh``, ...) are given where they help.
+.. [1] The paper of :mod:`hexloc.selection.objective` (Fang et al., "Lightweight Node
+       Selection ..."), Algorithm 1 and Eqs. (15)-(28), numbered as there.
 """
 
 from __future__ import annotations
