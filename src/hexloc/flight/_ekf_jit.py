@@ -300,16 +300,24 @@ def predict_kernel(x, p, dt, q):
 
 
 @njit(**_JIT)
+def _tdoa_scratch(n):
+    """:func:`_tdoa1`'s scratch arrays for ``n`` nodes: idx, g, y, dd, ls, rhs, c, cw, cv,
+    m."""
+    idx = np.empty(n, dtype=np.int64)
+    g, y, dd = np.empty((n, 3)), np.empty(n), np.empty(n)
+    ls, rhs = np.empty((n, n)), np.empty((n, 4))
+    c, cw, cv, m = np.empty((6, 3)), np.empty((6, 3)), np.empty((6, 3)), np.empty((6, 6))
+    return idx, g, y, dd, ls, rhs, c, cw, cv, m
+
+
+@njit(**_JIT)
 def tdoa_kernel(x, p, anchors, z, s, mask, has_gate, thr):
     """Gated TDoA update of every trial -> new (x, p), accepted [T], nis [T]."""
     t_n, n = anchors.shape[0], anchors.shape[1]
     xo, po = x.copy(), p.copy()
     acc = np.zeros(t_n, dtype=np.bool_)
     nis = np.full(t_n, np.nan)
-    idx = np.empty(n, dtype=np.int64)
-    g, y, dd = np.empty((n, 3)), np.empty(n), np.empty(n)
-    ls, rhs = np.empty((n, n)), np.empty((n, 4))
-    c, cw, cv, m = np.empty((6, 3)), np.empty((6, 3)), np.empty((6, 3)), np.empty((6, 6))
+    idx, g, y, dd, ls, rhs, c, cw, cv, m = _tdoa_scratch(n)
     for t in range(t_n):
         acc[t], nis[t] = _tdoa1(
             xo[t], po[t], anchors[t], z[t], s[t], mask[t], has_gate, thr,
@@ -346,10 +354,7 @@ def step_kernel(
     reset = np.zeros(t_n, dtype=np.bool_)
     man = np.zeros(t_n, dtype=np.bool_)
     nis = np.full(t_n, np.nan)
-    idx = np.empty(n, dtype=np.int64)
-    g, y, dd = np.empty((n, 3)), np.empty(n), np.empty(n)
-    ls, rhs = np.empty((n, n)), np.empty((n, 4))
-    c, cw, cv, m = np.empty((6, 3)), np.empty((6, 3)), np.empty((6, 3)), np.empty((6, 6))
+    idx, g, y, dd, ls, rhs, c, cw, cv, m = _tdoa_scratch(n)
     k, row = np.empty(6), np.empty(6)
     xs, ps = np.empty(6), np.empty((6, 6))
     for t in range(t_n):
