@@ -54,6 +54,15 @@ def _finite_row(v):
 
 
 @njit(**_JIT)
+def _copy_state(x_to, p_to, x_from, p_from):
+    """``x_to[:6], p_to[:6, :6] = x_from, p_from`` element by element."""
+    for i in range(6):
+        x_to[i] = x_from[i]
+        for j in range(6):
+            p_to[i, j] = p_from[i, j]
+
+
+@njit(**_JIT)
 def _predict1(x, p, dt, q):
     """One trial's constant-velocity prediction, in place."""
     for i in range(3):
@@ -230,20 +239,14 @@ def _predict_tdoa1(
     others are :func:`_tdoa1`'s.
     """
     if qm > 0.0:
-        for i in range(6):
-            xs[i] = x[i]
-            for j in range(6):
-                ps[i, j] = p[i, j]
+        _copy_state(xs, ps, x, p)
     _predict1(x, p, dt, q)
     acc, nis = _tdoa1(
         x, p, anchors, z, s, mask, has_gate, thr, idx, g, y, dd, ls, rhs, c, cw, cv, m
     )
     if acc or not qm > 0.0 or not np.isfinite(nis):
         return acc, nis, False
-    for i in range(6):
-        x[i] = xs[i]
-        for j in range(6):
-            p[i, j] = ps[i, j]
+    _copy_state(x, p, xs, ps)
     _predict1(x, p, dt, qm)
     acc, nis = _tdoa1(
         x, p, anchors, z, s, mask, has_gate, thr, idx, g, y, dd, ls, rhs, c, cw, cv, m
@@ -297,16 +300,24 @@ def predict_kernel(x, p, dt, q):
 
 
 @njit(**_JIT)
+def _tdoa_scratch(n):
+    """:func:`_tdoa1`'s scratch arrays for ``n`` nodes: idx, g, y, dd, ls, rhs, c, cw, cv,
+    m."""
+    idx = np.empty(n, dtype=np.int64)
+    g, y, dd = np.empty((n, 3)), np.empty(n), np.empty(n)
+    ls, rhs = np.empty((n, n)), np.empty((n, 4))
+    c, cw, cv, m = np.empty((6, 3)), np.empty((6, 3)), np.empty((6, 3)), np.empty((6, 6))
+    return idx, g, y, dd, ls, rhs, c, cw, cv, m
+
+
+@njit(**_JIT)
 def tdoa_kernel(x, p, anchors, z, s, mask, has_gate, thr):
     """Gated TDoA update of every trial -> new (x, p), accepted [T], nis [T]."""
     t_n, n = anchors.shape[0], anchors.shape[1]
     xo, po = x.copy(), p.copy()
     acc = np.zeros(t_n, dtype=np.bool_)
     nis = np.full(t_n, np.nan)
-    idx = np.empty(n, dtype=np.int64)
-    g, y, dd = np.empty((n, 3)), np.empty(n), np.empty(n)
-    ls, rhs = np.empty((n, n)), np.empty((n, 4))
-    c, cw, cv, m = np.empty((6, 3)), np.empty((6, 3)), np.empty((6, 3)), np.empty((6, 6))
+    idx, g, y, dd, ls, rhs, c, cw, cv, m = _tdoa_scratch(n)
     for t in range(t_n):
         acc[t], nis[t] = _tdoa1(
             xo[t], po[t], anchors[t], z[t], s[t], mask[t], has_gate, thr,
@@ -343,10 +354,7 @@ def step_kernel(
     reset = np.zeros(t_n, dtype=np.bool_)
     man = np.zeros(t_n, dtype=np.bool_)
     nis = np.full(t_n, np.nan)
-    idx = np.empty(n, dtype=np.int64)
-    g, y, dd = np.empty((n, 3)), np.empty(n), np.empty(n)
-    ls, rhs = np.empty((n, n)), np.empty((n, 4))
-    c, cw, cv, m = np.empty((6, 3)), np.empty((6, 3)), np.empty((6, 3)), np.empty((6, 6))
+    idx, g, y, dd, ls, rhs, c, cw, cv, m = _tdoa_scratch(n)
     k, row = np.empty(6), np.empty(6)
     xs, ps = np.empty(6), np.empty((6, 6))
     for t in range(t_n):

@@ -19,7 +19,7 @@ from typing import Any, ClassVar, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from hexloc._registry import Registry, signature_options
+from hexloc._registry import Registry, signature_options, subclass_hooks
 from hexloc.selection.algorithm1 import _rssi_curves, rssi_optimum_finder
 from hexloc.selection.inputs import MAX_NODES, NodeCount, SelectionInputs, prefix_mask
 from hexloc.selection.objective import EtaSource
@@ -108,21 +108,11 @@ class _CountSelector(Selector):
         return prefix_mask(n, c)
 
 
-def _accepts(cls: Any) -> None:
-    if not (isinstance(cls, type) and issubclass(cls, Selector)):
-        raise TypeError(f"{cls!r} is not a Selector subclass")
-
-
-def _named(name: str, cls: type[Selector]) -> None:
-    cls.name = name
-
-
 #: Registry name -> selector class; options schema: the constructor's parameters.
 SELECTORS: Registry[type[Selector]] = Registry(
     "selector",
     options=signature_options,
-    accepts=_accepts,
-    on_register=_named,
+    **subclass_hooks(Selector),
     unknown="selector = {name!r} is not one of {names}",
 )
 
@@ -163,20 +153,12 @@ def register(name: str, **presentation: Any) -> Callable[[type[Selector]], type[
 register_selector = register
 
 
-def available() -> list[str]:
-    """Sorted names of the registered selectors."""
-    return SELECTORS.available()
+#: Sorted names of the registered selectors: ``available() -> list[str]``.
+available = SELECTORS.available
 
-
-def selector_class(name: str) -> type[Selector]:
-    """The class registered as ``name``.
-
-    Raises
-    ------
-    ValueError
-        Unknown name (the message lists the registered ones).
-    """
-    return SELECTORS.lookup(name)
+#: The class registered as ``name``: ``selector_class(name)``; an unknown name raises
+#: ``ValueError`` listing the registered ones.
+selector_class = SELECTORS.lookup
 
 
 def get(name: str, **params: Any) -> Selector:
@@ -207,6 +189,17 @@ def _check_count_bounds(n_min: int, n_cap: int) -> None:
         raise ValueError(
             f"n_min = {n_min} and n_cap = {n_cap} must satisfy 3 <= n_min <= n_cap <= {MAX_NODES}"
         )
+
+
+class _RssiCountSelector(_CountSelector):
+    """A count from the trial's RSSI distances and an :math:`\\bar\\eta` table, within
+    ``[n_min, n_cap]`` (Algorithm 1 and the objective's minimum)."""
+
+    def __init__(
+        self, n_min: NodeCount = 3, n_cap: NodeCount = 20, table: EtaSource | None = None
+    ) -> None:
+        _check_count_bounds(n_min, n_cap)
+        self.n_min, self.n_cap, self.table = n_min, n_cap, table
 
 
 @register("fixed")
@@ -241,7 +234,7 @@ class FixedSelector(_CountSelector):
 
 
 @register("alg1", label="Algorithm 1", marker="*", size=13)
-class Alg1Selector(_CountSelector):
+class Alg1Selector(_RssiCountSelector):
     """Algorithm 1's number of nodes (:func:`rssi_optimum_finder`), nearest by RSSI.
 
     :math:`N_m` is the number of candidates C.
@@ -253,12 +246,6 @@ class Alg1Selector(_CountSelector):
     table : callable, optional
         :math:`\\bar\\eta` table; default the nominal table of the inputs' mode.
     """
-
-    def __init__(
-        self, n_min: NodeCount = 3, n_cap: NodeCount = 20, table: EtaSource | None = None
-    ) -> None:
-        _check_count_bounds(n_min, n_cap)
-        self.n_min, self.n_cap, self.table = n_min, n_cap, table
 
     def count(self, inputs: SelectionInputs) -> NDArray[np.int64]:
         return rssi_optimum_finder(
@@ -350,7 +337,7 @@ class EmpiricalSelector(_CountSelector):
 
 
 @register("objective", label="objective F(N)", marker="s")
-class ObjectiveSelector(_CountSelector):
+class ObjectiveSelector(_RssiCountSelector):
     """The N minimising :math:`F(N)` (Eq. (19) in [1]_) on the trial's own RSSI inputs.
 
     :math:`d_{2D}` from ``d_rssi`` and ``h_meas`` as in step 2 of Algorithm 1,
@@ -368,12 +355,6 @@ class ObjectiveSelector(_CountSelector):
     .. [1] Z. Fang et al., "Lightweight Node Selection in Hexagonal Grid Topology for
        TDoA-Based UAV Localization".
     """
-
-    def __init__(
-        self, n_min: NodeCount = 3, n_cap: NodeCount = 20, table: EtaSource | None = None
-    ) -> None:
-        _check_count_bounds(n_min, n_cap)
-        self.n_min, self.n_cap, self.table = n_min, n_cap, table
 
     def count(self, inputs: SelectionInputs) -> NDArray[np.int64]:
         c = inputs.n_candidates
