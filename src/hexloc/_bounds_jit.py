@@ -39,6 +39,17 @@ def identifiable(n, rcond_min):
     return math.isfinite(lam) and lam >= rcond_min
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def add_outer(f, w, g0, g1, g2):
+    """``f += w g g^T`` for the packed symmetric 3x3 ``f`` (entries 00 01 02 11 12 22)."""
+    f[0] += w * g0 * g0
+    f[1] += w * g0 * g1
+    f[2] += w * g0 * g2
+    f[3] += w * g1 * g1
+    f[4] += w * g1 * g2
+    f[5] += w * g2 * g2
+
+
 @njit(cache=True, error_model="numpy")
 def _inverse_trace(f, rcond_min, a, low, y, x):
     """Trace of the inverse of the symmetric 3x3 ``f`` (packed: 00 01 02 11 12 22), NaN
@@ -163,12 +174,7 @@ def crlb_3d_kernel(anchors, position, range_std, masks, has_alt, alt_w, rcond_mi
                 e2 = x2 - anchors[t, n, 2]
                 rn = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
                 g0, g1, g2 = e0 / rn - u0, e1 / rn - u1, e2 / rn - u2
-                f[0] += w * g0 * g0
-                f[1] += w * g0 * g1
-                f[2] += w * g0 * g2
-                f[3] += w * g1 * g1
-                f[4] += w * g1 * g2
-                f[5] += w * g2 * g2
+                add_outer(f, w, g0, g1, g2)
                 h0 += w * g0
                 h1 += w * g1
                 h2 += w * g2

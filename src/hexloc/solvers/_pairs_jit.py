@@ -24,9 +24,9 @@ import math
 
 import numpy as np
 
-from hexloc._bounds_jit import identifiable
+from hexloc._bounds_jit import add_outer, identifiable
 from hexloc._jit import drop_stale_caches, njit
-from hexloc.solvers._kernels import solve3
+from hexloc.solvers._kernels import next_damping, solve3, trial_outputs
 
 #: Loss codes of :func:`pairs_kernel`.
 LS, HUBER, TUKEY, FDE = 0, 1, 2, 3
@@ -93,12 +93,7 @@ def _evaluate(x, a, pi, pj, d, w, use, has_alt, alt, aw, loss, c, grad, nrm, e):
         grad[0] += om * ek * g0
         grad[1] += om * ek * g1
         grad[2] += om * ek * g2
-        nrm[0] += om * g0 * g0
-        nrm[1] += om * g0 * g1
-        nrm[2] += om * g0 * g2
-        nrm[3] += om * g1 * g1
-        nrm[4] += om * g1 * g2
-        nrm[5] += om * g2 * g2
+        add_outer(nrm, om, g0, g1, g2)
     if has_alt:
         # the height prior is never refused outright: under a robust loss it takes
         # Huber's (convex) loss, so a window whose rows fit a mirror image far from the
@@ -139,7 +134,8 @@ def _minimise(x, a, pi, pj, d, w, use, has_alt, alt, aw, loss, c, max_iter, xtol
             x_new[i] = x[i] + step[i]
         cost_new = _evaluate(x_new, a, pi, pj, d, w, use, has_alt, alt, aw, loss, c,
                              g_new, n_new, e_new)  # fmt: skip
-        if cost_new <= cost or size <= tol:
+        accept = cost_new <= cost or size <= tol
+        if accept:
             # a full Gauss-Newton step that no longer lowers the objective measurably
             stalled = lam == 0.0 and cost - cost_new <= ftol * cost_new
             for i in range(3):
@@ -150,11 +146,7 @@ def _minimise(x, a, pi, pj, d, w, use, has_alt, alt, aw, loss, c, max_iter, xtol
             for k in range(e.shape[0]):
                 e[k] = e_new[k]
             cost = cost_new
-            lam = lam / 10.0
-            if lam < 1e-6:
-                lam = 0.0
-        else:
-            lam = max(10.0 * lam, 1e-4)
+        lam = next_damping(lam, accept)
         if size <= tol or stalled:
             converged = True
             break
@@ -184,12 +176,7 @@ def pairs_kernel(
     [T, K], checked [T] (finite, not run away, identifiable).
     """
     t_n, k_n = anchors.shape[0], d.shape[1]
-    pos = x0.copy()
-    converged = np.zeros(t_n, dtype=np.bool_)
-    checked = np.zeros(t_n, dtype=np.bool_)
-    iterations = np.zeros(t_n, dtype=np.int64)
-    costs = np.full(t_n, np.nan)
-    normals = np.full((t_n, 6), np.nan)
+    pos, converged, checked, iterations, costs, normals = trial_outputs(x0)
     row_w = np.zeros((t_n, k_n))
     resid = np.full((t_n, k_n), np.nan)
     grad = np.empty(3)
@@ -219,18 +206,16 @@ def pairs_kernel(
         total = it
         final_loss = LS
         final_c = 0.0
-        if loss == HUBER or loss == TUKEY:
-            cost, conv, it = _minimise(x, a, pi[t], pj[t], d[t], w[t], use_t, has_alt, alt, aw,
-                                       HUBER, c_huber, max_iter, xtol, lambda_max, grad, nrm,
-                                       e, x_new, g_new, n_new, e_new, step)  # fmt: skip
-            total += it
-            final_loss, final_c = HUBER, c_huber
-        if loss == TUKEY:
-            cost, conv, it = _minimise(x, a, pi[t], pj[t], d[t], w[t], use_t, has_alt, alt, aw,
-                                       TUKEY, c_tukey, max_iter, xtol, lambda_max, grad, nrm,
-                                       e, x_new, g_new, n_new, e_new, step)  # fmt: skip
-            total += it
-            final_loss, final_c = TUKEY, c_tukey
+        # Huber from the least-squares fit, then (for TUKEY) Tukey from Huber's
+        for stage in (HUBER, TUKEY):
+            if (loss == HUBER or loss == TUKEY) and stage <= loss:
+                c_stage = c_huber if stage == HUBER else c_tukey
+                cost, conv, it = _minimise(x, a, pi[t], pj[t], d[t], w[t], use_t, has_alt, alt,
+                                           aw, stage, c_stage, max_iter, xtol, lambda_max,
+                                           grad, nrm, e, x_new, g_new, n_new, e_new,
+                                           step)  # fmt: skip
+                total += it
+                final_loss, final_c = stage, c_stage
         if loss == FDE:
             while True:
                 stat = 0.0

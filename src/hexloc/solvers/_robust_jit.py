@@ -27,7 +27,7 @@ import math
 import numpy as np
 
 from hexloc._jit import drop_stale_caches, njit
-from hexloc.solvers._kernels import begin_trial, identifiable, norm3
+from hexloc.solvers._kernels import begin_trial, identifiable, next_damping, norm3
 
 #: Method codes of :func:`robust_kernel`.
 PLAIN, HUBER, TUKEY, FDE = 0, 1, 2, 3
@@ -227,11 +227,7 @@ def _fit(kind, tune, m, a, rho, wn, sn, active, x, has_alt, alt, aw, max_iter, x
                 e[k] = e_new[k]
                 for c in range(3):
                     d[k, c] = d_new[k, c]
-            lam = lam / 10.0
-        else:
-            lam = max(10.0 * lam, 1e-4)
-        if lam < 1e-6:
-            lam = 0.0
+        lam = next_damping(lam, accept)
         if small:
             return its, 1
         if lam > lambda_max:
