@@ -360,34 +360,9 @@ def _finish(p: TdoaProblem, raw: RawResult) -> Solution:
 
 
 # Registration happens on import of the solver modules (they import only _registry and
-# _core, never this module, so there is no import cycle).
+# _core, never this module, so there is no import cycle; solve_pairs looks solve up here
+# when it is called).
 from hexloc.solvers import chan, gauss_newton, gd, robust  # noqa: E402
-from hexloc.solvers import pairs as _pairs  # noqa: E402
-from hexloc.solvers.pairs import PairSolution  # noqa: E402
-
-
-def solve_pairs(
-    method: str,
-    anchors: ArrayLike,
-    pairs: ArrayLike,
-    range_diff: ArrayLike,
-    *,
-    range_std: ArrayLike | None = None,
-    pair_std: ArrayLike | None = None,
-    x0: ArrayLike,
-    altitude: ArrayLike | None = None,
-    altitude_std: float | ArrayLike | None = None,
-    mask: ArrayLike | None = None,
-    **options: object,
-) -> PairSolution:
-    return _pairs.solve_pairs(
-        method, anchors, pairs, range_diff, range_std=range_std, pair_std=pair_std, x0=x0,
-        altitude=altitude, altitude_std=altitude_std, mask=mask, star_solve=solve, **options,
-    )  # fmt: skip
-
-
-solve_pairs.__doc__ = (_pairs.solve_pairs.__doc__ or "").replace(
-    "\n    Called as :func:`hexloc.solvers.solve_pairs`, which passes ``star_solve``.\n", ""
-)
+from hexloc.solvers.pairs import PairSolution, solve_pairs  # noqa: E402
 
 __all__ += ["PairSolution", "chan", "gauss_newton", "gd", "robust", "solve_pairs"]

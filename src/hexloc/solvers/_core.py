@@ -28,12 +28,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hexloc.bounds import (
+    RCOND_MIN,
     _as_altitude_std,
     _as_batch,
     _as_mask,
     range_difference_weights,
     sanitize_nodes,
 )
+from hexloc.solvers._registry import RawResult
 
 __all__ = [
     "BACKENDS",
@@ -47,6 +49,7 @@ __all__ = [
     "evaluate",
     "merge",
     "prepare",
+    "run_kernel",
     "solve3",
     "unpack",
 ]
@@ -156,6 +159,7 @@ def prepare(
     mask = _as_mask(mask, (n_trials, n_nodes))
     if (altitude is None) != (altitude_std is None):
         raise ValueError("altitude and altitude_std must be given together")
+    h = sh = None
     if altitude is not None:
         h = _as_batch("altitude", altitude, (n_trials,))
         sh = _as_altitude_std(altitude_std, n_trials)
@@ -176,20 +180,29 @@ def prepare(
             c(sh) if has_alt else zeros,
         )
         centred, rd, weights, gamma, ref_weight, x0c, alt, alt_w, origin, valid = out
-        return TdoaProblem(
-            anchors=centred,
-            range_diff=rd,
-            weights=weights,
-            gamma=gamma,
-            x0=x0c,
-            altitude=alt if has_alt else None,
-            altitude_weight=alt_w if has_alt else None,
-            origin=origin,
-            mask=mask,
-            valid=valid,
-            ref_weight=ref_weight,
+        if not has_alt:
+            alt = alt_w = None
+    else:
+        centred, rd, weights, gamma, ref_weight, x0c, alt, alt_w, origin, valid = _prepare_numpy(
+            anchors, range_diff, range_std, x0, mask, altitude, h, sh
         )
+    return TdoaProblem(
+        anchors=centred,
+        range_diff=rd,
+        weights=weights,
+        gamma=gamma,
+        x0=x0c,
+        altitude=alt,
+        altitude_weight=alt_w,
+        origin=origin,
+        mask=mask,
+        valid=valid,
+        ref_weight=ref_weight,
+    )
 
+
+def _prepare_numpy(anchors, range_diff, range_std, x0, mask, altitude, h, sh):
+    """The numpy reference of the compiled ``prepare_kernel`` (same outputs, same order)."""
     clean, std, valid = sanitize_nodes(anchors, range_std, mask)
     valid &= np.all(np.isfinite(range_diff) | ~mask[:, 1:], axis=1)
     valid &= np.all(np.isfinite(x0), axis=1)
@@ -209,19 +222,8 @@ def prepare(
     rd = np.where(mask[:, 1:] & valid[:, None], range_diff, 0.0)
     centred = clean - origin[:, None, :]
     x0c = np.where(valid[:, None], x0 - origin, 1.0)
-    return TdoaProblem(
-        anchors=centred,
-        range_diff=rd,
-        weights=weights,
-        gamma=gamma,
-        x0=x0c,
-        altitude=alt,
-        altitude_weight=alt_w,
-        origin=origin,
-        mask=mask,
-        valid=valid,
-        ref_weight=1.0 / std[:, 0] ** 2,
-    )
+    ref_weight = 1.0 / std[:, 0] ** 2
+    return centred, rd, weights, gamma, ref_weight, x0c, alt, alt_w, origin, valid
 
 
 #: A solution farther from the reference node than this many times the extent of the
@@ -257,6 +259,16 @@ def compiled_arrays(p: TdoaProblem) -> tuple:
         c(p.altitude) if p.has_altitude else zeros,
         c(p.altitude_weight) if p.has_altitude else zeros,
     )
+
+
+def run_kernel(kernel, p: TdoaProblem, *options: object) -> RawResult:
+    """Solve ``p`` with a compiled star solver kernel (``gauss_newton``, ``gd``): its
+    arrays (:func:`compiled_arrays`), the solver's ``options`` in the kernel's order, then
+    the final checks' :data:`RUNAWAY_FACTOR` and :data:`hexloc.bounds.RCOND_MIN`."""
+    pos, conv, its, cost, normal, checked = kernel(
+        *compiled_arrays(p), *options, RUNAWAY_FACTOR, RCOND_MIN
+    )
+    return RawResult(pos, conv, its, cost=cost, normal=normal, checked=checked)
 
 
 #: Order of the packed symmetric 3x3 entries: xx, xy, xz, yy, yz, zz.

@@ -30,7 +30,7 @@ import numpy as np
 
 from hexloc.bounds import spd_solve
 from hexloc.solvers.chan import _minimal, _stage2_linear, _stage2_squares
-from hexloc.solvers.gd import next_step
+from hexloc.solvers.gd import next_step, stop_rule
 
 __all__ = ["chan_pairs", "cost_change", "gd_pairs", "pair_cost"]
 
@@ -195,13 +195,8 @@ def _descend(anchors, pi, pj, d, w, alt, alt_w, x0, valid, max_iter, gtol, c1, l
         e = np.where(accept[:, None], e_new, e)
         ri = np.where(accept[:, None], ri_new, ri)
         rj = np.where(accept[:, None], rj_new, rj)
-        direction = -precond * grad
-        xnorm = np.linalg.norm(x[idx], axis=1)
-        conv = accept & (np.linalg.norm(direction, axis=1) <= gtol * (1.0 + xnorm))
-        stalled = alpha * np.linalg.norm(direction, axis=1) < 1e-14 * (1.0 + xnorm)
-        stalled |= ~np.all(np.isfinite(direction), axis=1)
+        direction, conv, keep = stop_rule(precond, grad, x[idx], accept, alpha, gtol)
         converged[idx[conv]] = True
-        keep = ~(conv | stalled)
         idx, cost, grad = idx[keep], cost[keep], grad[keep]
         e, ri, rj = e[keep], ri[keep], rj[keep]
         precond, direction, alpha = precond[keep], direction[keep], alpha[keep]

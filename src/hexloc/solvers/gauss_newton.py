@@ -35,15 +35,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from hexloc.bounds import RCOND_MIN
 from hexloc.solvers._core import (
-    RUNAWAY_FACTOR,
     TdoaProblem,
     check_backend,
-    compiled_arrays,
     cost_change,
     evaluate,
     merge,
+    run_kernel,
     solve3,
 )
 from hexloc.solvers._registry import RawResult, register
@@ -87,15 +85,7 @@ def gauss_newton(
     if backend == "numba":
         from hexloc.solvers._gn_jit import gauss_newton_kernel
 
-        pos, conv, its, cost, normal, checked = gauss_newton_kernel(
-            *compiled_arrays(p),
-            int(max_iter),
-            float(xtol),
-            float(lambda_max),
-            RUNAWAY_FACTOR,
-            RCOND_MIN,
-        )
-        return RawResult(pos, conv, its, cost=cost, normal=normal, checked=checked)
+        return run_kernel(gauss_newton_kernel, p, int(max_iter), float(xtol), float(lambda_max))
     n = p.n_trials
     x = p.x0.copy()
     converged = np.zeros(n, dtype=bool)

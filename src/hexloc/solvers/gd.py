@@ -55,15 +55,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from hexloc.bounds import RCOND_MIN
 from hexloc.solvers._core import (
-    RUNAWAY_FACTOR,
     TdoaProblem,
     check_backend,
-    compiled_arrays,
     cost_change,
     evaluate,
     merge,
+    run_kernel,
 )
 from hexloc.solvers._registry import RawResult, register
 from hexloc.solvers.chan import chan as _chan_solver
@@ -193,22 +191,26 @@ def next_step(step, y, precond, accept, alpha, lo, hi):
     return np.where(accept, bb, 0.5 * alpha)
 
 
+def stop_rule(precond, grad, x, accept, alpha, gtol):
+    """The descent's next direction and stopping rule after a step trial, on the active
+    trials: ``direction = -precond * grad`` [K, 3]; ``conv`` [K], an accepted step after
+    which the scaled gradient step is within ``gtol`` relative to ``x`` [K, 3]; ``keep``
+    [K], neither converged nor stalled (the next step below 1e-14 relative, or a direction
+    not finite)."""
+    direction = -precond * grad
+    xnorm = np.linalg.norm(x, axis=1)
+    conv = accept & (np.linalg.norm(direction, axis=1) <= gtol * (1.0 + xnorm))
+    stalled = alpha * np.linalg.norm(direction, axis=1) < 1e-14 * (1.0 + xnorm)
+    stalled |= ~np.all(np.isfinite(direction), axis=1)
+    return direction, conv, ~(conv | stalled)
+
+
 def _descend(p: TdoaProblem, max_iter, gtol, c1, lo, hi, backend) -> RawResult:
     """One descent from ``p.x0`` (the rules of :func:`gradient_descent`)."""
     if backend == "numba":
         from hexloc.solvers._gd_jit import gd_kernel
 
-        pos, conv, its, cost, normal, checked = gd_kernel(
-            *compiled_arrays(p),
-            int(max_iter),
-            float(gtol),
-            float(c1),
-            lo,
-            hi,
-            RUNAWAY_FACTOR,
-            RCOND_MIN,
-        )
-        return RawResult(pos, conv, its, cost=cost, normal=normal, checked=checked)
+        return run_kernel(gd_kernel, p, int(max_iter), float(gtol), float(c1), lo, hi)
     n = p.n_trials
     x = p.x0.copy()
     converged = np.zeros(n, dtype=bool)
@@ -249,13 +251,8 @@ def _descend(p: TdoaProblem, max_iter, gtol, c1, lo, hi, backend) -> RawResult:
         alpha = next_step(step, new.grad - state.grad, precond, accept, alpha, lo, hi)
         x[idx[accept]] = x_new[accept]
         grad = np.where(accept[:, None], new.grad, state.grad)
-        direction = -precond * grad
-        xnorm = np.linalg.norm(x[idx], axis=1)
-        conv = accept & (np.linalg.norm(direction, axis=1) <= gtol * (1.0 + xnorm))
-        stalled = alpha * np.linalg.norm(direction, axis=1) < 1e-14 * (1.0 + xnorm)
-        stalled |= ~np.all(np.isfinite(direction), axis=1)
+        direction, conv, keep = stop_rule(precond, grad, x[idx], accept, alpha, gtol)
         converged[idx[conv]] = True
-        keep = ~(conv | stalled)
         state = merge(state, new, accept, keep)
         idx, precond, direction, alpha = idx[keep], precond[keep], direction[keep], alpha[keep]
     return RawResult(position=x, converged=converged, iterations=iterations)

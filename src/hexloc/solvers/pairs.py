@@ -37,7 +37,6 @@ bound :func:`hexloc.bounds.tdoa_crlb_pairs`.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -209,12 +208,9 @@ def solve_pairs(
     altitude: ArrayLike | None = None,
     altitude_std: float | ArrayLike | None = None,
     mask: ArrayLike | None = None,
-    star_solve: Callable[..., object],
     **options: object,
 ) -> PairSolution:
     r"""Estimate positions from range differences between arbitrary anchor pairs.
-
-    Called as :func:`hexloc.solvers.solve_pairs`, which passes ``star_solve``.
 
     Parameters
     ----------
@@ -278,6 +274,8 @@ def solve_pairs(
     if (altitude is None) != (altitude_std is None):
         raise ValueError("altitude and altitude_std must be given together")
     if range_std is not None:
+        from hexloc.solvers import solve as star_solve  # the registry's solvers
+
         sol = _solve_node_errors(star_solve, method, anchors, pairs, range_diff, range_std, x0,
                                  altitude, altitude_std, mask, options)  # fmt: skip
     else:
