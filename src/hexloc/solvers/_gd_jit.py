@@ -15,7 +15,7 @@ import numpy as np
 
 from hexloc._jit import drop_stale_caches, njit
 from hexloc.solvers import _kernels as kern
-from hexloc.solvers._kernels import norm3
+from hexloc.solvers._kernels import begin_trial, cost_change, evaluate, norm3
 
 
 @njit(cache=True, error_model="numpy")
@@ -31,13 +31,17 @@ def gd_kernel(
     pos, converged, checked, iterations, costs, normals = kern.trial_outputs(x0)
     pre = np.empty(3)
     dirn = np.empty(3)
-    ws = kern.workspace(anchors.shape[1])
-    grad, normal, grad_new, step, x_new = ws.grad, ws.normal, ws.grad_new, ws.step, ws.x_new
+    (a, rd, w, slot, order, bounds, buf, acc, d, r, e, grad, normal, d_new, r_new, e_new,
+     grad_new, normal_new, step, x_new) = kern.workspace(anchors.shape[1])  # fmt: skip
     for t in range(x0.shape[0]):
         if not valid[t]:
             continue
-        m, alt, aw, gam, x, cost = kern.start_trial(t, ws, pos, mask, anchors, range_diff, weights,
-                                               gamma, has_alt, altitude, alt_w)  # fmt: skip
+        m, alt, aw = begin_trial(t, mask, anchors, range_diff, weights, has_alt, altitude, alt_w,
+                                 a, rd, w, slot, order, bounds)  # fmt: skip
+        gam = gamma[t]
+        x = pos[t]
+        cost = evaluate(m, a, rd, w, gam, x, has_alt, alt, aw, d, r, e, grad, normal, slot,
+                        order, bounds, buf, acc)  # fmt: skip
         pre[0] = 1.0 / normal[0]
         pre[1] = 1.0 / normal[3]
         pre[2] = 1.0 / normal[5]
@@ -61,7 +65,11 @@ def gd_kernel(
                 for i in range(3):
                     step[i] = alpha * dirn[i]
                     x_new[i] = x[i] + step[i]
-                cost_new, change = kern.trial_point(ws, m, gam, has_alt, alt, aw, x)
+                cost_new = evaluate(m, a, rd, w, gam, x_new, has_alt, alt, aw, d_new, r_new,
+                                    e_new, grad_new, normal_new, slot, order, bounds, buf,
+                                    acc)  # fmt: skip
+                change = cost_change(m, w, gam, has_alt, alt, aw, x, x_new, step, d_new, r,
+                                     r_new, e, e_new, slot, bounds, buf, acc)  # fmt: skip
                 slope = 2.0 * (grad[0] * dirn[0] + grad[1] * dirn[1] + grad[2] * dirn[2])
                 accept = (change <= c1 * alpha * slope) and math.isfinite(cost_new)
                 y0 = grad_new[0] - grad[0]
@@ -79,7 +87,9 @@ def gd_kernel(
                 bb = min(max(bb, alpha_lo), alpha_hi)
                 if accept:
                     alpha = bb
-                    kern.take_point(ws, m, x)
+                    kern.take_point(
+                        m, x, x_new, grad, grad_new, r, r_new, e, e_new, normal, normal_new
+                    )
                     cost = cost_new
                 else:
                     alpha = 0.5 * alpha
@@ -97,7 +107,7 @@ def gd_kernel(
                     converged[t] = True
                 if conv or stalled:
                     break
-        kern.finish_trial(t, ws, m, x0, x, cost, costs, normals, checked, runaway, rcond_min)
+        kern.finish_trial(t, m, a, x0, x, cost, normal, costs, normals, checked, runaway, rcond_min)
     return pos, converged, iterations, costs, normals, checked
 
 

@@ -14,7 +14,7 @@ import numpy as np
 
 from hexloc._jit import drop_stale_caches, njit
 from hexloc.solvers import _kernels as kern
-from hexloc.solvers._kernels import next_damping, norm3, solve3
+from hexloc.solvers._kernels import begin_trial, cost_change, evaluate, next_damping, norm3, solve3
 
 
 @njit(cache=True, error_model="numpy")
@@ -29,14 +29,18 @@ def gauss_newton_kernel(
     of the final checks.
     """
     pos, converged, checked, iterations, costs, normals = kern.trial_outputs(x0)
-    ws = kern.workspace(anchors.shape[1])
-    grad, normal, step, x_new = ws.grad, ws.normal, ws.step, ws.x_new
+    (a, rd, w, slot, order, bounds, buf, acc, d, r, e, grad, normal, d_new, r_new, e_new,
+     grad_new, normal_new, step, x_new) = kern.workspace(anchors.shape[1])  # fmt: skip
     step0 = np.empty(3)
     for t in range(x0.shape[0]):
         if not valid[t]:
             continue
-        m, alt, aw, gam, x, cost = kern.start_trial(t, ws, pos, mask, anchors, range_diff, weights,
-                                               gamma, has_alt, altitude, alt_w)  # fmt: skip
+        m, alt, aw = begin_trial(t, mask, anchors, range_diff, weights, has_alt, altitude, alt_w,
+                                 a, rd, w, slot, order, bounds)  # fmt: skip
+        gam = gamma[t]
+        x = pos[t]
+        cost = evaluate(m, a, rd, w, gam, x, has_alt, alt, aw, d, r, e, grad, normal, slot,
+                        order, bounds, buf, acc)  # fmt: skip
         lam = 0.0
         for _ in range(max_iter):
             iterations[t] += 1
@@ -50,17 +54,20 @@ def gauss_newton_kernel(
             failed = not (np.isfinite(step[0]) and np.isfinite(step[1]) and np.isfinite(step[2]))
             for i in range(3):
                 x_new[i] = x[i] + step[i]
-            cost_new, change = kern.trial_point(ws, m, gam, has_alt, alt, aw, x)
+            cost_new = evaluate(m, a, rd, w, gam, x_new, has_alt, alt, aw, d_new, r_new, e_new,
+                                grad_new, normal_new, slot, order, bounds, buf, acc)  # fmt: skip
+            change = cost_change(m, w, gam, has_alt, alt, aw, x, x_new, step, d_new, r, r_new,
+                                 e, e_new, slot, bounds, buf, acc)  # fmt: skip
             accept = (change <= 0.0) and not failed
             if accept:
-                kern.take_point(ws, m, x)
+                kern.take_point(m, x, x_new, grad, grad_new, r, r_new, e, e_new, normal, normal_new)
                 cost = cost_new
             lam = next_damping(lam, accept)
             if small:
                 converged[t] = True
             if small or failed or lam > lambda_max:
                 break
-        kern.finish_trial(t, ws, m, x0, x, cost, costs, normals, checked, runaway, rcond_min)
+        kern.finish_trial(t, m, a, x0, x, cost, normal, costs, normals, checked, runaway, rcond_min)
     return pos, converged, iterations, costs, normals, checked
 
 

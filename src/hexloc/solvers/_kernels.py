@@ -27,7 +27,6 @@ compiles on first use only (a run that uses ``gd`` never compiles the robust sol
 from __future__ import annotations
 
 import math
-from collections import namedtuple
 
 import numpy as np
 
@@ -204,99 +203,62 @@ def trial_outputs(x0):
     )
 
 
-#: The scratch arrays of a star solver kernel (:func:`workspace`): the packed trial
-#: (``a, rd, w``), its schedule (``slot, order, bounds``), the sums' scratch (``buf,
-#: acc``), the state at the current point (``d, r, e, grad, normal``) and at the trial
-#: point (``d_new`` .. ``normal_new``), the ``step`` and the trial point ``x_new``.
-Workspace = namedtuple(
-    "Workspace",
-    "a rd w slot order bounds buf acc d r e grad normal d_new r_new e_new grad_new normal_new "
-    "step x_new",
-)
-
-
 @njit(cache=True, error_model="numpy", inline="always")
 def workspace(n_n):
-    """The :data:`Workspace` of a star solver kernel for ``n_n`` padded nodes, allocated
-    once per batch."""
-    return Workspace(
-        np.empty((n_n, 3)),
-        np.empty(n_n - 1),
-        np.empty(n_n - 1),
-        np.empty(n_n, dtype=np.int64),
-        np.empty(2 * n_n, dtype=np.int64),
-        np.empty(SCHEDULE_BOUNDS, dtype=np.int64),
-        np.empty((7, n_n)),
-        np.empty((4, 8)),
-        np.empty((n_n, 3)),
-        np.empty(n_n),
-        np.empty(n_n - 1),
-        np.empty(3),
-        np.empty(6),
-        np.empty((n_n, 3)),
-        np.empty(n_n),
-        np.empty(n_n - 1),
-        np.empty(3),
-        np.empty(6),
-        np.empty(3),
-        np.empty(3),
+    """The scratch arrays of a star solver kernel (``gd``, ``gauss_newton``) for ``n_n``
+    padded nodes, allocated once per batch: the packed trial (``a, rd, w``), its schedule
+    (``slot, order, bounds``), the sums' scratch (``buf, acc``), the state at the current
+    point (``d, r, e, grad, normal``) and at the trial point (``d_new, r_new, e_new,
+    grad_new, normal_new``), the ``step`` and the trial point ``x_new`` [3].
+
+    Kernels unpack it once: arrays taken from a tuple inside the trial loop cost reference
+    counting on every use (twice the time per solve, measured)."""
+    return (
+        np.empty((n_n, 3)),  # a
+        np.empty(n_n - 1),  # rd
+        np.empty(n_n - 1),  # w
+        np.empty(n_n, dtype=np.int64),  # slot
+        np.empty(2 * n_n, dtype=np.int64),  # order
+        np.empty(SCHEDULE_BOUNDS, dtype=np.int64),  # bounds
+        np.empty((7, n_n)),  # buf
+        np.empty((4, 8)),  # acc
+        np.empty((n_n, 3)),  # d
+        np.empty(n_n),  # r
+        np.empty(n_n - 1),  # e
+        np.empty(3),  # grad
+        np.empty(6),  # normal
+        np.empty((n_n, 3)),  # d_new
+        np.empty(n_n),  # r_new
+        np.empty(n_n - 1),  # e_new
+        np.empty(3),  # grad_new
+        np.empty(6),  # normal_new
+        np.empty(3),  # step
+        np.empty(3),  # x_new
     )
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def start_trial(t, ws, pos, mask, anchors, range_diff, weights, gamma, has_alt, altitude, alt_w):
-    """A star solver's trial ``t`` set up: its used nodes packed (:func:`begin_trial`) and
-    the state evaluated at its start ``pos[t]`` (:func:`evaluate`).
-
-    Returns ``(m, alt, aw, gam, x, cost)``: as :func:`begin_trial`, the trial's
-    Sherman-Morrison coefficient, ``x`` the view ``pos[t]`` (updated in place) and the
-    cost there.
-    """
-    m, alt, aw = begin_trial(t, mask, anchors, range_diff, weights, has_alt, altitude, alt_w,
-                             ws.a, ws.rd, ws.w, ws.slot, ws.order, ws.bounds)  # fmt: skip
-    gam = gamma[t]
-    x = pos[t]
-    cost = evaluate(m, ws.a, ws.rd, ws.w, gam, x, has_alt, alt, aw, ws.d, ws.r, ws.e, ws.grad,
-                    ws.normal, ws.slot, ws.order, ws.bounds, ws.buf, ws.acc)  # fmt: skip
-    return m, alt, aw, gam, x, cost
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def trial_point(ws, m, gam, has_alt, alt, aw, x):
-    """A star solver's evaluation of its trial point ``ws.x_new = x + ws.step``: fills the
-    ``*_new`` state (:func:`evaluate`) and returns ``(cost_new, change)``, ``change`` the
-    cost change without cancellation (:func:`cost_change`)."""
-    cost_new = evaluate(m, ws.a, ws.rd, ws.w, gam, ws.x_new, has_alt, alt, aw, ws.d_new,
-                        ws.r_new, ws.e_new, ws.grad_new, ws.normal_new, ws.slot, ws.order,
-                        ws.bounds, ws.buf, ws.acc)  # fmt: skip
-    change = cost_change(m, ws.w, gam, has_alt, alt, aw, x, ws.x_new, ws.step, ws.d_new, ws.r,
-                         ws.r_new, ws.e, ws.e_new, ws.slot, ws.bounds, ws.buf,
-                         ws.acc)  # fmt: skip
-    return cost_new, change
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def take_point(ws, m, x):
+def take_point(m, x, x_new, grad, grad_new, r, r_new, e, e_new, normal, normal_new):
     """Move a star solver's state to its accepted trial point: ``x``, the half gradient,
     the ranges of the ``m`` used nodes, the residuals and the normal matrix."""
     for i in range(3):
-        x[i] = ws.x_new[i]
-        ws.grad[i] = ws.grad_new[i]
+        x[i] = x_new[i]
+        grad[i] = grad_new[i]
     for k in range(m):
-        ws.r[k] = ws.r_new[k]
+        r[k] = r_new[k]
     for k in range(m - 1):
-        ws.e[k] = ws.e_new[k]
+        e[k] = e_new[k]
     for i in range(6):
-        ws.normal[i] = ws.normal_new[i]
+        normal[i] = normal_new[i]
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def finish_trial(t, ws, m, x0, x, cost, costs, normals, checked, runaway, rcond_min):
+def finish_trial(t, m, a, x0, x, cost, normal, costs, normals, checked, runaway, rcond_min):
     """A star solver's outputs of trial ``t`` at its final ``x``: the cost, the normal
     matrix and the final checks (:func:`check`)."""
     costs[t] = cost
-    normals[t] = ws.normal
-    checked[t] = check(m, ws.a, x0[t], x, ws.normal, runaway, rcond_min)
+    normals[t] = normal
+    checked[t] = check(m, a, x0[t], x, normal, runaway, rcond_min)
 
 
 @njit(cache=True, error_model="numpy", inline="always")

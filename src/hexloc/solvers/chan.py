@@ -87,6 +87,8 @@ References
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -252,15 +254,21 @@ def chan(
     return _chan(p, n_reweight, stage2, stage2_iter)
 
 
+def _options_of(solver):
+    """Decorator: the decorated solver takes the options of ``solver`` (its signature and
+    annotations, which the registry and the config read), one definition for both."""
+
+    def decorate(func):
+        return functools.update_wrapper(func, solver, assigned=("__annotations__",), updated=())
+
+    return decorate
+
+
 @register("chan_altitude")
-def chan_altitude(
-    p: TdoaProblem,
-    *,
-    n_reweight: int = 3,
-    stage2: str = "auto",
-    stage2_iter: int | None = None,
-) -> RawResult:
-    """Altitude-aided Chan & Ho (the altimeter as an extra stage-1 equation).
+@_options_of(chan)
+def chan_altitude(p: TdoaProblem, **options: object) -> RawResult:
+    """Altitude-aided Chan & Ho (the altimeter as an extra stage-1 equation); the options
+    of :func:`chan`.
 
     Raises
     ------
@@ -269,4 +277,4 @@ def chan_altitude(
     """
     if not p.has_altitude:
         raise ValueError("method 'chan_altitude' needs altitude and altitude_std")
-    return _chan(p, n_reweight, stage2, stage2_iter)
+    return chan(p, **options)

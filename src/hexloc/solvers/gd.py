@@ -53,6 +53,8 @@ References
 
 from __future__ import annotations
 
+from dataclasses import fields
+
 import numpy as np
 
 from hexloc.solvers._core import (
@@ -90,19 +92,8 @@ def _subset(p: TdoaProblem, idx: np.ndarray, x0: np.ndarray) -> TdoaProblem:
     def take(a):
         return None if a is None else np.ascontiguousarray(a[idx])
 
-    return TdoaProblem(
-        anchors=take(p.anchors),
-        range_diff=take(p.range_diff),
-        weights=take(p.weights),
-        gamma=take(p.gamma),
-        x0=np.ascontiguousarray(x0),
-        altitude=take(p.altitude),
-        altitude_weight=take(p.altitude_weight),
-        origin=take(p.origin),
-        mask=take(p.mask),
-        valid=take(p.valid),
-        ref_weight=take(p.ref_weight),
-    )
+    rows = {f.name: take(getattr(p, f.name)) for f in fields(p) if f.name != "x0"}
+    return TdoaProblem(x0=np.ascontiguousarray(x0), **rows)
 
 
 def _restart(p: TdoaProblem, raw: RawResult, run) -> RawResult:
