@@ -17,7 +17,11 @@ reference bit for bit:
 * :func:`evaluate` and :func:`cost_change` - their namesakes in ``_core``;
 * :func:`solve3` - ``_core.solve3`` for one trial;
 * :func:`check` - the run-away and identifiability checks of the final solution
-  (``hexloc.solvers._finish`` and :func:`hexloc.bounds.identifiable`).
+  (``hexloc.solvers._finish`` and :func:`hexloc.bounds.identifiable`);
+* the scaffolding the kernels share, inlined into each: :func:`trial_outputs` and
+  :func:`workspace` (the arrays, allocated once per batch), :func:`take_point` (the
+  state moved to an accepted trial point), :func:`finish_trial` (a trial's outputs) and
+  :func:`next_damping` (the Levenberg-Marquardt damping rule).
 
 Compiled with ``cache=True``: the first use in an environment compiles and stores the
 machine code next to this file (``__pycache__``); later processes load it. Each kernel
@@ -211,8 +215,9 @@ def workspace(n_n):
     point (``d, r, e, grad, normal``) and at the trial point (``d_new, r_new, e_new,
     grad_new, normal_new``), the ``step`` and the trial point ``x_new`` [3].
 
-    Kernels unpack it once: arrays taken from a tuple inside the trial loop cost reference
-    counting on every use (twice the time per solve, measured)."""
+    Kernels unpack it once, before the trial loop: a workspace passed around as a tuple
+    and read inside the loop made a solve about twice as slow (measured); so did a helper
+    wrapping the :func:`evaluate` and :func:`cost_change` calls of a trial point."""
     return (
         np.empty((n_n, 3)),  # a
         np.empty(n_n - 1),  # rd
