@@ -14,14 +14,8 @@ import math
 import numpy as np
 
 from hexloc._jit import drop_stale_caches, njit
-from hexloc.solvers._kernels import (
-    SCHEDULE_BOUNDS,
-    begin_trial,
-    check,
-    cost_change,
-    evaluate,
-    norm3,
-)
+from hexloc.solvers import _kernels as kern
+from hexloc.solvers._kernels import begin_trial, cost_change, evaluate, norm3
 
 
 @njit(cache=True, error_model="numpy")
@@ -34,36 +28,12 @@ def gd_kernel(
     Returns (position, converged, iterations, cost, normal, checked) as
     :func:`hexloc.solvers._gn_jit.gauss_newton_kernel`.
     """
-    t_n, n_n = anchors.shape[0], anchors.shape[1]
-    pos = x0.copy()
-    converged = np.zeros(t_n, dtype=np.bool_)
-    checked = np.zeros(t_n, dtype=np.bool_)
-    iterations = np.zeros(t_n, dtype=np.int64)
-    costs = np.full(t_n, np.nan)
-    normals = np.full((t_n, 6), np.nan)
-    a = np.empty((n_n, 3))
-    rd = np.empty(n_n - 1)
-    w = np.empty(n_n - 1)
-    d = np.empty((n_n, 3))
-    slot = np.empty(n_n, dtype=np.int64)
-    order = np.empty(2 * n_n, dtype=np.int64)
-    acc = np.empty((4, 8))
-    bounds = np.empty(SCHEDULE_BOUNDS, dtype=np.int64)
-    buf = np.empty((7, n_n))
-    d_new = np.empty((n_n, 3))
-    r = np.empty(n_n)
-    e = np.empty(n_n - 1)
-    r_new = np.empty(n_n)
-    e_new = np.empty(n_n - 1)
-    grad = np.empty(3)
-    normal = np.empty(6)
-    grad_new = np.empty(3)
-    normal_new = np.empty(6)
-    step = np.empty(3)
-    x_new = np.empty(3)
+    pos, converged, checked, iterations, costs, normals = kern.trial_outputs(x0)
     pre = np.empty(3)
     dirn = np.empty(3)
-    for t in range(t_n):
+    (a, rd, w, slot, order, bounds, buf, acc, d, r, e, grad, normal, d_new, r_new, e_new,
+     grad_new, normal_new, step, x_new) = kern.workspace(anchors.shape[1])  # fmt: skip
+    for t in range(x0.shape[0]):
         if not valid[t]:
             continue
         m, alt, aw = begin_trial(t, mask, anchors, range_diff, weights, has_alt, altitude, alt_w,
@@ -117,15 +87,9 @@ def gd_kernel(
                 bb = min(max(bb, alpha_lo), alpha_hi)
                 if accept:
                     alpha = bb
-                    for i in range(3):
-                        x[i] = x_new[i]
-                        grad[i] = grad_new[i]
-                    for k in range(m):
-                        r[k] = r_new[k]
-                    for k in range(m - 1):
-                        e[k] = e_new[k]
-                    for i in range(6):
-                        normal[i] = normal_new[i]
+                    kern.take_point(
+                        m, x, x_new, grad, grad_new, r, r_new, e, e_new, normal, normal_new
+                    )
                     cost = cost_new
                 else:
                     alpha = 0.5 * alpha
@@ -143,9 +107,7 @@ def gd_kernel(
                     converged[t] = True
                 if conv or stalled:
                     break
-        costs[t] = cost
-        normals[t] = normal
-        checked[t] = check(m, a, x0[t], x, normal, runaway, rcond_min)
+        kern.finish_trial(t, m, a, x0, x, cost, normal, costs, normals, checked, runaway, rcond_min)
     return pos, converged, iterations, costs, normals, checked
 
 

@@ -13,15 +13,8 @@ from __future__ import annotations
 import numpy as np
 
 from hexloc._jit import drop_stale_caches, njit
-from hexloc.solvers._kernels import (
-    SCHEDULE_BOUNDS,
-    begin_trial,
-    check,
-    cost_change,
-    evaluate,
-    norm3,
-    solve3,
-)
+from hexloc.solvers import _kernels as kern
+from hexloc.solvers._kernels import begin_trial, cost_change, evaluate, next_damping, norm3, solve3
 
 
 @njit(cache=True, error_model="numpy")
@@ -35,35 +28,11 @@ def gauss_newton_kernel(
     normal matrix at the returned position (NaN for invalid trials), ``checked`` the result
     of the final checks.
     """
-    t_n, n_n = anchors.shape[0], anchors.shape[1]
-    pos = x0.copy()
-    converged = np.zeros(t_n, dtype=np.bool_)
-    checked = np.zeros(t_n, dtype=np.bool_)
-    iterations = np.zeros(t_n, dtype=np.int64)
-    costs = np.full(t_n, np.nan)
-    normals = np.full((t_n, 6), np.nan)
-    a = np.empty((n_n, 3))
-    rd = np.empty(n_n - 1)
-    w = np.empty(n_n - 1)
-    d = np.empty((n_n, 3))
-    slot = np.empty(n_n, dtype=np.int64)
-    order = np.empty(2 * n_n, dtype=np.int64)
-    acc = np.empty((4, 8))
-    bounds = np.empty(SCHEDULE_BOUNDS, dtype=np.int64)
-    buf = np.empty((7, n_n))
-    d_new = np.empty((n_n, 3))
-    r = np.empty(n_n)
-    e = np.empty(n_n - 1)
-    r_new = np.empty(n_n)
-    e_new = np.empty(n_n - 1)
-    grad = np.empty(3)
-    normal = np.empty(6)
-    grad_new = np.empty(3)
-    normal_new = np.empty(6)
-    step = np.empty(3)
+    pos, converged, checked, iterations, costs, normals = kern.trial_outputs(x0)
+    (a, rd, w, slot, order, bounds, buf, acc, d, r, e, grad, normal, d_new, r_new, e_new,
+     grad_new, normal_new, step, x_new) = kern.workspace(anchors.shape[1])  # fmt: skip
     step0 = np.empty(3)
-    x_new = np.empty(3)
-    for t in range(t_n):
+    for t in range(x0.shape[0]):
         if not valid[t]:
             continue
         m, alt, aw = begin_trial(t, mask, anchors, range_diff, weights, has_alt, altitude, alt_w,
@@ -91,28 +60,14 @@ def gauss_newton_kernel(
                                  e, e_new, slot, bounds, buf, acc)  # fmt: skip
             accept = (change <= 0.0) and not failed
             if accept:
-                for i in range(3):
-                    x[i] = x_new[i]
-                    grad[i] = grad_new[i]
-                for k in range(m):
-                    r[k] = r_new[k]
-                for k in range(m - 1):
-                    e[k] = e_new[k]
-                for i in range(6):
-                    normal[i] = normal_new[i]
+                kern.take_point(m, x, x_new, grad, grad_new, r, r_new, e, e_new, normal, normal_new)
                 cost = cost_new
-                lam = lam / 10.0
-            else:
-                lam = max(10.0 * lam, 1e-4)
-            if lam < 1e-6:
-                lam = 0.0
+            lam = next_damping(lam, accept)
             if small:
                 converged[t] = True
             if small or failed or lam > lambda_max:
                 break
-        costs[t] = cost
-        normals[t] = normal
-        checked[t] = check(m, a, x0[t], x, normal, runaway, rcond_min)
+        kern.finish_trial(t, m, a, x0, x, cost, normal, costs, normals, checked, runaway, rcond_min)
     return pos, converged, iterations, costs, normals, checked
 
 

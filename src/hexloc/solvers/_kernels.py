@@ -17,7 +17,11 @@ reference bit for bit:
 * :func:`evaluate` and :func:`cost_change` - their namesakes in ``_core``;
 * :func:`solve3` - ``_core.solve3`` for one trial;
 * :func:`check` - the run-away and identifiability checks of the final solution
-  (``hexloc.solvers._finish`` and :func:`hexloc.bounds.identifiable`).
+  (``hexloc.solvers._finish`` and :func:`hexloc.bounds.identifiable`);
+* the scaffolding the kernels share, inlined into each: :func:`trial_outputs` and
+  :func:`workspace` (the arrays, allocated once per batch), :func:`take_point` (the
+  state moved to an accepted trial point), :func:`finish_trial` (a trial's outputs) and
+  :func:`next_damping` (the Levenberg-Marquardt damping rule).
 
 Compiled with ``cache=True``: the first use in an environment compiles and stores the
 machine code next to this file (``__pycache__``); later processes load it. Each kernel
@@ -185,6 +189,89 @@ def begin_trial(t, mask, anchors, range_diff, weights, has_alt, altitude, alt_w,
 
 #: Length of the ``bounds`` array of :func:`schedule`.
 SCHEDULE_BOUNDS = 4
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def trial_outputs(x0):
+    """The per-trial outputs of a solver kernel, before any trial is solved: position
+    (a copy of the start ``x0`` [T, 3], updated in place), converged [T], checked [T],
+    iterations [T], cost [T] (NaN) and packed normal matrix [T, 6] (NaN)."""
+    t_n = x0.shape[0]
+    return (
+        x0.copy(),
+        np.zeros(t_n, dtype=np.bool_),
+        np.zeros(t_n, dtype=np.bool_),
+        np.zeros(t_n, dtype=np.int64),
+        np.full(t_n, np.nan),
+        np.full((t_n, 6), np.nan),
+    )
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def workspace(n_n):
+    """The scratch arrays of a star solver kernel (``gd``, ``gauss_newton``) for ``n_n``
+    padded nodes, allocated once per batch: the packed trial (``a, rd, w``), its schedule
+    (``slot, order, bounds``), the sums' scratch (``buf, acc``), the state at the current
+    point (``d, r, e, grad, normal``) and at the trial point (``d_new, r_new, e_new,
+    grad_new, normal_new``), the ``step`` and the trial point ``x_new`` [3].
+
+    Kernels unpack it once, before the trial loop: a workspace passed around as a tuple
+    and read inside the loop made a solve about twice as slow (measured); so did a helper
+    wrapping the :func:`evaluate` and :func:`cost_change` calls of a trial point."""
+    return (
+        np.empty((n_n, 3)),  # a
+        np.empty(n_n - 1),  # rd
+        np.empty(n_n - 1),  # w
+        np.empty(n_n, dtype=np.int64),  # slot
+        np.empty(2 * n_n, dtype=np.int64),  # order
+        np.empty(SCHEDULE_BOUNDS, dtype=np.int64),  # bounds
+        np.empty((7, n_n)),  # buf
+        np.empty((4, 8)),  # acc
+        np.empty((n_n, 3)),  # d
+        np.empty(n_n),  # r
+        np.empty(n_n - 1),  # e
+        np.empty(3),  # grad
+        np.empty(6),  # normal
+        np.empty((n_n, 3)),  # d_new
+        np.empty(n_n),  # r_new
+        np.empty(n_n - 1),  # e_new
+        np.empty(3),  # grad_new
+        np.empty(6),  # normal_new
+        np.empty(3),  # step
+        np.empty(3),  # x_new
+    )
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def take_point(m, x, x_new, grad, grad_new, r, r_new, e, e_new, normal, normal_new):
+    """Move a star solver's state to its accepted trial point: ``x``, the half gradient,
+    the ranges of the ``m`` used nodes, the residuals and the normal matrix."""
+    for i in range(3):
+        x[i] = x_new[i]
+        grad[i] = grad_new[i]
+    for k in range(m):
+        r[k] = r_new[k]
+    for k in range(m - 1):
+        e[k] = e_new[k]
+    for i in range(6):
+        normal[i] = normal_new[i]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def finish_trial(t, m, a, x0, x, cost, normal, costs, normals, checked, runaway, rcond_min):
+    """A star solver's outputs of trial ``t`` at its final ``x``: the cost, the normal
+    matrix and the final checks (:func:`check`)."""
+    costs[t] = cost
+    normals[t] = normal
+    checked[t] = check(m, a, x0[t], x, normal, runaway, rcond_min)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def next_damping(lam, accept):
+    """The Levenberg-Marquardt damping after a step trial: /10 after an accepted step (0
+    below 1e-6), x10 (at least 1e-4) after a refused one."""
+    lam = lam / 10.0 if accept else max(10.0 * lam, 1e-4)
+    return 0.0 if lam < 1e-6 else lam
 
 
 @njit(cache=True, error_model="numpy")
