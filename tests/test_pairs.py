@@ -272,6 +272,22 @@ def test_robust_methods_refuse_gross_rows(method):
     assert robust.n_excluded.mean() == pytest.approx(bad.sum(1).mean(), rel=0.25)
 
 
+@pytest.mark.parametrize("method", ["gauss_newton", "tukey", "fde", "gd", "chan"])
+def test_too_few_or_unconnected_rows_are_unconverged_not_an_error(method):
+    """One to five random pairs of the room (often fewer rows than unknowns, or pairs in
+    unconnected groups): every call returns, and a fix whose rows cannot determine it is
+    not reported as converged."""
+    rng = np.random.default_rng(13)
+    for _ in range(60):
+        pairs = np.array([rng.choice(8, 2, replace=False) for _ in range(rng.integers(1, 6))])
+        p = rng.uniform([-2, -3, 0.5], [3, 2.5, 2.0], (4, 3))
+        a = np.broadcast_to(ROOM, (4, 8, 3))
+        got = solve_pairs(method, a, pairs, _rd(a, p, pairs), pair_std=0.1, x0=p + 0.2)
+        if len(pairs) < 3:
+            assert not got.converged.any()
+        assert np.all(np.isfinite(got.covariance[got.converged]))
+
+
 def test_unbatched_call_and_errors():
     p = np.array([0.5, 0.2, 1.2])
     pairs = np.array([[0, 1], [1, 2], [2, 3], [3, 4], [4, 5], [5, 6], [6, 7]])

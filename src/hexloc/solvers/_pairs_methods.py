@@ -75,7 +75,7 @@ def cost_change(anchors, pi, pj, w, alt_w, x_new, step, e, ri, rj, ez):
     return np.sum(w * de * (2.0 * e + de), axis=1) + alt_w * dz * (2.0 * ez + dz)
 
 
-def _star_information(pi, pj, d, w, m_n, ref):
+def _star_information(pi, pj, d, w, m_n, ref, connected):
     """Weighted least-squares star values [T, M] (0 at the reference and unused anchors)
     and their information matrix [T, M, M] (zero rows and columns there), per trial: the
     weighted Laplacian of the pair graph without the reference's row and column."""
@@ -98,6 +98,7 @@ def _star_information(pi, pj, d, w, m_n, ref):
     info = np.where(free[:, :, None] & free[:, None, :], info, 0.0)
     rhs = np.where(free, rhs, 0.0)
     reg = info + np.where(free, 0.0, 1.0)[:, :, None] * np.eye(m_n)
+    reg[~connected] = np.eye(m_n)  # no star form: these trials come back unconverged
     s = np.linalg.solve(reg, rhs[..., None])[..., 0]
     return np.where(free, s, 0.0), info, free
 
@@ -112,7 +113,7 @@ def chan_pairs(anchors, pi, pj, d, w, x0, alt, alt_w, ref, connected, *, n_rewei
     """
     t_n, m_n, _ = anchors.shape
     has_alt = bool(np.any(alt_w > 0))
-    s, info, free = _star_information(pi, pj, d, w, m_n, ref)
+    s, info, free = _star_information(pi, pj, d, w, m_n, ref, connected)
     a0 = anchors[np.arange(t_n), ref]
     a = np.where(free[..., None], anchors - a0[:, None, :], 0.0)
     ranges = np.ones((t_n, m_n))

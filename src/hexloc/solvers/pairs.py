@@ -435,6 +435,10 @@ def _solve_pair_errors(method, anchors, pairs, range_diff, pair_std, x0, altitud
     for r in range(3):
         for q in range(3):
             n_info[:, r, q] = normal[:, idx[r][q]]
+    # a normal matrix that is not numerically full rank (too few rows left for the
+    # unknowns) has no covariance: such a fix is reported, unconverged, without one
+    eig = np.linalg.eigvalsh(np.where(np.isfinite(n_info), n_info, 0.0))
+    ok &= eig[:, 0] > 1e-12 * np.maximum(eig[:, 2], 1e-300)
     cov = np.full((t_n, 3, 3), np.nan)
     if ok.any():
         cov[ok] = np.linalg.inv(n_info[ok])
