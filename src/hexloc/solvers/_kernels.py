@@ -17,7 +17,7 @@ reference bit for bit:
 * :func:`evaluate` and :func:`cost_change` - their namesakes in ``_core``;
 * :func:`solve3` - ``_core.solve3`` for one trial;
 * :func:`check` - the run-away and identifiability checks of the final solution
-  (``hexloc.solvers._finish`` and :func:`hexloc.bounds.identifiable`);
+  (``hexloc.solvers._solve._finish`` and :func:`hexloc.bounds.identifiable`);
 * the scaffolding the kernels share, inlined into each: :func:`trial_outputs` and
   :func:`workspace` (the arrays, allocated once per batch), :func:`take_point` (the
   state moved to an accepted trial point), :func:`finish_trial` (a trial's outputs) and
@@ -519,7 +519,7 @@ def norm3(v0, v1, v2):
 
 @njit(cache=True, error_model="numpy")
 def check(m, a, x0c, x, normal, runaway, rcond_min):
-    """The final checks of ``hexloc.solvers._finish``: finite, not run away (farther than
+    """The final checks of ``hexloc.solvers._solve._finish``: finite, not run away (farther than
     ``runaway`` times the problem's extent from the reference), identifiable."""
     if not (math.isfinite(x[0]) and math.isfinite(x[1]) and math.isfinite(x[2])):
         return False

@@ -274,7 +274,7 @@ def solve_pairs(
     if (altitude is None) != (altitude_std is None):
         raise ValueError("altitude and altitude_std must be given together")
     if range_std is not None:
-        from hexloc.solvers import solve as star_solve  # the registry's solvers
+        from hexloc.solvers._solve import solve as star_solve  # the registry's solvers
 
         sol = _solve_node_errors(star_solve, method, anchors, pairs, range_diff, range_std, x0,
                                  altitude, altitude_std, mask, options)  # fmt: skip
