@@ -124,9 +124,12 @@ def test_reference_choice_does_not_move_the_fix():
     track whichever node is the reference: hysteresis changes the reference, not the answer
     (this also checks that anchors, range differences and weights are reordered together)."""
     nodes, traj, sc0 = _flight(20, duration=2.0)
-    plain = simulate_flight(np.random.default_rng(4), nodes, traj, sc0)
+    # the vector-update EKF: the sequential filter relinearises between rows, so its track
+    # depends on the order of the rows (and so on the reference) to second order
+    vec = {"ekf": EkfParams()}
+    plain = simulate_flight(np.random.default_rng(4), nodes, traj, sc0, trackers=vec)
     sc3 = FlightScenario(spacing=60.0, h_nominal=30.0, hysteresis_db=3.0)
-    held = simulate_flight(np.random.default_rng(4), nodes, traj, sc3)
+    held = simulate_flight(np.random.default_rng(4), nodes, traj, sc3, trackers=vec)
     key = ("alg1", "gauss_newton", "rssi")
     a, b = plain.tracks[key], held.tracks[key]
     differs = plain.reference != held.reference
@@ -205,8 +208,11 @@ def test_clock_aware_weights():
     filter that knows it is consistent (NIS per degree of freedom near 1), the other not."""
     nodes, traj, _ = _flight(20, duration=2.5, seed=3)
     key = ("alg1", "gauss_newton", "rssi")
+    vec = {"ekf": EkfParams()}  # the vector update's NIS, chi-square with N-1 dof
     a, b = (
-        simulate_flight(np.random.default_rng(5), nodes, traj, FlightScenario(clock_aware=f))
+        simulate_flight(
+            np.random.default_rng(5), nodes, traj, FlightScenario(clock_aware=f), trackers=vec
+        )
         for f in (False, True)
     )
     _assert_same(a, b, TOL_SOLVER)
@@ -214,7 +220,7 @@ def test_clock_aware_weights():
     for aware in (False, True):
         clock = ClockParams(sync_interval=1.0, frequency_error_std=1e-8)
         sc = FlightScenario(clock=clock, clock_aware=aware)
-        tb = simulate_flight(np.random.default_rng(5), nodes, traj, sc).tracks[key]
+        tb = simulate_flight(np.random.default_rng(5), nodes, traj, sc, trackers=vec).tracks[key]
         nis_dof.append(np.nanmean(tb.nis["ekf"][:, 1:] / (tb.n_used[:, 1:] - 1)))
     assert nis_dof[0] > 2.0 and 0.7 < nis_dof[1] < 1.3, nis_dof
 

@@ -491,3 +491,49 @@ def test_the_step_kernel_is_compiled_for_one_set_of_argument_types():
         f.step(0.1, np.broadcast_to(a[:1], a.shape), rd[:, ::1].T.copy().T, std, None,
                np.broadcast_to(h[0], h.shape), np.ones(10), fix[::-1], 3.0)  # fmt: skip
     assert len(step_kernel.signatures) == 1, step_kernel.signatures
+
+
+def test_a_tracker_kind_is_one_registration():
+    """A new tracker kind is its parameters registered with a start function: the engine
+    starts and steps it through the registry alone, and a config can name it."""
+    from dataclasses import dataclass
+
+    from hexloc import deployment
+    from hexloc.config import TrackerConfig
+    from hexloc.flight import FlightScenario, make_trajectory, simulate_flight
+    from hexloc.flight.trackers import TRACKERS
+
+    class HoldFix:
+        """Reports the epoch's snapshot fix (a tracker that trusts every fix)."""
+
+        clock_inputs = False
+
+        def __init__(self, position):
+            self.position = np.array(position, dtype=float)
+
+        def step(self, dt, anchors, rd, std, mask, alt, alt_std, fix, fix_std):
+            self.position = np.where(np.isfinite(fix), fix, self.position)
+            n = self.position.shape[0]
+            return np.ones(n, bool), np.full(n, np.nan), np.zeros(n, bool)
+
+    @dataclass(frozen=True)
+    class HoldParams:
+        lag: int = 0
+
+    TRACKERS.register("hold_test", start=lambda p, pos, std, ctx: HoldFix(pos))(HoldParams)
+    try:
+        assert TrackerConfig.model_validate({"name": "h", "kind": "hold_test"}).to_core() == (
+            HoldParams()
+        )
+        rng = np.random.default_rng(0)
+        nodes = deployment.draw_nodes(rng, deployment.hex_grid(60.0, 2), 2)
+        traj = make_trajectory("line", rng, 2, height=30.0, rate=10.0, duration=2.0,
+                               start=[-30.0, 0.0], heading=0.0, speed=10.0)  # fmt: skip
+        sc = FlightScenario(spacing=60.0, h_nominal=30.0)
+        res = simulate_flight(rng, nodes, traj, sc, trackers={"hold": HoldParams()})
+        key = ("alg1", "gauss_newton", "rssi")
+        snap = res.errors(key, "snapshot")[0][:, 1:]
+        held = res.errors(key, "hold")[0][:, 1:]
+        np.testing.assert_allclose(held, snap)
+    finally:
+        TRACKERS.remove("hold_test")

@@ -73,7 +73,8 @@ from hexloc.flight.cv_model import (
     _kernel_array,
     gate_threshold,
 )
-from hexloc.flight.tracking import EkfParams
+from hexloc.flight.trackers import TRACKERS, TrackerStart
+from hexloc.flight.tracking import EkfParams, TdoaEkf
 
 __all__ = ["ClockTdoaEkf", "clock_prior", "warm_up"]
 
@@ -445,3 +446,19 @@ def warm_up() -> bool:
     f.step(0.1, a, np.array([[1.0, 2.0, 3.0, 4.0]]), np.ones((1, 5)), None, 20.0, 1.0,
            np.array([[10.0, 10.0, 20.0]]), 5.0, np.array([[0, 1, 2, 3, 4]]), [0.05])  # fmt: skip
     return True
+
+
+def _start(params: EkfParams, position: ArrayLike, position_std: float, context: TrackerStart):
+    """The engine's start of the ``ekf`` kind (:func:`hexloc.flight.trackers.start_filter`):
+    the plain filter, or with ``clock_states`` this one (which needs the network)."""
+    if not params.clock_states:
+        return TdoaEkf.from_position(position, position_std, params)
+    return ClockTdoaEkf.from_position(
+        position, position_std, params, context.n_nodes, context.clock, context.sync_std,
+        context.elapsed,
+    )  # fmt: skip
+
+
+# The batched vector-update EKF's kind, with or without clock states: registered here, where
+# both of its filters are known.
+TRACKERS.register("ekf", label="EKF (constant velocity)", start=_start)(EkfParams)

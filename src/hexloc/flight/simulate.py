@@ -54,9 +54,9 @@ from numpy.typing import ArrayLike, NDArray
 from hexloc import bounds, link, measurement, selection
 from hexloc import solvers as _solvers
 from hexloc.constants import SPEED_OF_LIGHT
+from hexloc.flight import clock_ekf as _clock_ekf  # noqa: F401 (registers the ekf kind)
 from hexloc.flight.channel import LinkProcess, SpatialParams
 from hexloc.flight.clock import ClockParams, ClockProcess, offset_std
-from hexloc.flight.clock_ekf import ClockTdoaEkf
 from hexloc.flight.outputs import (
     FlightBlock,
     FlightResult,
@@ -66,8 +66,8 @@ from hexloc.flight.outputs import (
     block_rows,
     position_errors,
 )
-from hexloc.flight.stream import StreamFilter, StreamParams
-from hexloc.flight.tracking import EkfParams, TdoaEkf
+from hexloc.flight.stream import StreamParams
+from hexloc.flight.trackers import TrackerStart, start_filter
 from hexloc.flight.trajectory import Trajectory
 from hexloc.measurement import links as measure_links
 from hexloc.measurement.links import WEIGHTS
@@ -185,6 +185,13 @@ class FlightScenario:
             raise ValueError(f"rssi_error_std_db = {self.rssi_error_std_db!r} must be >= 0 [dB]")
 
 
+def _clock_inputs(params: Any) -> bool:
+    """Whether a tracker's filter takes the clock inputs (node ids, time since the sync,
+    weights without the clock's term): its parameters say so (``clock_states`` or
+    ``clock_inputs``)."""
+    return bool(getattr(params, "clock_states", False) or getattr(params, "clock_inputs", False))
+
+
 class FlightSimulation:
     """A flight batch, run block by block (see the module docstring).
 
@@ -199,10 +206,11 @@ class FlightSimulation:
         Default: Algorithm 1.
     solvers : sequence of SolverSpec, optional
         Default: Gauss-Newton with ``rssi`` weights.
-    trackers : mapping of str -> EkfParams or StreamParams, optional
-        Default ``{"ekf": EkfParams()}``; empty for snapshot fixes only. A
-        :class:`~hexloc.flight.stream.StreamParams` runs the asynchronous filter of
-        :mod:`hexloc.flight.stream` (the localizer's) on the epochs.
+    trackers : mapping of str -> a registered tracker kind's parameters, optional
+        Default ``{"ekf": StreamParams()}``, the localizer's filter
+        (:mod:`hexloc.flight.stream`), as a config's ``trackers = ["ekf"]``; an
+        :class:`~hexloc.flight.tracking.EkfParams` runs the batched vector-update EKF;
+        empty for snapshot fixes only.
     """
 
     def __init__(
@@ -213,7 +221,7 @@ class FlightSimulation:
         *,
         selectors: Sequence[SelectorSpec] | None = None,
         solvers: Sequence[SolverSpec] | None = None,
-        trackers: Mapping[str, EkfParams] | None = None,
+        trackers: Mapping[str, Any] | None = None,
     ) -> None:
         self.sc = FlightScenario() if scenario is None else scenario
         self.traj = trajectory
@@ -228,7 +236,7 @@ class FlightSimulation:
         self.nodes = nodes
         self.selectors = tuple(selectors) if selectors is not None else (SelectorSpec(),)
         self.solvers = tuple(solvers) if solvers is not None else (SolverSpec(),)
-        self.trackers = dict(trackers) if trackers is not None else {"ekf": EkfParams()}
+        self.trackers = dict(trackers) if trackers is not None else {"ekf": StreamParams()}
         keys = [s.key for s in self.selectors]
         if len(set(keys)) != len(keys):
             raise ValueError(f"selector labels must be unique, got {keys}")
@@ -348,30 +356,27 @@ class FlightSimulation:
         nis = np.full((n_b, n_t), np.nan)
         reset = np.zeros((n_b, n_t), dtype=bool)
         fkey = (key, name)
-        clock_states = getattr(params, "clock_states", False)
         for j, e in enumerate(ep):
             s = slice(j * n_t, (j + 1) * n_t)
             if e == 0:
                 start = sol.position[s]
                 start = np.where(np.isfinite(start), start, st["x0"][s])
-                if isinstance(params, StreamParams):
-                    filters[fkey] = StreamFilter.from_position(start, sc.gps_std, params)
-                elif clock_states:
-                    filters[fkey] = ClockTdoaEkf.from_position(
-                        start, sc.gps_std, params, self.nodes.shape[1], sc.clock,
-                        sc.measurement_params.sync_std, st["elapsed"][s],
-                    )  # fmt: skip
-                else:
-                    filters[fkey] = TdoaEkf.from_position(start, sc.gps_std, params)
+                context = TrackerStart(
+                    self.nodes.shape[1], sc.clock, sc.measurement_params.sync_std,
+                    st["elapsed"][s],
+                )  # fmt: skip
+                filters[fkey] = start_filter(params, start, sc.gps_std, context)
             else:
+                f = filters[fkey]
+                clock = bool(getattr(f, "clock_inputs", False)) and w_own_o is not None
                 dt = times[e] - times[e - 1]
                 args = (
-                    dt, g.anchors[s], g.rd[s], (w_own_o if clock_states else w_o)[s],
+                    dt, g.anchors[s], g.rd[s], (w_own_o if clock else w_o)[s],
                     g.mask_o[s], st["h_meas"][s], sc.altitude_std, sol.position[s], sc.gps_std,
                 )  # fmt: skip
-                if clock_states:
+                if clock:
                     args += (g.ids_o[s], st["elapsed"][s])
-                accepted[j], nis[j], reset[j] = filters[fkey].step(*args)
+                accepted[j], nis[j], reset[j] = f.step(*args)
             pos[j] = filters[fkey].position
         return pos.transpose(1, 0, 2), accepted.T, nis.T, reset.T
 
@@ -394,7 +399,7 @@ class FlightSimulation:
             measure_links.weight_std(sv.weights, *wt.told, mean), g.order, axis=1
         )
         w_own_o = None
-        if any(getattr(p, "clock_states", False) for p in self.trackers.values()):
+        if any(_clock_inputs(p) for p in self.trackers.values()):
             mean_own = measure_links.mean_selected_std(wt.own[1], g.mask)
             w_own = measure_links.weight_std(sv.weights, *wt.own, mean_own)
             w_own_o = np.take_along_axis(w_own, g.order, axis=1)
@@ -540,7 +545,7 @@ def simulate_flight(
     *,
     selectors: Sequence[SelectorSpec] | None = None,
     solvers: Sequence[SolverSpec] | None = None,
-    trackers: Mapping[str, EkfParams] | None = None,
+    trackers: Mapping[str, Any] | None = None,
 ) -> FlightResult:
     """Run a batch of flights end to end; see :class:`FlightSimulation`.
 

@@ -56,7 +56,12 @@ __all__ = [
 EVENT_TDOA, EVENT_ALTITUDE, EVENT_OUTPUT = 0, 1, 2
 
 
-@TRACKERS.register("stream", label="stream filter")
+def _start(params: StreamParams, position: ArrayLike, position_std: float, context: object):
+    """The engine's start of this kind (:func:`hexloc.flight.trackers.start_filter`)."""
+    return StreamFilter.from_position(position, position_std, params)
+
+
+@TRACKERS.register("stream", label="stream filter", start=_start)
 @dataclass(frozen=True)
 class StreamParams:
     """Settings of the asynchronous tracker.

@@ -83,7 +83,6 @@ from hexloc.flight.cv_model import (
     tdoa_covariance,
     tdoa_model,
 )
-from hexloc.flight.trackers import TRACKERS
 
 __all__ = [
     "BACKENDS",
@@ -102,7 +101,6 @@ __all__ = [
 BACKENDS = ("numba", "numpy")
 
 
-@TRACKERS.register("ekf", label="EKF (constant velocity)")
 @dataclass(frozen=True)
 class EkfParams:
     """Settings of the constant-velocity TDoA EKF.
