@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from flight_paths import PATHS
 from hexloc import deployment
 from hexloc.experiment.rng import BlockGenerator
 from hexloc.flight import (
@@ -257,34 +258,21 @@ def test_compiled_tracker_equals_the_numpy_reference_in_a_flight():
     np.testing.assert_array_equal(tb.nis["numba"], tb.nis["numpy"])
 
 
-# -- the default tracker through manoeuvres ------------------------------------------------
+# -- the vector EKF through manoeuvres (the default filter: tests/test_locate.py) -------------
 
 MAX_TRACKED_RMSE = 0.9  # tracked RMSE / snapshot RMSE on a turning path
 MAX_TRACKED_P99 = 1.5  # tracked p99 / snapshot p99 of the 3-D error on a turning path
 MAX_LINE_RMSE = 0.5  # tracked RMSE / snapshot RMSE on a straight line (the filter's gain)
 MIN_LOST = 5.0  # the filter without recovery, RMSE / snapshot RMSE: it loses the track
 
-TURNING_PATHS = {
-    "random_waypoint": dict(
-        rate=10.0, duration=20.0, area=[-90.0, 90.0, -90.0, 90.0], speed_range=[5.0, 15.0]
-    ),
-    "lawnmower": dict(
-        rate=5.0,
-        duration=60.0,
-        rectangle=[-90.0, 90.0, -60.0, 60.0],
-        lane_spacing=30.0,
-        speed=10.0,
-    ),
-    "line": dict(rate=10.0, duration=20.0, start=[-100.0, 0.0], heading=0.0, speed=10.0),
-}
-
 
 def _tracked_vs_snapshot(path, n_t, seed):
-    """(RMSE, p99) of the 3-D error after the 2 s warm-up, of the snapshot fix, the default
-    tracker and the filter without recovery, over a batch of flights of ``path``."""
+    """(RMSE, p99) of the 3-D error after the 2 s warm-up, of the snapshot fix, the vector
+    EKF (kind ``ekf``, with its manoeuvre model and reset) and the filter without recovery,
+    over a batch of flights of ``path``."""
     rng = np.random.default_rng(seed)
     nodes = deployment.draw_nodes(rng, LAYOUT, n_t)
-    opts = dict(TURNING_PATHS[path])
+    opts = dict(PATHS[path])
     traj = make_trajectory(path, rng, n_t, height=30.0, **opts)
     trackers = {"ekf": EkfParams(), "plain": EkfParams(reset_after=None, manoeuvre_psd=0.0)}
     sc = FlightScenario(spacing=60.0, h_nominal=30.0)
@@ -302,9 +290,9 @@ def _tracked_vs_snapshot(path, n_t, seed):
     ("path", "n_t"), [("random_waypoint", 16), ("lawnmower", 4)], ids=["waypoints", "lawnmower"]
 )
 @pytest.mark.slow
-def test_the_default_tracker_keeps_track_through_turns(path, n_t):
+def test_the_vector_ekf_keeps_track_through_turns(path, n_t):
     """Abrupt turns (random waypoints at 5-15 m/s, 10 Hz; a lawnmower survey, lanes 30 m
-    apart, 10 m/s, 5 Hz): the default filter beats the snapshot fix in RMSE and keeps its
+    apart, 10 m/s, 5 Hz): the vector EKF beats the snapshot fix in RMSE and keeps its
     tail near the snapshot's, where the filter without recovery loses the UAV."""
     m = _tracked_vs_snapshot(path, n_t, seed=11)
     (snap, snap99), (ekf, ekf99), (plain, _) = m["snapshot"], m["ekf"], m["plain"]
@@ -314,7 +302,7 @@ def test_the_default_tracker_keeps_track_through_turns(path, n_t):
 
 
 @pytest.mark.slow
-def test_the_default_tracker_keeps_its_gain_on_a_straight_line():
+def test_the_vector_ekf_keeps_its_gain_on_a_straight_line():
     m = _tracked_vs_snapshot("line", 40, seed=12)
     assert m["ekf"][0] <= MAX_LINE_RMSE * m["snapshot"][0], m
 

@@ -12,6 +12,7 @@ import pandas as pd
 import pytest
 
 import hexloc.locate as loc
+from flight_paths import PATHS
 from hexloc.bounds import tdoa_crlb_pairs
 from hexloc.flight.stream import EVENT_OUTPUT, EVENT_TDOA, StreamParams, track
 from hexloc.locate import FixOptions, LogError, TrackOptions, read_log
@@ -127,26 +128,35 @@ def test_track_beats_fixes_and_smoother_beats_filter(flight):
     assert s["fixes"]["3d"]["over_1m"] == 0.0
 
 
+def _room_stream(rng, n, path, tf):
+    """The event stream of ``n`` range differences between random ordered pairs of the
+    room's anchors along ``path(t)`` (0.1 m noise, times uniform in [0, 10] s), with
+    output events at ``tf``: the arguments of :func:`track` after ``anchors``."""
+    t = np.sort(rng.uniform(0, 10, n))
+    i = rng.integers(0, 8, n)
+    j = (i + rng.integers(1, 8, n)) % 8
+    a, p = ROOM_ANCHORS, path(t)
+    d = np.linalg.norm(p - a[j], axis=1) - np.linalg.norm(p - a[i], axis=1)
+    d += 0.1 * rng.normal(size=n)
+    kind = np.concatenate([np.full(n, EVENT_TDOA), np.full(tf.size, EVENT_OUTPUT)])
+    tt = np.concatenate([t, tf])
+    o = np.argsort(tt, kind="stable")
+    return [kind[o], tt[o], np.concatenate([i, 0 * tf])[o].astype(int),
+            np.concatenate([j, 0 * tf])[o].astype(int), np.concatenate([d, 0 * tf])[o],
+            np.full(tt.size, 0.1)]  # fmt: skip
+
+
 def test_tracker_recovers_from_a_lockout():
     """Started 5 m off with a tight covariance, the gate refuses every row: the filter must
     re-initialise from the fixes instead of coasting away."""
     rng = np.random.default_rng(5)
-    n = 3000
-    t = np.sort(rng.uniform(0, 10, n))
-    p = np.stack([np.cos(0.5 * t), np.sin(0.5 * t), np.full(n, 1.2)], 1)
-    i = rng.integers(0, 8, n)
-    j = (i + rng.integers(1, 8, n)) % 8
-    a = ROOM_ANCHORS
-    d = np.linalg.norm(p - a[j], axis=1) - np.linalg.norm(p - a[i], axis=1)
-    d += 0.1 * rng.normal(size=n)
+
+    def path(t):
+        return np.stack([np.cos(0.5 * t), np.sin(0.5 * t), np.full(t.size, 1.2)], 1)
+
     tf = np.arange(0.05, 10, 0.1)
-    pf = np.stack([np.cos(0.5 * tf), np.sin(0.5 * tf), np.full(tf.size, 1.2)], 1)
-    kind = np.concatenate([np.full(n, EVENT_TDOA), np.full(tf.size, EVENT_OUTPUT)])
-    tt = np.concatenate([t, tf])
-    o = np.argsort(tt, kind="stable")
-    args = [kind[o], tt[o], np.concatenate([i, 0 * tf])[o].astype(int),
-            np.concatenate([j, 0 * tf])[o].astype(int), np.concatenate([d, 0 * tf])[o],
-            np.full(tt.size, 0.1)]  # fmt: skip
+    args = _room_stream(rng, 3000, path, tf)
+    a, pf = ROOM_ANCHORS, path(tf)
     fixes = (tf, pf + 0.05 * rng.normal(size=pf.shape), np.full(pf.shape, 0.05**2))
     kw = dict(x_init=[6.0, 0.0, 1.2], position_std=[0.05] * 3)
     # a filter that is sure of itself: tiny process noise and velocity uncertainty, so the
@@ -177,20 +187,9 @@ def test_manoeuvre_model_keeps_track_through_reversals():
         x = np.where(ph < 1, -2 + 4 * ph, 2 - 4 * (ph - 1))
         return np.stack([x, np.zeros_like(t), np.full_like(t, 1.2)], 1)
 
-    t = np.sort(rng.uniform(0, 10, n))
-    a = ROOM_ANCHORS
-    i = rng.integers(0, 8, n)
-    j = (i + rng.integers(1, 8, n)) % 8
-    p = path(t)
-    d = np.linalg.norm(p - a[j], axis=1) - np.linalg.norm(p - a[i], axis=1)
-    d += 0.1 * rng.normal(size=n)
     tf = np.arange(0.05, 10, 0.05)
-    kind = np.concatenate([np.full(n, EVENT_TDOA), np.full(tf.size, EVENT_OUTPUT)])
-    tt = np.concatenate([t, tf])
-    o = np.argsort(tt, kind="stable")
-    args = [kind[o], tt[o], np.concatenate([i, 0 * tf])[o].astype(int),
-            np.concatenate([j, 0 * tf])[o].astype(int), np.concatenate([d, 0 * tf])[o],
-            np.full(tt.size, 0.1)]  # fmt: skip
+    args = _room_stream(rng, n, path, tf)
+    a = ROOM_ANCHORS
     kw = dict(x_init=path(tf[:1])[0], position_std=[0.05] * 3, smooth=False)
     err = {}
     for qm in (100.0, 0.0):
@@ -406,22 +405,9 @@ def test_stream_filter_tracks_simulated_flights(path, n_t, ratio, ratio_p99):
     from hexloc.flight import FlightScenario, make_trajectory, simulate_flight
 
     layout = deployment.hex_grid(60.0, 3)
-    paths = {
-        "random_waypoint": dict(
-            rate=10.0, duration=20.0, area=[-90.0, 90.0, -90.0, 90.0], speed_range=[5.0, 15.0]
-        ),
-        "lawnmower": dict(
-            rate=5.0,
-            duration=60.0,
-            rectangle=[-90.0, 90.0, -60.0, 60.0],
-            lane_spacing=30.0,
-            speed=10.0,
-        ),
-        "line": dict(rate=10.0, duration=20.0, start=[-100.0, 0.0], heading=0.0, speed=10.0),
-    }
     rng = np.random.default_rng(0)
     nodes = deployment.draw_nodes(rng, layout, n_t)
-    traj = make_trajectory(path, rng, n_t, height=30.0, **paths[path])
+    traj = make_trajectory(path, rng, n_t, height=30.0, **PATHS[path])
     sc = FlightScenario(spacing=60.0, h_nominal=30.0)
     res = simulate_flight(rng, nodes, traj, sc, trackers={"stream": StreamParams()})
     key = ("alg1", "gauss_newton", "rssi")

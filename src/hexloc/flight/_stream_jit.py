@@ -37,6 +37,19 @@ MANOEUVRE_SHARE = 0.5
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _apply(x, p, ph, nu, s, n):
+    """The accepted scalar update of the first ``n`` states: ``x += ph nu / s`` and the
+    symmetric rank-one downdate ``P -= ph ph^T / s``, ``ph = P H^T``."""
+    for i in range(n):
+        x[i] += ph[i] * nu / s
+    for i in range(n):
+        for j in range(i, n):
+            v = p[i, j] - ph[i] * ph[j] / s
+            p[i, j] = v
+            p[j, i] = v
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _update(x, p, g, nu, r2, gate, ph):
     """Scalar update with H = [g, 0]; returns (accepted, normalised innovation squared)."""
     for i in range(6):
@@ -47,13 +60,7 @@ def _update(x, p, g, nu, r2, gate, ph):
     nis = nu * nu / s
     if nis > gate:
         return False, nis
-    for i in range(6):
-        x[i] += ph[i] * nu / s
-    for i in range(6):
-        for j in range(i, 6):
-            v = p[i, j] - ph[i] * ph[j] / s
-            p[i, j] = v
-            p[j, i] = v
+    _apply(x, p, ph, nu, s, 6)
     return True, nis
 
 
@@ -361,13 +368,7 @@ def _epoch_rows(xt, pt, a, rd, s, mask, gate, xa, pa, ph):
         if nis > gate:
             continue
         n_ok += 1
-        for i in range(7):
-            xa[i] += ph[i] * nu / sv
-        for i in range(7):
-            for j in range(i, 7):
-                v = pa[i, j] - ph[i] * ph[j] / sv
-                pa[i, j] = v
-                pa[j, i] = v
+        _apply(xa, pa, ph, nu, sv, 7)
     for i in range(6):
         xt[i] = xa[i]
         for j in range(6):

@@ -104,6 +104,29 @@ class PairSolution:
     residual: NDArray[np.float64]
 
 
+def _pair_graph(pi, pj, used, m_n):
+    """Per trial: the anchors in a used pair [T, M], the number of unconnected groups they
+    form [T] (0 without used rows) and the reference, the anchor in the most pairs [T]."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    t_n = pi.shape[0]
+    rows = np.arange(t_n)[:, None]
+    deg = np.zeros((t_n, m_n))
+    np.add.at(deg, (np.broadcast_to(rows, pi.shape)[used], pi[used]), 1.0)
+    np.add.at(deg, (np.broadcast_to(rows, pj.shape)[used], pj[used]), 1.0)
+    node_used = deg > 0
+    # groups: connected components of the block-diagonal graph of all trials
+    off = (np.arange(t_n) * m_n)[:, None]
+    gi, gj = (pi + off)[used], (pj + off)[used]
+    graph = coo_matrix((np.ones(gi.size), (gi, gj)), shape=(t_n * m_n, t_n * m_n))
+    _, labels = connected_components(graph, directed=False)
+    srt = np.sort(np.where(node_used, labels.reshape(t_n, m_n), -1), axis=1)
+    new = (srt[:, 1:] != srt[:, :-1]) & (srt[:, 1:] >= 0)
+    groups = new.sum(axis=1) + (srt[:, 0] >= 0)
+    return node_used, groups, np.argmax(deg, axis=1)
+
+
 def reduce_to_star(
     anchors: ArrayLike,
     pairs: ArrayLike,
@@ -148,29 +171,11 @@ def reduce_to_star(
         Number of unconnected groups among each trial's used anchors (1 is required for the
         reduction to be exact; 0 for a trial without used rows).
     """
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
     anchors, pi, pj, d, used = _inputs(anchors, pairs, range_diff, mask)
     t_n, m_n, _ = anchors.shape
     range_std = _batch("range_std", range_std, (t_n, m_n))
     rows = np.arange(t_n)[:, None]
-    deg = np.zeros((t_n, m_n))
-    np.add.at(deg, (np.broadcast_to(rows, pi.shape)[used], pi[used]), 1.0)
-    np.add.at(deg, (np.broadcast_to(rows, pj.shape)[used], pj[used]), 1.0)
-    node_used = deg > 0
-    # groups: connected components of the block-diagonal graph of all trials
-    off = (np.arange(t_n) * m_n)[:, None]
-    gi, gj = (pi + off)[used], (pj + off)[used]
-    graph = coo_matrix((np.ones(gi.size), (gi, gj)), shape=(t_n * m_n, t_n * m_n))
-    _, labels = connected_components(graph, directed=False)
-    labels = labels.reshape(t_n, m_n)
-    groups = np.zeros(t_n, dtype=np.int64)
-    for_count = np.where(node_used, labels, -1)
-    srt = np.sort(for_count, axis=1)
-    new = (srt[:, 1:] != srt[:, :-1]) & (srt[:, 1:] >= 0)
-    groups = new.sum(axis=1) + (srt[:, 0] >= 0)
-    ref = np.argmax(deg, axis=1)
+    node_used, groups, ref = _pair_graph(pi, pj, used, m_n)
     # Laplacian L = B^T B and B^T d over the used rows
     b = np.zeros((t_n, pi.shape[1], m_n))
     kk = np.arange(pi.shape[1])[None, :]
@@ -486,11 +491,8 @@ def _solve_pair_errors_other(method, anchors, pairs, range_diff, pair_std, x0, a
     else:
         alt, alt_w = np.zeros(t_n), np.zeros(t_n)
     clean = np.where(np.isfinite(anchors), anchors, 0.0)
-    pairs_used = np.stack([pi, pj], -1)
-    _, _, _, _, order, groups = reduce_to_star(
-        clean, pairs_used, np.where(used, d, 0.0), np.ones(anchors.shape[:2]), used
-    )
-    ref, connected = order[:, 0], groups == 1
+    _, groups, ref = _pair_graph(pi, pj, used, anchors.shape[1])
+    connected = groups == 1
     # centre each trial on its reference anchor, for conditioning (heights as they are)
     origin = clean[np.arange(t_n), ref].copy()
     origin[:, 2] = 0.0
