@@ -28,6 +28,7 @@ import numpy as np
 
 from hexloc._jit import drop_stale_caches, njit
 from hexloc.flight._ekf_jit import _predict1 as _predict
+from hexloc.solvers._kernels import cholesky
 
 #: Share of refused range differences (averaged over the recovery time) above which the
 #: filter counts as locked out.
@@ -230,21 +231,13 @@ def stream_kernel(
     return xf, pdiag, pf, xp, pp, accepted, nis_out, seg, resets
 
 
-@njit(cache=True, error_model="numpy")
-def _chol6(a, low):
+@njit(cache=True, error_model="numpy", inline="always")
+def _factor6(a, low):
     """Cholesky factor of a symmetric positive definite 6 x 6 matrix; False if it is not."""
     for i in range(6):
         for j in range(i + 1):
-            acc = a[i, j]
-            for k in range(j):
-                acc -= low[i, k] * low[j, k]
-            if i == j:
-                if not (acc > 0.0):
-                    return False
-                low[i, i] = math.sqrt(acc)
-            else:
-                low[i, j] = acc / low[j, j]
-    return True
+            low[i, j] = a[i, j]
+    return cholesky(low, 6)
 
 
 @njit(cache=True, error_model="numpy")
@@ -273,7 +266,7 @@ def smooth_kernel(t, xf, pf, xp, pp, seg):
     for i in range(6):
         dg[e_n - 1, i] = ps_next[i, i]
     for k in range(e_n - 2, -1, -1):
-        if seg[k + 1] or not _chol6(pp[k + 1], low):
+        if seg[k + 1] or not _factor6(pp[k + 1], low):
             for i in range(6):
                 xs[k, i] = xf[k, i]
                 for j in range(6):

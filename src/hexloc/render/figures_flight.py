@@ -145,26 +145,11 @@ def plot_flight_map(res: RunResults, exp: str, out: Path) -> list[Path]:
     ax.plot(truth["true_x"], truth["true_y"], "-", color="k", lw=1.6, label="true path", zorder=3)
     for t in trackers:
         r = rows[rows["tracker"] == t]
-        if t == "snapshot":
-            ax.plot(
-                r["est_x"],
-                r["est_y"],
-                ".",
-                color=_color(t, trackers),
-                ms=3,
-                label="snapshot fixes",
-                zorder=2,
-            )
-        else:
-            ax.plot(
-                r["est_x"],
-                r["est_y"],
-                "-",
-                color=_color(t, trackers),
-                lw=1.2,
-                label=f"track ({t})",
-                zorder=4,
-            )
+        fixes = t == "snapshot"
+        style = {"ms": 3, "zorder": 2} if fixes else {"lw": 1.2, "zorder": 4}
+        label = "snapshot fixes" if fixes else f"track ({t})"
+        marker = "." if fixes else "-"
+        ax.plot(r["est_x"], r["est_y"], marker, color=_color(t, trackers), label=label, **style)
     n_e = len(truth)
     marks = np.unique(np.linspace(0, n_e - 1, N_REFERENCE_MARKS).round().astype(int))
     for k, i in enumerate(marks):

@@ -36,20 +36,14 @@ were unusable (see :func:`hexloc.solvers._core.prepare`), gets a NaN position an
 
 from __future__ import annotations
 
+from hexloc.solvers._core import RUNAWAY_FACTOR, TdoaProblem
+from hexloc.solvers._registry import SOLVERS, RawResult, SolverFunc, available, get, register
 from hexloc.solvers._solve import (
     MAX_ITERATIONS,
     MAX_TOLERANCE,
-    RUNAWAY_FACTOR,
-    SOLVERS,
-    RawResult,
     Solution,
-    SolverFunc,
-    TdoaProblem,
-    available,
     check_options,
-    get,
     kernels,
-    register,
     solve,
     warm_up,
 )

@@ -43,6 +43,7 @@ __all__ = [
     "RUNAWAY_FACTOR",
     "Evaluation",
     "TdoaProblem",
+    "back_substitute3",
     "check_backend",
     "compiled_arrays",
     "cost_change",
@@ -483,6 +484,19 @@ def unpack(packed: NDArray[np.float64]) -> NDArray[np.float64]:
     return full
 
 
+def back_substitute3(l11, l21, l31, l22, l32, l33, b1, b2, b3):  # type: ignore[no-untyped-def]
+    """``x`` with :math:`L L^T x = b` for the lower-triangular 3 x 3 factor
+    ``[[l11], [l21, l22], [l31, l32, l33]]``, elementwise: on arrays here, on scalars in the
+    compiled solvers (:mod:`hexloc.solvers._kernels` compiles it with ``njit``)."""
+    y1 = b1 / l11
+    y2 = (b2 - l21 * y1) / l22
+    y3 = (b3 - l31 * y1 - l32 * y2) / l33
+    x3 = y3 / l33
+    x2 = (y2 - l32 * x3) / l22
+    x1 = (y1 - l21 * x2 - l31 * x3) / l11
+    return x1, x2, x3
+
+
 def solve3(
     packed: NDArray[np.float64],
     rhs: NDArray[np.float64],
@@ -524,12 +538,7 @@ def solve3(
         p33 = dia - l31**2 - l32**2
         l33 = np.sqrt(p33)
         ok &= (p22 > 0) & (p33 > 0)
-        y1 = b1 / l11
-        y2 = (b2 - l21 * y1) / l22
-        y3 = (b3 - l31 * y1 - l32 * y2) / l33
-        x3 = y3 / l33
-        x2 = (y2 - l32 * x3) / l22
-        x1 = (y1 - l21 * x2 - l31 * x3) / l11
+        x1, x2, x3 = back_substitute3(l11, l21, l31, l22, l32, l33, b1, b2, b3)
         out = np.stack([x1 * s1, x2 * s2, x3 * s3], axis=1)
     out[~ok] = np.nan
     return out

@@ -15,7 +15,8 @@ reference bit for bit:
   :func:`~hexloc.solvers._core.node_dot` (the masked nodes' exact zeros are left out,
   which changes no bit);
 * :func:`evaluate` and :func:`cost_change` - their namesakes in ``_core``;
-* :func:`solve3` - ``_core.solve3`` for one trial;
+* :func:`solve3` - ``_core.solve3`` for one trial; :func:`cholesky`, the factor of a small
+  dense matrix (the robust solvers' 4 x 4 system, the smoother's 6 x 6 covariance);
 * :func:`check` - the run-away and identifiability checks of the final solution
   (``hexloc.solvers._solve._finish`` and :func:`hexloc.bounds.identifiable`);
 * the scaffolding the kernels share, inlined into each: :func:`trial_outputs` and
@@ -36,6 +37,7 @@ import numpy as np
 
 from hexloc._bounds_jit import identifiable
 from hexloc._jit import drop_stale_caches, njit
+from hexloc.solvers import _core
 
 
 @njit(cache=True, error_model="numpy")
@@ -472,6 +474,10 @@ def cost_change(
     return change
 
 
+#: :func:`hexloc.solvers._core.back_substitute3`, compiled.
+back_substitute3 = njit(cache=True, error_model="numpy", inline="always")(_core.back_substitute3)
+
+
 @njit(cache=True, error_model="numpy")
 def solve3(p, b0, b1, b2, damping, out):
     """``_core.solve3`` for one trial: (A + damping diag A) out = b, NaN if not SPD."""
@@ -500,15 +506,29 @@ def solve3(p, b0, b1, b2, damping, out):
         out[0] = out[1] = out[2] = np.nan
         return
     l33 = math.sqrt(p33)
-    y1 = b1s / l11
-    y2 = (b2s - l21 * y1) / l22
-    y3 = (b3s - l31 * y1 - l32 * y2) / l33
-    x3 = y3 / l33
-    x2 = (y2 - l32 * x3) / l22
-    x1 = (y1 - l21 * x2 - l31 * x3) / l11
+    x1, x2, x3 = back_substitute3(l11, l21, l31, l22, l32, l33, b1s, b2s, b3s)
     out[0] = x1 * s1
     out[1] = x2 * s2
     out[2] = x3 * s3
+
+
+@njit(cache=True, error_model="numpy")
+def cholesky(low, n):
+    """In-place Cholesky factor of the leading ``n`` x ``n`` block of ``low``: on entry its
+    lower triangle holds a symmetric matrix, on return the factor; False (the block partly
+    overwritten) if the matrix is not positive definite."""
+    for i in range(n):
+        for j in range(i + 1):
+            v = low[i, j]
+            for k in range(j):
+                v -= low[i, k] * low[j, k]
+            if i == j:
+                if not v > 0.0:
+                    return False
+                low[i, i] = math.sqrt(v)
+            else:
+                low[i, j] = v / low[j, j]
+    return True
 
 
 @njit(cache=True, error_model="numpy")

@@ -27,7 +27,7 @@ import math
 import numpy as np
 
 from hexloc._jit import drop_stale_caches, njit
-from hexloc.solvers._kernels import begin_trial, identifiable, next_damping, norm3
+from hexloc.solvers._kernels import begin_trial, cholesky, identifiable, next_damping, norm3
 
 #: Method codes of :func:`robust_kernel`.
 PLAIN, HUBER, TUKEY, FDE = 0, 1, 2, 3
@@ -102,16 +102,8 @@ def _factor4(big, damping, low, sc):
         sc[i] = 1.0 / math.sqrt(big[i, i])
     for i in range(4):
         for j in range(i + 1):
-            v = 1.0 + damping if i == j else big[i, j] * sc[i] * sc[j]
-            for k in range(j):
-                v -= low[i, k] * low[j, k]
-            if i == j:
-                if not v > 0:
-                    return False
-                low[i, i] = math.sqrt(v)
-            else:
-                low[i, j] = v / low[j, j]
-    return True
+            low[i, j] = 1.0 + damping if i == j else big[i, j] * sc[i] * sc[j]
+    return cholesky(low, 4)
 
 
 @njit(cache=True, error_model="numpy")

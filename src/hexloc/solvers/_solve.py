@@ -14,19 +14,14 @@ from numpy.typing import ArrayLike, NDArray
 from hexloc._registry import keyword_options
 from hexloc.bounds import _add_trial_axis, identifiable
 from hexloc.solvers._core import RUNAWAY_FACTOR, TdoaProblem, evaluate, prepare, unpack
-from hexloc.solvers._registry import SOLVERS, RawResult, SolverFunc, available, get, register
+from hexloc.solvers._registry import SOLVERS, RawResult, SolverFunc, get
 
 __all__ = [
-    "RUNAWAY_FACTOR",
-    "SOLVERS",
-    "RawResult",
+    "MAX_ITERATIONS",
+    "MAX_TOLERANCE",
     "Solution",
-    "SolverFunc",
-    "TdoaProblem",
-    "available",
-    "get",
+    "check_options",
     "kernels",
-    "register",
     "solve",
     "warm_up",
 ]
