@@ -205,3 +205,44 @@ def test_the_layout_rule_wraps_a_title_wider_than_its_figure() -> None:
     assert fig.get_size_inches()[1] > h  # taller by the title's added lines ...
     assert ax.get_position().height * fig.get_size_inches()[1] == pytest.approx(pos)  # ... only
     plt.close(fig)
+
+
+def test_render_modules_are_found_by_name_in_their_folder() -> None:
+    """A new ``figures_*`` or ``markdown_*`` module is loaded with the others: the list is
+    the folder's listing, not a hand-kept one."""
+    from pathlib import Path
+
+    from hexloc import render
+    from hexloc.render import _jobs
+
+    folder = Path(_jobs.__file__).parent
+    on_disk = sorted(
+        p.stem for p in folder.glob("*.py") if p.stem.startswith(("figures_", "markdown"))
+    )
+    assert list(_jobs.MODULES) == on_disk and render.SUBMODULES == _jobs.MODULES
+    _jobs.load()
+    import sys
+
+    assert all(f"hexloc.render.{m}" in sys.modules for m in on_disk)
+
+
+def test_report_sections_follow_their_order_keys(monkeypatch) -> None:
+    from hexloc.render import _jobs, markdown
+
+    _jobs.load_report()
+    names = [f.__name__ for f in markdown.REPORT_SECTIONS]
+    assert names[:3] == ["nlos_section", "edge_section", "flight_section"]
+    monkeypatch.setattr(markdown, "REPORT_SECTIONS", list(markdown.REPORT_SECTIONS))
+    monkeypatch.setattr(markdown, "_SECTION_ORDER", dict(markdown._SECTION_ORDER))
+
+    def between(res):
+        return []
+
+    def last(res):
+        return []
+
+    markdown.register_report_section(last)
+    markdown.register_report_section(order=15)(between)
+    markdown.register_report_section(between, order=99)  # registered once: keeps 15
+    names = [f.__name__ for f in markdown.REPORT_SECTIONS]
+    assert names == ["nlos_section", "between", "edge_section", "flight_section", "last"]

@@ -771,3 +771,34 @@ def test_results_kept_by_the_runner_render_as_a_fresh_read(tmp_path: Path) -> No
     assert "run incomplete" not in text
     fresh = render.render_run(store.root, figures=False)
     assert fresh.report.read_text() == text
+
+
+def test_register_all_imports_a_new_module_of_the_folder(tmp_path, monkeypatch) -> None:
+    """A registering package imports every public module in its folder: a module added
+    there (here a new 'solver' of a package made for the test) registers without a line
+    elsewhere; private modules and ones imported already are left alone."""
+    import sys
+
+    from hexloc import _lazy
+
+    pkg = tmp_path / "regpkg"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text(
+        "from hexloc import _lazy\n"
+        "ENTRIES = []\n"
+        "from regpkg import alpha\n"
+        "_lazy.register_all(__name__, __path__)\n"
+    )
+    (pkg / "alpha.py").write_text("import regpkg\nregpkg.ENTRIES.append('alpha')\n")
+    (pkg / "zeta_new.py").write_text("import regpkg\nregpkg.ENTRIES.append('zeta_new')\n")
+    (pkg / "_private.py").write_text("raise RuntimeError('never imported')\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    try:
+        import regpkg  # type: ignore[import-not-found]
+
+        assert regpkg.ENTRIES == ["alpha", "zeta_new"]
+        assert _lazy.discover(regpkg.__path__) == ("alpha", "zeta_new")
+        assert _lazy.discover(regpkg.__path__, ("zeta",)) == ("zeta_new",)
+    finally:
+        for name in [m for m in sys.modules if m == "regpkg" or m.startswith("regpkg.")]:
+            del sys.modules[name]

@@ -40,11 +40,11 @@ __all__ = [
 #: Every module of compiled kernels, relative to the package (see :func:`drop_stale_caches`).
 KERNEL_SOURCES = (
     "_bounds_jit.py",
-    "solvers/_core.py",
     "solvers/_kernels.py",
     "solvers/_gd_jit.py",
     "solvers/_gn_jit.py",
     "solvers/_robust_jit.py",
+    "solvers/_triangular.py",
     "solvers/_pairs_jit.py",
     "flight/_ekf_jit.py",
     "flight/_clock_ekf_jit.py",

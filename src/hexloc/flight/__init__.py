@@ -19,6 +19,7 @@ The paper localises a UAV that stands still; here it flies. The modules, each on
     A whole flight batch through the stage functions (:func:`simulate_flight`).
 """
 
+from hexloc import _lazy
 from hexloc.flight.channel import LinkProcess, SpatialParams
 from hexloc.flight.clock import ClockParams, ClockProcess
 from hexloc.flight.clock_ekf import ClockTdoaEkf
@@ -56,3 +57,6 @@ __all__ = [
     "position_errors",
     "simulate_flight",
 ]
+
+# A module added to this folder registers its entries when it is imported: import it too.
+_lazy.register_all(__name__, __path__)

@@ -61,19 +61,10 @@ __all__ = [
     "write_report",
 ]
 
-#: The drawing and report modules, loaded on first use (``render.figures_run``,
-#: ``render.markdown``) through :mod:`hexloc._lazy`.
-SUBMODULES = (
-    "figures_edge",
-    "figures_flight",
-    "figures_model",
-    "figures_nlos",
-    "figures_run",
-    "markdown",
-    "markdown_edge",
-    "markdown_flight",
-    "markdown_nlos",
-)
+#: The drawing and report modules (:data:`hexloc.render._jobs.MODULES`, found by name in
+#: this folder), loaded on first use (``render.figures_run``, ``render.markdown``) through
+#: :mod:`hexloc._lazy`.
+SUBMODULES = _jobs.MODULES
 __getattr__, __dir__ = _lazy.submodules(__name__, SUBMODULES, globals())
 
 

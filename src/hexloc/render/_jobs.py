@@ -8,10 +8,12 @@ the process that starts the workers (and runs the simulation meanwhile) never lo
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from hexloc import _lazy
 from hexloc.render import _sink
 from hexloc.render._pool import SHARED, Call, FigureWorkers
 
@@ -21,6 +23,8 @@ if TYPE_CHECKING:
 
 __all__ = [
     "MODEL_SELECTORS",
+    "MODULES",
+    "PACKAGE",
     "figure_calls",
     "jsonable",
     "load",
@@ -34,6 +38,12 @@ __all__ = [
     "warm_up",
 ]
 
+#: The package, and its drawing and report modules, found by name in its folder: a new
+#: ``figures_*`` module (registering run figures) or ``markdown_*`` module (registering a
+#: report section) is loaded with the others, and needs no line anywhere else.
+PACKAGE = __name__.rpartition(".")[0]
+MODULES = _lazy.discover([os.path.dirname(__file__)], ("figures_", "markdown"))
+
 #: Selectors whose rule the model figures explain: they evaluate the path-loss exponent
 #: eta and the discrete differences d'_2D(N), d''_2D(N) of the node distances.
 MODEL_SELECTORS = frozenset({"alg1", "objective"})
@@ -43,24 +53,16 @@ _REPORT_COST = 3.0
 
 
 def load_report() -> None:
-    """Import every report module (each registers its report sections); none of them
-    loads a plotting library, so a report without figures never does. The NLOS section
-    registers first: the report's sections keep the order they have always had."""
-    from hexloc.render import markdown_nlos  # noqa: F401, I001
-    from hexloc.render import markdown_edge, markdown_flight  # noqa: F401
+    """Import every report module (``markdown_*``; each registers its report section). None
+    of them loads a plotting library, so a report without figures never does."""
+    _lazy.load(PACKAGE, [m for m in MODULES if m.startswith("markdown_")])
 
 
 def load() -> None:
-    """Import every drawing and report module (each registers its figures and report
-    sections)."""
+    """Import every drawing and report module (``figures_*`` register their figures,
+    ``markdown_*`` their report sections)."""
     load_report()
-    from hexloc.render import (  # noqa: F401
-        figures_edge,
-        figures_flight,
-        figures_model,
-        figures_nlos,
-        figures_run,
-    )
+    _lazy.load(PACKAGE, [m for m in MODULES if m.startswith("figures_")])
 
 
 def warm_up() -> None:

@@ -39,17 +39,27 @@ __all__ = [
 MAX_SUMMARY_ROWS = 240
 
 #: A study's report sections: ``section(res) -> Markdown lines`` (none when the run has
-#: nothing for it), placed after the summary in registration order.
+#: nothing for it), placed after the summary in the order of their ``order`` keys (then
+#: of registration).
 REPORT_SECTIONS: list[Callable[[RunResults], list[str]]] = []
+_SECTION_ORDER: dict[Callable[[RunResults], list[str]], float] = {}
+
+Section = Callable[[RunResults], list[str]]
 
 
-def register_report_section(
-    func: Callable[[RunResults], list[str]],
-) -> Callable[[RunResults], list[str]]:
-    """Add a section to every report (usable as a decorator); see :data:`REPORT_SECTIONS`."""
-    if func not in REPORT_SECTIONS:
-        REPORT_SECTIONS.append(func)
-    return func
+def register_report_section(func: Section | None = None, *, order: float = 100.0) -> Any:
+    """Add a section to every report (usable as a decorator, bare or with ``order``); see
+    :data:`REPORT_SECTIONS`. The built-in studies' sections have orders 10 (NLOS), 20
+    (edge) and 30 (flight)."""
+
+    def add(f: Section) -> Section:
+        if f not in _SECTION_ORDER:
+            _SECTION_ORDER[f] = order
+            REPORT_SECTIONS.append(f)
+            REPORT_SECTIONS.sort(key=lambda g: _SECTION_ORDER[g])  # stable: ties keep order
+        return f
+
+    return add if func is None else add(func)
 
 
 def is_paper_run(res: RunResults) -> bool:

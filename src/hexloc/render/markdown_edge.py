@@ -207,4 +207,4 @@ def edge_section(res: RunResults) -> list[str]:
     return out
 
 
-register_report_section(edge_section)
+register_report_section(edge_section, order=20)

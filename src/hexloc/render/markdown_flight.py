@@ -231,7 +231,7 @@ def _hysteresis_findings(res: RunResults, tables: dict[str, pd.DataFrame]) -> li
     return out
 
 
-@register_report_section
+@register_report_section(order=30)
 def flight_section(res: RunResults) -> list[str]:
     """The ``## Flight`` section (no lines for a run without flight experiments)."""
     flights = rflight.flight_experiments(res.config)

@@ -230,4 +230,4 @@ def nlos_section(res: RunResults) -> list[str]:
     return out
 
 
-register_report_section(nlos_section)
+register_report_section(nlos_section, order=10)

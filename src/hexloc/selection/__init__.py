@@ -39,6 +39,7 @@ References
 
 from __future__ import annotations
 
+from hexloc import _lazy
 from hexloc.bounds import tdoa_crlb_trace
 from hexloc.selection.algorithm1 import (
     Alg1Details,
@@ -141,3 +142,6 @@ __all__ = [
     "selector_class",
     "tdoa_crlb_trace",
 ]
+
+# A module added to this folder registers its entries when it is imported: import it too.
+_lazy.register_all(__name__, __path__)

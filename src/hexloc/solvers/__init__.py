@@ -36,6 +36,7 @@ were unusable (see :func:`hexloc.solvers._core.prepare`), gets a NaN position an
 
 from __future__ import annotations
 
+from hexloc import _lazy
 from hexloc.solvers._core import RUNAWAY_FACTOR, TdoaProblem
 from hexloc.solvers._registry import SOLVERS, RawResult, SolverFunc, available, get, register
 from hexloc.solvers._solve import (
@@ -72,3 +73,6 @@ from hexloc.solvers import chan, gauss_newton, gd, robust
 from hexloc.solvers.pairs import PairSolution, solve_pairs
 
 __all__ += ["PairSolution", "chan", "gauss_newton", "gd", "robust", "solve_pairs"]
+
+# A module added to this folder registers its entries when it is imported: import it too.
+_lazy.register_all(__name__, __path__)

@@ -36,6 +36,7 @@ from hexloc.bounds import (
     sanitize_nodes,
 )
 from hexloc.solvers._registry import RawResult
+from hexloc.solvers._triangular import back_substitute3
 
 __all__ = [
     "BACKENDS",
@@ -43,7 +44,6 @@ __all__ = [
     "RUNAWAY_FACTOR",
     "Evaluation",
     "TdoaProblem",
-    "back_substitute3",
     "check_backend",
     "compiled_arrays",
     "cost_change",
@@ -482,19 +482,6 @@ def unpack(packed: NDArray[np.float64]) -> NDArray[np.float64]:
         full[:, i, j] = packed[:, k]
         full[:, j, i] = packed[:, k]
     return full
-
-
-def back_substitute3(l11, l21, l31, l22, l32, l33, b1, b2, b3):  # type: ignore[no-untyped-def]
-    """``x`` with :math:`L L^T x = b` for the lower-triangular 3 x 3 factor
-    ``[[l11], [l21, l22], [l31, l32, l33]]``, elementwise: on arrays here, on scalars in the
-    compiled solvers (:mod:`hexloc.solvers._kernels` compiles it with ``njit``)."""
-    y1 = b1 / l11
-    y2 = (b2 - l21 * y1) / l22
-    y3 = (b3 - l31 * y1 - l32 * y2) / l33
-    x3 = y3 / l33
-    x2 = (y2 - l32 * x3) / l22
-    x1 = (y1 - l21 * x2 - l31 * x3) / l11
-    return x1, x2, x3
 
 
 def solve3(

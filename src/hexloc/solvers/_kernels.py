@@ -37,7 +37,7 @@ import numpy as np
 
 from hexloc._bounds_jit import identifiable
 from hexloc._jit import drop_stale_caches, njit
-from hexloc.solvers import _core
+from hexloc.solvers import _triangular
 
 
 @njit(cache=True, error_model="numpy")
@@ -474,8 +474,10 @@ def cost_change(
     return change
 
 
-#: :func:`hexloc.solvers._core.back_substitute3`, compiled.
-back_substitute3 = njit(cache=True, error_model="numpy", inline="always")(_core.back_substitute3)
+#: :func:`hexloc.solvers._triangular.back_substitute3`, compiled.
+back_substitute3 = njit(cache=True, error_model="numpy", inline="always")(
+    _triangular.back_substitute3
+)
 
 
 @njit(cache=True, error_model="numpy")
