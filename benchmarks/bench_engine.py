@@ -37,6 +37,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from hexloc import results
 from hexloc.experiment import parse_config, run, runner
 from hexloc.experiment.executors import DaskExecutor, LocalExecutor
 from hexloc.experiment.pipeline import simulate
@@ -70,7 +71,7 @@ def config(trials: int, chunk: int, selectors: list[dict]) -> dict:
 
 
 _summary_cpu: list[float] = []
-_summarize = runner.summarize
+_summarize = results.summary_step
 
 
 def _timed_summarize(*args, **kwargs):
@@ -81,16 +82,13 @@ def _timed_summarize(*args, **kwargs):
         _summary_cpu.append(time.process_time() - c0)
 
 
-runner.summarize = _timed_summarize  # to tell the chunk loop from the final summary
-
-
 def timed_run(cfg: dict, executor) -> dict:
     """Wall time, parent CPU time and per-trial time of one run into a fresh directory;
     the parent's CPU share of the chunk loop and of the final summary apart."""
     with tempfile.TemporaryDirectory() as d:
         _summary_cpu.clear()
         c0, t0 = time.process_time(), time.perf_counter()
-        run(parse_config(cfg), Path(d) / "run", executor=executor)
+        run(parse_config(cfg), Path(d) / "run", executor=executor, summarize=_timed_summarize)
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     n = cfg["trials"]
     return {

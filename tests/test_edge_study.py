@@ -22,7 +22,7 @@ from hexloc.experiment.executors import LocalExecutor
 from hexloc.experiment.runner import plan, run
 from hexloc.render import figures_edge, markdown_edge, write_report
 from hexloc.render.figures_run import plan_run_figures
-from hexloc.results import collect
+from hexloc.results import collect, summary_step
 from hexloc.results import edge as edge_results
 
 DATA = Path(__file__).parent / "data"
@@ -59,7 +59,7 @@ def _base(**scenario: object) -> dict:
 @pytest.fixture(scope="module")
 def edge_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("edge") / "run"
-    run(load_config(EDGE_TINY), root, executor=LocalExecutor(1))
+    run(load_config(EDGE_TINY), root, executor=LocalExecutor(1), summarize=summary_step)
     return root
 
 
@@ -171,7 +171,7 @@ def test_offset_rows_through_the_engine(tmp_path: Path) -> None:
     cfg = _base(rings=4)
     cfg["experiments"][0]["sweep"] = {"uav_offset": [0.0, 1.25]}
     root = tmp_path / "run"
-    run(parse_config(cfg), root, executor=LocalExecutor(1))
+    run(parse_config(cfg), root, executor=LocalExecutor(1), summarize=summary_step)
     rows = _rows(root)
     assert set(rows["uav_offset"]) == {0.0, 1.25}
     out = rows[rows["uav_offset"] == 1.25]
@@ -298,7 +298,7 @@ def test_edge_figures_apply_only_to_an_offset_sweep(edge_run: Path, tmp_path: Pa
     jobs = plan_run_figures(res)
     assert EDGE_FIGURES <= {name for name, _ in jobs}
     other = tmp_path / "plain"
-    run(parse_config(_base()), other, executor=LocalExecutor(1))
+    run(parse_config(_base()), other, executor=LocalExecutor(1), summarize=summary_step)
     assert not EDGE_FIGURES & {name for name, _ in plan_run_figures(collect(other))}
     assert not edge_results.has_offset_sweep(collect(other).table)
     assert markdown_edge.edge_section(collect(other)) == []

@@ -30,6 +30,7 @@ from hexloc.experiment.runner import (
     run_task,
     run_tasks,
 )
+from hexloc.results import summary_step
 from tiny_run import TINY, rows, tiny
 
 #: How long processes may take to go after their parent is killed [s] (the watchdog
@@ -232,12 +233,12 @@ def test_a_dead_local_worker_ends_the_run_in_one_line_and_resume_completes(refer
             killed.append(pid)
 
     with pytest.raises(ExecutorError, match="a worker process died") as info:
-        run(cfg, out, executor=ex, progress=progress)
+        run(cfg, out, executor=ex, progress=progress, summarize=summary_step)
     ex.terminate()
     assert "\n" not in str(info.value)
     stored = RunStore(out).done()
     assert stored  # nothing stored is lost
-    run(cfg, out, executor=LocalExecutor(1), resume=True)
+    run(cfg, out, executor=LocalExecutor(1), resume=True, summarize=summary_step)
     pd.testing.assert_frame_equal(rows(RunStore(out)), reference)
 
 
@@ -338,7 +339,13 @@ def test_vanished_dask_scheduler_is_one_line_and_the_run_resumes(reference, tmp_
                 killed.append(True)
 
         with pytest.raises(ExecutorError, match="went away") as info:
-            run(parse_config(tiny(chunk_size=10)), out, executor=ex, progress=progress)
+            run(
+                parse_config(tiny(chunk_size=10)),
+                out,
+                executor=ex,
+                progress=progress,
+                summarize=summary_step,
+            )
         assert "\n" not in str(info.value)
         ex.terminate()
     finally:
@@ -346,7 +353,13 @@ def test_vanished_dask_scheduler_is_one_line_and_the_run_resumes(reference, tmp_
         worker.kill()
         worker.wait(30)
     assert RunStore(out).done()
-    run(parse_config(tiny(chunk_size=10)), out, executor=LocalExecutor(1), resume=True)
+    run(
+        parse_config(tiny(chunk_size=10)),
+        out,
+        executor=LocalExecutor(1),
+        resume=True,
+        summarize=summary_step,
+    )
     pd.testing.assert_frame_equal(rows(RunStore(out)), reference)
 
 
@@ -387,7 +400,7 @@ def test_external_tls_scheduler_with_credentials_from_the_environment(
     try:
         ex = _connect(addr)
         with ex:
-            run(parse_config(tiny(chunk_size=30)), out, executor=ex)
+            run(parse_config(tiny(chunk_size=30)), out, executor=ex, summarize=summary_step)
     finally:
         for p in (worker, sched):
             p.kill()

@@ -21,6 +21,7 @@ from hexloc.experiment import ConfigError, RunStore, load_config, parse_config, 
 from hexloc.experiment.executors import DaskExecutor, LocalExecutor
 from hexloc.experiment.rng import BlockGenerator, block_seed
 from hexloc.experiment.runner import plan
+from hexloc.results import summary_step
 from tiny_run import KEYS, TINY, rows, tiny
 
 # -- random streams ----------------------------------------------------------------------
@@ -394,7 +395,7 @@ def test_rows_follow_the_declared_schema(reference, tmp_path):
 
     out = tmp_path / "run"
     cfg = parse_config(tiny(trials=10, chunk_size=10))
-    run(cfg, out, executor=LocalExecutor(1))
+    run(cfg, out, executor=LocalExecutor(1), summarize=summary_step)
     files = RunStore(out).files()
     got = pq.read_schema(files[0])
     want = schema.schema()
@@ -551,7 +552,7 @@ def test_empirical_uses_best_fixed_n_of_source(reference):
 
 def test_summary_matches_rows(reference, tmp_path):
     out = tmp_path / "run"
-    run(parse_config(tiny()), out, executor=LocalExecutor(1))
+    run(parse_config(tiny()), out, executor=LocalExecutor(1), summarize=summary_step)
     summary = json.loads((out / "summary.json").read_text())
     g = pd.DataFrame(summary["groups"])
     sel = g[(g.experiment == "a") & (g.point == 1) & (g.selector == "alg1") & (g.solver == "gd")]
@@ -580,7 +581,12 @@ def test_summary_matches_rows(reference, tmp_path):
 @pytest.mark.slow
 def test_same_results_for_chunk_sizes_and_workers(reference, tmp_path, chunk_size, workers):
     out = tmp_path / "run"
-    run(parse_config(tiny(chunk_size=chunk_size)), out, executor=LocalExecutor(workers))
+    run(
+        parse_config(tiny(chunk_size=chunk_size)),
+        out,
+        executor=LocalExecutor(workers),
+        summarize=summary_step,
+    )
     pd.testing.assert_frame_equal(rows(RunStore(out)), reference)
 
 
@@ -589,21 +595,27 @@ def test_same_results_on_dask_local_cluster(reference, tmp_path):
     out = tmp_path / "run"
     with DaskExecutor(workers=2) as ex:
         assert ex.n_workers == 2
-        run(parse_config(tiny(chunk_size=30)), out, executor=ex)
+        run(parse_config(tiny(chunk_size=30)), out, executor=ex, summarize=summary_step)
     pd.testing.assert_frame_equal(rows(RunStore(out)), reference)
 
 
 def test_refuses_existing_run_and_different_config_on_resume(tmp_path):
     out = tmp_path / "run"
     cfg = parse_config(tiny(trials=20))
-    run(cfg, out, executor=LocalExecutor(1))
+    run(cfg, out, executor=LocalExecutor(1), summarize=summary_step)
     with pytest.raises(ConfigError, match="already holds a run"):
-        run(cfg, out, executor=LocalExecutor(1))
+        run(cfg, out, executor=LocalExecutor(1), summarize=summary_step)
     with pytest.raises(ConfigError, match="different config"):
-        run(parse_config(tiny(trials=20, seed=8)), out, executor=LocalExecutor(1), resume=True)
+        run(
+            parse_config(tiny(trials=20, seed=8)),
+            out,
+            executor=LocalExecutor(1),
+            resume=True,
+            summarize=summary_step,
+        )
     # Resuming a finished run recomputes nothing and changes nothing.
     before = rows(RunStore(out))
-    run(cfg, out, executor=LocalExecutor(1), resume=True)
+    run(cfg, out, executor=LocalExecutor(1), resume=True, summarize=summary_step)
     pd.testing.assert_frame_equal(rows(RunStore(out)), before)
 
 
@@ -664,7 +676,7 @@ def test_paired_draws_across_measurement_models_and_delta_los(tmp_path):
         }
     ]
     out = tmp_path / "run"
-    run(parse_config(data), out, executor=LocalExecutor(1))
+    run(parse_config(data), out, executor=LocalExecutor(1), summarize=summary_step)
     df = rows(RunStore(out))
     # Same deployment, UAV and GPS guess in every point (common random numbers) ...
     for col in ("uav_delta", "gps_error_3d"):
@@ -691,7 +703,7 @@ def test_custom_layout_run(tmp_path):
     )
     (tmp_path / layout.name).write_text(layout.read_text())
     out = tmp_path / "run"
-    run(load_config(cfg), out, executor=LocalExecutor(1))
+    run(load_config(cfg), out, executor=LocalExecutor(1), summarize=summary_step)
     df = rows(RunStore(out))
     assert len(df) == 20 * 3
     assert df["uav_delta"].max() <= 30.0  # the disc of radius R/2 around the centre node
@@ -721,22 +733,33 @@ def test_run_directory_keeps_its_layout_and_reruns_without_the_original(tmp_path
         "solvers = [{method = 'gauss_newton', weights = 'true'}]\n"
     )
     out = tmp_path / "run"
-    store = run(load_config(cfg), out, executor=LocalExecutor(1))
+    store = run(load_config(cfg), out, executor=LocalExecutor(1), summarize=summary_step)
     copies = list((out / "inputs").glob("*-mine.csv"))
     assert len(copies) == 1 and copies[0].read_bytes() == layout.read_bytes()
     assert f"inputs/{copies[0].name}" in (out / "config.toml").read_text()
     first = rows(store)
     shutil.rmtree(work)  # the original layout and config are gone
-    again = run(load_config(out / "config.toml"), tmp_path / "rerun", executor=LocalExecutor(1))
+    again = run(
+        load_config(out / "config.toml"),
+        tmp_path / "rerun",
+        executor=LocalExecutor(1),
+        summarize=summary_step,
+    )
     pd.testing.assert_frame_equal(rows(again), first)
     # The stored config has the same hash as the original: resuming from it is accepted.
     assert RunStore(out).read_config() is not None
-    run(load_config(out / "config.toml"), out, executor=LocalExecutor(1), resume=True)
+    run(
+        load_config(out / "config.toml"),
+        out,
+        executor=LocalExecutor(1),
+        resume=True,
+        summarize=summary_step,
+    )
 
 
 def test_summary_fallback_counts_failed_solves_with_the_gps_guess(reference, tmp_path):
     out = tmp_path / "run"
-    run(parse_config(tiny()), out, executor=LocalExecutor(1))
+    run(parse_config(tiny()), out, executor=LocalExecutor(1), summarize=summary_step)
     g = pd.DataFrame(json.loads((out / "summary.json").read_text())["groups"])
     r = reference
     for _, row in g.iterrows():
@@ -768,7 +791,13 @@ def test_dask_worker_killed_mid_run_loses_and_duplicates_nothing(reference, tmp_
                 os.kill(pid, signal.SIGKILL)
                 killed.append(pid)
 
-        run(parse_config(tiny(chunk_size=10)), out, executor=ex, progress=progress)
+        run(
+            parse_config(tiny(chunk_size=10)),
+            out,
+            executor=ex,
+            progress=progress,
+            summarize=summary_step,
+        )
     assert killed
     df = rows(RunStore(out))
     assert not df.duplicated(KEYS).any()

@@ -12,6 +12,7 @@ from hexloc.experiment import parse_config
 from hexloc.experiment.executors import LocalExecutor
 from hexloc.experiment.runner import run
 from hexloc.render import figures_model
+from hexloc.results import summary_step
 
 TRIALS = 10
 
@@ -29,7 +30,7 @@ def _config(experiments: list[dict], name: str = "tiny") -> dict:
 
 def _run(tmp: Path, experiments: list[dict]) -> Path:
     out = tmp / "run"
-    run(parse_config(_config(experiments)), out, executor=LocalExecutor(1))
+    run(parse_config(_config(experiments)), out, executor=LocalExecutor(1), summarize=summary_step)
     return out
 
 

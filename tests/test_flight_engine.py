@@ -18,6 +18,7 @@ from hexloc.experiment import schema
 from hexloc.experiment.executors import LocalExecutor
 from hexloc.experiment.runner import run
 from hexloc.experiment.store import RunStore
+from hexloc.results import summary_step
 
 TINY = Path(__file__).parent / "data" / "flight_tiny.toml"
 #: Sort keys that identify a flight row.
@@ -51,7 +52,7 @@ def rows(out: Path) -> pd.DataFrame:
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("flight") / "run"
-    run(load_config(TINY), out, executor=LocalExecutor(1))
+    run(load_config(TINY), out, executor=LocalExecutor(1), summarize=summary_step)
     return out
 
 
@@ -304,7 +305,7 @@ def test_rows_identical_across_chunk_sizes_and_workers(tiny_rows, tmp_path, chun
     d = tiny_data()
     d["chunk_size"] = chunk_size
     out = tmp_path / "run"
-    run(parse_config(d), out, executor=LocalExecutor(workers))
+    run(parse_config(d), out, executor=LocalExecutor(workers), summarize=summary_step)
     pd.testing.assert_frame_equal(rows(out), tiny_rows)
 
 
@@ -312,7 +313,7 @@ def test_rows_identical_across_chunk_sizes_and_workers(tiny_rows, tmp_path, chun
 def test_resume_completes_an_interrupted_flight_run(tiny_rows, tmp_path):
     out = tmp_path / "run"
     cfg = load_config(TINY)
-    run(cfg, out, executor=LocalExecutor(1))
+    run(cfg, out, executor=LocalExecutor(1), summarize=summary_step)
     store = RunStore(out)
     manifest = store.read_manifest()
     lost = sorted(k for k in manifest["chunks"] if k.startswith("line/"))[1::2]
@@ -327,6 +328,7 @@ def test_resume_completes_an_interrupted_flight_run(tiny_rows, tmp_path):
         executor=LocalExecutor(1),
         resume=True,
         progress=lambda d, t, skipped=False: done.append((d, skipped)),
+        summarize=summary_step,
     )
     assert set(store.read_manifest()["chunks"]) >= set(lost)
     assert store.read_manifest()["complete"]
@@ -366,7 +368,7 @@ def test_a_run_without_flights_has_no_flight_keys(tmp_path):
     d["experiments"] = [d["experiments"][1]]
     d["scenario"].pop("clock")
     out = tmp_path / "run"
-    run(parse_config(d), out, executor=LocalExecutor(1))
+    run(parse_config(d), out, executor=LocalExecutor(1), summarize=summary_step)
     (g,) = json.loads((out / "summary.json").read_text())["groups"]
     for key in ("tracker", "mean_ref_changed"):
         assert key not in g
@@ -417,5 +419,5 @@ def test_flight_rows_identical_on_a_dask_cluster(tiny_rows, tmp_path):
 
     out = tmp_path / "run"
     with DaskExecutor(workers=2) as ex:
-        run(load_config(TINY), out, executor=ex)
+        run(load_config(TINY), out, executor=ex, summarize=summary_step)
     pd.testing.assert_frame_equal(rows(out), tiny_rows)

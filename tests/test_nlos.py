@@ -20,7 +20,7 @@ from hexloc.experiment.pipeline import measure, prepare_links, rank_candidates
 from hexloc.experiment.rng import scenario_key
 from hexloc.experiment.runner import run
 from hexloc.render import figures_nlos, figures_run
-from hexloc.results import nlos
+from hexloc.results import nlos, summary_step
 
 DATA = Path(__file__).parent / "data"
 STUDY = Path(__file__).resolve().parents[1] / "src" / "hexloc" / "configs" / "nlos.toml"
@@ -96,7 +96,12 @@ def test_stream_key_pairs_bias_levels() -> None:
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("nlos") / "run"
-    run(load_config(DATA / "nlos_tiny.toml"), root, executor=LocalExecutor(1))
+    run(
+        load_config(DATA / "nlos_tiny.toml"),
+        root,
+        executor=LocalExecutor(1),
+        summarize=summary_step,
+    )
     return root
 
 

@@ -19,6 +19,7 @@ from hexloc.config import config_hash
 from hexloc.experiment import ConfigError, RunStore, load_config, run
 from hexloc.experiment.executors import DaskExecutor, LocalExecutor
 from hexloc.experiment.runner import plan, run_task
+from hexloc.results import summary_step
 
 PLUGINS = Path(__file__).parent / "data" / "plugins"
 KEYS = ["experiment", "point", "selector", "n_fixed", "solver", "weights", "trial"]
@@ -180,11 +181,13 @@ def _check_rows(df: pd.DataFrame) -> None:
 @pytest.mark.slow
 def test_engine_runs_plugins_locally(config_dir, tmp_path, workers):
     cfg = load_config(config_dir / "plug.toml")
-    store = run(cfg, tmp_path / f"run{workers}", executor=LocalExecutor(workers))
+    store = run(
+        cfg, tmp_path / f"run{workers}", executor=LocalExecutor(workers), summarize=summary_step
+    )
     df = _rows(store)
     _check_rows(df)
     if workers == 2:
-        ref = _rows(run(cfg, tmp_path / "ref", executor=LocalExecutor(1)))
+        ref = _rows(run(cfg, tmp_path / "ref", executor=LocalExecutor(1), summarize=summary_step))
         pd.testing.assert_frame_equal(df, ref)
 
 
@@ -206,9 +209,9 @@ def test_engine_runs_plugins_on_a_dask_cluster(config_dir, tmp_path):
         silence_logs=logging.ERROR,
     ) as cluster:
         with DaskExecutor(scheduler=cluster.scheduler_address) as ex:
-            df = _rows(run(cfg, tmp_path / "dask", executor=ex))
+            df = _rows(run(cfg, tmp_path / "dask", executor=ex, summarize=summary_step))
     _check_rows(df)
-    ref = _rows(run(cfg, tmp_path / "local", executor=LocalExecutor(1)))
+    ref = _rows(run(cfg, tmp_path / "local", executor=LocalExecutor(1), summarize=summary_step))
     pd.testing.assert_frame_equal(df, ref)
 
 
@@ -216,7 +219,12 @@ def test_engine_runs_plugins_on_a_dask_cluster(config_dir, tmp_path):
 def test_resolved_config_records_plugins_and_resume_refuses_a_changed_one(config_dir, tmp_path):
     cfg = load_config(config_dir / "plug.toml")
     out = tmp_path / "run"
-    run(cfg.model_copy(update={"trials": 10}), out, executor=LocalExecutor(1))
+    run(
+        cfg.model_copy(update={"trials": 10}),
+        out,
+        executor=LocalExecutor(1),
+        summarize=summary_step,
+    )
     written = tomllib.loads((out / "config.toml").read_text())
     assert [p["file"] for p in written["plugins"]] == [
         str((config_dir / f).resolve()) for f in ("farthest_first.py", "more_models.py")
@@ -230,7 +238,7 @@ def test_resolved_config_records_plugins_and_resume_refuses_a_changed_one(config
     changed = load_config(config_dir / "plug.toml")
     assert config_hash(changed) != before
     with pytest.raises(ConfigError, match="different config"):
-        run(changed.model_copy(update={"trials": 10}), out, resume=True)
+        run(changed.model_copy(update={"trials": 10}), out, resume=True, summarize=summary_step)
     # And the recorded config no longer matches its file.
     with pytest.raises(ConfigError, match="content changed since it was recorded"):
         RunStore(out).read_config()

@@ -51,7 +51,7 @@ def generic_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
         ],
     }
     root = tmp_path_factory.mktemp("results") / "run"
-    run(parse_config(cfg), root, executor=LocalExecutor(1))
+    run(parse_config(cfg), root, executor=LocalExecutor(1), summarize=results.summary_step)
     return root
 
 
@@ -764,7 +764,7 @@ def test_results_kept_by_the_runner_render_as_a_fresh_read(tmp_path: Path) -> No
             ],
         }
     )
-    store = run(cfg, tmp_path / "run", executor=LocalExecutor(1))
+    store = run(cfg, tmp_path / "run", executor=LocalExecutor(1), summarize=results.summary_step)
     assert store.results is not None and store.results.manifest["complete"] is True
     kept = render.render_run(store.root, figures=False, results=store.results)
     text = kept.report.read_text()

@@ -20,7 +20,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from hexloc import experiment
+from hexloc import experiment, results
 from hexloc.experiment.executors import make_executor
 
 config = experiment.parse_config(
@@ -52,7 +52,7 @@ config = experiment.parse_config(
 # Dask cluster (:doc:`/dask`).
 out = Path(tempfile.mkdtemp(prefix="hexloc-gallery-")) / "run"
 with make_executor("local", workers=1) as executor:
-    store = experiment.run(config, out, executor=executor)
+    store = experiment.run(config, out, executor=executor, summarize=results.summary_step)
 print(sorted(p.name for p in out.iterdir()))
 
 # %%

@@ -20,7 +20,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from hexloc import experiment
+from hexloc import experiment, results
 from hexloc.experiment.executors import make_executor
 
 config = experiment.parse_config(
@@ -47,7 +47,7 @@ config = experiment.parse_config(
 )
 out = Path(tempfile.mkdtemp(prefix="hexloc-gallery-")) / "run"
 with make_executor("local", workers=1) as executor:
-    store = experiment.run(config, out, executor=executor)
+    store = experiment.run(config, out, executor=executor, summarize=results.summary_step)
 rows = store.read_rows()
 
 # %%

@@ -148,6 +148,7 @@ def _run(
 ):
     from rich.progress import Progress
 
+    from hexloc import results
     from hexloc.experiment import runner
 
     # The bar is for a terminal; a log (stderr not a terminal) gets the count on stdout.
@@ -180,6 +181,7 @@ def _run(
             progress=progress,
             allow_version_change=allow_version_change,
             notify=notify,
+            summarize=results.summary_step,
         )
         elapsed = time.perf_counter() - t0
     return store, elapsed, counted["total"]
@@ -327,9 +329,9 @@ def _repair_summary(store):
         why = str(err).split("; ")[0]
     import json
 
-    from hexloc.experiment import runner
+    from hexloc import results
 
-    summary = runner.summarize(store, store.read_config())
+    summary = results.summary_step(store, store.read_config(), None)
     store.write_text("summary.json", json.dumps(summary, indent=1))
     console.print(
         Text(f"hexloc: warning: {why}: written again from the rows"),

@@ -5,7 +5,7 @@ The engine's entry points include the config's (:func:`~hexloc.config.load_confi
 """
 
 from hexloc.config import ConfigError, RunConfig, load_config, parse_config
-from hexloc.experiment.runner import run, summarize
+from hexloc.experiment.runner import run
 from hexloc.experiment.store import RunStore
 
 __all__ = [
@@ -15,5 +15,4 @@ __all__ = [
     "load_config",
     "parse_config",
     "run",
-    "summarize",
 ]

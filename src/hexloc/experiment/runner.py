@@ -41,6 +41,7 @@ from hexloc.experiment.store import RunStore, encode_table
 
 __all__ = [
     "RunWarning",
+    "SummaryStep",
     "Task",
     "TaskResult",
     "empirical_table",
@@ -48,7 +49,6 @@ __all__ = [
     "run",
     "run_task",
     "run_tasks",
-    "summarize",
 ]
 
 
@@ -346,6 +346,11 @@ BATCH_COST = 10_000
 SYNC_SECONDS = 0.5
 
 
+#: A run's last step: ``(store, config, executor) -> summary.json's content`` (the results
+#: layer's :func:`hexloc.results.summary_step`; the engine does not import that layer).
+SummaryStep = Callable[[RunStore, RunConfig, Executor], dict[str, Any]]
+
+
 #: Most chunks a run may plan (every chunk is a task in memory and a record on disk).
 MAX_CHUNKS = 1_000_000
 
@@ -429,6 +434,7 @@ def run(
     progress: Callable[..., None] | None = None,
     allow_version_change: bool = False,
     notify: Callable[[str], None] | None = None,
+    summarize: SummaryStep | None = None,
 ) -> RunStore:
     """Run every experiment of ``config`` into the directory ``out``.
 
@@ -451,6 +457,12 @@ def run(
     notify : callable(message), optional
         Receives one-line messages about what the run recovered from (a damaged or
         missing chunk computed again); default: a :class:`RunWarning`.
+    summarize : callable(store, config, executor) -> dict, optional
+        The run's last step before it is marked complete, whose dict is written to
+        ``summary.json``: :func:`hexloc.results.summary_step` (what ``hexloc run`` passes)
+        reads the rows once with the executor's workers and keeps them as
+        ``RunStore.results`` for the figures and report. Without it the run holds its rows
+        and manifest; ``hexloc.results.collect(out)`` reads them any time.
 
     Returns
     -------
@@ -521,8 +533,9 @@ def run(
                 if progress:
                     progress(done_trials, total)
         store.sync()
-        summary = summarize(store, config, executor=ex)
-        store.write_text("summary.json", json.dumps(summary, indent=1))
+        if summarize is not None:
+            summary = summarize(store, config, ex)
+            store.write_text("summary.json", json.dumps(summary, indent=1))
         store.mark_complete()
         if store.results is not None:  # kept for the figures and report: the final header
             store.results.manifest = store.read_manifest()
@@ -539,16 +552,3 @@ def run(
                 store.remove_if_empty()
             store.close()
     return store
-
-
-def summarize(
-    store: RunStore, config: RunConfig, executor: Executor | None = None
-) -> dict[str, Any]:
-    """Statistics per sweep point, selector and solver (:func:`hexloc.results.summarize`);
-    the rows are read and reduced by ``executor``'s workers where it has several."""
-    # The results layer sits above the engine (it reads run directories), so it is
-    # imported when a run ends, not when the engine is.
-    from hexloc import results
-
-    store.results = results.collect(store, config, executor=executor)
-    return store.results.summary()

@@ -25,7 +25,13 @@ from hexloc.results.schema import (
     register_row_filter,
 )
 from hexloc.results.stats import Z95, finalize, pool, rmse_summary, row_moments
-from hexloc.results.streaming import EXACT_ROWS_PER_POINT, RunResults, collect, summarize
+from hexloc.results.streaming import (
+    EXACT_ROWS_PER_POINT,
+    RunResults,
+    collect,
+    summarize,
+    summary_step,
+)
 
 __all__ = [
     "EXACT_ROWS_PER_POINT",
@@ -43,4 +49,5 @@ __all__ = [
     "rmse_summary",
     "row_moments",
     "summarize",
+    "summary_step",
 ]

@@ -582,3 +582,12 @@ def summarize(store: RunStore | str | Path, config: RunConfig | None = None) -> 
     """``summary.json``'s content for a run: statistics per sweep point, selector and
     solver (:meth:`RunResults.summary`), from one streaming pass over the rows."""
     return collect(store, config).summary()
+
+
+def summary_step(store: RunStore, config: RunConfig, executor: Any = None) -> dict[str, Any]:
+    """The last step of a run (``hexloc.experiment.run(..., summarize=summary_step)``, as
+    ``hexloc run`` does): the rows read once, by ``executor``'s workers where it has several,
+    into ``store.results`` (kept for the figures and the report); returns ``summary.json``'s
+    content."""
+    store.results = collect(store, config, executor=executor)
+    return store.results.summary()
