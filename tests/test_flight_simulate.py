@@ -107,7 +107,7 @@ def test_hysteresis_keeps_the_reference_and_the_selector_count():
     # Every node a candidate (a kept reference in deep NLOS can drop out of the strongest
     # 20, which forces a change), and a margin no RSSI difference reaches.
     m = LAYOUT.shape[0]
-    sc_big = FlightScenario(spacing=60.0, h_nominal=30.0, hysteresis_db=200.0, n_max=m)
+    sc_big = FlightScenario(spacing=60.0, h_nominal=30.0, hysteresis_db=100.0, n_max=m)
     held = simulate_flight(np.random.default_rng(4), nodes, traj, sc_big, selectors=spec)
     assert plain.ref_changed.sum() > 0  # the strongest node changes along 20 m
     assert held.ref_changed.sum() == 0

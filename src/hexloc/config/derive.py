@@ -37,6 +37,13 @@ def _core_error(err: ValueError, config_fields: Mapping[str, str]) -> _FieldErro
     return _FieldError(config_fields[m.group(1)], what)
 
 
+def core_field_limits(core: type) -> dict[str, Limits]:
+    """Field name -> its ``limits()`` metadata, for the keys of a hand-written config model
+    that a core dataclass owns (``Annotated[int, core_field_limits(FlightScenario)["n_max"]]``):
+    the range is declared once, on the core field."""
+    return {f.name: Limits(f.metadata) for f in dataclasses.fields(core) if f.metadata}
+
+
 def derive_config(
     core: type,
     name: str,

@@ -11,11 +11,16 @@ from pydantic import ConfigDict, model_validator
 
 from hexloc._validate import limits, value_problem
 from hexloc.config.base import _FieldError, _Model
+from hexloc.config.derive import core_field_limits
+from hexloc.flight.simulate import FlightScenario
 
 #: Largest number of epochs of one flight (rate x duration).
 MAX_EPOCHS = 1_000_000
 #: Longest flight (a day). [s]
 MAX_DURATION = 86_400.0
+
+#: The flight keys FlightScenario owns (their ranges are declared on its fields).
+_CORE = core_field_limits(FlightScenario)
 
 _TRAJECTORY_ARGS = 3  # (rng, n_trials, times) come first in every trajectory generator
 
@@ -57,12 +62,12 @@ class FlightConfig(_Model):
     """Flight duration. [s]"""
     warmup: Annotated[float, limits(ge=0, le=MAX_DURATION, unit="s")] = 2.0
     """Start of the flight left out of the summaries (a filter's start). [s]"""
-    hysteresis_db: Annotated[float | None, limits(ge=0, le=100, unit="dB", optional=True)] = None
+    hysteresis_db: Annotated[float | None, _CORE["hysteresis_db"]] = None
     """Margin another candidate must exceed to replace the reference node; unset or 0: the strongest
     every epoch. [dB]"""
     clock_aware: bool = False
     """Whether solvers and trackers know the clock model."""
-    epoch_block: Annotated[int, limits(ge=1, le=1024, integer=True)] = 16
+    epoch_block: Annotated[int, _CORE["epoch_block"]] = 16
     """Epochs batched together (speed and memory only; no number changes). [-]"""
 
     @model_validator(mode="after")

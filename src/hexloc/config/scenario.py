@@ -9,12 +9,17 @@ from pydantic import field_validator, model_validator
 
 from hexloc._validate import limits
 from hexloc.config.base import _FieldError, _Model, _validate_params
-from hexloc.config.derive import derive_config
+from hexloc.config.derive import core_field_limits, derive_config
 from hexloc.config.layouts import file_digest, map_layouts
 from hexloc.flight.channel import SpatialParams
 from hexloc.flight.clock import ClockParams
+from hexloc.flight.simulate import FlightScenario
 from hexloc.link import LinkParams
 from hexloc.measurement import MeasurementParams
+
+#: The scenario keys the simulation core owns (a snapshot takes them from the config, a
+#: flight's FlightScenario holds them): ranges and units declared once, on its fields.
+_CORE = core_field_limits(FlightScenario)
 
 LinkConfig = derive_config(
     LinkParams,
@@ -137,17 +142,17 @@ class ScenarioConfig(_Model):
     """Lowest node antenna height (heights are drawn uniformly between min and max). [m]"""
     node_height_max: Annotated[float, limits(ge=0, le=MAX_NODE_HEIGHT, unit="m")] = 5.0
     """Highest node antenna height. [m]"""
-    delta_los: Annotated[float, limits(ge=-1, le=1)] = 0.0
+    delta_los: Annotated[float, _CORE["delta_los"]] = 0.0
     """Shift added to every link's LOS probability (clipped to [0, 1]). [-]"""
     channel_mode: Literal["paper", "3gpp"] = "paper"
     """Channel model: the paper's or the 3GPP one."""
-    n_max: Annotated[int, limits(ge=3, le=100, integer=True)] = 20
+    n_max: Annotated[int, _CORE["n_max"]] = 20
     """Candidate nodes per trial: the ``n_max`` strongest by RSSI. [-]"""
-    altitude_std: Annotated[float, limits(gt=0, le=100, unit="m")] = 1.0
+    altitude_std: Annotated[float, _CORE["altitude_std"]] = 1.0
     """Standard deviation of the UAV's altimeter reading. [m]"""
-    gps_std: Annotated[float, limits(gt=0, le=1e4, unit="m")] = math.sqrt(5.0)
+    gps_std: Annotated[float, _CORE["gps_std"]] = math.sqrt(5.0)
     """Standard deviation per axis of the GPS guess the solver starts from. [m]"""
-    rssi_error_std_db: Annotated[float, limits(ge=0, le=30, unit="dB")] = 0.0
+    rssi_error_std_db: Annotated[float, _CORE["rssi_error_std_db"]] = 0.0
     """Standard deviation of the RSSI measurement error the selectors see. [dB]"""
     link: LinkConfig = LinkConfig()
     """Link budget and multipath (the table below)."""

@@ -53,7 +53,6 @@ References
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -90,20 +89,7 @@ class SpatialParams:
     los: float = field(default=50.0, metadata=limits(ge=0.0, le=1e4, unit="m"))
 
     def __post_init__(self) -> None:
-        for name in ("shadowing_los", "shadowing_nlos", "los"):
-            v = getattr(self, name)
-            if isinstance(v, bool):
-                raise ValueError(f"SpatialParams.{name} = {v!r} must be a number >= 0 [m]")
-            try:
-                f = float(v)
-            except (TypeError, ValueError):
-                raise ValueError(
-                    f"SpatialParams.{name} = {v!r} must be a number >= 0 [m]"
-                ) from None
-            if not (math.isfinite(f) and f >= 0):
-                raise ValueError(f"SpatialParams.{name} = {v!r} must be a number >= 0 [m]")
-            object.__setattr__(self, name, f)
-        check_fields(self)  # the upper bounds
+        check_fields(self)
 
     @classmethod
     def independent(cls) -> SpatialParams:

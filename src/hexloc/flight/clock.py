@@ -61,17 +61,7 @@ class ClockParams:
     frequency_noise_psd: float = field(default=0.0, metadata=limits(ge=0.0, le=1e-6, unit="s^2/s"))
 
     def __post_init__(self) -> None:
-        for name in ("sync_interval", "frequency_error_std", "frequency_noise_psd"):
-            v = getattr(self, name)
-            ok = not isinstance(v, bool)
-            try:
-                f = float(v)
-            except (TypeError, ValueError):
-                ok = False
-            if not ok or not (math.isfinite(f) and f >= 0):
-                raise ValueError(f"ClockParams.{name} = {v!r} must be a number >= 0")
-            object.__setattr__(self, name, f)
-        check_fields(self)  # the upper bounds
+        check_fields(self)
 
 
 def offset_std(params: ClockParams, sync_std: float, elapsed: ArrayLike) -> NDArray[np.float64]:

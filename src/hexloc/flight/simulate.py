@@ -53,6 +53,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from hexloc import bounds, link, measurement, selection
 from hexloc import solvers as _solvers
+from hexloc._validate import check_fields, limits
 from hexloc.constants import SPEED_OF_LIGHT
 from hexloc.flight import clock_ekf as _clock_ekf  # noqa: F401 (registers the ekf kind)
 from hexloc.flight.channel import LinkProcess, SpatialParams
@@ -71,6 +72,7 @@ from hexloc.flight.trackers import TrackerStart, start_filter
 from hexloc.flight.trajectory import Trajectory
 from hexloc.measurement import links as measure_links
 from hexloc.measurement.links import WEIGHTS
+from hexloc.selection.inputs import MAX_NODES
 
 __all__ = [
     "WEIGHTS",
@@ -156,33 +158,22 @@ class FlightScenario:
     )
     spatial: SpatialParams = field(default_factory=SpatialParams)
     clock: ClockParams = field(default_factory=ClockParams)
-    delta_los: float = 0.0
-    mode: str = "paper"
-    n_max: int = 20
-    altitude_std: float = 1.0
-    gps_std: float = math.sqrt(5.0)
-    rssi_error_std_db: float = 0.0
-    hysteresis_db: float | None = None
-    clock_aware: bool = False
+    delta_los: float = field(default=0.0, metadata=limits(ge=-1.0, le=1.0))
+    mode: str = field(default="paper", metadata=limits(choices=("paper", "3gpp")))
+    n_max: int = field(default=20, metadata=limits(ge=3, le=MAX_NODES, integer=True))
+    altitude_std: float = field(default=1.0, metadata=limits(gt=0.0, le=100.0, unit="m"))
+    gps_std: float = field(default=math.sqrt(5.0), metadata=limits(gt=0.0, le=1e4, unit="m"))
+    rssi_error_std_db: float = field(default=0.0, metadata=limits(ge=0.0, le=30.0, unit="dB"))
+    hysteresis_db: float | None = field(
+        default=None, metadata=limits(ge=0.0, le=100.0, unit="dB", optional=True)
+    )
+    clock_aware: bool = field(default=False, metadata=limits(boolean=True))
     spacing: float | None = None
     h_nominal: float | None = None
-    epoch_block: int = 16
+    epoch_block: int = field(default=16, metadata=limits(ge=1, le=1024, integer=True))
 
     def __post_init__(self) -> None:
-        if isinstance(self.n_max, bool) or not isinstance(self.n_max, int) or self.n_max < 3:
-            raise ValueError(f"n_max = {self.n_max!r} must be an integer >= 3")
-        h = self.hysteresis_db
-        if h is not None and not (isinstance(h, int | float) and math.isfinite(h) and h >= 0):
-            raise ValueError(f"hysteresis_db = {h!r} must be a number >= 0 [dB] or None")
-        b = self.epoch_block
-        if isinstance(b, bool) or not isinstance(b, int) or b < 1:
-            raise ValueError(f"epoch_block = {b!r} must be a positive integer")
-        for name in ("altitude_std", "gps_std"):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                raise ValueError(f"{name} = {v!r} must be a positive number [m]")
-        if not (isinstance(self.rssi_error_std_db, int | float) and self.rssi_error_std_db >= 0):
-            raise ValueError(f"rssi_error_std_db = {self.rssi_error_std_db!r} must be >= 0 [dB]")
+        check_fields(self)
 
 
 def _clock_inputs(params: Any) -> bool:
