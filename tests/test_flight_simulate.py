@@ -173,6 +173,29 @@ def test_clock_drift_degrades_the_snapshot_fix():
     assert out[1] > 2 * out[0]  # 100 ppb for ~1.5 s: ~45 m of clock range error
 
 
+def test_nlos_bias_reaches_the_nlos_links_of_a_flight():
+    """A flight with an NLOS bias runs (it needs the links' LOS state) and the bias moves
+    the snapshot fix when every link is NLOS, but not when every link is LOS."""
+    from hexloc.measurement import MeasurementParams
+
+    nodes, traj, _ = _flight(20, duration=2.0, seed=5)
+
+    def rmse(delta_los: float, bias: float) -> float:
+        sc = FlightScenario(
+            spacing=60.0, h_nominal=30.0, delta_los=delta_los,
+            measurement_params=MeasurementParams(nlos_bias_mean=bias),
+        )  # fmt: skip
+        res = simulate_flight(np.random.default_rng(9), nodes, traj, sc, trackers={})
+        e = res.errors(("alg1", "gauss_newton", "rssi"))[0]
+        return float(np.sqrt(np.nanmean(e**2)))
+
+    # every link NLOS: a 20 m mean excess on each range moves the fix by metres
+    assert rmse(-1.0, 20.0) > 3 * rmse(-1.0, 0.0)
+    # every link LOS: the bias draws change the stream, not the error's scale (20 trials x
+    # 20 epochs; a factor 1.5 is far outside the run-to-run spread of the RMSE)
+    assert rmse(1.0, 20.0) < 1.5 * rmse(1.0, 0.0)
+
+
 def test_errors():
     nodes, traj, sc = _flight(2)
     with pytest.raises(ValueError, match="weights"):

@@ -255,7 +255,7 @@ class FlightSimulation:
         rows = np.arange(idx.shape[0])[:, None]
         ebno, k = lk.ebno[rows, idx], lk.rician_k[rows, idx]
         pseudo = measure_links.measure_links(
-            rng, self._mp_no_sync, sc.link_params, lk.d3d[rows, idx], ebno, k
+            rng, self._mp_no_sync, sc.link_params, lk.d3d[rows, idx], ebno, k, los=lk.los[rows, idx]
         )
         return {
             "uav": uav,
