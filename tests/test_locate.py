@@ -262,6 +262,10 @@ def test_cli_writes_the_outputs(flight, tmp_path):
     bad = subprocess.run([*cmd, str(tmp_path / "o2")], capture_output=True, text=True)
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "hexloc: error:" in bad.stderr
     assert not (tmp_path / "o2").exists()
+    bad = subprocess.run([*cmd[:4], str(flight), "--out", str(tmp_path / "o3"), "--tdoa-std",
+                          "-1"], capture_output=True, text=True)  # fmt: skip
+    assert bad.returncode == 2 and bad.stderr.startswith("hexloc: error: --tdoa-std = -1 m is")
+    assert not (tmp_path / "o3").exists()
 
 
 @pytest.mark.parametrize("altimeter", [True, False])
@@ -458,3 +462,24 @@ accel_psd = ACCEL
     bad = subprocess.run([*cmd, str(tmp_path / "bad")], capture_output=True, text=True)
     assert bad.returncode == 2
     assert "trackers.0.accel_psd: is outside (0, 1e+06] m^2/s^3 (got -3.0)" in bad.stderr
+
+
+def test_options_declare_their_ranges_once() -> None:
+    """The track options are the stream filter's fields (defaults and ranges); both option
+    tables refuse a value out of range in one line naming the field, and the command
+    names its option instead."""
+    import dataclasses
+
+    from hexloc.flight.stream import StreamParams
+    from hexloc.locate import FixOptions, TrackOptions
+
+    sp = {f.name: f for f in dataclasses.fields(StreamParams)}
+    for f in dataclasses.fields(TrackOptions):
+        if f.name in sp:
+            assert f.default == sp[f.name].default and f.metadata == sp[f.name].metadata
+    with pytest.raises(ValueError, match=r"^TrackOptions\.gate_probability = 1 is outside"):
+        TrackOptions(gate_probability=1.0)
+    with pytest.raises(ValueError, match=r"^FixOptions\.loss = 'l1' must be one of"):
+        FixOptions(loss="l1")
+    with pytest.raises(ValueError, match=r"^FixOptions\.tdoa_std = 0 m is outside"):
+        FixOptions(tdoa_std=0.0)

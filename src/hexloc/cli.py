@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import signal
 import sys
 import time
@@ -531,15 +532,20 @@ def locate(
 
     _verbosity(quiet, verbose)
     _check_out_dir(out)
-    fix_opt = FixOptions(
-        window=window,
-        loss=loss.value,
-        tdoa_std=tdoa_std,
-        use_altimeter=not no_altimeter,
-        altimeter_std=altimeter_std,
-        altimeter_bias=altimeter_bias,
-    )
-    track_opt = TrackOptions(enabled=not no_track, smooth=not no_smooth, accel_psd=accel_psd)
+    try:
+        fix_opt = FixOptions(
+            window=window,
+            loss=loss.value,
+            tdoa_std=tdoa_std,
+            use_altimeter=not no_altimeter,
+            altimeter_std=altimeter_std,
+            altimeter_bias=altimeter_bias,
+        )
+        track_opt = TrackOptions(enabled=not no_track, smooth=not no_smooth, accel_psd=accel_psd)
+    except ValueError as err:  # "FixOptions.tdoa_std = ..." names the option it came from
+        raise UserError(
+            re.sub(r"^\w+Options\.(\w+)", lambda m: "--" + m[1].replace("_", "-"), str(err))
+        ) from None
     t0 = time.perf_counter()
     log = read_log(flight, sort_time=sort_time)
     with console.status(f"locating {log.t.size} rows of {flight}", spinner="line"):

@@ -12,13 +12,17 @@ The estimators never see ``truth``: :func:`locate` strips it before anything is 
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import types
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from hexloc._validate import check_fields, limits
+from hexloc.flight.stream import StreamParams
 from hexloc.locate.fixes import Fixes, FixOptions, snapshot_fixes
 from hexloc.locate.log import FlightLog, LogError, read_log
 
@@ -35,6 +39,12 @@ __all__ = [
 ]
 
 
+def _filter_field(name: str) -> Any:
+    """A field of :class:`hexloc.flight.stream.StreamParams` (its default and limits)."""
+    f = next(f for f in dataclasses.fields(StreamParams) if f.name == name)
+    return field(default=f.default, metadata=f.metadata)
+
+
 @dataclass(frozen=True)
 class TrackOptions:
     """Settings of the track (see :class:`hexloc.flight.stream.StreamParams` for the
@@ -48,15 +58,19 @@ class TrackOptions:
         Report the smoothed (offline, forward-backward) track; ``False`` the causal one.
     accel_psd, manoeuvre_psd, gate_probability, recover_time : float
         The filter's cruise and manoeuvre white-acceleration PSDs [m^2/s^3], gate
-        probability [-] and lock-out recovery time [s].
+        probability [-] and lock-out recovery time [s]: the filter's own fields, with
+        their defaults and ranges.
     """
 
-    enabled: bool = True
-    smooth: bool = True
-    accel_psd: float = 1.0
-    manoeuvre_psd: float = 100.0
-    gate_probability: float = 0.999
-    recover_time: float = 0.25
+    enabled: bool = field(default=True, metadata=limits(boolean=True))
+    smooth: bool = field(default=True, metadata=limits(boolean=True))
+    accel_psd: float = _filter_field("accel_psd")
+    manoeuvre_psd: float = _filter_field("manoeuvre_psd")
+    gate_probability: float = _filter_field("gate_probability")
+    recover_time: float = _filter_field("recover_time")
+
+    def __post_init__(self) -> None:
+        check_fields(self)
 
 
 @dataclass(frozen=True)
@@ -111,7 +125,7 @@ def _events(log: FlightLog, fixes: Fixes, fix_opt: FixOptions):
 
 
 def _track(log: FlightLog, fixes: Fixes, fix_opt: FixOptions, opt: TrackOptions) -> dict | None:
-    from hexloc.flight.stream import EVENT_OUTPUT, EVENT_TDOA, StreamParams, track
+    from hexloc.flight.stream import EVENT_OUTPUT, EVENT_TDOA, track
 
     good = np.flatnonzero(fixes.converged)
     if good.size == 0:

@@ -17,14 +17,19 @@ uncertainty exceeds ``max_fix_std``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
+from hexloc._validate import check_fields, limits
 from hexloc.locate.log import FlightLog
 
 __all__ = ["FixOptions", "Fixes", "altimeter_prior", "snapshot_fixes", "window_rows"]
+
+
+#: The robust losses a fix can use (registered solver names).
+LOSSES = ("tukey", "huber", "fde", "gauss_newton")
 
 
 @dataclass(frozen=True)
@@ -40,8 +45,9 @@ class FixOptions:
         Robust loss of the solve (Tukey: least squares, then Huber, then Tukey's biweight,
         which gives a row beyond 4.685 standard deviations no weight at all).
     tdoa_std : float
-        Std of one range difference. Default 0.15 m: a UWB timestamp is good to about
-        10 cm (DW1000-class transceivers), a difference of two to about 0.14 m. [m]
+        Std of one range difference. Default 0.25 m: a UWB timestamp is good to about
+        10 cm (DW1000-class transceivers) and the antenna delay moves with the direction of
+        arrival by 10-20 cm; a difference of two arrivals carries both twice. [m]
     use_altimeter : bool
         Use ``altimeter`` as a height prior when the log has it.
     altimeter_std : float
@@ -68,38 +74,21 @@ class FixOptions:
         neighbouring anchors, the height the altimeter's median).
     """
 
-    window: float = 0.1
-    loss: str = "tukey"
-    tdoa_std: float = 0.25
-    use_altimeter: bool = True
-    altimeter_std: float = 0.02
-    altimeter_tilt: float = 10.0
-    altimeter_bias: float = 0.0
-    floor_z: float = 0.0
-    max_fix_std: float = 0.5
+    window: float = field(default=0.1, metadata=limits(ge=1e-3, le=60.0, unit="s"))
+    loss: str = field(default="tukey", metadata=limits(choices=LOSSES))
+    tdoa_std: float = field(default=0.25, metadata=limits(ge=1e-4, le=100.0, unit="m"))
+    use_altimeter: bool = field(default=True, metadata=limits(boolean=True))
+    altimeter_std: float = field(default=0.02, metadata=limits(ge=1e-4, le=10.0, unit="m"))
+    altimeter_tilt: float = field(default=10.0, metadata=limits(ge=0.0, le=60.0, unit="deg"))
+    altimeter_bias: float = field(default=0.0, metadata=limits(ge=-10.0, le=10.0, unit="m"))
+    floor_z: float = field(default=0.0, metadata=limits(ge=-1e4, le=1e4, unit="m"))
+    max_fix_std: float = field(default=0.5, metadata=limits(ge=1e-3, le=1e4, unit="m"))
     selector: str | None = "alg1"
-    weights: str = "rssi"
+    weights: str = field(default="rssi", metadata=limits(choices=("rssi", "equal")))
     scenario: object | None = None
 
     def __post_init__(self) -> None:
-        bounds = {
-            "window": (self.window, 1e-3, 60.0, "s"),
-            "tdoa_std": (self.tdoa_std, 1e-4, 100.0, "m"),
-            "altimeter_std": (self.altimeter_std, 1e-4, 10.0, "m"),
-            "altimeter_tilt": (self.altimeter_tilt, 0.0, 60.0, "deg"),
-            "altimeter_bias": (self.altimeter_bias, -10.0, 10.0, "m"),
-            "floor_z": (self.floor_z, -1e4, 1e4, "m"),
-            "max_fix_std": (self.max_fix_std, 1e-3, 1e4, "m"),
-        }
-        for key, (value, lo, hi, unit) in bounds.items():
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                raise ValueError(f"{key} must be a number (got {value!r})")
-            if not (lo <= value <= hi):
-                raise ValueError(f"{key} = {value!r} is outside [{lo:g}, {hi:g}] {unit}")
-        if self.weights not in ("rssi", "equal"):
-            raise ValueError(f"weights = {self.weights!r} is not one of rssi, equal")
-        if self.loss not in ("tukey", "huber", "fde", "gauss_newton"):
-            raise ValueError(f"loss = {self.loss!r} is not one of tukey, huber, fde, gauss_newton")
+        check_fields(self)
 
 
 @dataclass(frozen=True)
