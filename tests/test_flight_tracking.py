@@ -465,7 +465,7 @@ def test_backend_default_errors_and_warm_up():
     assert EkfParams().backend == "numba"
     assert TdoaEkf.from_position(np.zeros((1, 3)), 1.0).compiled
     with pytest.raises(
-        ValueError, match=r"^EkfParams.backend = 'cuda' must be 'numba' or 'numpy'$"
+        ValueError, match=r"^EkfParams.backend = 'cuda' must be one of \['numba', 'numpy'\]$"
     ):
         EkfParams(backend="cuda")
     f = TdoaEkf.from_position(np.zeros((2, 3)), 1.0)

@@ -63,7 +63,6 @@ References
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -152,40 +151,10 @@ class EkfParams:
     )
     manoeuvre_psd: float = field(default=100.0, metadata=limits(ge=0.0, le=1e6, unit="m^2/s^3"))
     backend: str = field(default="numba", metadata=limits(choices=BACKENDS))
-    clock_states: bool = False
+    clock_states: bool = field(default=False, metadata=limits(boolean=True))
 
     def __post_init__(self) -> None:
-        if self.backend not in BACKENDS:
-            raise ValueError(f"EkfParams.backend = {self.backend!r} must be 'numba' or 'numpy'")
-        if not isinstance(self.clock_states, bool):
-            raise ValueError(f"EkfParams.clock_states = {self.clock_states!r} must be a bool")
-
-        r = self.reset_after
-        if r is not None and (isinstance(r, bool) or not isinstance(r, int) or r < 1):
-            raise ValueError(f"EkfParams.reset_after = {r!r} must be a positive integer or None")
-        for name in ("accel_psd", "velocity_std", "position_std"):
-            v = getattr(self, name)
-            if v is None and name == "position_std":
-                continue
-            if (
-                isinstance(v, bool)
-                or not isinstance(v, int | float)
-                or not (math.isfinite(v) and v > 0)
-            ):
-                raise ValueError(f"EkfParams.{name} = {v!r} must be a positive number")
-        qm = self.manoeuvre_psd
-        if (
-            isinstance(qm, bool)
-            or not isinstance(qm, int | float)
-            or not (math.isfinite(qm) and qm >= 0)
-        ):
-            raise ValueError(f"EkfParams.manoeuvre_psd = {qm!r} must be a number >= 0")
-        g = self.gate_probability
-        if g is not None and (
-            isinstance(g, bool) or not isinstance(g, int | float) or not 0 < g < 1
-        ):
-            raise ValueError(f"EkfParams.gate_probability = {g!r} must be in (0, 1) or None")
-        check_fields(self)  # the upper bounds
+        check_fields(self)
 
 
 class TdoaEkf(EpochFilter):
