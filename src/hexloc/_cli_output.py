@@ -302,3 +302,45 @@ def _config_trials(name: str) -> int | None:
         return int(tomllib.loads(packaged_config(name).read_text(encoding="utf-8"))["trials"])
     except (OSError, KeyError, ValueError, TypeError, tomllib.TOMLDecodeError):
         return None
+
+
+def _read_summary(root: Path) -> dict:
+    """``root/summary.json``; a one-line error naming the file if it is not a summary."""
+    import json
+
+    path = root / "summary.json"
+    try:
+        summary = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise UserError(f"{path}: missing (hexloc plot {root} writes it again)") from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise UserError(
+            f"{path}: not a summary ({err}); hexloc plot {root} writes it again"
+        ) from None
+    if not isinstance(summary, dict):
+        raise UserError(f"{path}: not a summary (a {type(summary).__name__}, not a table)")
+    return summary
+
+
+def _repair_summary(store):
+    """A missing or unreadable ``summary.json`` of a finished run, computed again from its
+    rows (with a warning naming it); the results read for it, or None."""
+    try:
+        _read_summary(store.root)
+        return None
+    except UserError as err:
+        if not store.read_manifest().get("complete"):
+            return None
+        why = str(err).split("; ")[0]
+    import json
+
+    from hexloc import results
+
+    summary = results.summary_step(store, store.read_config(), None)
+    store.write_text("summary.json", json.dumps(summary, indent=1))
+    console.print(
+        Text(f"hexloc: warning: {why}: written again from the rows"),
+        highlight=False,
+        soft_wrap=True,
+    )
+    return store.results

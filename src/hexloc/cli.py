@@ -44,6 +44,8 @@ from hexloc._cli_output import (
     _claims_table,
     _print_path,
     _progress_columns,
+    _read_summary,
+    _repair_summary,
     _say,
     _start,
     _state,
@@ -298,48 +300,6 @@ def _plot(
 
     out = render.render_run(root, figures=figures, results=results, pool=pool)
     return out.figures, out.report
-
-
-def _read_summary(root: Path) -> dict:
-    """``root/summary.json``; a one-line error naming the file if it is not a summary."""
-    import json
-
-    path = root / "summary.json"
-    try:
-        summary = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise UserError(f"{path}: missing (hexloc plot {root} writes it again)") from None
-    except (UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise UserError(
-            f"{path}: not a summary ({err}); hexloc plot {root} writes it again"
-        ) from None
-    if not isinstance(summary, dict):
-        raise UserError(f"{path}: not a summary (a {type(summary).__name__}, not a table)")
-    return summary
-
-
-def _repair_summary(store):
-    """A missing or unreadable ``summary.json`` of a finished run, computed again from its
-    rows (with a warning naming it); the results read for it, or None."""
-    try:
-        _read_summary(store.root)
-        return None
-    except UserError as err:
-        if not store.read_manifest().get("complete"):
-            return None
-        why = str(err).split("; ")[0]
-    import json
-
-    from hexloc import results
-
-    summary = results.summary_step(store, store.read_config(), None)
-    store.write_text("summary.json", json.dumps(summary, indent=1))
-    console.print(
-        Text(f"hexloc: warning: {why}: written again from the rows"),
-        highlight=False,
-        soft_wrap=True,
-    )
-    return store.results
 
 
 def _finish(
