@@ -18,7 +18,7 @@ import numpy as np
 from hexloc._jit import drop_stale_caches, njit
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", helper=True)
 def identifiable(n, rcond_min):
     """:func:`hexloc.bounds.identifiable` of one packed matrix ``n`` (entries 00 01 02 11
     12 22)."""
@@ -39,7 +39,7 @@ def identifiable(n, rcond_min):
     return math.isfinite(lam) and lam >= rcond_min
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always", helper=True)
 def add_outer(f, w, g0, g1, g2):
     """``f += w g g^T`` for the packed symmetric 3x3 ``f`` (entries 00 01 02 11 12 22)."""
     f[0] += w * g0 * g0
@@ -50,7 +50,7 @@ def add_outer(f, w, g0, g1, g2):
     f[5] += w * g2 * g2
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", helper=True)
 def _inverse_trace(f, rcond_min, a, low, y, x):
     """Trace of the inverse of the symmetric 3x3 ``f`` (packed: 00 01 02 11 12 22), NaN
     if it fails :func:`identifiable` or its Cholesky factorisation."""

@@ -65,7 +65,7 @@ def caching() -> bool:
     return not _UNCACHED
 
 
-def njit(*args: object, **options: object) -> Callable:
+def njit(*args: object, helper: bool = False, **options: object) -> Callable:
     """``numba.njit`` that falls back to no on-disk cache when none can be written.
 
     With ``cache=True`` numba looks for a writable cache directory when the function is
@@ -73,8 +73,17 @@ def njit(*args: object, **options: object) -> Callable:
     directory) and raises if there is none. Then this compiles the function without the
     cache and warns once per process (:class:`KernelCacheWarning`): a read-only
     installation still runs, paying the compile time in every process.
+
+    No kernel is passed as a first-class function, so none gets numba's C-callable
+    wrapper; a ``helper`` (called from other kernels only, never from Python) gets no
+    Python wrapper either. Both wrappers are compiled with every function otherwise:
+    leaving them out took about 0.4 s off a solver's first compile (of about 3.5 s).
     """
     import numba
+
+    options.setdefault("no_cfunc_wrapper", True)
+    if helper:
+        options["no_cpython_wrapper"] = True
 
     def decorate(func: Callable) -> Callable:
         if not options.get("cache"):
@@ -96,7 +105,7 @@ def njit(*args: object, **options: object) -> Callable:
         _UNCACHED.append(getattr(func, "__qualname__", "?"))
         return numba.njit(**{**options, "cache": False})(func)
 
-    if len(args) == 1 and callable(args[0]) and not options:
+    if len(args) == 1 and callable(args[0]):
         return decorate(args[0])
     if args:
         raise TypeError("njit takes keyword options only (no explicit signatures)")

@@ -23,7 +23,7 @@ from hexloc._jit import drop_stale_caches, njit
 _JIT = {"cache": True, "error_model": "numpy"}
 
 
-@njit(**_JIT)
+@njit(**_JIT, helper=True)
 def _predict1(x, p, dt, q, qb, m):
     """One trial's prediction in place: constant velocity and b += rate dt per node."""
     d = x.shape[0]
@@ -55,7 +55,7 @@ def _predict1(x, p, dt, q, qb, m):
         p[6 + i, 6 + i] += qb * dt
 
 
-@njit(**_JIT)
+@njit(**_JIT, helper=True)
 def _resync1(x, p, vb, cbr, vr, m):
     """One trial's clock states to their prior after a sync, in place."""
     d = x.shape[0]
@@ -71,7 +71,7 @@ def _resync1(x, p, vb, cbr, vr, m):
         p[6 + m + i, 6 + m + i] = vr
 
 
-@njit(**_JIT)
+@njit(**_JIT, helper=True)
 def _tdoa1(x, p, a, z, s, mask, ids, has_gate, thr):
     """One trial's gated TDoA update in place -> (accepted, nis)."""
     n = a.shape[0]
@@ -194,7 +194,7 @@ def _tdoa1(x, p, a, z, s, mask, ids, has_gate, thr):
     return True, nis
 
 
-@njit(**_JIT)
+@njit(**_JIT, helper=True)
 def _altitude1(x, p, z, sd):
     """One trial's altimeter update in place (a reading that is not finite: none)."""
     d = x.shape[0]

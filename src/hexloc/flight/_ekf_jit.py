@@ -44,7 +44,7 @@ from hexloc._jit import drop_stale_caches, njit
 _JIT = {"cache": True, "error_model": "numpy"}
 
 
-@njit(**_JIT)
+@njit(**_JIT, helper=True)
 def _finite_row(v):
     """All of ``v`` [n] finite (the length from the array, so one compiled version)."""
     for i in range(v.shape[0]):
@@ -53,7 +53,7 @@ def _finite_row(v):
     return True
 
 
-@njit(**_JIT)
+@njit(**_JIT, helper=True)
 def _copy_state(x_to, p_to, x_from, p_from):
     """``x_to[:6], p_to[:6, :6] = x_from, p_from`` element by element."""
     for i in range(6):
@@ -62,7 +62,7 @@ def _copy_state(x_to, p_to, x_from, p_from):
             p_to[i, j] = p_from[i, j]
 
 
-@njit(**_JIT)
+@njit(**_JIT, helper=True)
 def _predict1(x, p, dt, q):
     """One trial's constant-velocity prediction, in place."""
     for i in range(3):
@@ -83,7 +83,7 @@ def _predict1(x, p, dt, q):
         p[i + 3, i + 3] += q1
 
 
-@njit(**_JIT)
+@njit(**_JIT, helper=True)
 def _tdoa1(x, p, anchors, z, s, mask, has_gate, thr, idx, g, y, dd, ls, rhs, c, cw, cv, m):
     """One trial's gated TDoA update, in place; returns (accepted, nis).
 
@@ -223,7 +223,7 @@ def _tdoa1(x, p, anchors, z, s, mask, has_gate, thr, idx, g, y, dd, ls, rhs, c, 
     return True, nis
 
 
-@njit(**_JIT)
+@njit(**_JIT, helper=True)
 def _predict_tdoa1(
     x, p, dt, q, qm, anchors, z, s, mask, has_gate, thr,
     idx, g, y, dd, ls, rhs, c, cw, cv, m, xs, ps,
@@ -254,7 +254,7 @@ def _predict_tdoa1(
     return acc, nis, True
 
 
-@njit(**_JIT)
+@njit(**_JIT, helper=True)
 def _altitude1(x, p, z, sd, k, row):
     """One trial's altimeter update, in place, in the numpy path's operation order."""
     if not (np.isfinite(z) and _finite_row(x)):
@@ -277,7 +277,7 @@ def _altitude1(x, p, z, sd, k, row):
         x[i] = x[i] + k[i] * y
 
 
-@njit(**_JIT)
+@njit(**_JIT, helper=True)
 def _reset1(x, p, pos, sp, sv):
     """Restart one trial at ``pos`` with zero velocity and the diagonal prior."""
     for i in range(6):
@@ -299,7 +299,7 @@ def predict_kernel(x, p, dt, q):
     return xo, po
 
 
-@njit(**_JIT)
+@njit(**_JIT, helper=True)
 def _tdoa_scratch(n):
     """:func:`_tdoa1`'s scratch arrays for ``n`` nodes: idx, g, y, dd, ls, rhs, c, cw, cv,
     m."""

@@ -37,7 +37,7 @@ RECOVER_SHARE = 0.75
 MANOEUVRE_SHARE = 0.5
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always", helper=True)
 def _apply(x, p, ph, nu, s, n):
     """The accepted scalar update of the first ``n`` states: ``x += ph nu / s`` and the
     symmetric rank-one downdate ``P -= ph ph^T / s``, ``ph = P H^T``."""
@@ -50,7 +50,7 @@ def _apply(x, p, ph, nu, s, n):
             p[j, i] = v
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always", helper=True)
 def _update(x, p, g, nu, r2, gate, ph):
     """Scalar update with H = [g, 0]; returns (accepted, normalised innovation squared)."""
     for i in range(6):
@@ -65,7 +65,7 @@ def _update(x, p, g, nu, r2, gate, ph):
     return True, nis
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always", helper=True)
 def _reset(x, p, pos, var, vel_var):
     for i in range(3):
         x[i] = pos[i]
@@ -231,7 +231,7 @@ def stream_kernel(
     return xf, pdiag, pf, xp, pp, accepted, nis_out, seg, resets
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always", helper=True)
 def _factor6(a, low):
     """Cholesky factor of a symmetric positive definite 6 x 6 matrix; False if it is not."""
     for i in range(6):
@@ -320,7 +320,7 @@ def smooth_kernel(t, xf, pf, xp, pp, seg):
     return xs, dg
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always", helper=True)
 def _epoch_rows(xt, pt, a, rd, s, mask, gate, xa, pa, ph):
     """The epoch's star rows on the predicted ``xt``, ``pt`` (in place), the reference's
     error a seventh state; returns (rows accepted, rows tried, sum of their NIS)."""

@@ -152,7 +152,7 @@ def prepare_kernel(anchors, range_diff, range_std, x0, mask, has_alt, altitude, 
     return centred, rd, weights, gamma, ref_weight, x0c, alt, alt_w, origin, valid
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", helper=True)
 def compact(mask_t, anchors_t, rd_t, w_t, a, rd, w):
     """Pack trial's used nodes (reference first) into ``a [m, 3]``, ``rd``, ``w [m-1]``.
 
@@ -171,7 +171,7 @@ def compact(mask_t, anchors_t, rd_t, w_t, a, rd, w):
     return m
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always", helper=True)
 def begin_trial(t, mask, anchors, range_diff, weights, has_alt, altitude, alt_w, a, rd, w, slot,
                 order, bounds):  # fmt: skip
     """The per-trial prologue of the compiled solvers (``gd``, ``gauss_newton``, the
@@ -193,7 +193,7 @@ def begin_trial(t, mask, anchors, range_diff, weights, has_alt, altitude, alt_w,
 SCHEDULE_BOUNDS = 4
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always", helper=True)
 def trial_outputs(x0):
     """The per-trial outputs of a solver kernel, before any trial is solved: position
     (a copy of the start ``x0`` [T, 3], updated in place), converged [T], checked [T],
@@ -209,7 +209,7 @@ def trial_outputs(x0):
     )
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always", helper=True)
 def workspace(n_n):
     """The scratch arrays of a star solver kernel (``gd``, ``gauss_newton``) for ``n_n``
     padded nodes, allocated once per batch: the packed trial (``a, rd, w``), its schedule
@@ -244,7 +244,7 @@ def workspace(n_n):
     )
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always", helper=True)
 def take_point(m, x, x_new, grad, grad_new, r, r_new, e, e_new, normal, normal_new):
     """Move a star solver's state to its accepted trial point: ``x``, the half gradient,
     the ranges of the ``m`` used nodes, the residuals and the normal matrix."""
@@ -259,16 +259,17 @@ def take_point(m, x, x_new, grad, grad_new, r, r_new, e, e_new, normal, normal_n
         normal[i] = normal_new[i]
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always", helper=True)
 def finish_trial(t, m, a, x0, x, cost, normal, costs, normals, checked, runaway, rcond_min):
     """A star solver's outputs of trial ``t`` at its final ``x``: the cost, the normal
     matrix and the final checks (:func:`check`)."""
     costs[t] = cost
-    normals[t] = normal
+    for i in range(6):  # element-wise: a row assigned whole compiles numba's shape-error path
+        normals[t, i] = normal[i]
     checked[t] = check(m, a, x0[t], x, normal, runaway, rcond_min)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always", helper=True)
 def next_damping(lam, accept):
     """The Levenberg-Marquardt damping after a step trial: /10 after an accepted step (0
     below 1e-6), x10 (at least 1e-4) after a refused one."""
@@ -276,7 +277,7 @@ def next_damping(lam, accept):
     return 0.0 if lam < 1e-6 else lam
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", helper=True)
 def schedule(mask_t, slot, order, bounds):
     """Where a trial's used nodes enter its sums over nodes.
 
@@ -337,7 +338,7 @@ def schedule(mask_t, slot, order, bounds):
     bounds[3] = q
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always", helper=True)
 def _combine(acc, c, buf, row, start, m1):
     """Pairwise-sum result of accumulator row ``c`` plus the tail ``buf[row, start:m1]``."""
     res = ((acc[c, 0] + acc[c, 1]) + (acc[c, 2] + acc[c, 3])) + (
@@ -348,7 +349,7 @@ def _combine(acc, c, buf, row, start, m1):
     return 0.0 + res
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", helper=True)
 def evaluate(
     m, a, rd, w, gam, x, has_alt, alt, aw, d, r, e, grad, normal, slot, order, bounds, buf, acc
 ):
@@ -433,7 +434,7 @@ def evaluate(
     return cost
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", helper=True)
 def cost_change(
     m, w, gam, has_alt, alt, aw, x, x_new, step, d_new, r, r_new, e, e_new, slot, bounds, buf, acc
 ):
@@ -480,7 +481,7 @@ back_substitute3 = njit(cache=True, error_model="numpy", inline="always")(
 )
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", helper=True)
 def solve3(p, b0, b1, b2, damping, out):
     """``_core.solve3`` for one trial: (A + damping diag A) out = b, NaN if not SPD."""
     d1, d2, d3 = p[0], p[3], p[5]
@@ -514,7 +515,7 @@ def solve3(p, b0, b1, b2, damping, out):
     out[2] = x3 * s3
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", helper=True)
 def cholesky(low, n):
     """In-place Cholesky factor of the leading ``n`` x ``n`` block of ``low``: on entry its
     lower triangle holds a symmetric matrix, on return the factor; False (the block partly
@@ -533,13 +534,13 @@ def cholesky(low, n):
     return True
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", helper=True)
 def norm3(v0, v1, v2):
     """Euclidean norm in numpy's order (sequential sum of squares)."""
     return math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", helper=True)
 def check(m, a, x0c, x, normal, runaway, rcond_min):
     """The final checks of ``hexloc.solvers._solve._finish``: finite, not run away (farther than
     ``runaway`` times the problem's extent from the reference), identifiable."""

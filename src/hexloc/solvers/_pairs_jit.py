@@ -34,7 +34,7 @@ LS, HUBER, TUKEY, FDE = 0, 1, 2, 3
 ALT_HUBER = 1.345
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always", helper=True)
 def _rho(z, loss, c):
     a = abs(z)
     if loss == HUBER:
@@ -47,7 +47,7 @@ def _rho(z, loss, c):
     return 0.5 * z * z
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always", helper=True)
 def _psi_weight(z, loss, c):
     a = abs(z)
     if loss == HUBER:
@@ -60,7 +60,7 @@ def _psi_weight(z, loss, c):
     return 1.0
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", helper=True)
 def _evaluate(x, a, pi, pj, d, w, use, has_alt, alt, aw, loss, c, grad, nrm, e):
     """Objective at ``x``; fills the IRLS gradient ``J^T W e``, the packed normal matrix
     ``J^T W J`` (robust weights at ``x``) and the residuals ``e``."""
@@ -108,7 +108,7 @@ def _evaluate(x, a, pi, pj, d, w, use, has_alt, alt, aw, loss, c, grad, nrm, e):
     return cost
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", helper=True)
 def _minimise(x, a, pi, pj, d, w, use, has_alt, alt, aw, loss, c, max_iter, xtol, lambda_max,
               grad, nrm, e, x_new, g_new, n_new, e_new, step):  # fmt: skip
     """Damped IRLS Gauss-Newton from ``x`` (updated in place). Returns (cost, converged,

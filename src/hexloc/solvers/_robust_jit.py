@@ -33,7 +33,7 @@ from hexloc.solvers._kernels import begin_trial, cholesky, identifiable, next_da
 PLAIN, HUBER, TUKEY, FDE = 0, 1, 2, 3
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", helper=True)
 def _ranges(m, a, rho, x, d, r, e):
     """d = x - a_n, r = |d|, e = rho - r - b for the m used nodes."""
     for k in range(m):
@@ -44,7 +44,7 @@ def _ranges(m, a, rho, x, d, r, e):
         e[k] = rho[k] - r[k] - x[3]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", helper=True)
 def _sums(m, d, r, e, ww, x, has_alt, alt, aw, g, big):
     """Cost, half gradient g [4] and Gauss-Newton matrix big [4, 4] for the weights
     ``ww`` (robust weight times s_n^-2) from stored d, r, e."""
@@ -92,7 +92,7 @@ def _sums(m, d, r, e, ww, x, has_alt, alt, aw, g, big):
     return cost
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", helper=True)
 def _factor4(big, damping, low, sc):
     """Cholesky factor of the Jacobi-scaled (A + damping diag A) into ``low``, the scale
     diag(A)^-1/2 into ``sc``; False if A is not finite and positive definite."""
@@ -106,7 +106,7 @@ def _factor4(big, damping, low, sc):
     return cholesky(low, 4)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", helper=True)
 def _back4(low, sc, b, out):
     """out = (scaled factor) solve of A out = b, after :func:`_factor4`."""
     y0 = b[0] * sc[0] / low[0, 0]
@@ -129,7 +129,7 @@ def _back4(low, sc, b, out):
     )
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", helper=True)
 def _solve4(big, g, damping, low, sc, neg, out):
     """(A + damping diag A) out = -g, Jacobi-scaled Cholesky; False if not SPD/finite."""
     if not _factor4(big, damping, low, sc):
@@ -139,7 +139,7 @@ def _solve4(big, g, damping, low, sc, neg, out):
     return _back4(low, sc, neg, out)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", helper=True)
 def _weights(kind, m, e, wn, sn, active, tune, ww):
     """ww = robust weight * s_n^-2 from the residuals e (sn = s_n^-1); returns the number
     of nodes with ww > 0."""
@@ -159,7 +159,7 @@ def _weights(kind, m, e, wn, sn, active, tune, ww):
     return n_pos
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", helper=True)
 def _fit(kind, tune, m, a, rho, wn, sn, active, x, has_alt, alt, aw, max_iter, xtol, lambda_max,
          min_nodes, bufs):  # fmt: skip
     """LM-damped Gauss-Newton (IRLS for Huber/Tukey) from x [4], updated in place.
@@ -227,7 +227,7 @@ def _fit(kind, tune, m, a, rho, wn, sn, active, x, has_alt, alt, aw, max_iter, x
     return its, 0
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", helper=True)
 def _position_trace(big):
     """Trace of the position block of big^-1 [m^2]: tr((A_xx - a_xb a_xb^T / a_bb)^-1),
     the common offset eliminated; inf where that matrix is not positive definite."""
