@@ -117,7 +117,10 @@ def crlb_3d_kernel(anchors, position, range_std, masks, has_alt, alt_w, rcond_mi
     [S, T], NaN where the bound does not exist.
     """
     n_s, n_t, n_n = masks.shape
-    out = np.full((n_s, n_t), np.nan)
+    out = np.empty((n_s, n_t))  # NaN; a loop, not np.full (one implementation less to compile)
+    for s in range(n_s):
+        for t in range(n_t):
+            out[s, t] = np.nan
     f = np.empty(6)
     a = np.empty((3, 3))
     low = np.empty((3, 3))

@@ -84,7 +84,9 @@ def gd_kernel(
                 bb = s_ps / sy if sy > 0 else 1.0
                 if not math.isfinite(bb):
                     bb = 1.0
-                bb = min(max(bb, alpha_lo), alpha_hi)
+                # min(max(bb, alpha_lo), alpha_hi), selected as numba's min and max do
+                bb = alpha_lo if alpha_lo > bb else bb
+                bb = alpha_hi if alpha_hi < bb else bb
                 if accept:
                     alpha = bb
                     kern.take_point(

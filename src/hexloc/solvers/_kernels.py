@@ -89,8 +89,8 @@ def prepare_kernel(anchors, range_diff, range_std, x0, mask, has_alt, altitude, 
     gamma = np.empty(t_n)
     ref_weight = np.empty(t_n)
     x0c = np.empty((t_n, 3))
-    alt = np.zeros(t_n)
-    alt_w = np.zeros(t_n)
+    alt = np.empty(t_n)
+    alt_w = np.empty(t_n)
     origin = np.empty((t_n, 3))
     valid = np.empty(t_n, dtype=np.bool_)
     clean = np.empty((n_n, 3))
@@ -129,6 +129,9 @@ def prepare_kernel(anchors, range_diff, range_std, x0, mask, has_alt, altitude, 
             alt[t] = altitude[t] - origin[t, 2] if ok else 0.0
             sh = altitude_std[t] if ok else 1.0
             alt_w[t] = 1.0 / (sh * sh)
+        else:
+            alt[t] = 0.0
+            alt_w[t] = 0.0
         s0 = range_std[t, 0]
         if not (mask[t, 0] and math.isfinite(s0) and s0 > 0):
             s0 = 1.0
@@ -197,16 +200,28 @@ SCHEDULE_BOUNDS = 4
 def trial_outputs(x0):
     """The per-trial outputs of a solver kernel, before any trial is solved: position
     (a copy of the start ``x0`` [T, 3], updated in place), converged [T], checked [T],
-    iterations [T], cost [T] (NaN) and packed normal matrix [T, 6] (NaN)."""
+    iterations [T], cost [T] (NaN) and packed normal matrix [T, 6] (NaN).
+
+    Filled by loops, all allocated by ``np.empty`` of the shapes the kernels allocate
+    anyway: ``np.zeros``, ``np.full`` and ``copy`` compile an implementation per dtype
+    and shape (about 0.07 s each at the first compile)."""
     t_n = x0.shape[0]
-    return (
-        x0.copy(),
-        np.zeros(t_n, dtype=np.bool_),
-        np.zeros(t_n, dtype=np.bool_),
-        np.zeros(t_n, dtype=np.int64),
-        np.full(t_n, np.nan),
-        np.full((t_n, 6), np.nan),
-    )
+    pos = np.empty((t_n, 3))
+    converged = np.empty(t_n, dtype=np.bool_)
+    checked = np.empty(t_n, dtype=np.bool_)
+    iterations = np.empty(t_n, dtype=np.int64)
+    costs = np.empty(t_n)
+    normals = np.empty((t_n, 6))
+    for t in range(t_n):
+        for c in range(3):
+            pos[t, c] = x0[t, c]
+        converged[t] = False
+        checked[t] = False
+        iterations[t] = 0
+        costs[t] = np.nan
+        for i in range(6):
+            normals[t, i] = np.nan
+    return pos, converged, checked, iterations, costs, normals
 
 
 @njit(cache=True, error_model="numpy", inline="always", helper=True)
@@ -273,7 +288,11 @@ def finish_trial(t, m, a, x0, x, cost, normal, costs, normals, checked, runaway,
 def next_damping(lam, accept):
     """The Levenberg-Marquardt damping after a step trial: /10 after an accepted step (0
     below 1e-6), x10 (at least 1e-4) after a refused one."""
-    lam = lam / 10.0 if accept else max(10.0 * lam, 1e-4)
+    if accept:
+        lam = lam / 10.0
+    else:  # max(10 lam, 1e-4), as numba's max selects (no max overload to compile)
+        lam = 10.0 * lam
+        lam = 1e-4 if 1e-4 > lam else lam
     return 0.0 if lam < 1e-6 else lam
 
 
@@ -548,7 +567,8 @@ def check(m, a, x0c, x, normal, runaway, rcond_min):
         return False
     spread = 0.0
     for k in range(m):
-        spread = max(spread, norm3(a[k, 0], a[k, 1], a[k, 2]))
+        nk = norm3(a[k, 0], a[k, 1], a[k, 2])
+        spread = nk if nk > spread else spread  # max(spread, nk), as numba selects
     extent = spread + norm3(x0c[0], x0c[1], x0c[2]) + 1.0
     if not norm3(x[0], x[1], x[2]) <= runaway * extent:
         return False

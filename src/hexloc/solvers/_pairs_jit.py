@@ -177,8 +177,8 @@ def pairs_kernel(
     """
     t_n, k_n = anchors.shape[0], d.shape[1]
     pos, converged, checked, iterations, costs, normals = trial_outputs(x0)
-    row_w = np.zeros((t_n, k_n))
-    resid = np.full((t_n, k_n), np.nan)
+    row_w = np.empty((t_n, k_n))  # zeros and NaN, filled per trial (see trial_outputs)
+    resid = np.empty((t_n, k_n))
     grad = np.empty(3)
     nrm = np.empty(6)
     e = np.empty(k_n)
@@ -189,6 +189,9 @@ def pairs_kernel(
     step = np.empty(3)
     use_t = np.empty(k_n, dtype=np.bool_)
     for t in range(t_n):
+        for k in range(k_n):
+            row_w[t, k] = 0.0
+            resid[t, k] = np.nan
         a = anchors[t]
         x = pos[t]
         alt = altitude[t] if has_alt else 0.0
@@ -271,7 +274,8 @@ def pairs_kernel(
                 if use[t, k]:
                     for mm in (pi[t, k], pj[t, k]):
                         r_a = (a[mm, 0] - cx) ** 2 + (a[mm, 1] - cy) ** 2 + (a[mm, 2] - cz) ** 2
-                        spread = max(spread, math.sqrt(r_a))
+                        r_a = math.sqrt(r_a)
+                        spread = r_a if r_a > spread else spread  # max, as numba selects
             start = math.sqrt((x0[t, 0] - cx) ** 2 + (x0[t, 1] - cy) ** 2 + (x0[t, 2] - cz) ** 2)
             far = math.sqrt((x[0] - cx) ** 2 + (x[1] - cy) ** 2 + (x[2] - cz) ** 2)
             ok = far <= runaway * (spread + start + 1.0)

@@ -27,7 +27,14 @@ import math
 import numpy as np
 
 from hexloc._jit import drop_stale_caches, njit
-from hexloc.solvers._kernels import begin_trial, cholesky, identifiable, next_damping, norm3
+from hexloc.solvers._kernels import (
+    begin_trial,
+    cholesky,
+    identifiable,
+    next_damping,
+    norm3,
+    trial_outputs,
+)
 
 #: Method codes of :func:`robust_kernel`.
 PLAIN, HUBER, TUKEY, FDE = 0, 1, 2, 3
@@ -279,12 +286,10 @@ def robust_kernel(
     position [T, 3], converged [T], iterations [T], cost [T], checked [T], n_excluded [T]
     """
     t_n, n_n = anchors.shape[0], anchors.shape[1]
-    pos = x0.copy()
-    converged = np.zeros(t_n, dtype=np.bool_)
-    checked = np.zeros(t_n, dtype=np.bool_)
-    iterations = np.zeros(t_n, dtype=np.int64)
-    n_excluded = np.zeros(t_n, dtype=np.int64)
-    costs = np.full(t_n, np.nan)
+    pos, converged, checked, iterations, costs, _ = trial_outputs(x0)
+    n_excluded = np.empty(t_n, dtype=np.int64)
+    for t in range(t_n):
+        n_excluded[t] = 0
     a = np.empty((n_n, 3))
     rd = np.empty(n_n - 1)
     w = np.empty(n_n - 1)
@@ -350,7 +355,8 @@ def robust_kernel(
             conv = conv and status == 1
             final, tune = huber, k_huber
             if kind == TUKEY:
-                x_keep[:] = x
+                for i in range(4):  # element-wise: x[:] = compiles numba's shape-error path
+                    x_keep[i] = x[i]
                 its, status = _fit(tukey, c_tukey, m, a, rho, wn, sn, active, x, has_alt, alt,
                                    aw, max_iter, xtol, lambda_max, min_nodes, bufs)  # fmt: skip
                 total += its
@@ -359,7 +365,8 @@ def robust_kernel(
                 else:
                     # The redescending fit left too few nodes or did not settle: keep the
                     # Huber solution it started from.
-                    x[:] = x_keep
+                    for i in range(4):
+                        x[i] = x_keep[i]
                     _ranges(m, a, rho, x, d, r, e)
             # Down-weighted: standardised residual beyond Huber's k, where Huber's weight
             # k/|u| falls below 1 - weight_tol (the biweight is below 1 for any residual,
@@ -384,7 +391,8 @@ def robust_kernel(
                     # exclusion there trades a suspected fault for a wild estimate. Undo.
                     active[last] = True
                     n_act += 1
-                    x[:] = x_keep
+                    for i in range(4):
+                        x[i] = x_keep[i]
                     _ranges(m, a, rho, x, d, r, e)
                     break
                 low, sc = bufs[9], bufs[13]
@@ -421,7 +429,8 @@ def robust_kernel(
                 active[worst] = False
                 last = worst
                 n_act -= 1
-                x_keep[:] = x
+                for i in range(4):
+                    x_keep[i] = x[i]
                 its, status = _fit(plain, 0.0, m, a, rho, wn, sn, active, x, has_alt, alt, aw,
                                    max_iter, xtol, lambda_max, min_nodes, bufs)  # fmt: skip
                 total += its
@@ -430,7 +439,8 @@ def robust_kernel(
                     # geometry): undo this exclusion and keep the last converged solution.
                     active[worst] = True
                     n_act += 1
-                    x[:] = x_keep
+                    for i in range(4):
+                        x[i] = x_keep[i]
                     _ranges(m, a, rho, x, d, r, e)
                     break
             n_excluded[t] = m - n_act
@@ -452,7 +462,8 @@ def robust_kernel(
         if ok:
             spread = 0.0
             for k in range(m):
-                spread = max(spread, norm3(a[k, 0], a[k, 1], a[k, 2]))
+                nk = norm3(a[k, 0], a[k, 1], a[k, 2])
+                spread = nk if nk > spread else spread  # max(spread, nk), as numba selects
             extent = spread + norm3(x0[t, 0], x0[t, 1], x0[t, 2]) + 1.0
             ok = norm3(x[0], x[1], x[2]) <= runaway * extent
         ok = ok and identifiable(normal, rcond_min)
