@@ -77,19 +77,19 @@ def _tdoa1(x, p, a, z, s, mask, ids, has_gate, thr):
     n = a.shape[0]
     d = x.shape[0]
     for i in range(d):
-        if not np.isfinite(x[i]):
+        if not math.isfinite(x[i]):
             return False, np.nan
-    if not mask[0] or not (np.isfinite(s[0]) and s[0] > 0):
+    if not mask[0] or not (math.isfinite(s[0]) and s[0] > 0):
         return False, np.nan
     for c in range(3):
-        if not np.isfinite(a[0, c]):
+        if not math.isfinite(a[0, c]):
             return False, np.nan
     use = np.empty(n - 1, dtype=np.int64)
     k = 0
     for j in range(1, n):
-        ok = mask[j] and np.isfinite(s[j]) and s[j] > 0 and np.isfinite(z[j - 1])
+        ok = mask[j] and math.isfinite(s[j]) and s[j] > 0 and math.isfinite(z[j - 1])
         for c in range(3):
-            ok = ok and np.isfinite(a[j, c])
+            ok = ok and math.isfinite(a[j, c])
         if ok:
             use[k] = j
             k += 1
@@ -198,10 +198,10 @@ def _tdoa1(x, p, a, z, s, mask, ids, has_gate, thr):
 def _altitude1(x, p, z, sd):
     """One trial's altimeter update in place (a reading that is not finite: none)."""
     d = x.shape[0]
-    if not np.isfinite(z):
+    if not math.isfinite(z):
         return
     for i in range(d):
-        if not np.isfinite(x[i]):
+        if not math.isfinite(x[i]):
             return
     var = sd * sd
     s = p[2, 2] + var
@@ -231,27 +231,33 @@ def clock_step_kernel(
     t_n, d = x.shape
     m = (d - 6) // 2
     xo, po, mo = x.copy(), p.copy(), misses.copy()
-    acc = np.zeros(t_n, dtype=np.bool_)
-    reset = np.zeros(t_n, dtype=np.bool_)
-    man = np.zeros(t_n, dtype=np.bool_)
-    nis = np.full(t_n, np.nan)
+    # np.empty and loops: np.zeros and np.full compile an implementation each (see
+    # hexloc.solvers._kernels.trial_outputs); acc and nis are set for every trial.
+    acc = np.empty(t_n, dtype=np.bool_)
+    reset = np.empty(t_n, dtype=np.bool_)
+    man = np.empty(t_n, dtype=np.bool_)
+    nis = np.empty(t_n)
     for t in range(t_n):
+        reset[t] = False
+        man[t] = False
         xt, pt = xo[t], po[t]
         _predict1(xt, pt, dt[t], q, qb, m)
         if synced[t]:
             _resync1(xt, pt, vb[t], cbr[t], vr[t], m)
         acc[t], nis[t] = _tdoa1(xt, pt, anchors[t], z[t], s[t], mask[t], ids[t], has_gate, thr)
-        if not acc[t] and np.isfinite(nis[t]) and qm > 0.0:
+        if not acc[t] and math.isfinite(nis[t]) and qm > 0.0:
             man[t] = True
-            xt[:] = x[t]
-            pt[:, :] = p[t]
+            for i in range(d):  # element-wise: xt[:] = compiles numba's shape-error path
+                xt[i] = x[t, i]
+                for j in range(d):
+                    pt[i, j] = p[t, i, j]
             _predict1(xt, pt, dt[t], qm, qb, m)
             if synced[t]:
                 _resync1(xt, pt, vb[t], cbr[t], vr[t], m)
             acc[t], nis[t] = _tdoa1(xt, pt, anchors[t], z[t], s[t], mask[t], ids[t], has_gate, thr)
         _altitude1(xt, pt, alt[t], alt_sd[t])
         mo[t] = 0 if acc[t] else mo[t] + 1
-        fin = np.isfinite(fix[t, 0]) and np.isfinite(fix[t, 1]) and np.isfinite(fix[t, 2])
+        fin = math.isfinite(fix[t, 0]) and math.isfinite(fix[t, 1]) and math.isfinite(fix[t, 2])
         if reset_after > 0 and mo[t] >= reset_after and fin:
             for i in range(3):
                 xt[i] = fix[t, i]

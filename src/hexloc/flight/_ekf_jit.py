@@ -48,7 +48,7 @@ _JIT = {"cache": True, "error_model": "numpy"}
 def _finite_row(v):
     """All of ``v`` [n] finite (the length from the array, so one compiled version)."""
     for i in range(v.shape[0]):
-        if not np.isfinite(v[i]):
+        if not math.isfinite(v[i]):
             return False
     return True
 
@@ -91,7 +91,7 @@ def _tdoa1(x, p, anchors, z, s, mask, has_gate, thr, idx, g, y, dd, ls, rhs, c, 
     ``[N, 4]``, ``[6, 3]`` x 3, ``[6, 6]``).
     """
     n = anchors.shape[0]
-    if not (mask[0] and _finite_row(anchors[0]) and np.isfinite(s[0]) and s[0] > 0):
+    if not (mask[0] and _finite_row(anchors[0]) and math.isfinite(s[0]) and s[0] > 0):
         return False, np.nan
     if not _finite_row(x):
         return False, np.nan
@@ -100,9 +100,9 @@ def _tdoa1(x, p, anchors, z, s, mask, has_gate, thr, idx, g, y, dd, ls, rhs, c, 
         if (
             mask[j]
             and _finite_row(anchors[j])
-            and np.isfinite(s[j])
+            and math.isfinite(s[j])
             and s[j] > 0
-            and np.isfinite(z[j - 1])
+            and math.isfinite(z[j - 1])
         ):
             idx[k] = j
             k += 1
@@ -244,7 +244,7 @@ def _predict_tdoa1(
     acc, nis = _tdoa1(
         x, p, anchors, z, s, mask, has_gate, thr, idx, g, y, dd, ls, rhs, c, cw, cv, m
     )
-    if acc or not qm > 0.0 or not np.isfinite(nis):
+    if acc or not qm > 0.0 or not math.isfinite(nis):
         return acc, nis, False
     _copy_state(x, p, xs, ps)
     _predict1(x, p, dt, qm)
@@ -257,7 +257,7 @@ def _predict_tdoa1(
 @njit(**_JIT, helper=True)
 def _altitude1(x, p, z, sd, k, row):
     """One trial's altimeter update, in place, in the numpy path's operation order."""
-    if not (np.isfinite(z) and _finite_row(x)):
+    if not (math.isfinite(z) and _finite_row(x)):
         return
     var = sd**2
     s = p[2, 2] + var
@@ -315,8 +315,8 @@ def tdoa_kernel(x, p, anchors, z, s, mask, has_gate, thr):
     """Gated TDoA update of every trial -> new (x, p), accepted [T], nis [T]."""
     t_n, n = anchors.shape[0], anchors.shape[1]
     xo, po = x.copy(), p.copy()
-    acc = np.zeros(t_n, dtype=np.bool_)
-    nis = np.full(t_n, np.nan)
+    acc = np.empty(t_n, dtype=np.bool_)  # set for every trial below
+    nis = np.empty(t_n)
     idx, g, y, dd, ls, rhs, c, cw, cv, m = _tdoa_scratch(n)
     for t in range(t_n):
         acc[t], nis[t] = _tdoa1(
@@ -350,14 +350,17 @@ def step_kernel(
     """
     t_n, n = anchors.shape[0], anchors.shape[1]
     xo, po, mo = x.copy(), p.copy(), misses.copy()
-    acc = np.zeros(t_n, dtype=np.bool_)
-    reset = np.zeros(t_n, dtype=np.bool_)
-    man = np.zeros(t_n, dtype=np.bool_)
-    nis = np.full(t_n, np.nan)
+    # np.empty and loops: np.zeros and np.full compile an implementation each (see
+    # hexloc.solvers._kernels.trial_outputs); acc, nis and man are set for every trial.
+    acc = np.empty(t_n, dtype=np.bool_)
+    reset = np.empty(t_n, dtype=np.bool_)
+    man = np.empty(t_n, dtype=np.bool_)
+    nis = np.empty(t_n)
     idx, g, y, dd, ls, rhs, c, cw, cv, m = _tdoa_scratch(n)
     k, row = np.empty(6), np.empty(6)
     xs, ps = np.empty(6), np.empty((6, 6))
     for t in range(t_n):
+        reset[t] = False
         xt, pt = xo[t], po[t]
         acc[t], nis[t], man[t] = _predict_tdoa1(
             xt, pt, dt[t], q, qm, anchors[t], z[t], s[t], mask[t], has_gate, thr,

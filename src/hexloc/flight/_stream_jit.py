@@ -132,9 +132,11 @@ def stream_kernel(
     pf = np.empty((n_store, 6, 6))
     xp = np.empty((n_store, 6))
     pp = np.empty((n_store, 6, 6))
-    accepted = np.zeros(e_n, dtype=np.bool_)
-    nis_out = np.full(e_n, np.nan)
-    seg = np.zeros(e_n, dtype=np.bool_)
+    accepted = np.empty(e_n, dtype=np.bool_)  # False, NaN, False (see epoch_kernel)
+    nis_out = np.empty(e_n)
+    seg = np.empty(e_n, dtype=np.bool_)
+    for k in range(e_n):
+        accepted[k], nis_out[k], seg[k] = False, np.nan, False
     g = np.empty(3)
     ph = np.empty(6)
     t_prev = t[0] if e_n else 0.0
@@ -395,10 +397,12 @@ def epoch_kernel(
     manoeuvre [T] (the manoeuvre model was used).
     """
     t_n = anchors.shape[0]
-    accepted = np.zeros(t_n, dtype=np.bool_)
-    nis_out = np.full(t_n, np.nan)
-    reset = np.zeros(t_n, dtype=np.bool_)
-    manoeuvre = np.zeros(t_n, dtype=np.bool_)
+    # np.empty and loops: np.zeros and np.full compile an implementation each (see
+    # hexloc.solvers._kernels.trial_outputs).
+    accepted = np.empty(t_n, dtype=np.bool_)
+    nis_out = np.empty(t_n)
+    reset = np.empty(t_n, dtype=np.bool_)
+    manoeuvre = np.empty(t_n, dtype=np.bool_)
     xa = np.empty(7)
     pa = np.empty((7, 7))
     ph = np.empty(7)
@@ -406,9 +410,10 @@ def epoch_kernel(
     pb = np.empty((6, 6))
     var = np.empty(3)
     ph6 = np.empty(6)
-    g = np.zeros(3)
-    g[2] = 1.0
+    g = np.empty(3)
+    g[0], g[1], g[2] = 0.0, 0.0, 1.0
     for t in range(t_n):
+        accepted[t], nis_out[t], reset[t], manoeuvre[t] = False, np.nan, False, False
         xt, pt = x[t], p[t]
         for i in range(6):
             xb[i] = xt[i]

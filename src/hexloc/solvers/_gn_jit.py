@@ -10,6 +10,8 @@ solved in. The final checks (run-away, identifiability) run inside the kernel.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from hexloc._jit import drop_stale_caches, njit
@@ -51,7 +53,8 @@ def gauss_newton_kernel(
                 solve3(normal, -grad[0], -grad[1], -grad[2], lam, step)
             else:
                 step[0], step[1], step[2] = step0[0], step0[1], step0[2]
-            failed = not (np.isfinite(step[0]) and np.isfinite(step[1]) and np.isfinite(step[2]))
+            fin = math.isfinite(step[0]) and math.isfinite(step[1]) and math.isfinite(step[2])
+            failed = not fin
             for i in range(3):
                 x_new[i] = x[i] + step[i]
             cost_new = evaluate(m, a, rd, w, gam, x_new, has_alt, alt, aw, d_new, r_new, e_new,
