@@ -398,10 +398,15 @@ def _warm_up(config: RunConfig) -> None:
     chosen = [sv for e in config.experiments for sv in e.solvers]
     options = {sv.method: sv.options for sv in chosen}
     jobs: list[tuple[Callable[[], object], list[object]]] = []
-    for method in dict.fromkeys(sv.method for sv in chosen):
-        kernels = solvers.kernels(method, options[method])
-        if kernels:
-            jobs.append((lambda m=method: solvers.warm_up([m], options), kernels))
+    # The solvers in one job, one after another in one process: they share the compiled
+    # prepare and most helpers, which a process compiles once (the second solver then
+    # compiles in about a third of its time alone; forked apart, each compiled them all).
+    methods = [
+        m for m in dict.fromkeys(sv.method for sv in chosen) if solvers.kernels(m, options[m])
+    ]
+    if methods:
+        kernels = [k for m in methods for k in solvers.kernels(m, options[m])]
+        jobs.append((lambda: solvers.warm_up(methods, options), kernels))
     from hexloc._bounds_jit import crlb_3d_kernel
 
     jobs.append((bounds.warm_up, [crlb_3d_kernel]))
