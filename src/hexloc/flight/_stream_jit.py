@@ -37,7 +37,7 @@ RECOVER_SHARE = 0.75
 MANOEUVRE_SHARE = 0.5
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always", helper=True)
 def _apply(x, p, ph, nu, s, n):
     """The accepted scalar update of the first ``n`` states: ``x += ph nu / s`` and the
     symmetric rank-one downdate ``P -= ph ph^T / s``, ``ph = P H^T``."""
@@ -50,7 +50,7 @@ def _apply(x, p, ph, nu, s, n):
             p[j, i] = v
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always", helper=True)
 def _update(x, p, g, nu, r2, gate, ph):
     """Scalar update with H = [g, 0]; returns (accepted, normalised innovation squared)."""
     for i in range(6):
@@ -65,7 +65,7 @@ def _update(x, p, g, nu, r2, gate, ph):
     return True, nis
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always", helper=True)
 def _reset(x, p, pos, var, vel_var):
     for i in range(3):
         x[i] = pos[i]
@@ -132,9 +132,11 @@ def stream_kernel(
     pf = np.empty((n_store, 6, 6))
     xp = np.empty((n_store, 6))
     pp = np.empty((n_store, 6, 6))
-    accepted = np.zeros(e_n, dtype=np.bool_)
-    nis_out = np.full(e_n, np.nan)
-    seg = np.zeros(e_n, dtype=np.bool_)
+    accepted = np.empty(e_n, dtype=np.bool_)  # False, NaN, False (see epoch_kernel)
+    nis_out = np.empty(e_n)
+    seg = np.empty(e_n, dtype=np.bool_)
+    for k in range(e_n):
+        accepted[k], nis_out[k], seg[k] = False, np.nan, False
     g = np.empty(3)
     ph = np.empty(6)
     t_prev = t[0] if e_n else 0.0
@@ -231,7 +233,7 @@ def stream_kernel(
     return xf, pdiag, pf, xp, pp, accepted, nis_out, seg, resets
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always", helper=True)
 def _factor6(a, low):
     """Cholesky factor of a symmetric positive definite 6 x 6 matrix; False if it is not."""
     for i in range(6):
@@ -320,7 +322,7 @@ def smooth_kernel(t, xf, pf, xp, pp, seg):
     return xs, dg
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always", helper=True)
 def _epoch_rows(xt, pt, a, rd, s, mask, gate, xa, pa, ph):
     """The epoch's star rows on the predicted ``xt``, ``pt`` (in place), the reference's
     error a seventh state; returns (rows accepted, rows tried, sum of their NIS)."""
@@ -395,10 +397,12 @@ def epoch_kernel(
     manoeuvre [T] (the manoeuvre model was used).
     """
     t_n = anchors.shape[0]
-    accepted = np.zeros(t_n, dtype=np.bool_)
-    nis_out = np.full(t_n, np.nan)
-    reset = np.zeros(t_n, dtype=np.bool_)
-    manoeuvre = np.zeros(t_n, dtype=np.bool_)
+    # np.empty and loops: np.zeros and np.full compile an implementation each (see
+    # hexloc.solvers._kernels.trial_outputs).
+    accepted = np.empty(t_n, dtype=np.bool_)
+    nis_out = np.empty(t_n)
+    reset = np.empty(t_n, dtype=np.bool_)
+    manoeuvre = np.empty(t_n, dtype=np.bool_)
     xa = np.empty(7)
     pa = np.empty((7, 7))
     ph = np.empty(7)
@@ -406,9 +410,10 @@ def epoch_kernel(
     pb = np.empty((6, 6))
     var = np.empty(3)
     ph6 = np.empty(6)
-    g = np.zeros(3)
-    g[2] = 1.0
+    g = np.empty(3)
+    g[0], g[1], g[2] = 0.0, 0.0, 1.0
     for t in range(t_n):
+        accepted[t], nis_out[t], reset[t], manoeuvre[t] = False, np.nan, False, False
         xt, pt = x[t], p[t]
         for i in range(6):
             xb[i] = xt[i]

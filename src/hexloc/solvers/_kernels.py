@@ -89,8 +89,8 @@ def prepare_kernel(anchors, range_diff, range_std, x0, mask, has_alt, altitude, 
     gamma = np.empty(t_n)
     ref_weight = np.empty(t_n)
     x0c = np.empty((t_n, 3))
-    alt = np.zeros(t_n)
-    alt_w = np.zeros(t_n)
+    alt = np.empty(t_n)
+    alt_w = np.empty(t_n)
     origin = np.empty((t_n, 3))
     valid = np.empty(t_n, dtype=np.bool_)
     clean = np.empty((n_n, 3))
@@ -129,6 +129,9 @@ def prepare_kernel(anchors, range_diff, range_std, x0, mask, has_alt, altitude, 
             alt[t] = altitude[t] - origin[t, 2] if ok else 0.0
             sh = altitude_std[t] if ok else 1.0
             alt_w[t] = 1.0 / (sh * sh)
+        else:
+            alt[t] = 0.0
+            alt_w[t] = 0.0
         s0 = range_std[t, 0]
         if not (mask[t, 0] and math.isfinite(s0) and s0 > 0):
             s0 = 1.0
@@ -152,7 +155,7 @@ def prepare_kernel(anchors, range_diff, range_std, x0, mask, has_alt, altitude, 
     return centred, rd, weights, gamma, ref_weight, x0c, alt, alt_w, origin, valid
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", helper=True)
 def compact(mask_t, anchors_t, rd_t, w_t, a, rd, w):
     """Pack trial's used nodes (reference first) into ``a [m, 3]``, ``rd``, ``w [m-1]``.
 
@@ -171,7 +174,7 @@ def compact(mask_t, anchors_t, rd_t, w_t, a, rd, w):
     return m
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always", helper=True)
 def begin_trial(t, mask, anchors, range_diff, weights, has_alt, altitude, alt_w, a, rd, w, slot,
                 order, bounds):  # fmt: skip
     """The per-trial prologue of the compiled solvers (``gd``, ``gauss_newton``, the
@@ -193,23 +196,35 @@ def begin_trial(t, mask, anchors, range_diff, weights, has_alt, altitude, alt_w,
 SCHEDULE_BOUNDS = 4
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always", helper=True)
 def trial_outputs(x0):
     """The per-trial outputs of a solver kernel, before any trial is solved: position
     (a copy of the start ``x0`` [T, 3], updated in place), converged [T], checked [T],
-    iterations [T], cost [T] (NaN) and packed normal matrix [T, 6] (NaN)."""
+    iterations [T], cost [T] (NaN) and packed normal matrix [T, 6] (NaN).
+
+    Filled by loops, all allocated by ``np.empty`` of the shapes the kernels allocate
+    anyway: ``np.zeros``, ``np.full`` and ``copy`` compile an implementation per dtype
+    and shape (about 0.07 s each at the first compile)."""
     t_n = x0.shape[0]
-    return (
-        x0.copy(),
-        np.zeros(t_n, dtype=np.bool_),
-        np.zeros(t_n, dtype=np.bool_),
-        np.zeros(t_n, dtype=np.int64),
-        np.full(t_n, np.nan),
-        np.full((t_n, 6), np.nan),
-    )
+    pos = np.empty((t_n, 3))
+    converged = np.empty(t_n, dtype=np.bool_)
+    checked = np.empty(t_n, dtype=np.bool_)
+    iterations = np.empty(t_n, dtype=np.int64)
+    costs = np.empty(t_n)
+    normals = np.empty((t_n, 6))
+    for t in range(t_n):
+        for c in range(3):
+            pos[t, c] = x0[t, c]
+        converged[t] = False
+        checked[t] = False
+        iterations[t] = 0
+        costs[t] = np.nan
+        for i in range(6):
+            normals[t, i] = np.nan
+    return pos, converged, checked, iterations, costs, normals
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always", helper=True)
 def workspace(n_n):
     """The scratch arrays of a star solver kernel (``gd``, ``gauss_newton``) for ``n_n``
     padded nodes, allocated once per batch: the packed trial (``a, rd, w``), its schedule
@@ -244,7 +259,7 @@ def workspace(n_n):
     )
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always", helper=True)
 def take_point(m, x, x_new, grad, grad_new, r, r_new, e, e_new, normal, normal_new):
     """Move a star solver's state to its accepted trial point: ``x``, the half gradient,
     the ranges of the ``m`` used nodes, the residuals and the normal matrix."""
@@ -259,24 +274,29 @@ def take_point(m, x, x_new, grad, grad_new, r, r_new, e, e_new, normal, normal_n
         normal[i] = normal_new[i]
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always", helper=True)
 def finish_trial(t, m, a, x0, x, cost, normal, costs, normals, checked, runaway, rcond_min):
     """A star solver's outputs of trial ``t`` at its final ``x``: the cost, the normal
     matrix and the final checks (:func:`check`)."""
     costs[t] = cost
-    normals[t] = normal
+    for i in range(6):  # element-wise: a row assigned whole compiles numba's shape-error path
+        normals[t, i] = normal[i]
     checked[t] = check(m, a, x0[t], x, normal, runaway, rcond_min)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always", helper=True)
 def next_damping(lam, accept):
     """The Levenberg-Marquardt damping after a step trial: /10 after an accepted step (0
     below 1e-6), x10 (at least 1e-4) after a refused one."""
-    lam = lam / 10.0 if accept else max(10.0 * lam, 1e-4)
+    if accept:
+        lam = lam / 10.0
+    else:  # max(10 lam, 1e-4), as numba's max selects (no max overload to compile)
+        lam = 10.0 * lam
+        lam = 1e-4 if 1e-4 > lam else lam
     return 0.0 if lam < 1e-6 else lam
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", helper=True)
 def schedule(mask_t, slot, order, bounds):
     """Where a trial's used nodes enter its sums over nodes.
 
@@ -337,7 +357,7 @@ def schedule(mask_t, slot, order, bounds):
     bounds[3] = q
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always", helper=True)
 def _combine(acc, c, buf, row, start, m1):
     """Pairwise-sum result of accumulator row ``c`` plus the tail ``buf[row, start:m1]``."""
     res = ((acc[c, 0] + acc[c, 1]) + (acc[c, 2] + acc[c, 3])) + (
@@ -348,7 +368,7 @@ def _combine(acc, c, buf, row, start, m1):
     return 0.0 + res
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", helper=True)
 def evaluate(
     m, a, rd, w, gam, x, has_alt, alt, aw, d, r, e, grad, normal, slot, order, bounds, buf, acc
 ):
@@ -433,7 +453,7 @@ def evaluate(
     return cost
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", helper=True)
 def cost_change(
     m, w, gam, has_alt, alt, aw, x, x_new, step, d_new, r, r_new, e, e_new, slot, bounds, buf, acc
 ):
@@ -480,7 +500,7 @@ back_substitute3 = njit(cache=True, error_model="numpy", inline="always")(
 )
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", helper=True)
 def solve3(p, b0, b1, b2, damping, out):
     """``_core.solve3`` for one trial: (A + damping diag A) out = b, NaN if not SPD."""
     d1, d2, d3 = p[0], p[3], p[5]
@@ -514,7 +534,7 @@ def solve3(p, b0, b1, b2, damping, out):
     out[2] = x3 * s3
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", helper=True)
 def cholesky(low, n):
     """In-place Cholesky factor of the leading ``n`` x ``n`` block of ``low``: on entry its
     lower triangle holds a symmetric matrix, on return the factor; False (the block partly
@@ -533,13 +553,13 @@ def cholesky(low, n):
     return True
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", helper=True)
 def norm3(v0, v1, v2):
     """Euclidean norm in numpy's order (sequential sum of squares)."""
     return math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", helper=True)
 def check(m, a, x0c, x, normal, runaway, rcond_min):
     """The final checks of ``hexloc.solvers._solve._finish``: finite, not run away (farther than
     ``runaway`` times the problem's extent from the reference), identifiable."""
@@ -547,7 +567,8 @@ def check(m, a, x0c, x, normal, runaway, rcond_min):
         return False
     spread = 0.0
     for k in range(m):
-        spread = max(spread, norm3(a[k, 0], a[k, 1], a[k, 2]))
+        nk = norm3(a[k, 0], a[k, 1], a[k, 2])
+        spread = nk if nk > spread else spread  # max(spread, nk), as numba selects
     extent = spread + norm3(x0c[0], x0c[1], x0c[2]) + 1.0
     if not norm3(x[0], x[1], x[2]) <= runaway * extent:
         return False

@@ -34,7 +34,7 @@ LS, HUBER, TUKEY, FDE = 0, 1, 2, 3
 ALT_HUBER = 1.345
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always", helper=True)
 def _rho(z, loss, c):
     a = abs(z)
     if loss == HUBER:
@@ -47,7 +47,7 @@ def _rho(z, loss, c):
     return 0.5 * z * z
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always", helper=True)
 def _psi_weight(z, loss, c):
     a = abs(z)
     if loss == HUBER:
@@ -60,7 +60,7 @@ def _psi_weight(z, loss, c):
     return 1.0
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", helper=True)
 def _evaluate(x, a, pi, pj, d, w, use, has_alt, alt, aw, loss, c, grad, nrm, e):
     """Objective at ``x``; fills the IRLS gradient ``J^T W e``, the packed normal matrix
     ``J^T W J`` (robust weights at ``x``) and the residuals ``e``."""
@@ -108,7 +108,7 @@ def _evaluate(x, a, pi, pj, d, w, use, has_alt, alt, aw, loss, c, grad, nrm, e):
     return cost
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", helper=True)
 def _minimise(x, a, pi, pj, d, w, use, has_alt, alt, aw, loss, c, max_iter, xtol, lambda_max,
               grad, nrm, e, x_new, g_new, n_new, e_new, step):  # fmt: skip
     """Damped IRLS Gauss-Newton from ``x`` (updated in place). Returns (cost, converged,
@@ -177,8 +177,8 @@ def pairs_kernel(
     """
     t_n, k_n = anchors.shape[0], d.shape[1]
     pos, converged, checked, iterations, costs, normals = trial_outputs(x0)
-    row_w = np.zeros((t_n, k_n))
-    resid = np.full((t_n, k_n), np.nan)
+    row_w = np.empty((t_n, k_n))  # zeros and NaN, filled per trial (see trial_outputs)
+    resid = np.empty((t_n, k_n))
     grad = np.empty(3)
     nrm = np.empty(6)
     e = np.empty(k_n)
@@ -189,6 +189,9 @@ def pairs_kernel(
     step = np.empty(3)
     use_t = np.empty(k_n, dtype=np.bool_)
     for t in range(t_n):
+        for k in range(k_n):
+            row_w[t, k] = 0.0
+            resid[t, k] = np.nan
         a = anchors[t]
         x = pos[t]
         alt = altitude[t] if has_alt else 0.0
@@ -271,7 +274,8 @@ def pairs_kernel(
                 if use[t, k]:
                     for mm in (pi[t, k], pj[t, k]):
                         r_a = (a[mm, 0] - cx) ** 2 + (a[mm, 1] - cy) ** 2 + (a[mm, 2] - cz) ** 2
-                        spread = max(spread, math.sqrt(r_a))
+                        r_a = math.sqrt(r_a)
+                        spread = r_a if r_a > spread else spread  # max, as numba selects
             start = math.sqrt((x0[t, 0] - cx) ** 2 + (x0[t, 1] - cy) ** 2 + (x0[t, 2] - cz) ** 2)
             far = math.sqrt((x[0] - cx) ** 2 + (x[1] - cy) ** 2 + (x[2] - cz) ** 2)
             ok = far <= runaway * (spread + start + 1.0)
