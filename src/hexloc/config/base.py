@@ -12,9 +12,11 @@ documented ``<key>: <what is wrong> (got <value>)``.
 
 from __future__ import annotations
 
+import ast
 import functools
 import inspect
 import re
+import sys
 import types
 import typing
 from collections.abc import Callable, Mapping, Sequence
@@ -86,20 +88,79 @@ def _check_limits(model: type[BaseModel], data: Any) -> Any:
 
 
 class _Model(BaseModel):
-    # A string under a field is its meaning (``model_fields[name].description``), read by
-    # :func:`config_reference` and the docs' config reference page.
+    # A string under a field is its meaning (``model_fields[name].description`` once
+    # :func:`_describe` has read it from the source), read by :func:`config_reference`,
+    # the docs' config reference page and the error texts' units. Not pydantic's
+    # ``use_attribute_docstrings``: that reads the source of every model when it is
+    # defined (about 0.1 s of every run's start-up), while only the reference and an
+    # error text need the meanings.
     model_config = ConfigDict(
         extra="forbid",
         frozen=True,
         validate_default=True,
         allow_inf_nan=False,
-        use_attribute_docstrings=True,
     )
 
     @model_validator(mode="before")
     @classmethod
     def _limits(cls, data: Any) -> Any:
         return _check_limits(cls, data)
+
+
+@functools.cache
+def _class_docstrings(module: str) -> dict[str, dict[str, str]]:
+    """Per class of ``module`` (by qualified name), the string under each annotated
+    attribute of its body (what pydantic's ``use_attribute_docstrings`` reads)."""
+    try:
+        tree = ast.parse(inspect.getsource(sys.modules[module]))
+    except (KeyError, OSError, TypeError, SyntaxError):
+        return {}
+    out: dict[str, dict[str, str]] = {}
+
+    def visit(body: list[ast.stmt], prefix: str) -> None:
+        for node in body:
+            if isinstance(node, ast.ClassDef):
+                attrs: dict[str, str] = {}
+                prev: ast.stmt | None = None
+                for stmt in node.body:
+                    if (
+                        isinstance(prev, ast.AnnAssign)
+                        and isinstance(prev.target, ast.Name)
+                        and isinstance(stmt, ast.Expr)
+                        and isinstance(stmt.value, ast.Constant)
+                        and isinstance(stmt.value.value, str)
+                    ):
+                        attrs[prev.target.id] = inspect.cleandoc(stmt.value.value)
+                    prev = stmt
+                out.setdefault(prefix + node.name, attrs)
+                visit(node.body, f"{prefix}{node.name}.")
+            elif isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                visit(node.body, f"{prefix}{node.name}.<locals>.")
+
+    visit(tree.body, "")
+    return out
+
+
+_DESCRIBED: set[type[BaseModel]] = set()
+
+
+def _describe(model: type[BaseModel]) -> type[BaseModel]:
+    """``model`` with the meaning of each field that has no explicit description set from
+    the string under it in the class that declares it (a base class for an inherited
+    field); the source is read once per module."""
+    if model in _DESCRIBED:
+        return model
+    for name, info in model.model_fields.items():
+        if info.description is not None:
+            continue
+        for cls in model.__mro__:
+            if name in cls.__dict__.get("__annotations__", {}):
+                doc = _class_docstrings(cls.__module__).get(cls.__qualname__, {}).get(name)
+                if doc is not None:
+                    info.description = doc
+                break
+    _DESCRIBED.add(model)
+    return model
 
 
 _PARAM_KINDS = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
@@ -188,7 +249,7 @@ def _field_at(model: type[BaseModel], loc: Sequence[Any]) -> tuple[Any, dict[str
             continue
         if cur is None or part not in cur.model_fields:
             return None
-        field = cur.model_fields[part]
+        field = _describe(cur).model_fields[part]
         md = dict(getattr(cur, "__core_limits__", {}).get(part, {}))
         cur = _nested_model(field.annotation)
     return (field, md) if field is not None else None

@@ -10,7 +10,7 @@ from pydantic import BaseModel
 
 from hexloc._validate import Limits
 from hexloc.config.algorithms import EkfConfig, StreamConfig, TrackerConfig
-from hexloc.config.base import _UNIT_AT_END, _bounds_of, _limits_of, _nested_model
+from hexloc.config.base import _UNIT_AT_END, _bounds_of, _describe, _limits_of, _nested_model
 from hexloc.config.flight import MAX_EPOCHS, FlightConfig
 from hexloc.config.run import MAX_ROWS, ExperimentConfig, RunConfig
 from hexloc.config.scenario import MAX_COORDINATE
@@ -107,7 +107,7 @@ def config_reference() -> list[dict[str, str]]:
     def walk(model: type[BaseModel], table: str) -> None:
         core_limits = getattr(model, "__core_limits__", {})
         nested: list[tuple[type[BaseModel], str]] = []
-        for name, field in model.model_fields.items():
+        for name, field in _describe(model).model_fields.items():
             md = dict(core_limits.get(name, {}))
             allowed, unit = _bounds_of(field, md)
             meaning = " ".join((field.description or "").split())
