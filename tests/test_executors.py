@@ -150,6 +150,26 @@ def test_a_batch_across_points_gives_one_result_per_point_with_the_same_rows():
         assert r.table.equals(alone)
 
 
+def test_a_small_run_computes_in_this_process_with_the_same_rows_and_summary(
+    reference, tmp_path
+):
+    """A local executor with ``inline_small`` (the command line's) starts no workers for a
+    run of little work; the rows and the summary are those of the workers'."""
+    cfg = parse_config(tiny())
+    inline, pool = LocalExecutor(2, inline_small=True), LocalExecutor(2)
+    try:
+        a = run(cfg, tmp_path / "inline", executor=inline, summarize=summary_step)
+        assert inline._pool is None
+        b = run(cfg, tmp_path / "pool", executor=pool, summarize=summary_step)
+        assert pool._pool is not None
+    finally:
+        inline.close()
+        pool.close()
+    pd.testing.assert_frame_equal(rows(a), reference)
+    pd.testing.assert_frame_equal(rows(b), reference)
+    assert (a.root / "summary.json").read_bytes() == (b.root / "summary.json").read_bytes()
+
+
 def test_batches_keep_every_chunk_once_and_balance_load():
     cfg = parse_config(tiny(trials=400, chunk_size=10))
     tasks = plan(cfg, cfg.experiments[0])  # 2 points x 40 chunks

@@ -73,11 +73,15 @@ class Executor(WorkerPool):
 
 
 class LocalExecutor(Executor):
-    """Worker processes on this machine (in-process when ``workers == 1``)."""
+    """Worker processes on this machine (in-process when ``workers == 1``).
+
+    With ``inline_small``, the runner computes a phase of little work (a fraction of a
+    second, :data:`hexloc.experiment.runner.INLINE_COST`) and its summary in the calling
+    process, without starting the workers (what ``hexloc run`` does)."""
 
     name = "local"
 
-    def __init__(self, workers: int | None = None) -> None:
+    def __init__(self, workers: int | None = None, *, inline_small: bool = False) -> None:
         cores = os.cpu_count() or 1
         n = workers if workers is not None else cores
         if n < 1:
@@ -86,6 +90,7 @@ class LocalExecutor(Executor):
         #: compete for the same cores and each costs a start-up): the caller may say so.
         self.capped_from: int | None = n if n > cores else None
         self.n_workers = min(n, cores)
+        self.inline_small = inline_small
         self._pool: ProcessPoolExecutor | None = None
 
     def _start(self, n_tasks: int | None = None) -> ProcessPoolExecutor:
@@ -393,11 +398,12 @@ def _interrupts_ignored():
 def make_executor(
     kind: str = "local", *, workers: int | None = None, scheduler: str | None = None
 ) -> Executor:
-    """An executor by name (``local`` or ``dask``)."""
+    """An executor by name (``local`` or ``dask``; a local one computes small runs in
+    the calling process)."""
     if kind == "local":
         if scheduler:
             raise ValueError("--scheduler needs --executor dask")
-        return LocalExecutor(workers)
+        return LocalExecutor(workers, inline_small=True)
     if kind == "dask":
         return DaskExecutor(scheduler, workers)
     raise ValueError(f"--executor {kind!r} is not one of 'local', 'dask'")

@@ -340,6 +340,13 @@ BATCH_CHUNKS = 64
 BATCH_COST = 10_000
 
 
+#: Work of a phase (see :func:`_cost`: about 0.4 s on one core) up to which a run on a
+#: local executor with ``inline_small`` (the default and the command line's) computes it
+#: in this process: forking the workers and their first chunks (their pages copied on
+#: write) cost more than a second core saves on so little.
+INLINE_COST = 2 * BATCH_COST
+
+
 #: Seconds between flushes of the chunk journal to disk (``fdatasync``). The lines are
 #: written at once, so a killed run loses none; a power cut may lose this much of the
 #: latest records, whose chunks a resume then computes again.
@@ -347,8 +354,9 @@ SYNC_SECONDS = 0.5
 
 
 #: A run's last step: ``(store, config, executor) -> summary.json's content`` (the results
-#: layer's :func:`hexloc.results.summary_step`; the engine does not import that layer).
-SummaryStep = Callable[[RunStore, RunConfig, Executor], dict[str, Any]]
+#: layer's :func:`hexloc.results.summary_step`; the engine does not import that layer). The
+#: executor is None when the run computed every chunk in this process (a small run).
+SummaryStep = Callable[[RunStore, RunConfig, Executor | None], dict[str, Any]]
 
 
 #: Most chunks a run may plan (every chunk is a task in memory and a record on disk).
@@ -450,7 +458,7 @@ def run(
         Run directory; created, or continued with ``resume``. Locked for the run: a
         second process is refused.
     executor : Executor, optional
-        Default: :class:`LocalExecutor` on all cores.
+        Default: :class:`LocalExecutor` on all cores (a small run in this process).
     resume : bool
         Continue a run whose directory holds the same config; chunks already stored whole
         are skipped, missing or damaged ones computed again.
@@ -503,7 +511,7 @@ def run(
             warnings.warn(msg, RunWarning, stacklevel=3)
 
     try:
-        ex = executor or LocalExecutor()
+        ex = executor or LocalExecutor(inline_small=True)
         _warm_up(config)
         total = sum(config.trials_of(e) * len(sweep_points(config, e)) for e in config.experiments)
         done_keys: set[str] = set()
@@ -512,6 +520,7 @@ def run(
             for p in problems:
                 say(f"{p}; computing it again")
         done_trials = 0
+        inline = True  # every phase computed in this process: so is the summary
         synced = time.monotonic()
         for phase in phases:
             tasks = [t for e in phase for t in plan(config, e, empirical_tables(store, e))]
@@ -519,7 +528,12 @@ def run(
             done_trials += sum(t.spec.n_trials for t in tasks if t.key in done_keys)
             if progress:
                 progress(done_trials, total, skipped=True)
-            for results in ex.map_unordered(run_tasks, _batches(todo, ex.n_workers)):
+            if getattr(ex, "inline_small", False) and sum(map(_cost, todo)) <= INLINE_COST:
+                computed: Iterator[list[TaskResult]] = map(run_tasks, _batches(todo, 1))
+            else:
+                inline = False
+                computed = ex.map_unordered(run_tasks, _batches(todo, ex.n_workers))
+            for results in computed:
                 for res in results:
                     store.write_chunks(
                         res.keys,
@@ -539,7 +553,7 @@ def run(
                     progress(done_trials, total)
         store.sync()
         if summarize is not None:
-            summary = summarize(store, config, ex)
+            summary = summarize(store, config, None if inline else ex)
             store.write_text("summary.json", json.dumps(summary, indent=1))
         store.mark_complete()
         if store.results is not None:  # kept for the figures and report: the final header
