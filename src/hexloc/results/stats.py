@@ -64,7 +64,6 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from scipy.special import bdtr
 
 __all__ = [
     "MOMENT_COLUMNS",
@@ -382,6 +381,10 @@ def order_statistic_interval(n: int, p: float, conf: float = 0.95) -> tuple[int,
     """
     if n <= 0:
         return 0, 1
+    # Imported here: a figure worker that reads the results never needs it, and
+    # scipy.special costs it about 0.1 s to import.
+    from scipy.special import bdtr
+
     a = (1.0 - conf) / 2.0
     # The binomial CDF on a window of +-12 standard deviations around n p holds both ends.
     sd = math.sqrt(n * p * (1.0 - p))
