@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import weakref
 from typing import Annotated, Any
 
 from pydantic import Field, ValidationError, model_validator
@@ -299,8 +300,28 @@ def _set_dotted(d: dict[str, Any], key: str, value: Any) -> None:
     d[parts[-1]] = value
 
 
+#: The points of the latest expanded experiments, by the identities of the (frozen) run
+#: and experiment they come from, which the entry keeps weak references to: a run asks
+#: for them several times (its check, its chunk count, its plan, its summary, its model
+#: figures), and validating every point's scenario anew cost ``reproduce --quick`` 0.2 s.
+_POINTS: dict[tuple[int, int], tuple[weakref.ref, weakref.ref, tuple[SweepPoint, ...]]] = {}
+_POINTS_KEPT = 64
+
+
 def sweep_points(run: RunConfig, experiment: ExperimentConfig) -> list[SweepPoint]:
     """Expand an experiment's sweep (cartesian product, in key order) into points."""
+    key = (id(run), id(experiment))
+    hit = _POINTS.get(key)
+    if hit is not None and hit[0]() is run and hit[1]() is experiment:
+        return list(hit[2])
+    points = _expand(run, experiment)
+    if len(_POINTS) >= _POINTS_KEPT:
+        _POINTS.clear()
+    _POINTS[key] = (weakref.ref(run), weakref.ref(experiment), tuple(points))
+    return points
+
+
+def _expand(run: RunConfig, experiment: ExperimentConfig) -> list[SweepPoint]:
     base = run.scenario.model_dump()
     for k, v in experiment.scenario.items():
         _set_dotted(base, k, v)
