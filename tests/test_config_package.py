@@ -101,3 +101,32 @@ def test_rows_carry_the_row_constants_of_their_scenario() -> None:
         assert set(table.column(column).to_pylist()) == {value}, column
     axes = {key: None for key in ROW_SCENARIO_COLUMNS.values()}
     assert axis_columns(sc, axes) == {}
+
+
+def test_field_meanings_are_read_from_the_source_when_asked() -> None:
+    """The string under a field is its meaning, read on demand (not when the model is
+    defined): an inherited field keeps its base's, a field declared again without one has
+    none, and an explicit description stands."""
+    from pydantic import Field
+
+    from hexloc.config.base import _describe, _Model
+    from hexloc.config.scenario import ScenarioConfig
+
+    class Base(_Model):
+        x: float = 1.0
+        """Meaning of x [m]."""
+        y: int = 2
+        """Meaning of y."""
+
+    class Child(Base):
+        z: float = Field(0.0, description="Given.")
+        """Not this."""
+        y: int = 3
+
+    assert Child.model_fields["x"].description is None  # nothing read at definition
+    fields = _describe(Child).model_fields
+    assert fields["x"].description == "Meaning of x [m]."
+    assert fields["y"].description is None
+    assert fields["z"].description == "Given."
+    assert _describe(Base).model_fields["y"].description == "Meaning of y."
+    assert _describe(ScenarioConfig).model_fields["h_uav"].description
