@@ -36,11 +36,19 @@ def _paired_noise(
     a: tuple[str, int | None],
     b: tuple[str, int | None],
     by: list[str],
+    *,
+    by_n_a: bool = False,
 ) -> dict[tuple, tuple[float | None, float | None, Interval, int]]:
     """Paired comparisons of selector ``a`` minus ``b`` (name, fixed N or None for any)
     in ``paired`` (already one experiment, variant and delta_los range), pooled over the
     sweep points of each ``by`` value: ``{by values: (RMSE half-width [m], MSE
-    difference [m^2], its 95 % interval, paired trials)}``."""
+    difference [m^2], its 95 % interval, paired trials)}``.
+
+    ``by_n_a``: key by ``a``'s fixed N too, ``(N, *by values)``, so one call answers
+    every N of ``a`` (C1 compares each (h, R)'s best N with the largest; one pass over
+    ``paired`` instead of one per (h, R)). Each key pools exactly the rows, in the same
+    order, that a call with that N would, so the sums are the same to the last bit.
+    """
     if paired is None or paired.empty:
         return {}
 
@@ -54,21 +62,22 @@ def _paired_noise(
         (paired["solver_a"] == paired["solver_b"]) & (paired["weights_a"] == paired["weights_b"])
     ]
     fwd = same[side(same, "a", a) & side(same, "b", b)]
-    rev = same[side(same, "a", b) & side(same, "b", a)].rename(columns={"sa": "sb", "sb": "sa"})
+    # The reversed rows swap their sides whole, so ``n_fixed_a`` is ``a``'s N in both.
+    swap = {"sa": "sb", "sb": "sa", "n_fixed_a": "n_fixed_b", "n_fixed_b": "n_fixed_a"}
+    rev = same[side(same, "a", b) & side(same, "b", a)].rename(columns=swap)
     both = pd.concat([fwd, rev])
     if both.empty:
         return {}
-    pooled = both.groupby(by)[stats.PAIRED_COLUMNS].sum().reset_index()
+    keys = ["n_fixed_a", *by] if by_n_a else list(by)
+    pooled = both.groupby(keys)[stats.PAIRED_COLUMNS].sum().reset_index()
     st = stats.paired_finalize(pooled)
     out = {}
-    for r in st.itertuples(index=False):
-        k = tuple(float(getattr(r, c)) for c in by)
-        out[k] = (
-            _f(r.rmse_diff_half),
-            _f(r.mse_diff),
-            _ci(r.mse_diff_lo, r.mse_diff_hi),
-            int(r.n_pair),
-        )
+    keyed = zip(*(st[c].to_numpy() for c in keys), strict=True)
+    names = ("rmse_diff_half", "mse_diff", "mse_diff_lo", "mse_diff_hi", "n_pair")
+    values = zip(*(st[c].to_numpy() for c in names), strict=True)
+    for k, (half, d, lo, hi, n) in zip(keyed, values, strict=True):
+        k = (int(k[0]), *map(float, k[1:])) if by_n_a else tuple(map(float, k))
+        out[k] = (_f(half), _f(d), _ci(lo, hi), int(n))
     return out
 
 
@@ -95,6 +104,15 @@ def _best_fixed(fixed: pd.DataFrame) -> pd.DataFrame:
     return ok.loc[idx].sort_values(["h_uav", "spacing"])
 
 
+def _by_hr(df: pd.DataFrame) -> dict[tuple[float, float], Any]:
+    """The rows of ``df`` as named tuples keyed by (h, R), the first where several share
+    one: a lookup per (h, R) instead of a boolean filter of the frame."""
+    out: dict[tuple[float, float], Any] = {}
+    for r in df.itertuples():
+        out.setdefault((r.h_uav, r.spacing), r)
+    return out
+
+
 def _hr(h: float, r: float) -> str:
     return f"(h={h:g}, R={r:g})"
 
@@ -105,18 +123,19 @@ def _c1(fixed: pd.DataFrame, paired: pd.DataFrame | None = None) -> Claim:
     n_lo, n_hi = int(fixed["n_fixed"].min()), int(fixed["n_fixed"].max())
     if n_hi - n_lo < 2:
         return _not_evaluated("C1", f"fixed N only {n_lo}..{n_hi}: no interior N")
+    at_max = _by_hr(fixed[fixed["n_fixed"] == n_hi])
+    # Every fixed N against the largest, keyed by (N, h, R): one pass for all (h, R).
+    pn = _paired_noise(
+        paired, ("fixed", None), ("fixed", n_hi), ["h_uav", "spacing"], by_n_a=True
+    )
     per = []
     for b in _best_fixed(fixed).itertuples():
-        here = fixed[(fixed["h_uav"] == b.h_uav) & (fixed["spacing"] == b.spacing)]
-        at_hi = here[here["n_fixed"] == n_hi]
-        r_hi = float(at_hi["rmse"].iloc[0]) if len(at_hi) else math.nan
+        at_hi = at_max.get((b.h_uav, b.spacing))
+        r_hi = math.nan if at_hi is None else float(at_hi.rmse)
         noise = (
-            _noise(b.rmse_lo, b.rmse_hi, at_hi["rmse_lo"].iloc[0], at_hi["rmse_hi"].iloc[0])
-            if len(at_hi)
-            else None
+            None if at_hi is None else _noise(b.rmse_lo, b.rmse_hi, at_hi.rmse_lo, at_hi.rmse_hi)
         )
-        pn = _paired_noise(paired, ("fixed", int(b.n_fixed)), ("fixed", n_hi), ["h_uav", "spacing"])
-        p = pn.get((float(b.h_uav), float(b.spacing)))
+        p = pn.get((int(b.n_fixed), float(b.h_uav), float(b.spacing)))
         if p is not None:
             noise = p[0]
         per.append(
@@ -171,13 +190,12 @@ def _c2(fixed: pd.DataFrame) -> Claim:
     lo, hi = (20.0, 30.0) if {20.0, 30.0} <= set(hs) else (hs[0], hs[-1])
     if lo == hi:
         return _not_evaluated("C2", "only one height in the rows")
+    at = _by_hr(best)
     per = []
     for r in sorted(best["spacing"].unique()):
-        a = best[(best["h_uav"] == lo) & (best["spacing"] == r)]
-        b = best[(best["h_uav"] == hi) & (best["spacing"] == r)]
-        if a.empty or b.empty:
+        a, b = at.get((lo, r)), at.get((hi, r))
+        if a is None or b is None:
             continue
-        a, b = a.iloc[0], b.iloc[0]
         per.append(
             ct.HeightComparison(
                 spacing=float(r),
@@ -231,15 +249,11 @@ def _c3(st: pd.DataFrame, paired: pd.DataFrame | None = None) -> Claim:
     pn = _paired_noise(paired, ("alg1", None), ("fixed", n_hi), ["h_uav", "spacing"])
     per: list[ct.Alg1VsLargestN] = []
     excluded: list[ct.Alg1VsLargestN] = []
+    at_max = _by_hr(fixed[fixed["n_fixed"] == n_hi])
     for a in alg.sort_values(["h_uav", "spacing"]).itertuples():
-        f = fixed[
-            (fixed["h_uav"] == a.h_uav)
-            & (fixed["spacing"] == a.spacing)
-            & (fixed["n_fixed"] == n_hi)
-        ]
-        if f.empty:
+        f = at_max.get((a.h_uav, a.spacing))
+        if f is None:
             continue
-        f = f.iloc[0]
         p = pn.get((float(a.h_uav), float(a.spacing)))
         rec = ct.Alg1VsLargestN(
             h_uav=float(a.h_uav),
