@@ -38,6 +38,7 @@ variant, calls them, and repeats the claims per variant (:func:`robustness`).
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -66,7 +67,7 @@ from hexloc.results.claim_types import (
     verdict,
 )
 from hexloc.results.claims_optimum import Optimum, WeightingBest, optimum_under_weighting
-from hexloc.results.claims_paper import _c1, _c2, _c3, _c4, _not_evaluated
+from hexloc.results.claims_paper import _best_fixed, _c1, _c2, _c3, _c4, _not_evaluated
 
 __all__ = [
     "CLAIM_STATEMENTS",
@@ -99,6 +100,11 @@ __all__ = [
 ]
 
 # -- evaluation ------------------------------------------------------------------------
+
+#: The moments' variant columns, and the paired sums' column for each (their ``a`` side;
+#: the pairs compared have the same solver and weights on both sides).
+_VARIANT = ("solver", "weights", "measurement")
+_PAIRED_VARIANT = {"solver_a": "solver", "weights_a": "weights", "measurement": "measurement"}
 
 
 def moments_of_rows(rows: pd.DataFrame) -> pd.DataFrame:
@@ -146,38 +152,93 @@ def compute_claims(
     strictly between the smallest and the largest fixed N present. Groups of other sweep
     axes of the same (h, R) are pooled.
     """
-    sel = moments
-    for col, val in (("solver", solver), ("weights", weights), ("measurement", measurement)):
-        if col in sel:
-            sel = sel[sel[col] == val]
-    p1 = p2 = None
+    sel = _only(moments, (("solver", solver), ("weights", weights), ("measurement", measurement)))
+    pv = None
     if paired is not None and not paired.empty:
-        pv = paired
-        for col, val in (
-            ("solver_a", solver),
-            ("weights_a", weights),
-            ("measurement", measurement),
-        ):
-            if col in pv:
-                pv = pv[pv[col] == val]
-        p1 = _at_zero(pv[pv["experiment"] == setup1])
-        p2 = pv[pv["experiment"] == setup2]
-    m1 = _at_zero(sel[sel["experiment"] == setup1])
-    stats1 = stats.pool(m1, ["h_uav", "spacing", "selector", "n_fixed"])
-    fixed = stats1[stats1["selector"] == "fixed"]
-    claims = [_c1(fixed, p1), _c2(fixed), _c3(stats1, p1)]
-    if setup2 is None:
-        claims.append(
-            _not_evaluated(
-                "C4", f"no setup-2 rows (empirical N under a delta_los sweep) for {measurement}"
+        pv = _only(paired, (("solver_a", solver), ("weights_a", weights), ("measurement", measurement)))
+    return _Pooled(sel, pv).claims(solver, weights, measurement, setup1, setup2)
+
+
+def _only(df: pd.DataFrame, values: Sequence[tuple[str, str]]) -> pd.DataFrame:
+    """The rows of ``df`` with each of ``values``' columns that it has at its value."""
+    for col, val in values:
+        if col in df:
+            df = df[df[col] == val]
+    return df
+
+
+def _split(df: pd.DataFrame, keys: list[str]) -> dict[tuple, pd.DataFrame]:
+    """The rows of ``df`` per value of ``keys``, each part in ``df``'s row order."""
+    if df.empty:
+        return {}
+    return dict(iter(df.groupby(keys, sort=False)))
+
+
+class _Pooled:
+    """What the claims compare, for every variant in ``moments`` and ``paired``, pooled and
+    split by variant and experiment once.
+
+    :func:`robustness` evaluates the claims for each (measurement, solver, weights):
+    filtering and pooling the frames again per variant cost more than the claims
+    themselves. Pooling with the variant and experiment as extra group keys sums the same
+    rows in the same order for every group, so each statistic is the same to the last bit
+    as from the variant's rows alone.
+    """
+
+    def __init__(self, moments: pd.DataFrame, paired: pd.DataFrame | None) -> None:
+        self._moments = moments
+        self._by = [c for c in _VARIANT if c in moments]
+        keys = [*self._by, "experiment"]
+        # The (variant, experiment) with any rows: C4 says so when setup 2 has none.
+        self._present = set(zip(*(moments[k].tolist() for k in keys), strict=True))
+        zero = stats.pool(_at_zero(moments), [*keys, "h_uav", "spacing", "selector", "n_fixed"])
+        self._empty1 = zero.iloc[:0]
+        self._setup1 = _split(zero, keys)
+        self._pby = [c for c in _PAIRED_VARIANT if c in paired] if paired is not None else []
+        self._paired = None if paired is None else _split(paired, [*self._pby, "experiment"])
+
+    @functools.cached_property
+    def _setup2(self) -> tuple[dict[tuple, pd.DataFrame], pd.DataFrame]:
+        """C4's groups per (variant, experiment), and the empty frame for one without."""
+        # Pooled only when C4 is evaluated: setup 1 alone needs no delta_los sweep.
+        m = self._moments
+        two = m[m["selector"].isin(["alg1", "empirical"])]
+        keys = [*self._by, "experiment"]
+        st = stats.pool(two, [*keys, "h_uav", "spacing", "delta_los", "selector"])
+        return _split(st, keys), st.iloc[:0]
+
+    def claims(
+        self, solver: str, weights: str, measurement: str, setup1: str, setup2: str | None
+    ) -> list[Claim]:
+        """C1-C4 of one variant (as :func:`compute_claims`)."""
+        val = {"solver": solver, "weights": weights, "measurement": measurement}
+        key = tuple(val[c] for c in self._by)
+        pkey = tuple(val[_PAIRED_VARIANT[c]] for c in self._pby)
+        p1 = p2 = None
+        if self._paired is not None:
+            p1 = self._paired.get((*pkey, setup1))
+            p1 = None if p1 is None else _at_zero(p1)
+            p2 = self._paired.get((*pkey, setup2))
+        stats1 = self._setup1.get((*key, setup1), self._empty1)
+        fixed = stats1[stats1["selector"] == "fixed"]
+        best = _best_fixed(fixed) if not fixed.empty else fixed
+        claims = [_c1(fixed, p1, best), _c2(fixed, best), _c3(stats1, p1)]
+        if setup2 is None:
+            claims.append(
+                _not_evaluated(
+                    "C4", f"no setup-2 rows (empirical N under a delta_los sweep) for {measurement}"
+                )
             )
-        )
-    else:
-        claims.append(_c4(sel[sel["experiment"] == setup2], setup2, p2))
-    what = f"{solver}/{weights}, {measurement}"
-    return [
-        Claim(c.id, c.supported, c.evaluated, c.summary, what, c.evidence, c.counts) for c in claims
-    ]
+        elif (*key, setup2) not in self._present:
+            claims.append(_c4(None, setup2))
+        else:
+            parts, empty = self._setup2
+            claims.append(_c4(parts.get((*key, setup2), empty), setup2, p2))
+        what = f"{solver}/{weights}, {measurement}"
+        return [
+            Claim(c.id, c.supported, c.evaluated, c.summary, what, c.evidence, c.counts)
+            for c in claims
+        ]
 
 
 # -- robustness ------------------------------------------------------------------------
@@ -285,16 +346,9 @@ def robustness(moments: pd.DataFrame, paired: pd.DataFrame | None = None) -> Rob
     """The claims re-evaluated for every measurement model and solver/weights present
     (``paired``: as for :func:`compute_claims`)."""
     variants = []
+    pooled = _Pooled(moments, None if paired is None or paired.empty else paired)
     for v in roles(moments):
-        claims = compute_claims(
-            moments,
-            solver=v.solver,
-            weights=v.weights,
-            measurement=v.measurement,
-            setup1=v.setup1,
-            setup2=v.setup2,
-            paired=paired,
-        )
+        claims = pooled.claims(v.solver, v.weights, v.measurement, v.setup1, v.setup2)
         variants.append(
             Variant(v.measurement, v.solver, v.weights, v.setup1, v.setup2, tuple(claims))
         )

@@ -51,25 +51,43 @@ def _paired_noise(
     """
     if paired is None or paired.empty:
         return {}
+    # The masks on numpy arrays and one small frame to pool: the same rows, in the same
+    # order, as filtering and concatenating the frame, at a fraction of pandas' per-call
+    # cost (the claims make about twenty of these calls per report).
+    same = (
+        (paired["solver_a"] == paired["solver_b"]) & (paired["weights_a"] == paired["weights_b"])
+    ).to_numpy(dtype=bool, na_value=False)
+    col = {
+        c: paired[c].to_numpy() for c in ("selector_a", "selector_b", "n_fixed_a", "n_fixed_b")
+    }
 
-    def side(df: pd.DataFrame, s: str, sel: tuple[str, int | None]) -> pd.Series:
-        ok = df[f"selector_{s}"] == sel[0]
+    def side(s: str, sel: tuple[str, int | None]) -> np.ndarray:
+        ok = col[f"selector_{s}"] == sel[0]
         if sel[1] is not None:
-            ok &= df[f"n_fixed_{s}"] == sel[1]
+            ok &= col[f"n_fixed_{s}"] == sel[1]
         return ok
 
-    same = paired[
-        (paired["solver_a"] == paired["solver_b"]) & (paired["weights_a"] == paired["weights_b"])
-    ]
-    fwd = same[side(same, "a", a) & side(same, "b", b)]
-    # The reversed rows swap their sides whole, so ``n_fixed_a`` is ``a``'s N in both.
-    swap = {"sa": "sb", "sb": "sa", "n_fixed_a": "n_fixed_b", "n_fixed_b": "n_fixed_a"}
-    rev = same[side(same, "a", b) & side(same, "b", a)].rename(columns=swap)
-    both = pd.concat([fwd, rev])
-    if both.empty:
+    fwd = np.flatnonzero(same & side("a", a) & side("b", b))
+    rev = np.flatnonzero(same & side("a", b) & side("b", a))
+    if not fwd.size and not rev.size:
         return {}
+    rows = np.concatenate([fwd, rev])
+
+    def both(c_fwd: str, c_rev: str) -> np.ndarray:
+        # A reversed row has its sides swapped: its ``b`` values are ``a``'s.
+        return np.concatenate([paired[c_fwd].to_numpy()[fwd], paired[c_rev].to_numpy()[rev]])
+
     keys = ["n_fixed_a", *by] if by_n_a else list(by)
-    pooled = both.groupby(keys)[stats.PAIRED_COLUMNS].sum().reset_index()
+    frame = {k: paired[k].to_numpy()[rows] for k in by}
+    if by_n_a:
+        frame["n_fixed_a"] = both("n_fixed_a", "n_fixed_b")
+    frame |= {
+        "n_pair": paired["n_pair"].to_numpy()[rows],
+        "sa": both("sa", "sb"),
+        "sb": both("sb", "sa"),
+        "dd": paired["dd"].to_numpy()[rows],
+    }
+    pooled = pd.DataFrame(frame).groupby(keys)[stats.PAIRED_COLUMNS].sum().reset_index()
     st = stats.paired_finalize(pooled)
     out = {}
     keyed = zip(*(st[c].to_numpy() for c in keys), strict=True)
@@ -117,7 +135,9 @@ def _hr(h: float, r: float) -> str:
     return f"(h={h:g}, R={r:g})"
 
 
-def _c1(fixed: pd.DataFrame, paired: pd.DataFrame | None = None) -> Claim:
+def _c1(
+    fixed: pd.DataFrame, paired: pd.DataFrame | None = None, best: pd.DataFrame | None = None
+) -> Claim:
     if fixed.empty:
         return _not_evaluated("C1", "no fixed-N rows at delta_los = 0")
     n_lo, n_hi = int(fixed["n_fixed"].min()), int(fixed["n_fixed"].max())
@@ -129,7 +149,7 @@ def _c1(fixed: pd.DataFrame, paired: pd.DataFrame | None = None) -> Claim:
         paired, ("fixed", None), ("fixed", n_hi), ["h_uav", "spacing"], by_n_a=True
     )
     per = []
-    for b in _best_fixed(fixed).itertuples():
+    for b in _best_fixed(fixed).itertuples() if best is None else best.itertuples():
         at_hi = at_max.get((b.h_uav, b.spacing))
         r_hi = math.nan if at_hi is None else float(at_hi.rmse)
         noise = (
@@ -182,10 +202,10 @@ def _c1(fixed: pd.DataFrame, paired: pd.DataFrame | None = None) -> Claim:
     return Claim("C1", ok, True, text, evidence=ev, counts=_counts(fixed))
 
 
-def _c2(fixed: pd.DataFrame) -> Claim:
+def _c2(fixed: pd.DataFrame, best: pd.DataFrame | None = None) -> Claim:
     if fixed.empty:
         return _not_evaluated("C2", "no fixed-N rows at delta_los = 0")
-    best = _best_fixed(fixed)
+    best = _best_fixed(fixed) if best is None else best
     hs = sorted(best["h_uav"].unique())
     lo, hi = (20.0, 30.0) if {20.0, 30.0} <= set(hs) else (hs[0], hs[-1])
     if lo == hi:
@@ -304,11 +324,11 @@ def _c3(st: pd.DataFrame, paired: pd.DataFrame | None = None) -> Claim:
     return Claim("C3", ok, True, text, evidence=ev, counts=_counts(alg))
 
 
-def _c4(m2: pd.DataFrame, name: str, paired: pd.DataFrame | None = None) -> Claim:
-    if m2.empty:
+def _c4(st: pd.DataFrame | None, name: str, paired: pd.DataFrame | None = None) -> Claim:
+    """C4 from the ``alg1`` and ``empirical`` groups of one experiment pooled per (h, R,
+    delta_los, selector), or None when the experiment has no rows of this variant."""
+    if st is None:
         return _not_evaluated("C4", f"no rows of experiment {name!r} for this variant")
-    keys = ["h_uav", "spacing", "delta_los", "selector"]
-    st = stats.pool(m2[m2["selector"].isin(["alg1", "empirical"])], keys)
     if set(st["selector"]) != {"alg1", "empirical"}:
         return _not_evaluated("C4", f"{name!r} lacks alg1 or empirical rows")
     wide = st.pivot_table(
