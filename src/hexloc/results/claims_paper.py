@@ -10,7 +10,8 @@ share their trials (see :mod:`hexloc.results.claims`).
 from __future__ import annotations
 
 import math
-from typing import Any
+from collections.abc import Iterable
+from typing import Any, NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -122,11 +123,30 @@ def _best_fixed(fixed: pd.DataFrame) -> pd.DataFrame:
     return ok.loc[idx].sort_values(["h_uav", "spacing"])
 
 
-def _by_hr(df: pd.DataFrame) -> dict[tuple[float, float], Any]:
-    """The rows of ``df`` as named tuples keyed by (h, R), the first where several share
-    one: a lookup per (h, R) instead of a boolean filter of the frame."""
-    out: dict[tuple[float, float], Any] = {}
-    for r in df.itertuples():
+class _Row(NamedTuple):
+    """The pooled statistics of one group that the claims read. [m]"""
+
+    h_uav: float
+    spacing: float
+    n_fixed: int
+    rmse: float
+    rmse_lo: float
+    rmse_hi: float
+    mean_n: float
+    nonfinite: int
+
+
+def _rows(df: pd.DataFrame) -> list[_Row]:
+    """The rows of pooled statistics ``df``, Python scalars as ``itertuples`` gives them
+    (which would convert the ~40 columns no claim reads, too)."""
+    return [_Row(*v) for v in zip(*(df[c].tolist() for c in _Row._fields), strict=True)]
+
+
+def _by_hr(rows: Iterable[_Row]) -> dict[tuple[float, float], _Row]:
+    """``rows`` keyed by (h, R), the first where several share one: a lookup per (h, R)
+    instead of a boolean filter of the frame."""
+    out: dict[tuple[float, float], _Row] = {}
+    for r in rows:
         out.setdefault((r.h_uav, r.spacing), r)
     return out
 
@@ -143,13 +163,13 @@ def _c1(
     n_lo, n_hi = int(fixed["n_fixed"].min()), int(fixed["n_fixed"].max())
     if n_hi - n_lo < 2:
         return _not_evaluated("C1", f"fixed N only {n_lo}..{n_hi}: no interior N")
-    at_max = _by_hr(fixed[fixed["n_fixed"] == n_hi])
+    at_max = _by_hr(r for r in _rows(fixed) if r.n_fixed == n_hi)
     # Every fixed N against the largest, keyed by (N, h, R): one pass for all (h, R).
     pn = _paired_noise(
         paired, ("fixed", None), ("fixed", n_hi), ["h_uav", "spacing"], by_n_a=True
     )
     per = []
-    for b in _best_fixed(fixed).itertuples() if best is None else best.itertuples():
+    for b in _rows(_best_fixed(fixed) if best is None else best):
         at_hi = at_max.get((b.h_uav, b.spacing))
         r_hi = math.nan if at_hi is None else float(at_hi.rmse)
         noise = (
@@ -210,7 +230,7 @@ def _c2(fixed: pd.DataFrame, best: pd.DataFrame | None = None) -> Claim:
     lo, hi = (20.0, 30.0) if {20.0, 30.0} <= set(hs) else (hs[0], hs[-1])
     if lo == hi:
         return _not_evaluated("C2", "only one height in the rows")
-    at = _by_hr(best)
+    at = _by_hr(_rows(best))
     per = []
     for r in sorted(best["spacing"].unique()):
         a, b = at.get((lo, r)), at.get((hi, r))
@@ -269,8 +289,8 @@ def _c3(st: pd.DataFrame, paired: pd.DataFrame | None = None) -> Claim:
     pn = _paired_noise(paired, ("alg1", None), ("fixed", n_hi), ["h_uav", "spacing"])
     per: list[ct.Alg1VsLargestN] = []
     excluded: list[ct.Alg1VsLargestN] = []
-    at_max = _by_hr(fixed[fixed["n_fixed"] == n_hi])
-    for a in alg.sort_values(["h_uav", "spacing"]).itertuples():
+    at_max = _by_hr(r for r in _rows(fixed) if r.n_fixed == n_hi)
+    for a in _rows(alg.sort_values(["h_uav", "spacing"])):
         f = at_max.get((a.h_uav, a.spacing))
         if f is None:
             continue
