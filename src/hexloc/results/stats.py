@@ -251,10 +251,12 @@ def finalize(m: pd.DataFrame) -> pd.DataFrame:
     See the module docstring for each statistic. Empty groups give NaN.
     """
     keys = [c for c in m.columns if c not in MOMENT_COLUMNS]
-    out = m[keys].copy()
     g = {k: m[k].to_numpy(dtype=float) for k in MOMENT_COLUMNS}
     n = g["n_ok"]
     trials = g["trials"]
+    # The columns are collected and joined to the keys once: assigning ~20 columns one by
+    # one into a frame cost more than computing them (the claims pool a dozen times).
+    out: dict[str, np.ndarray] = {}
     out["trials"] = trials.astype(int)
     out["nonfinite"] = (trials - n).astype(int)
     out["failed"] = out["nonfinite"]
@@ -288,7 +290,15 @@ def finalize(m: pd.DataFrame) -> pd.DataFrame:
     out["ratio"] = ratio
     out["ratio_lo"] = ratio * np.exp(-hl)
     out["ratio_hi"] = ratio * np.exp(hl)
-    return out.reset_index(drop=True)
+    return _joined(m[keys], out)
+
+
+def _joined(front: pd.DataFrame, cols: dict[str, np.ndarray]) -> pd.DataFrame:
+    """``front`` (index dropped) followed by ``cols`` (copied: two names of one array stay
+    two columns), in one frame."""
+    out = front.reset_index(drop=True)
+    new = pd.DataFrame(cols, index=out.index)
+    return pd.concat([out, new], axis=1) if len(out.columns) else new
 
 
 def rmse_summary(rows: pd.DataFrame, keys: Sequence[str]) -> pd.DataFrame:
@@ -347,10 +357,10 @@ def paired_finalize(p: pd.DataFrame) -> pd.DataFrame:
     """Paired statistics (module docstring) from :data:`PAIRED_COLUMNS` sums; the other
     columns are kept in front. ``mse_*`` [m^2], ``rmse_*`` [m]."""
     keys = [c for c in p.columns if c not in PAIRED_COLUMNS]
-    out = p[keys].copy()
     n = p["n_pair"].to_numpy(dtype=float)
     sa = p["sa"].to_numpy(dtype=float)
     sb = p["sb"].to_numpy(dtype=float)
+    out: dict[str, np.ndarray] = {}
     with np.errstate(divide="ignore", invalid="ignore"):
         d, half = _mean_half(sa - sb, p["dd"].to_numpy(dtype=float), n)
         ra = np.sqrt(np.where(n > 0, sa / n, np.nan))
@@ -363,7 +373,7 @@ def paired_finalize(p: pd.DataFrame) -> pd.DataFrame:
         out["rmse_b"] = rb
         out["rmse_diff"] = ra - rb
         out["rmse_diff_half"] = half / (ra + rb)
-    return out.reset_index(drop=True)
+    return _joined(p[keys], out)
 
 
 # -- order statistics ------------------------------------------------------------------
