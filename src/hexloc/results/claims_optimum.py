@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -68,34 +69,48 @@ def optimum_under_weighting(moments: pd.DataFrame) -> list[Optimum]:
         return []
     keys = ["experiment", "measurement", "h_uav", "spacing", "solver", "weights", "n_fixed"]
     st = stats.pool(fx, keys)
+    # Plain lists and row numbers instead of a frame per (h, R) and per solver/weights: st
+    # is sorted by ``keys``, so each (experiment, measurement, h, R) and each solver/weights
+    # in it are runs of rows in that order, N rising (as groupby and sort_values gave them).
+    col = {c: st[c].tolist() for c in (*keys, "rmse", "ratio", "crlb_rms", "crlb_lo", "crlb_hi")}
+    groups: dict[tuple, list[int]] = {}
+    for i, k in enumerate(zip(*(col[c] for c in keys[:4]), strict=True)):
+        if not any(pd.isna(v) for v in k):  # groupby leaves a null key out
+            groups.setdefault(k, []).append(i)
+    n_of, rmse = col["n_fixed"], col["rmse"]
     out = []
-    for (exp, m, h, r), g in st.groupby(["experiment", "measurement", "h_uav", "spacing"]):
-        first = g[(g["solver"] == g["solver"].iloc[0]) & (g["weights"] == g["weights"].iloc[0])]
-        first = first.sort_values("n_fixed")
-        ns = first["n_fixed"].to_numpy(dtype=int)
-        crlb = first["crlb_rms"].to_numpy()
-        half = (first["crlb_hi"] - first["crlb_lo"]).to_numpy() / 2
+    for (exp, m, h, r), rows in groups.items():
+        s0, w0 = col["solver"][rows[0]], col["weights"][rows[0]]
+        first = [i for i in rows if col["solver"][i] == s0 and col["weights"][i] == w0]
+        ns = np.array([n_of[i] for i in first], dtype=int)
+        crlb = np.array([col["crlb_rms"][i] for i in first], dtype=float)
+        hi = np.array([col["crlb_hi"][i] for i in first], dtype=float)
+        half = (hi - np.array([col["crlb_lo"][i] for i in first], dtype=float)) / 2
         rises = np.diff(crlb) > np.sqrt(half[1:] ** 2 + half[:-1] ** 2)
+        by_sw: dict[tuple, list[int]] = {}
+        for i in rows:
+            sw = (col["solver"][i], col["weights"][i])
+            if not any(pd.isna(v) for v in sw):
+                by_sw.setdefault(sw, []).append(i)
         best = []
-        groups = sorted(g.groupby(["solver", "weights"]), key=lambda t: t[0] != ("gd", "equal"))
-        for (s, w), gg in groups:
-            gg = gg[np.isfinite(gg["rmse"])]
-            if gg.empty:
+        for (s, w), sw_rows in sorted(by_sw.items(), key=lambda t: t[0] != ("gd", "equal")):
+            ok = [i for i in sw_rows if math.isfinite(rmse[i])]
+            if not ok:
                 continue
-            b = gg.loc[gg["rmse"].idxmin()]
-            nb = int(b["n_fixed"])
-            c_at = first.loc[first["n_fixed"] == nb, "crlb_rms"]
-            top = gg.loc[gg["n_fixed"].idxmax()]
+            # min and max keep the first of equal values, as idxmin and idxmax do.
+            b = min(ok, key=lambda i: rmse[i])
+            nb = int(n_of[b])
+            c_at = [col["crlb_rms"][i] for i in first if n_of[i] == nb]
             best.append(
                 WeightingBest(
                     solver=s,
                     weights=w,
                     best_n=nb,
-                    rmse_best=_f(b["rmse"]),
-                    crlb_at_best_n=_f(c_at.iloc[0]) if len(c_at) else None,
+                    rmse_best=_f(rmse[b]),
+                    crlb_at_best_n=_f(c_at[0]) if c_at else None,
                     interior=bool(ns[0] < nb < ns[-1]),
-                    ratio_at_n_max=_f(top["ratio"]),
-                    ratio_at_n_min=_f(gg.loc[gg["n_fixed"].idxmin(), "ratio"]),
+                    ratio_at_n_max=_f(col["ratio"][max(ok, key=lambda i: n_of[i])]),
+                    ratio_at_n_min=_f(col["ratio"][min(ok, key=lambda i: n_of[i])]),
                 )
             )
         out.append(
