@@ -58,9 +58,7 @@ def _paired_noise(
     same = (
         (paired["solver_a"] == paired["solver_b"]) & (paired["weights_a"] == paired["weights_b"])
     ).to_numpy(dtype=bool, na_value=False)
-    col = {
-        c: paired[c].to_numpy() for c in ("selector_a", "selector_b", "n_fixed_a", "n_fixed_b")
-    }
+    col = {c: paired[c].to_numpy() for c in ("selector_a", "selector_b", "n_fixed_a", "n_fixed_b")}
 
     def side(s: str, sel: tuple[str, int | None]) -> np.ndarray:
         ok = col[f"selector_{s}"] == sel[0]
@@ -165,9 +163,7 @@ def _c1(
         return _not_evaluated("C1", f"fixed N only {n_lo}..{n_hi}: no interior N")
     at_max = _by_hr(r for r in _rows(fixed) if r.n_fixed == n_hi)
     # Every fixed N against the largest, keyed by (N, h, R): one pass for all (h, R).
-    pn = _paired_noise(
-        paired, ("fixed", None), ("fixed", n_hi), ["h_uav", "spacing"], by_n_a=True
-    )
+    pn = _paired_noise(paired, ("fixed", None), ("fixed", n_hi), ["h_uav", "spacing"], by_n_a=True)
     per = []
     for b in _rows(_best_fixed(fixed) if best is None else best):
         at_hi = at_max.get((b.h_uav, b.spacing))
