@@ -400,18 +400,16 @@ class PaperSection:
 
 def paper_section(res: RunResults) -> PaperSection:
     """Claims, robustness and the optimum in N, from the run's group moments."""
-    from hexloc.results.claims import compute_claims, optimum_under_weighting, robustness, roles
+    from hexloc.results.claims import optimum_under_weighting, paper_claims, roles
 
     m = res.moments
     names = [e.name for e in res.config.experiments]
-    crb = [v for v in roles(m) if v.measurement == "crb"]
+    variants = roles(m)
+    crb = [v for v in variants if v.measurement == "crb"]
     s1 = "setup1" if "setup1" in names else (crb[0].setup1 if crb else "setup1")
     s2 = "setup2" if "setup2" in names else (crb[0].setup2 if crb else None)
-    return PaperSection(
-        compute_claims(m, setup1=s1, setup2=s2, paired=res.paired),
-        robustness(m, res.paired),
-        optimum_under_weighting(m),
-    )
+    claims, robustness = paper_claims(m, res.paired, setup1=s1, setup2=s2, variants=variants)
+    return PaperSection(claims, robustness, optimum_under_weighting(m))
 
 
 def paper_text(res: RunResults, paper: PaperSection) -> tuple[list[str], list[str]]:

@@ -94,6 +94,7 @@ __all__ = [
     "deciding_margin",
     "moments_of_rows",
     "optimum_under_weighting",
+    "paper_claims",
     "robustness",
     "roles",
     "verdict",
@@ -155,7 +156,9 @@ def compute_claims(
     sel = _only(moments, (("solver", solver), ("weights", weights), ("measurement", measurement)))
     pv = None
     if paired is not None and not paired.empty:
-        pv = _only(paired, (("solver_a", solver), ("weights_a", weights), ("measurement", measurement)))
+        pv = _only(
+            paired, (("solver_a", solver), ("weights_a", weights), ("measurement", measurement))
+        )
     return _Pooled(sel, pv).claims(solver, weights, measurement, setup1, setup2)
 
 
@@ -186,6 +189,8 @@ class _Pooled:
     """
 
     def __init__(self, moments: pd.DataFrame, paired: pd.DataFrame | None) -> None:
+        if paired is not None and paired.empty:
+            paired = None
         self._moments = moments
         self._by = [c for c in _VARIANT if c in moments]
         keys = [*self._by, "experiment"]
@@ -345,9 +350,31 @@ def roles(moments: pd.DataFrame) -> list[Variant]:
 def robustness(moments: pd.DataFrame, paired: pd.DataFrame | None = None) -> Robustness:
     """The claims re-evaluated for every measurement model and solver/weights present
     (``paired``: as for :func:`compute_claims`)."""
+    return _robustness(_Pooled(moments, paired), roles(moments))
+
+
+def paper_claims(
+    moments: pd.DataFrame,
+    paired: pd.DataFrame | None = None,
+    *,
+    setup1: str = "setup1",
+    setup2: str | None = "setup2",
+    variants: Sequence[Variant] | None = None,
+) -> tuple[list[Claim], Robustness]:
+    """:func:`compute_claims` of the paper's variant (gd/equal, crb) and
+    :func:`robustness`, as the report needs both: the moments are pooled once for the two.
+
+    ``variants``: :func:`roles` of ``moments`` if the caller has them already.
+    """
+    pooled = _Pooled(moments, paired)
+    paper = pooled.claims("gd", "equal", "crb", setup1, setup2)
+    return paper, _robustness(pooled, roles(moments) if variants is None else variants)
+
+
+def _robustness(pooled: _Pooled, todo: Sequence[Variant]) -> Robustness:
+    """The claims of each variant in ``todo`` from ``pooled``, and which claims survive."""
     variants = []
-    pooled = _Pooled(moments, None if paired is None or paired.empty else paired)
-    for v in roles(moments):
+    for v in todo:
         claims = pooled.claims(v.solver, v.weights, v.measurement, v.setup1, v.setup2)
         variants.append(
             Variant(v.measurement, v.solver, v.weights, v.setup1, v.setup2, tuple(claims))
