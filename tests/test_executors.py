@@ -150,9 +150,7 @@ def test_a_batch_across_points_gives_one_result_per_point_with_the_same_rows():
         assert r.table.equals(alone)
 
 
-def test_a_small_run_computes_in_this_process_with_the_same_rows_and_summary(
-    reference, tmp_path
-):
+def test_a_small_run_computes_in_this_process_with_the_same_rows_and_summary(reference, tmp_path):
     """A local executor with ``inline_small`` (the command line's) starts no workers for a
     run of little work; the rows and the summary are those of the workers'."""
     cfg = parse_config(tiny())

@@ -87,3 +87,27 @@ def test_report_without_figures_imports_no_matplotlib(tmp_path):
         env={"PYTHONPATH": str(SRC), "PATH": "/usr/bin:/bin"},
     )
     assert out.stdout.split() == ["False", "True"]
+
+
+def test_the_command_answers_version_without_its_command_line_machinery():
+    """``hexloc --version`` (the console entry point) loads neither typer nor rich, and
+    prints what the full command prints."""
+    code = (
+        "import sys; sys.argv = ['hexloc', '--version']\n"
+        "from hexloc.__main__ import main\n"
+        "main()\n"
+        "print(sorted(m for m in sys.modules if m.split('.')[0] in ('typer', 'rich', 'click')))\n"
+    )
+    env = {"PYTHONPATH": str(SRC), "PATH": "/usr/bin:/bin"}
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env
+    )
+    first, loaded = out.stdout.strip().splitlines()
+    assert loaded == "[]"
+    full = subprocess.run(
+        [sys.executable, "-c", "from hexloc import cli; cli.main(['--version'])"],
+        capture_output=True,
+        text=True,
+        env=env,
+    )
+    assert full.stdout.strip() == first and first.startswith("hexloc ")

@@ -66,6 +66,15 @@ def version_info() -> dict[str, str | bool | None]:
     return {"version": __getattr__("__version__"), "commit": commit, "dirty": dirty}
 
 
+def version_text() -> str:
+    """What ``hexloc --version`` prints: ``hexloc VERSION (commit ABCDEF123456[, modified])``."""
+    info = version_info()
+    extra = ""
+    if info["commit"]:
+        extra = f" (commit {str(info['commit'])[:12]}{', modified' if info['dirty'] else ''})"
+    return f"hexloc {info['version']}{extra}"
+
+
 def _git_commit() -> tuple[str | None, bool | None]:
     """``(HEAD commit, dirty)`` if this package lives in a git checkout of hexloc."""
     import shutil
@@ -119,10 +128,13 @@ __all__ = [
     "selection",
     "solvers",
     "version_info",
+    "version_text",
 ]
 
-#: The subpackages ``hexloc.<name>`` gives on first use: the public names but these three.
-SUBMODULES = tuple(n for n in __all__ if n not in ("SUBMODULES", "__version__", "version_info"))
+#: The subpackages ``hexloc.<name>`` gives on first use: the public names but these four.
+SUBMODULES = tuple(
+    n for n in __all__ if n not in ("SUBMODULES", "__version__", "version_info", "version_text")
+)
 
 if TYPE_CHECKING:
     from hexloc import (

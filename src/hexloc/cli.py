@@ -195,11 +195,7 @@ def _print_version(value: bool) -> None:
         return
     import hexloc
 
-    info = hexloc.version_info()
-    extra = ""
-    if info["commit"]:
-        extra = f" (commit {str(info['commit'])[:12]}{', modified' if info['dirty'] else ''})"
-    print(f"hexloc {info['version']}{extra}")
+    print(hexloc.version_text())
     raise typer.Exit(0)
 
 

@@ -154,7 +154,7 @@ def _describe(model: type[BaseModel]) -> type[BaseModel]:
         if info.description is not None:
             continue
         for cls in model.__mro__:
-            if name in cls.__dict__.get("__annotations__", {}):
+            if name in inspect.get_annotations(cls):
                 doc = _class_docstrings(cls.__module__).get(cls.__qualname__, {}).get(name)
                 if doc is not None:
                     info.description = doc
