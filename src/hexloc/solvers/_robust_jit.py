@@ -52,6 +52,15 @@ def _ranges(m, a, rho, x, d, r, e):
 
 
 @njit(cache=True, error_model="numpy", helper=True)
+def _restore(m, a, rho, x, x_keep, d, r, e):
+    """Undo an exclusion's fit: the state back to ``x_keep`` and its ranges (element-wise:
+    a slice assignment compiles numba's shape-error path)."""
+    for i in range(4):
+        x[i] = x_keep[i]
+    _ranges(m, a, rho, x, d, r, e)
+
+
+@njit(cache=True, error_model="numpy", helper=True)
 def _sums(m, d, r, e, ww, x, has_alt, alt, aw, g, big):
     """Cost, half gradient g [4] and Gauss-Newton matrix big [4, 4] for the weights
     ``ww`` (robust weight times s_n^-2) from stored d, r, e."""
@@ -391,9 +400,7 @@ def robust_kernel(
                     # exclusion there trades a suspected fault for a wild estimate. Undo.
                     active[last] = True
                     n_act += 1
-                    for i in range(4):
-                        x[i] = x_keep[i]
-                    _ranges(m, a, rho, x, d, r, e)
+                    _restore(m, a, rho, x, x_keep, d, r, e)
                     break
                 low, sc = bufs[9], bufs[13]
                 fit_ok = _factor4(big, 0.0, low, sc)
@@ -439,9 +446,7 @@ def robust_kernel(
                     # geometry): undo this exclusion and keep the last converged solution.
                     active[worst] = True
                     n_act += 1
-                    for i in range(4):
-                        x[i] = x_keep[i]
-                    _ranges(m, a, rho, x, d, r, e)
+                    _restore(m, a, rho, x, x_keep, d, r, e)
                     break
             n_excluded[t] = m - n_act
         # Final cost, weights and the position's information with b_0 eliminated (d, r, e
