@@ -151,3 +151,28 @@ def test_an_unwritable_kernel_cache_still_runs_with_one_warning(tmp_path):
     assert res.returncode == 0, res.stderr[-2000:]
     assert res.stdout.strip() == "ran"
     assert res.stderr.count("KernelCacheWarning") == 1, res.stderr[-2000:]
+
+
+def test_the_solvers_warm_up_without_the_prepare_compiles_what_a_solve_uses():
+    """The engine's warm-up compiles the solver kernels (on the numpy prepare's arrays) and
+    the compiled prepare in separate jobs: together they are exactly what a solve calls,
+    so a solve afterwards compiles no other specialisation."""
+    import numpy as np
+
+    from hexloc import solvers
+    from hexloc.solvers._kernels import prepare_kernel
+
+    methods = ["gauss_newton", "gd", "huber"]
+    assert solvers.warm_up(methods, with_prepare=False) == methods
+    solvers.warm_up_prepare()
+    kernels = [k for m in methods for k in solvers.kernels(m)]
+    before = [len(k.signatures) for k in [*kernels, prepare_kernel]]
+    rng = np.random.default_rng(0)
+    anchors = rng.normal(scale=50.0, size=(20, 8, 3))
+    truth = np.array([1.0, 2.0, 30.0])
+    r = np.linalg.norm(anchors - truth, axis=2)
+    for m in methods:
+        solvers.solve(m, anchors, r[:, 1:] - r[:, :1], range_std=np.ones((20, 8)),
+                      x0=np.tile(truth + 1.0, (20, 1)), altitude=np.full(20, 30.0),
+                      altitude_std=1.0)  # fmt: skip
+    assert [len(k.signatures) for k in [*kernels, prepare_kernel]] == before

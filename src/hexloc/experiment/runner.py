@@ -412,9 +412,14 @@ def _warm_up(config: RunConfig) -> None:
     methods = [
         m for m in dict.fromkeys(sv.method for sv in chosen) if solvers.kernels(m, options[m])
     ]
+    # The compiled prepare in a job of its own: it compiles beside the solvers instead of
+    # before them (the solvers' job calls their kernels on the numpy prepare's arrays).
     if methods:
+        from hexloc.solvers._kernels import prepare_kernel
+
         kernels = [k for m in methods for k in solvers.kernels(m, options[m])]
-        jobs.append((lambda: solvers.warm_up(methods, options), kernels))
+        jobs.append((lambda: solvers.warm_up(methods, options, with_prepare=False), kernels))
+        jobs.append((solvers.warm_up_prepare, [prepare_kernel]))
     from hexloc._bounds_jit import crlb_3d_kernel
 
     jobs.append((bounds.warm_up, [crlb_3d_kernel]))

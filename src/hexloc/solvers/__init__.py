@@ -47,6 +47,7 @@ from hexloc.solvers._solve import (
     kernels,
     solve,
     warm_up,
+    warm_up_prepare,
 )
 
 __all__ = [
@@ -65,6 +66,7 @@ __all__ = [
     "register",
     "solve",
     "warm_up",
+    "warm_up_prepare",
 ]
 
 # Registration happens on import of the solver modules (they import only _registry and

@@ -24,6 +24,7 @@ __all__ = [
     "kernels",
     "solve",
     "warm_up",
+    "warm_up_prepare",
 ]
 
 
@@ -78,7 +79,20 @@ def kernels(method: str, options: dict | None = None) -> list[object]:
     return []
 
 
-def warm_up(methods: list[str] | tuple[str, ...], options: dict | None = None) -> list[str]:
+#: The warm-ups' problem: one trial of 5 nodes with the altimeter.
+_WARM = {
+    "anchors": np.array([[[0.0, 0, 0], [60, 0, 2], [30, 52, 1], [-30, 52, 3], [0, -60, 1]]]),
+    "range_diff": np.array([[1.0, 2.0, 3.0, 4.0]]),
+    "range_std": np.ones((1, 5)),
+    "x0": np.array([[10.0, 10, 20]]),
+    "altitude": np.array([20.0]),
+    "altitude_std": 1.0,
+}
+
+
+def warm_up(
+    methods: list[str] | tuple[str, ...], options: dict | None = None, *, with_prepare: bool = True
+) -> list[str]:
     """Compile (or load from numba's on-disk cache) the kernels ``methods`` use, in this
     process, so that worker processes forked from it start with them ready (and a fresh
     environment compiles once, not once per worker).
@@ -89,6 +103,10 @@ def warm_up(methods: list[str] | tuple[str, ...], options: dict | None = None) -
         Registry names; unknown names and solvers without a compiled path are skipped.
     options : dict, optional
         ``{method: options}``; a method run with ``backend="numpy"`` is skipped.
+    with_prepare : bool
+        Also the compiled prepare every compiled solve starts with; ``False`` leaves it to
+        :func:`warm_up_prepare` (in another process, at the same time: the engine's
+        warm-up).
 
     Returns
     -------
@@ -96,7 +114,6 @@ def warm_up(methods: list[str] | tuple[str, ...], options: dict | None = None) -
         The methods warmed up.
     """
     options = options or {}
-    a = np.array([[[0.0, 0, 0], [60, 0, 2], [30, 52, 1], [-30, 52, 3], [0, -60, 1]]])
     done = []
     for method in dict.fromkeys(methods):
         func = SOLVERS.get(method)
@@ -104,10 +121,17 @@ def warm_up(methods: list[str] | tuple[str, ...], options: dict | None = None) -
             continue
         if _backend(func, options.get(method, {})) == "numpy":
             continue
-        kw = dict(x0=np.array([[10.0, 10, 20]]), altitude=np.array([20.0]), altitude_std=1.0)
-        solve(method, a, np.array([[1.0, 2.0, 3.0, 4.0]]), range_std=np.ones((1, 5)), **kw)
+        if with_prepare:
+            solve(method, **_WARM)
+        else:  # the same kernel call, its inputs from the numpy prepare (same types)
+            func(prepare(**_WARM))
         done.append(method)
     return done
+
+
+def warm_up_prepare() -> None:
+    """Compile (or load) the compiled prepare of the star solvers (see :func:`warm_up`)."""
+    prepare(**_WARM, compiled=True)
 
 
 #: Options that are tolerances: finite and non-negative.
