@@ -5,15 +5,13 @@ from __future__ import annotations
 import pandas as pd
 import pytest
 
-from hexloc.experiment import RunStore, parse_config, run
-from hexloc.experiment.executors import LocalExecutor
-from hexloc.results import summary_step
-from tiny_run import rows, tiny
+from hexloc.experiment import RunStore
+from tiny_run import rows, run_tiny
 
 
 @pytest.fixture(scope="session")
 def reference(tmp_path_factory) -> pd.DataFrame:
     """The tiny run's rows, computed in-process in its 20-trial chunks."""
     out = tmp_path_factory.mktemp("ref") / "run"
-    run(parse_config(tiny()), out, executor=LocalExecutor(1), summarize=summary_step)
+    run_tiny(out)
     return rows(RunStore(out))

@@ -22,7 +22,7 @@ from hexloc.experiment.executors import DaskExecutor, LocalExecutor
 from hexloc.experiment.rng import BlockGenerator, block_seed
 from hexloc.experiment.runner import plan
 from hexloc.results import summary_step
-from tiny_run import KEYS, TINY, rows, tiny
+from tiny_run import KEYS, TINY, rows, run_tiny, tiny
 
 # -- random streams ----------------------------------------------------------------------
 
@@ -552,7 +552,7 @@ def test_empirical_uses_best_fixed_n_of_source(reference):
 
 def test_summary_matches_rows(reference, tmp_path):
     out = tmp_path / "run"
-    run(parse_config(tiny()), out, executor=LocalExecutor(1), summarize=summary_step)
+    run_tiny(out)
     summary = json.loads((out / "summary.json").read_text())
     g = pd.DataFrame(summary["groups"])
     sel = g[(g.experiment == "a") & (g.point == 1) & (g.selector == "alg1") & (g.solver == "gd")]
@@ -759,7 +759,7 @@ def test_run_directory_keeps_its_layout_and_reruns_without_the_original(tmp_path
 
 def test_summary_fallback_counts_failed_solves_with_the_gps_guess(reference, tmp_path):
     out = tmp_path / "run"
-    run(parse_config(tiny()), out, executor=LocalExecutor(1), summarize=summary_step)
+    run_tiny(out)
     g = pd.DataFrame(json.loads((out / "summary.json").read_text())["groups"])
     r = reference
     for _, row in g.iterrows():

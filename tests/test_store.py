@@ -21,7 +21,7 @@ from hexloc.experiment.executors import LocalExecutor
 from hexloc.experiment.runner import RunWarning
 from hexloc.experiment.store import StoreError, encode_table
 from hexloc.results import summary_step
-from tiny_run import TINY, rows, tiny
+from tiny_run import TINY, rows, run_tiny, tiny
 
 N_CHUNKS = 2 * 3 + 2 * 2  # tiny.toml: points x chunks of experiments a and b
 
@@ -30,7 +30,7 @@ N_CHUNKS = 2 * 3 + 2 * 2  # tiny.toml: points x chunks of experiments a and b
 def finished(tmp_path_factory) -> Path:
     """A finished tiny run, copied by the tests that damage it."""
     out = tmp_path_factory.mktemp("fin") / "run"
-    run(parse_config(tiny()), out, executor=LocalExecutor(1), summarize=summary_step)
+    run_tiny(out)
     return out
 
 
@@ -163,7 +163,7 @@ def test_resume_ignores_a_torn_last_line_and_recomputes_its_chunk(finished, refe
     store = RunStore(out)
     done, problems = store.verify()
     assert len(done) == N_CHUNKS - 1 and problems == []
-    run(parse_config(tiny()), out, executor=LocalExecutor(1), resume=True, summarize=summary_step)
+    run_tiny(out, resume=True)
     pd.testing.assert_frame_equal(rows(RunStore(out)), reference)
     assert len(RunStore(out).read_manifest()["chunks"]) == N_CHUNKS
 
@@ -189,14 +189,7 @@ def test_resume_recomputes_a_missing_or_damaged_chunk_with_one_line(
         lines[3] = '{"key": "a/00'[:10] + "\n"
         (out / "chunks.jsonl").write_text("".join(lines))
     said: list[str] = []
-    run(
-        parse_config(tiny()),
-        out,
-        executor=LocalExecutor(1),
-        resume=True,
-        notify=said.append,
-        summarize=summary_step,
-    )
+    run_tiny(out, resume=True, notify=said.append)
     assert len(said) == 1 and "\n" not in said[0]
     if damage == "bad-line":
         assert "1 damaged line(s) ignored" in said[0]
@@ -211,13 +204,7 @@ def test_resume_warns_by_default(finished, tmp_path):
     rec = json.loads((out / "chunks.jsonl").read_text().splitlines()[0])
     (out / rec["file"]).unlink()
     with pytest.warns(RunWarning, match="is missing; computing it again"):
-        run(
-            parse_config(tiny()),
-            out,
-            executor=LocalExecutor(1),
-            resume=True,
-            summarize=summary_step,
-        )
+        run_tiny(out, resume=True)
 
 
 # -- chunks computed together share a file ------------------------------------------------
@@ -319,7 +306,7 @@ def test_completion_removes_row_files_no_record_names(finished, reference, tmp_p
     stray.write_bytes((out / "rows/a/point-0000").iterdir().__next__().read_bytes())
     partial = out / "rows/a/point-0000/.chunk-00001.parquet.123-4.tmp"
     partial.write_bytes(b"PAR1")
-    run(parse_config(tiny()), out, executor=LocalExecutor(1), resume=True, summarize=summary_step)
+    run_tiny(out, resume=True)
     assert not stray.exists() and not partial.exists()
     pd.testing.assert_frame_equal(rows(RunStore(out)), reference)
     on_disk = {p.relative_to(out).as_posix() for p in (out / "rows").rglob("*") if p.is_file()}
@@ -358,13 +345,7 @@ def test_tampered_manifest_is_refused_in_one_line(finished, tmp_path, edit, matc
     edit(m)
     (out / "manifest.json").write_text(json.dumps(m))
     with pytest.raises(StoreError, match=match) as info:
-        run(
-            parse_config(tiny()),
-            out,
-            executor=LocalExecutor(1),
-            resume=True,
-            summarize=summary_step,
-        )
+        run_tiny(out, resume=True)
     assert "\n" not in str(info.value) and "tampered" in str(info.value)
     # Readers refuse it too, and nothing was changed or removed.
     with pytest.raises(StoreError, match="tampered"):
@@ -378,13 +359,7 @@ def test_tampered_journal_line_is_refused(finished, tmp_path):
     with open(out / "chunks.jsonl", "a") as f:
         f.write(json.dumps({"key": "a/0000/00009", "file": "/etc/passwd", "rows": 1}) + "\n")
     with pytest.raises(StoreError, match="'/etc/passwd' is not"):
-        run(
-            parse_config(tiny()),
-            out,
-            executor=LocalExecutor(1),
-            resume=True,
-            summarize=summary_step,
-        )
+        run_tiny(out, resume=True)
 
 
 @pytest.mark.slow
@@ -392,13 +367,7 @@ def test_manifest_that_is_not_json_is_one_line(finished, tmp_path):
     out = _copy(finished, tmp_path / "run")
     (out / "manifest.json").write_text("{not json")
     with pytest.raises(ConfigError, match="unreadable manifest") as info:
-        run(
-            parse_config(tiny()),
-            out,
-            executor=LocalExecutor(1),
-            resume=True,
-            summarize=summary_step,
-        )
+        run_tiny(out, resume=True)
     assert "\n" not in str(info.value)
 
 
@@ -426,13 +395,7 @@ def test_second_process_is_refused_with_the_folder_and_pid(finished, tmp_path):
         assert holder.stdout.readline().strip() == "locked"
         before = sorted(p.name for p in out.rglob("*"))
         with pytest.raises(StoreError) as info:
-            run(
-                parse_config(tiny()),
-                out,
-                executor=LocalExecutor(1),
-                resume=True,
-                summarize=summary_step,
-            )
+            run_tiny(out, resume=True)
         msg = str(info.value)
         assert "\n" not in msg and str(out) in msg and f"pid {holder.pid}" in msg
         with pytest.raises(StoreError, match="in use by another hexloc process"):
@@ -452,7 +415,7 @@ def test_second_process_is_refused_with_the_folder_and_pid(finished, tmp_path):
         holder.wait()
         holder.stdout.close()
     # Once the holder is gone, the run resumes.
-    run(parse_config(tiny()), out, executor=LocalExecutor(1), resume=True, summarize=summary_step)
+    run_tiny(out, resume=True)
     assert RunStore(out).read_manifest()["complete"]
 
 
@@ -467,7 +430,7 @@ def test_write_fault_is_one_line_keeps_stored_chunks_and_resumes(
     out = tmp_path / "run"
     _Fault(monkeypatch, at=4, err=err)
     with pytest.raises(StoreError) as info:
-        run(parse_config(tiny()), out, executor=LocalExecutor(1), summarize=summary_step)
+        run_tiny(out)
     msg = str(info.value)
     assert "\n" not in msg and os.strerror(err) in msg and "--resume" in msg
     monkeypatch.undo()
@@ -476,7 +439,7 @@ def test_write_fault_is_one_line_keeps_stored_chunks_and_resumes(
     assert len({r["file"] for r in recs.values()}) == 4  # the four files stored before it
     assert store.done() == set(recs)
     assert not list(out.rglob("*.tmp"))
-    run(parse_config(tiny()), out, executor=LocalExecutor(1), resume=True, summarize=summary_step)
+    run_tiny(out, resume=True)
     pd.testing.assert_frame_equal(rows(RunStore(out)), reference)
 
 
@@ -484,7 +447,7 @@ def test_failed_run_that_stored_nothing_leaves_no_folder(tmp_path, monkeypatch):
     out = tmp_path / "new" / "deeper" / "run"
     _Fault(monkeypatch, at=0, err=errno.ENOSPC)
     with pytest.raises(StoreError, match="No space left on device"):
-        run(parse_config(tiny()), out, executor=LocalExecutor(1), summarize=summary_step)
+        run_tiny(out)
     assert not (tmp_path / "new").exists()  # every folder this run created is gone
 
 
@@ -494,7 +457,7 @@ def test_failed_run_in_an_existing_empty_folder_leaves_it_empty(tmp_path, monkey
     (tmp_path / "sibling.txt").write_text("keep")
     _Fault(monkeypatch, at=0, err=errno.EROFS)
     with pytest.raises(StoreError, match="Read-only file system"):
-        run(parse_config(tiny()), out, executor=LocalExecutor(1), summarize=summary_step)
+        run_tiny(out)
     assert out.is_dir() and list(out.iterdir()) == []
     assert (tmp_path / "sibling.txt").read_text() == "keep"
 
@@ -506,13 +469,7 @@ def test_interrupt_before_any_chunk_leaves_no_folder(tmp_path):
         raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        run(
-            parse_config(tiny()),
-            out,
-            executor=LocalExecutor(1),
-            progress=progress,
-            summarize=summary_step,
-        )
+        run_tiny(out, progress=progress)
     assert not out.exists()
 
 
@@ -530,14 +487,7 @@ def test_interrupted_resume_of_a_complete_run_leaves_no_journal(finished, tmp_pa
         raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        run(
-            parse_config(tiny()),
-            out,
-            executor=LocalExecutor(1),
-            resume=True,
-            progress=progress,
-            summarize=summary_step,
-        )
+        run_tiny(out, resume=True, progress=progress)
     assert calls, "the resume reported progress, so the interrupt came during it"
     assert not (out / "chunks.jsonl").exists()
     assert json.loads((out / "manifest.json").read_text())["complete"] is True
@@ -561,14 +511,7 @@ def test_failed_resume_leaves_the_run_as_it_was(finished, tmp_path, monkeypatch)
     (out / rec["file"]).unlink()
     _Fault(monkeypatch, at=0, err=errno.ENOSPC)
     with pytest.raises(StoreError):
-        run(
-            parse_config(tiny()),
-            out,
-            executor=LocalExecutor(1),
-            resume=True,
-            notify=print,
-            summarize=summary_step,
-        )
+        run_tiny(out, resume=True, notify=print)
     lost = [k for k, r in RunStore(out).records().items() if r["file"] == rec["file"]]
     assert len(RunStore(out).done()) == N_CHUNKS - len(lost)  # only the deleted file's
 
@@ -610,21 +553,8 @@ def test_resume_after_a_version_change_needs_consent(finished, reference, tmp_pa
     m["hexloc_version"] = "0.0.1"
     (out / "manifest.json").write_text(json.dumps(m))
     with pytest.raises(ConfigError, match=r"written by hexloc 0.0.1.*--allow-version-change"):
-        run(
-            parse_config(tiny()),
-            out,
-            executor=LocalExecutor(1),
-            resume=True,
-            summarize=summary_step,
-        )
-    run(
-        parse_config(tiny()),
-        out,
-        executor=LocalExecutor(1),
-        resume=True,
-        allow_version_change=True,
-        summarize=summary_step,
-    )
+        run_tiny(out, resume=True)
+    run_tiny(out, resume=True, allow_version_change=True)
     m = json.loads((out / "manifest.json").read_text())
     assert m["hexloc_version"] == "0.0.1" and m["complete"]
     assert m["resumed_by"][0]["hexloc_version"] == hexloc.__version__
@@ -679,13 +609,7 @@ def test_lock_file_that_cannot_be_written_is_one_line(finished, tmp_path, monkey
 
     monkeypatch.setattr(store_mod.os, "open", ro_open)
     with pytest.raises(StoreError, match=r"cannot lock the run directory \(Read-only") as info:
-        run(
-            parse_config(tiny()),
-            out,
-            executor=LocalExecutor(1),
-            resume=True,
-            summarize=summary_step,
-        )
+        run_tiny(out, resume=True)
     monkeypatch.undo()
     assert "\n" not in str(info.value)
     assert len(RunStore(out).done()) == N_CHUNKS  # the stored run is untouched

@@ -7,7 +7,9 @@ from pathlib import Path
 
 import pandas as pd
 
-from hexloc.experiment import RunStore
+from hexloc.experiment import RunStore, parse_config, run
+from hexloc.experiment.executors import LocalExecutor
+from hexloc.results import summary_step
 
 TINY = Path(__file__).parent / "data" / "tiny.toml"
 #: Columns that identify a row.
@@ -26,3 +28,11 @@ def rows(store: RunStore) -> pd.DataFrame:
     df = store.read_rows()
     df["n_fixed"] = df["n_fixed"].fillna(-1).astype(int)
     return df.sort_values(KEYS).reset_index(drop=True)
+
+
+def run_tiny(out: Path, **options) -> RunStore:
+    """The tiny run (``tiny()``) into ``out`` in this process, summary included, as
+    ``hexloc run`` makes it; ``options`` go to :func:`hexloc.experiment.run`."""
+    return run(
+        parse_config(tiny()), out, executor=LocalExecutor(1), summarize=summary_step, **options
+    )
