@@ -289,6 +289,51 @@ def test_real_uwb_flights(name, altimeter):
     assert s["track"]["3d"]["p90"] <= s["fixes"]["3d"]["p90"]
 
 
+def _thinned(log, keep: int):
+    """The log with every ``keep``-th TDoA row only (in memory)."""
+    import dataclasses
+
+    sl = slice(None, None, keep)
+    return dataclasses.replace(log, t=log.t[sl], i=log.i[sl], j=log.j[sl], tdoa=log.tdoa[sl])
+
+
+def test_sparse_log_still_gets_a_track(flight, tmp_path):
+    """Rows too sparse for any 0.1 s window's fix: the track starts from a wider window's
+    fix, says so, and still follows the path; the report lists only figures drawn."""
+    log = _thinned(read_log(flight), 40)  # 300 Hz -> 7.5 Hz: at most 1-2 rows a window
+    r = loc.locate(log)
+    assert not r.fixes.converged.any()
+    assert r.track is not None and r.track["start_window"] > 0.1
+    assert r.summary["track_start_window"] == r.track["start_window"]
+    assert r.summary["track"]["3d"]["median"] < 0.3
+    loc.write(r, tmp_path / "a", figures=False)
+    text = (tmp_path / "a" / "report.md").read_text()
+    assert "No window of 0.1 s gave a good fix" in text and "The track started from" in text
+    assert "Figures:" not in text and not list((tmp_path / "a").glob("*.png"))
+    written = loc.write(r, tmp_path / "b", figures=True)
+    listed = (tmp_path / "b" / "report.md").read_text().split("Figures: ")[1]
+    assert sorted(p.name for p in written if p.suffix == ".png") == sorted(
+        n.strip("`.\n ") for n in listed.split(", ")
+    )
+    dense = loc.locate(flight)
+    assert "track_start_window" not in dense.summary
+    assert dense.track["start_window"] == 0.1
+
+
+@pytest.mark.parametrize("name", ["pilot-tdoa2", "pilot-tdoa3"])
+@pytest.mark.slow
+def test_real_flights_thinned_to_a_tenth_keep_track(name):
+    """A tenth of a recorded flight's rows (40 and 23 Hz instead of 400 and 230): the
+    asynchronous tracker, which needs no full window, stays within the full log's bounds."""
+    folder = UWB / name
+    if not folder.is_dir():
+        pytest.skip(f"the real UWB flights are not here ({folder})")
+    r = loc.locate(_thinned(read_log(folder), 10))
+    assert r.track is not None
+    assert r.summary["track"]["3d"]["median"] < 0.25
+    assert r.summary["track"]["3d"]["over_1m"] < 0.01
+
+
 def test_round_trip_simulated_flight_of_the_paper_system(tmp_path):
     """A flight simulated with the snapshot stages (RSSI, Algorithm 1, RSSI weights) and
     written as a log is located with the same selection and weights: the fixes are the

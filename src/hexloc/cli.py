@@ -508,6 +508,10 @@ def locate(
         result = run_locate(log, fix_options=fix_opt, track_options=track_opt)
         _start(out)
         paths = write(result, out, figures=not no_figures)
+    from hexloc.locate.output import sparse_notes
+
+    for note in sparse_notes(result):
+        console.print(Text(f"hexloc: warning: {note}"), highlight=False, soft_wrap=True)
     s = result.summary
     good = int(result.fixes.converged.sum())
     _say(

@@ -84,7 +84,9 @@ class LocateResult:
     fixes : Fixes
     track : dict of arrays or None
         ``t`` [N], ``position`` [N, 3], ``velocity`` [N, 3], ``std`` [N, 3] and the causal
-        ``filtered`` position [N, 3]; ``resets``, ``accepted_share``.
+        ``filtered`` position [N, 3]; ``resets``, ``accepted_share``; ``start_window``,
+        the window of the fix the track started from [s] (wider than the fixes' own in a
+        log too sparse for any of those to be good).
     summary : dict or None
         The evaluation against the truth (see :func:`hexloc.locate.evaluate.evaluate`).
     options : dict
@@ -124,23 +126,52 @@ def _events(log: FlightLog, fixes: Fixes, fix_opt: FixOptions):
     return kind[order], t[order], *cat
 
 
+#: Widest window tried for the fix a track starts from when no window of the fixes' own
+#: length holds a good one (a sparse log). [s]
+MAX_INIT_WINDOW = 10.0
+
+
+def _start_fixes(log: FlightLog, fixes: Fixes, fix_opt: FixOptions) -> tuple[Fixes, float]:
+    """The fixes a track starts (and re-starts) from, and their window [s].
+
+    These are ``fixes`` when any of them is good. In a log too sparse for that (a window
+    holding fewer rows than a fix needs), the window is doubled until one is good, up to
+    :data:`MAX_INIT_WINDOW`; the filter then starts from a fix averaged over the vehicle's
+    motion in that window, with its std widened by the distance covered at the filter's
+    initial velocity std in half a window. Without a good fix at any width the fixes are
+    returned as they are (and no track is made)."""
+    if fixes.converged.any():
+        return fixes, fix_opt.window
+    w = fix_opt.window
+    while 2.0 * w <= MAX_INIT_WINDOW:
+        w *= 2.0
+        wide = snapshot_fixes(log, dataclasses.replace(fix_opt, window=w))
+        if wide.converged.any():
+            return wide, w
+    return fixes, fix_opt.window
+
+
 def _track(log: FlightLog, fixes: Fixes, fix_opt: FixOptions, opt: TrackOptions) -> dict | None:
     from hexloc.flight.stream import EVENT_OUTPUT, EVENT_TDOA, track
 
-    good = np.flatnonzero(fixes.converged)
-    if good.size == 0:
-        return None
-    first = good[0]
-    kind, t, i, j, v, s = _events(log, fixes, fix_opt)
-    start = np.searchsorted(t, fixes.t[first], side="left")
-    sl = slice(start, None)
     params = StreamParams(
         accel_psd=opt.accel_psd,
         manoeuvre_psd=opt.manoeuvre_psd,
         gate_probability=opt.gate_probability,
         recover_time=opt.recover_time,
     )
-    var = fixes.std[good] ** 2
+    init, init_window = _start_fixes(log, fixes, fix_opt)
+    good = np.flatnonzero(init.converged)
+    if good.size == 0:
+        return None
+    first = good[0]
+    kind, t, i, j, v, s = _events(log, fixes, fix_opt)
+    start = np.searchsorted(t, init.t[first], side="left")
+    sl = slice(start, None)
+    init_std = np.maximum(init.std[first], 0.05)
+    if init_window > fix_opt.window:  # the vehicle's motion during the wide window
+        init_std = np.hypot(init_std, params.velocity_std * init_window / 2.0)
+    var = init.std[good] ** 2
     res = track(
         log.anchors,
         kind[sl],
@@ -149,10 +180,10 @@ def _track(log: FlightLog, fixes: Fixes, fix_opt: FixOptions, opt: TrackOptions)
         j[sl],
         v[sl],
         s[sl],
-        x_init=fixes.position[first],
-        position_std=np.maximum(fixes.std[first], 0.05),
+        x_init=init.position[first],
+        position_std=init_std,
         params=params,
-        fixes=(fixes.t[good], fixes.position[good], var),
+        fixes=(init.t[good], init.position[good], var),
         smooth=opt.smooth,
     )
     state = res.smoothed if opt.smooth else res.state
@@ -168,6 +199,7 @@ def _track(log: FlightLog, fixes: Fixes, fix_opt: FixOptions, opt: TrackOptions)
         "filtered": res.state[:, :3],
         "resets": res.resets,
         "accepted_share": float(acc.mean()) if acc.size else float("nan"),
+        "start_window": init_window,
     }
 
 
@@ -215,6 +247,8 @@ def locate(
     summary = None
     if log.truth is not None:
         summary = evaluate(log, fixes, trk, airborne_above=airborne_above)
+        if trk is not None and trk["start_window"] > fix_options.window:
+            summary["track_start_window"] = trk["start_window"]
         summary["options"] = {
             "fix": dict(fix_options.__dict__),
             "track": dict(track_options.__dict__),

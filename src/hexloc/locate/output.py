@@ -78,8 +78,9 @@ def _fmt(v: object, fmt: str = "{:.3f}") -> str:
     return "-" if v is None else fmt.format(v)
 
 
-def report_text(result) -> str:
-    """``report.md``: what was located, how, and how well."""
+def report_text(result, *, figures: bool = True) -> str:
+    """``report.md``: what was located, how, and how well (``figures``: and which figures
+    were drawn beside it)."""
     log, s = result.log, result.summary
     fo = result.options["fix"]
     used = "used" if log.altimeter is not None and fo["use_altimeter"] else "not used"
@@ -129,8 +130,51 @@ def report_text(result) -> str:
             f"The tracker accepted {s['track_accepted_share']:.1%} of the range differences "
             f"and re-initialised {s['track_resets']} times."
         )
-    lines += ["", "Figures: `top_view.png`, `error_time.png`, `error_cdf.png`, `residuals.png`."]
+    lines += [f"{note}" for note in sparse_notes(result)]
+    if figures:
+        lines += ["", "Figures: " + ", ".join(f"`{n}`" for n in figure_names(result)) + "."]
     return "\n".join(lines) + "\n"
+
+
+def sparse_notes(result) -> list[str]:
+    """Sentences on a log too sparse for the fixes' window: no good fix, and where the
+    track started from (or that there is no track)."""
+    f, tr, fo = result.fixes, result.track, result.options["fix"]
+    if f.converged.any() or f.t.size == 0:
+        return []
+    rows = float(np.median(f.n_meas))
+    out = [
+        f"No window of {fo['window']:g} s gave a good fix (a median of {rows:g} range "
+        f"differences per window); a longer --window gives each fix more rows."
+    ]
+    if tr is not None and tr["start_window"] > fo["window"]:
+        out.append(f"The track started from a fix over {tr['start_window']:g} s.")
+    elif tr is None and result.options["track"]["enabled"]:
+        from hexloc.locate import MAX_INIT_WINDOW
+
+        out.append(
+            f"No window up to {MAX_INIT_WINDOW:g} s gave a good fix either, so there is no track."
+        )
+    return out
+
+
+def figure_names(result) -> list[str]:
+    """The figures :func:`write_result` draws for ``result`` (those against the reference
+    only where the log has one)."""
+    names = ["top_view.png"]
+    if result.log.truth is not None:
+        names += ["error_time.png", "error_cdf.png"]
+    return [*names, "residuals.png"]
+
+
+def _save_figure(fig, path: Path) -> None:
+    """Write ``fig`` as a PNG, atomically, and close it."""
+    import matplotlib.pyplot as plt
+
+    try:
+        _atomic(path, lambda p: fig.savefig(p, dpi=120, format="png"))
+    finally:
+        plt.close(fig)
 
 
 def _figures(result, out: Path) -> list[Path]:
@@ -157,8 +201,7 @@ def _figures(result, out: Path) -> list[Path]:
     ax.set(xlabel="x [m]", ylabel="y [m]", title="Top view", aspect="equal")
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     paths.append(out / "top_view.png")
-    fig.savefig(paths[-1], dpi=120)
-    plt.close(fig)
+    _save_figure(fig, paths[-1])
     if log.truth is not None:
         ref, _ = truth_at(log, f.t)
         e_f = errors(f.position, ref)["3d"]
@@ -174,8 +217,7 @@ def _figures(result, out: Path) -> list[Path]:
         ax.set(xlabel="t [s]", ylabel="3-D error [m]", title="Error against time", yscale="log")
         ax.legend(fontsize=8, loc="upper right")
         paths.append(out / "error_time.png")
-        fig.savefig(paths[-1], dpi=120)
-        plt.close(fig)
+        _save_figure(fig, paths[-1])
         fig, ax = plt.subplots(figsize=(5.6, 4.0), layout="constrained")
         for label, e in curves:
             srt = np.sort(e)
@@ -184,8 +226,7 @@ def _figures(result, out: Path) -> list[Path]:
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8, loc="lower right")
         paths.append(out / "error_cdf.png")
-        fig.savefig(paths[-1], dpi=120)
-        plt.close(fig)
+        _save_figure(fig, paths[-1])
     # residuals per pair at the fixes
     rows = f.row_index >= 0
     kept = rows & (f.row_weight >= 0.5)
@@ -207,8 +248,7 @@ def _figures(result, out: Path) -> list[Path]:
     ax.set_yticks(ticks, [f"{v:g}" for v in ticks])
     ax.legend(fontsize=8, markerscale=4, loc="upper right")
     paths.append(out / "residuals.png")
-    fig.savefig(paths[-1], dpi=120)
-    plt.close(fig)
+    _save_figure(fig, paths[-1])
     return paths
 
 
@@ -223,7 +263,7 @@ def write_result(result, out: Path, *, figures: bool = True) -> list[Path]:
     if result.summary is not None:
         text = json.dumps(result.summary, indent=2, default=float)
         written.append(_atomic(out / "summary.json", lambda p: p.write_text(text)))
-        rep = report_text(result)
+        rep = report_text(result, figures=figures)
         written.append(_atomic(out / "report.md", lambda p: p.write_text(rep)))
         if figures:
             written += _figures(result, out)
