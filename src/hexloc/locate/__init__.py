@@ -23,7 +23,7 @@ import numpy as np
 
 from hexloc._validate import check_fields, limits
 from hexloc.flight.stream import StreamParams
-from hexloc.locate.fixes import Fixes, FixOptions, snapshot_fixes
+from hexloc.locate.fixes import MAX_INIT_WINDOW, Fixes, FixOptions, snapshot_fixes
 from hexloc.locate.log import FlightLog, LogError, read_log
 
 __all__ = [
@@ -126,20 +126,15 @@ def _events(log: FlightLog, fixes: Fixes, fix_opt: FixOptions):
     return kind[order], t[order], *cat
 
 
-#: Widest window tried for the fix a track starts from when no window of the fixes' own
-#: length holds a good one (a sparse log). [s]
-MAX_INIT_WINDOW = 10.0
-
-
 def _start_fixes(log: FlightLog, fixes: Fixes, fix_opt: FixOptions) -> tuple[Fixes, float]:
     """The fixes a track starts (and re-starts) from, and their window [s].
 
     These are ``fixes`` when any of them is good. In a log too sparse for that (a window
     holding fewer rows than a fix needs), the window is doubled until one is good, up to
-    :data:`MAX_INIT_WINDOW`; the filter then starts from a fix averaged over the vehicle's
-    motion in that window, with its std widened by the distance covered at the filter's
-    initial velocity std in half a window. Without a good fix at any width the fixes are
-    returned as they are (and no track is made)."""
+    :data:`hexloc.locate.fixes.MAX_INIT_WINDOW`; the filter then starts from a fix
+    averaged over the vehicle's motion in that window, with its std widened by the
+    distance covered at the filter's initial velocity std in half a window. Without a good
+    fix at any width the fixes are returned as they are (and no track is made)."""
     if fixes.converged.any():
         return fixes, fix_opt.window
     w = fix_opt.window

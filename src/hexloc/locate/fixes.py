@@ -30,6 +30,9 @@ __all__ = ["FixOptions", "Fixes", "altimeter_prior", "snapshot_fixes", "window_r
 
 #: The robust losses a fix can use (registered solver names).
 LOSSES = ("tukey", "huber", "fde", "gauss_newton")
+#: Widest window tried for the fix a track starts from when no window of the fixes' own
+#: length holds a good one (a sparse log; see :func:`hexloc.locate.locate`). [s]
+MAX_INIT_WINDOW = 10.0
 
 
 @dataclass(frozen=True)

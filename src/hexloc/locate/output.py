@@ -12,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+from hexloc.locate.fixes import MAX_INIT_WINDOW
+
 __all__ = ["fixes_table", "track_table", "write_result"]
 
 
@@ -150,8 +152,6 @@ def sparse_notes(result) -> list[str]:
     if tr is not None and tr["start_window"] > fo["window"]:
         out.append(f"The track started from a fix over {tr['start_window']:g} s.")
     elif tr is None and result.options["track"]["enabled"]:
-        from hexloc.locate import MAX_INIT_WINDOW
-
         out.append(
             f"No window up to {MAX_INIT_WINDOW:g} s gave a good fix either, so there is no track."
         )
