@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -69,6 +70,65 @@ def test_backwards_time_can_be_sorted(flight, tmp_path):
     f.write_text("\n".join(lines) + "\n")
     log = read_log(bad, sort_time=True)
     assert np.all(np.diff(log.t) >= 0)
+
+
+def _blank_truth_rows(text: str, rows: range) -> str:
+    """``truth.csv`` with the positions of data rows ``rows`` (from 0) left empty."""
+    lines = text.splitlines()
+    for r in rows:
+        lines[r + 1] = lines[r + 1].split(",")[0] + ",,,"
+    return "\n".join(lines) + "\n"
+
+
+def test_truth_rows_without_a_position_are_dropped_and_their_gap_left_out(flight, tmp_path):
+    """Samples the motion capture lost (empty x, y, z) are dropped; estimates in a gap of
+    the reference longer than 0.1 s are not scored; a half-empty row is still refused,
+    and a later error names its line in the file."""
+    ok = _copy(flight, tmp_path / "ok")
+    f = ok / "truth.csv"
+    full = read_log(flight)
+    f.write_text(_blank_truth_rows(f.read_text(), range(1000, 1600)))  # 3 s at 200 Hz
+    log = read_log(ok)
+    assert log.truth[0].size == full.truth[0].size - 600
+    np.testing.assert_array_equal(log.truth[0][999:1001], full.truth[0][[999, 1600]])
+    r = loc.locate(log, track_options=TrackOptions(enabled=False))
+    whole = loc.locate(full, track_options=TrackOptions(enabled=False))
+    gap = (whole.fixes.t > full.truth[0][999]) & (whole.fixes.t < full.truth[0][1600])
+    assert gap.sum() > 20
+    z_ref = np.interp(whole.fixes.t, full.truth[0], full.truth[1][:, 2])
+    assert r.summary["airborne_windows"] == whole.summary["airborne_windows"] - int(
+        (gap & (z_ref > 0.3)).sum()
+    )
+    half = _copy(flight, tmp_path / "half")
+    lines = (half / "truth.csv").read_text().splitlines()
+    lines[11] = ",".join(lines[11].split(",")[:2]) + ",,"
+    (half / "truth.csv").write_text("\n".join(lines) + "\n")
+    with pytest.raises(LogError, match=r"truth.csv: line 12: y: is empty"):
+        read_log(half)
+    back = _copy(flight, tmp_path / "back")
+    text = _blank_truth_rows((back / "truth.csv").read_text(), range(3, 5))
+    lines = text.splitlines()
+    lines[21] = "0.0" + lines[21][lines[21].index(",") :]  # data row 20: time goes back
+    (back / "truth.csv").write_text("\n".join(lines) + "\n")
+    with pytest.raises(LogError, match=r"truth.csv: line 22: t: goes backwards"):
+        read_log(back)
+
+
+def test_reference_gap_rule_by_hand():
+    """Interpolation counts inside gaps up to 0.1 s (or three median spacings) and at the
+    samples themselves."""
+    from hexloc.locate.evaluate import truth_at
+
+    tt = np.array([0.0, 0.02, 0.04, 0.06, 0.08, 0.10, 0.50, 0.55])
+    log = loc.FlightLog(folder=Path("."), anchor_ids=np.arange(4), anchors=ROOM_ANCHORS[:4],
+                        t=np.zeros(1), i=np.zeros(1, int), j=np.ones(1, int), tdoa=np.zeros(1),
+                        truth=(tt, np.column_stack([tt, tt, tt])))  # fmt: skip
+    pos, inside = truth_at(log, np.array([-0.01, 0.02, 0.10, 0.30, 0.50, 0.52, 0.55, 0.6]))
+    np.testing.assert_array_equal(inside, [False, True, True, False, True, True, True, False])
+    np.testing.assert_allclose(pos[1:3, 0], [0.02, 0.10])
+    sparse = dataclasses.replace(log, truth=(tt * 10, np.column_stack([tt, tt, tt]) * 10))
+    _, inside = truth_at(sparse, np.array([0.3, 3.0]))  # spacing 0.2 s: 0.2 counts, 4 not
+    np.testing.assert_array_equal(inside, [True, False])
 
 
 def test_parquet_log_equals_csv(flight, tmp_path):
@@ -291,8 +351,6 @@ def test_real_uwb_flights(name, altimeter):
 
 def _thinned(log, keep: int):
     """The log with every ``keep``-th TDoA row only (in memory)."""
-    import dataclasses
-
     sl = slice(None, None, keep)
     return dataclasses.replace(log, t=log.t[sl], i=log.i[sl], j=log.j[sl], tdoa=log.tdoa[sl])
 
@@ -513,8 +571,6 @@ def test_options_declare_their_ranges_once() -> None:
     """The track options are the stream filter's fields (defaults and ranges); both option
     tables refuse a value out of range in one line naming the field, and the command
     names its option instead."""
-    import dataclasses
-
     from hexloc.flight.stream import StreamParams
     from hexloc.locate import FixOptions, TrackOptions
 

@@ -2,12 +2,13 @@
 
 The rule: the reference is interpolated linearly to each estimate's time (motion capture
 runs at hundreds of hertz, so the interpolation error is far below a centimetre); only
-times inside the reference's span and with the reference height above ``airborne_above``
-count. Fixes are scored over the ones reported good (``converged``), and the share of the
-airborne windows that were flagged is reported beside them, as is the error over every
-airborne window that has a position. The track is scored at every output time. For each:
-the median, 90th percentile and RMSE of the 3-D, horizontal and vertical errors, and the
-share of errors above 1 m.
+times inside the reference's span, outside its gaps longer than
+:data:`MAX_REFERENCE_GAP` (samples the motion capture lost) and with the reference
+height above ``airborne_above`` count. Fixes are scored over the ones reported good
+(``converged``), and the share of the airborne windows that were flagged is reported
+beside them, as is the error over every airborne window that has a position. The track is
+scored at every output time. For each: the median, 90th percentile and RMSE of the 3-D,
+horizontal and vertical errors, and the share of errors above 1 m.
 """
 
 from __future__ import annotations
@@ -18,14 +19,30 @@ from numpy.typing import NDArray
 from hexloc.locate.fixes import Fixes
 from hexloc.locate.log import FlightLog
 
-__all__ = ["errors", "evaluate", "statistics", "truth_at"]
+__all__ = ["MAX_REFERENCE_GAP", "errors", "evaluate", "statistics", "truth_at"]
+
+
+#: Gaps between two reference samples that an estimate's time may fall in: up to this, or
+#: up to three times the reference's median sample spacing (a reference that is sparse by
+#: design, e.g. a simulation's epochs) if that is longer. Linear interpolation across a gap
+#: of length g is off by at most a g^2 / 8 for an acceleration a: 1.2 cm for a 1 g
+#: manoeuvre across 0.1 s. [s]
+MAX_REFERENCE_GAP = 0.1
 
 
 def truth_at(log: FlightLog, t: NDArray[np.float64]) -> tuple[NDArray, NDArray[np.bool_]]:
-    """Reference positions at times ``t`` [N, 3] and whether each time is inside its span."""
+    """Reference positions at times ``t`` [N, 3] and whether each time is inside its span
+    and not in a gap of the reference (see :data:`MAX_REFERENCE_GAP`)."""
     tt, tp = log.truth  # type: ignore[misc]
     pos = np.stack([np.interp(t, tt, tp[:, k]) for k in range(3)], axis=1)
-    return pos, (t >= tt[0]) & (t <= tt[-1])
+    inside = (t >= tt[0]) & (t <= tt[-1])
+    if tt.size > 1:
+        spacing = np.diff(tt)
+        longest = max(MAX_REFERENCE_GAP, 3.0 * float(np.median(spacing)))
+        k = np.clip(np.searchsorted(tt, t, side="right"), 1, tt.size - 1)
+        on_sample = (tt[k - 1] == t) | (tt[k] == t)
+        inside &= on_sample | (spacing[k - 1] <= longest)
+    return pos, inside
 
 
 def errors(est: NDArray, ref: NDArray) -> dict[str, NDArray]:
@@ -65,7 +82,8 @@ def evaluate(
     out: dict = {
         "rule": (
             f"reference interpolated to each estimate's time; times with reference height "
-            f"above {airborne_above:g} m; fixes scored where reported good"
+            f"above {airborne_above:g} m and not in a gap of the reference (over "
+            f"{MAX_REFERENCE_GAP:g} s and three sample spacings); fixes scored where reported good"
         ),
         "airborne_above": airborne_above,
         "windows": int(fixes.t.size),

@@ -8,7 +8,8 @@ columns (``name.csv`` or ``name.parquet``; not both). Times are seconds on one c
 ``altimeter`` ``t,range`` (optional): distance from the tag to the floor [m]
 ``rssi``      ``t,node,rssi_dbm`` (optional): received power of an anchor's signal [dBm]
 ``gnss``      ``t,x,y,z,std`` (optional): an external position and its std [m]
-``truth``     ``t,x,y,z`` (optional): reference positions, for evaluation only [m]
+``truth``     ``t,x,y,z`` (optional): reference positions, for evaluation only [m]; a row
+              with x, y and z all empty (a sample the motion capture lost) is dropped
 
 Every problem is one :class:`LogError` line naming the file, the line (CSV, the header is
 line 1) or row (Parquet, from 0), the column and what is wrong. Times that go backwards are
@@ -102,8 +103,14 @@ def _find(folder: Path, name: str) -> Path | None:
     return found[0] if found else None
 
 
+#: Columns that may be empty all together in a row of a table: the row is then dropped (a
+#: reference sample the motion capture lost; the evaluation leaves its gap out).
+_MAY_BE_EMPTY = {"truth": ("x", "y", "z")}
+
+
 def _read_table(path: Path, name: str) -> dict[str, NDArray]:
-    """The table's columns as float arrays, every value checked."""
+    """The table's columns as float arrays, every value checked (rows of
+    :data:`_MAY_BE_EMPTY` dropped first)."""
     import pandas as pd
 
     columns, _ = TABLES[name]
@@ -128,10 +135,19 @@ def _read_table(path: Path, name: str) -> dict[str, NDArray]:
         )
     if len(frame) == 0:
         raise LogError(f"{path}: no rows after the header")
+    blank = np.zeros(len(frame), dtype=bool)
+    if name in _MAY_BE_EMPTY:
+        blank[:] = True
+        for col in _MAY_BE_EMPTY[name]:
+            v = frame[col]
+            blank &= v.isna().to_numpy() | (v.astype(str).str.strip() == "").to_numpy()
+        if blank.all():
+            raise LogError(f"{path}: every row's {','.join(_MAY_BE_EMPTY[name])} is empty")
     out: dict[str, NDArray] = {}
     for col in columns:
         raw = frame[col]
-        values = pd.to_numeric(raw, errors="coerce").to_numpy(dtype=float)
+        values = np.array(pd.to_numeric(raw, errors="coerce"), dtype=float)
+        values[blank] = 0.0  # dropped below
         bad = ~np.isfinite(values)
         if bad.any():
             row = int(np.flatnonzero(bad)[0])
@@ -157,19 +173,26 @@ def _read_table(path: Path, name: str) -> dict[str, NDArray]:
                 f"(got {raw.iloc[row]!r})"
             )
         out[col] = values
+    if blank.any():  # the kept rows, and their positions in the file
+        out = {k: v[~blank] for k, v in out.items()}
+        out["_row"] = np.flatnonzero(~blank)
     return out
 
 
-def _check_time(path: Path, t: NDArray[np.float64], sort_time: bool) -> NDArray[np.int64] | None:
-    """The order that sorts ``t`` if asked for; refuse backwards times otherwise."""
+def _check_time(
+    path: Path, t: NDArray[np.float64], sort_time: bool, rows: NDArray[np.int64] | None = None
+) -> NDArray[np.int64] | None:
+    """The order that sorts ``t`` if asked for; refuse backwards times otherwise (``rows``:
+    the file positions of ``t``'s rows, where some were dropped)."""
     back = np.flatnonzero(np.diff(t) < 0)
     if back.size == 0:
         return None
     if sort_time:
         return np.argsort(t, kind="stable")
     row = int(back[0]) + 1
+    line = row if rows is None else int(rows[row])
     raise LogError(
-        f"{path}: {_where(path, row)}: t: goes backwards (got {float(t[row])!r} after "
+        f"{path}: {_where(path, line)}: t: goes backwards (got {float(t[row])!r} after "
         f"{float(t[row - 1])!r}; "
         f"{back.size} such rows; sort the file by t, or pass sort_time / --sort-time to sort it)"
     )
@@ -259,7 +282,7 @@ def read_log(folder: str | Path, *, sort_time: bool = False) -> FlightLog:
         if name not in paths:
             return None
         tab = _read_table(paths[name], name)
-        o = _check_time(paths[name], tab["t"], sort_time)
+        o = _check_time(paths[name], tab["t"], sort_time, tab.pop("_row", None))
         if o is not None:
             tab = {k: v[o] for k, v in tab.items()}
         return tab
