@@ -100,7 +100,7 @@ def report_text(result, *, figures: bool = True) -> str:
     lines += [
         f"Evaluation: {s['rule']}.",
         "",
-        "| estimate | axis | median [m] | p90 [m] | RMSE [m] | share > 1 m | n |",
+        "| estimate | axis | median [m] | p90 [m] | RMSE [m] | share > 1 m or none | n |",
         "|---|---|---|---|---|---|---|",
     ]
     for key, label in (
@@ -119,10 +119,14 @@ def report_text(result, *, figures: bool = True) -> str:
             )
     lines += [
         "",
+        "Median, p90 and RMSE are over the estimates that have a position; the share counts "
+        "one without a position (none) as over 1 m; n counts both.",
+        "",
         f"{s['fixes_flagged_share']:.1%} of the {s['airborne_windows']} airborne windows were "
         "flagged as not supported by their data"
         + (
-            f" ({s['flagged_over_1m_share']:.0%} of those were off by more than 1 m)."
+            f" ({s['flagged_over_1m_share']:.0%} of those were off by more than 1 m or had no "
+            "position)."
             if s.get("flagged_over_1m_share") is not None
             else "."
         ),
@@ -130,7 +134,7 @@ def report_text(result, *, figures: bool = True) -> str:
     if "track" in s:
         lines.append(
             f"The tracker accepted {s['track_accepted_share']:.1%} of the range differences "
-            f"and re-initialised {s['track_resets']} times."
+            f"and re-initialised {s['track_resets']} time{'' if s['track_resets'] == 1 else 's'}."
         )
     lines += [f"{note}" for note in sparse_notes(result)]
     if figures:
