@@ -18,10 +18,11 @@ normalised-innovation gate, :math:`\nu^2 / S > \chi^2_{1}(P_g)`. A gate alone ca
 filter out: once the state has drifted (a burst of outliers that got through, a manoeuvre
 the model did not foresee), every good row looks like an outlier and the prediction coasts
 on. So the gate has a way back: when more than three quarters of the range differences
-over the last ``recover_time`` were refused, the state is re-initialised from the nearest
-good snapshot fix, or, without one, the position covariance is inflated until rows pass
-again; and a track that disagrees with several good snapshot fixes in a row is
-re-initialised from the last of them.
+over the last ``recover_time`` were refused (and at least ``recover_rows`` rows and
+``recover_time`` have passed since the last re-initialisation), the state is
+re-initialised from the nearest good snapshot fix within ``recover_time``, or, without
+one, ``inflate_std`` squared is added to the position variances; and a track that
+disagrees with several good snapshot fixes in a row is re-initialised from the last of them.
 
 Offline, a Rauch-Tung-Striebel pass smooths the track; a re-initialisation starts a new
 segment (nothing is smoothed across it).

@@ -138,8 +138,8 @@ def _start_fixes(log: FlightLog, fixes: Fixes, fix_opt: FixOptions) -> tuple[Fix
     if fixes.converged.any():
         return fixes, fix_opt.window
     w = fix_opt.window
-    while 2.0 * w <= MAX_INIT_WINDOW:
-        w *= 2.0
+    while w < MAX_INIT_WINDOW:
+        w = min(2.0 * w, MAX_INIT_WINDOW)
         wide = snapshot_fixes(log, dataclasses.replace(fix_opt, window=w))
         if wide.converged.any():
             return wide, w

@@ -4,8 +4,9 @@ Rows are grouped into consecutive windows of ``window`` seconds; each window is 
 of :func:`hexloc.solvers.solve_pairs` with independent per-row errors (each row of a UWB
 TDoA log comes from its own packets), under a robust loss, with the altimeter as a height
 prior. All windows are solved together (the trial axis), twice: from the start point
-(GNSS if logged, else the anchors' centroid at the altimeter's height), and from the
-previous window's good fix; each window keeps the answer with the lower robust cost.
+(a GNSS reading within 1 s if logged, else the anchors' centroid at the altimeter's
+height), and from the previous window's converged first solution; each window keeps the
+answer with the lower robust cost.
 
 A fix the data cannot support is flagged (``converged = False``), not reported as good:
 the solve did not converge or is not identifiable; fewer anchors remain among the rows it
@@ -31,7 +32,8 @@ __all__ = ["FixOptions", "Fixes", "altimeter_prior", "snapshot_fixes", "window_r
 #: The robust losses a fix can use (registered solver names).
 LOSSES = ("tukey", "huber", "fde", "gauss_newton")
 #: Widest window tried for the fix a track starts from when no window of the fixes' own
-#: length holds a good one (a sparse log; see :func:`hexloc.locate.locate`). [s]
+#: length holds a good one (a sparse log): the window is doubled up to this, the last step
+#: cut to it (see :func:`hexloc.locate.locate`). [s]
 MAX_INIT_WINDOW = 10.0
 
 

@@ -163,8 +163,8 @@ def sparse_notes(result) -> list[str]:
 
 
 def figure_names(result) -> list[str]:
-    """The figures :func:`write_result` draws for ``result`` (those against the reference
-    only where the log has one)."""
+    """The figures :func:`write_result` draws for a ``result`` with a reference (it draws
+    none without one)."""
     names = ["top_view.png"]
     if result.log.truth is not None:
         names += ["error_time.png", "error_cdf.png"]

@@ -7,7 +7,9 @@ One range difference per row, ``d_k = |p - a_j| - |p - a_i|`` for the row's pair
 .. math:: F(\\mathbf{p}) = \\sum_k \\rho\\big(\\sqrt{w_k}\\, e_k(\\mathbf{p})\\big)
           + \\rho\\big(\\sqrt{w_h}\\,(h - z)\\big)
 
-with :math:`\\rho` the least-squares, Huber or Tukey loss, by iteratively reweighted
+with :math:`\\rho` the least-squares, Huber or Tukey loss on the rows (the height term
+takes least squares, or Huber's loss at 1.345 under either robust loss: a window cannot
+discard its altimeter), by iteratively reweighted
 Gauss-Newton steps with Levenberg-Marquardt damping: a step is accepted only if it lowers
 :math:`F` itself, so every loss descends to a stationary point. Fault detection and
 exclusion (``loss = FDE``) runs least squares, tests the weighted residual sum against the

@@ -240,8 +240,8 @@ def solve_pairs(
     x0 : array_like, [T, 3]
         Start point. [m]
     altitude : array_like, [T], optional
-        Height prior :math:`(z - h)^2/\sigma_h^2` (under the robust loss for ``huber`` and
-        ``tukey``). [m]
+        Height prior :math:`(z - h)^2/\sigma_h^2` (under Huber's loss for ``huber`` and
+        ``tukey``, never Tukey's). [m]
     altitude_std : float or array_like [T], optional
         Its std; required with ``altitude``. [m]
     mask : array_like of bool, [T, K], optional
