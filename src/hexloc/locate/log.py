@@ -8,8 +8,9 @@ columns (``name.csv`` or ``name.parquet``; not both). Times are seconds on one c
 ``altimeter`` ``t,range`` (optional): distance from the tag to the floor [m]
 ``rssi``      ``t,node,rssi_dbm`` (optional): received power of an anchor's signal [dBm]
 ``gnss``      ``t,x,y,z,std`` (optional): an external position and its std [m]
-``truth``     ``t,x,y,z`` (optional): reference positions, for evaluation only [m]; a row
-              with x, y and z all empty (a sample the motion capture lost) is dropped
+``truth``     ``t,x,y,z`` (optional): reference positions, for evaluation only [m]
+
+A ``truth`` row with x, y and z all empty (a sample the motion capture lost) is dropped.
 
 Every problem is one :class:`LogError` line naming the file, the line (CSV, the header is
 line 1) or row (Parquet, from 0), the column and what is wrong. Times that go backwards are
