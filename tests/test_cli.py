@@ -238,3 +238,25 @@ def test_summary_tables_keep_words_whole_at_80_columns(tmp_path) -> None:
         for word in ("gauss_newton/rssi", "setup1:", "h=30", "R=120", "dLOS=-0.4", "(N=3)"):
             assert word in flat.split(), word
         assert "…" not in text
+
+
+def test_an_interrupt_inside_a_compiled_kernel_is_an_interrupt():
+    """Ctrl-C or SIGTERM while numba code runs surfaces as a SystemError caused by the
+    handler's KeyboardInterrupt: the command ends as interrupted (130), not with a
+    traceback."""
+    import typer
+
+    from hexloc._cli_errors import _dispatch
+    from hexloc._cli_output import _state
+
+    app = typer.Typer()
+
+    @app.command()
+    def boom() -> None:
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as err:
+            raise SystemError("CPUDispatcher returned a result with an exception set") from err
+
+    _state["signal"] = None
+    assert _dispatch(app, []) == 130

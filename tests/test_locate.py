@@ -131,6 +131,32 @@ def test_reference_gap_rule_by_hand():
     np.testing.assert_array_equal(inside, [True, False])
 
 
+def test_parquet_null_in_an_id_column_is_one_line(flight, tmp_path):
+    bad = _copy(flight, tmp_path / "bad")
+    rows = pd.read_csv(bad / "tdoa.csv")
+    rows["i"] = rows["i"].astype("Int64")
+    rows.loc[9, "i"] = pd.NA
+    (bad / "tdoa.csv").unlink()
+    rows.to_parquet(bad / "tdoa.parquet", index=False)
+    with pytest.raises(LogError, match=r"tdoa.parquet: row 9: i: is empty"):
+        read_log(bad)
+
+
+def test_rssi_the_model_cannot_use_is_named_and_can_be_ignored(flight, tmp_path):
+    """The paper's link model (heights 20-300 m) refuses an indoor flight's RSSI: one line
+    naming the log's RSSI and the way out, which gives the fixes without RSSI."""
+    log = _copy(flight, tmp_path / "rssi")
+    t = pd.read_csv(log / "tdoa.csv")["t"].to_numpy()[::20]
+    nodes = np.arange(t.size) % len(ROOM_ANCHORS)
+    pd.DataFrame({"t": t, "node": nodes, "rssi_dbm": -70.0}).to_csv(log / "rssi.csv", index=False)
+    with pytest.raises(LogError, match=r"rssi: the RSSI selection \(alg1\) cannot use this log"):
+        loc.locate(log)
+    off = TrackOptions(enabled=False)
+    r = loc.locate(log, fix_options=FixOptions(selector=None), track_options=off)
+    plain = loc.locate(flight, track_options=off)
+    np.testing.assert_array_equal(r.fixes.position, plain.fixes.position)
+
+
 def test_parquet_log_equals_csv(flight, tmp_path):
     pq = tmp_path / "pq"
     pq.mkdir()
@@ -376,6 +402,59 @@ def test_sparse_log_still_gets_a_track(flight, tmp_path):
     dense = loc.locate(flight)
     assert "track_start_window" not in dense.summary
     assert dense.track["start_window"] == 0.1
+
+
+def test_outputs_replace_a_folder_whole_or_not_at_all(flight, tmp_path, monkeypatch):
+    """A write that fails part-way leaves the previous run's outputs, and no temporary
+    file; a run that writes fewer files removes the previous run's others."""
+    import os
+
+    from hexloc.locate import output
+
+    out = tmp_path / "out"
+    first = loc.locate(flight)
+    loc.write(first, out, figures=True)
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert set(before) == set(output.OUTPUTS)
+    second = loc.locate(flight, fix_options=FixOptions(window=0.2))
+    real = os.replace
+
+    def failing(src, dst):  # placing the new summary fails
+        if str(src).endswith(".summary.json.tmp"):
+            raise OSError(28, "No space left on device", str(dst))
+        return real(src, dst)
+
+    monkeypatch.setattr(output.os, "replace", failing)
+    with pytest.raises(OSError, match="No space left"):
+        loc.write(second, out, figures=True)
+    monkeypatch.undo()
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    loc.write(second, out, figures=False)
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        ["fixes.parquet", "track.parquet", "summary.json", "report.md"]
+    )
+    assert len(pd.read_parquet(out / "fixes.parquet")) == len(second.fixes.t)
+    loc.write(loc.locate(read_log(flight).without_truth()), out)
+    assert sorted(p.name for p in out.iterdir()) == ["fixes.parquet", "track.parquet"]
+
+
+def test_reference_that_scores_nothing_and_an_altimeter_that_rarely_reads(flight, tmp_path):
+    """A reference outside the log's times scores nothing and says so (not "100 % of 0
+    windows flagged"); an altimeter with one reading is reported as used in one window."""
+    from hexloc.locate.output import report_text, warnings
+
+    log = read_log(flight)
+    tt, tp = log.truth
+    late = dataclasses.replace(log, truth=(tt + 1000.0, tp))
+    r = loc.locate(late, track_options=TrackOptions(enabled=False))
+    assert r.summary["airborne_windows"] == 0 and r.summary["fixes_flagged_share"] is None
+    assert any("No window was scored" in w for w in warnings(r))
+    assert "No window was scored" in report_text(r) and "% of the 0" not in report_text(r)
+    ta, ra = log.altimeter
+    once = dataclasses.replace(log, altimeter=(ta[100:101], ra[100:101]))
+    r = loc.locate(once, track_options=TrackOptions(enabled=False))
+    assert r.fixes.has_altimeter.sum() == 1
+    assert f"altimeter used in 1 of the {r.fixes.t.size} windows" in report_text(r)
 
 
 @pytest.mark.parametrize("name", ["pilot-tdoa2", "pilot-tdoa3"])

@@ -114,6 +114,12 @@ def _dispatch(app, argv: list[str] | None) -> int:
         return 2
     except (getattr(click_exc, "Abort", KeyboardInterrupt), KeyboardInterrupt):
         return _interrupted()
+    except SystemError as err:
+        # Ctrl-C or SIGTERM while a compiled kernel ran: the handler's KeyboardInterrupt
+        # surfaces when the kernel returns, as the cause of a SystemError
+        if isinstance(err.__cause__, KeyboardInterrupt) and not debug:
+            return _interrupted()
+        raise
     except (ConfigError, UserError) as err:
         if debug:
             raise

@@ -129,6 +129,20 @@ def _check_out_dir(out: Path, option: str = "--out") -> None:
             break
 
 
+def _check_writable(out: Path, option: str = "--out") -> None:
+    """Refuse an output folder (or, if it does not exist yet, the folder it would be made
+    in) that cannot take a new file, before any work."""
+    import tempfile
+
+    where = out if out.is_dir() else next((q for q in out.parents if q.is_dir()), Path("."))
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".hexloc-probe-", dir=where)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as err:
+        raise UserError(f"{option} {out}: cannot write in {where}: {err.strerror}") from None
+
+
 def _executor(kind: ExecutorKind, workers: int | None, scheduler: str | None):
     from hexloc.experiment.executors import make_executor
 
@@ -464,6 +478,9 @@ def locate(
     no_altimeter: Annotated[
         bool, typer.Option("--no-altimeter", help="Ignore altimeter.csv.")
     ] = False,
+    no_rssi: Annotated[
+        bool, typer.Option("--no-rssi", help="Ignore rssi.csv (use every anchor).")
+    ] = False,
     altimeter_std: Annotated[float, typer.Option(help="Altimeter reading noise [m].")] = 0.02,
     altimeter_bias: Annotated[float, typer.Option(help="Added to each reading [m].")] = 0.0,
     accel_psd: Annotated[
@@ -488,12 +505,14 @@ def locate(
 
     _verbosity(quiet, verbose)
     _check_out_dir(out)
+    _check_writable(out)
     try:
         fix_opt = FixOptions(
             window=window,
             loss=loss.value,
             tdoa_std=tdoa_std,
             use_altimeter=not no_altimeter,
+            selector=None if no_rssi else FixOptions.selector,
             altimeter_std=altimeter_std,
             altimeter_bias=altimeter_bias,
         )
@@ -508,9 +527,9 @@ def locate(
         result = run_locate(log, fix_options=fix_opt, track_options=track_opt)
         _start(out)
         paths = write(result, out, figures=not no_figures)
-    from hexloc.locate.output import sparse_notes
+    from hexloc.locate.output import warnings
 
-    for note in sparse_notes(result):
+    for note in warnings(result):
         console.print(Text(f"hexloc: warning: {note}"), highlight=False, soft_wrap=True)
     s = result.summary
     good = int(result.fixes.converged.sum())

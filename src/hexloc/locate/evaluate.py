@@ -90,7 +90,7 @@ def evaluate(
         "windows": int(fixes.t.size),
         "airborne_windows": int(air.sum()),
         "fixes": {k: statistics(v[good]) for k, v in e_all.items()},
-        "fixes_flagged_share": float(1.0 - good.sum() / max(air.sum(), 1)),
+        "fixes_flagged_share": float(1.0 - good.sum() / air.sum()) if air.any() else None,
         "fixes_all": {k: statistics(v[air]) for k, v in e_all.items()},
         "flagged_over_1m_share": float(np.mean(~(e_all["3d"][air & ~fixes.converged] <= 1.0)))
         if (air & ~fixes.converged).any()

@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hexloc._validate import check_fields, limits
-from hexloc.locate.log import FlightLog
+from hexloc.locate.log import FlightLog, LogError
 
 __all__ = ["FixOptions", "Fixes", "altimeter_prior", "snapshot_fixes", "window_rows"]
 
@@ -105,7 +105,8 @@ class Fixes:
     t : [W] window centre [s]; position [W, 3] [m] (NaN where no solve); std [W, 3] [m];
     n_meas [W] rows in the window; n_used [W] rows kept (weight >= 0.5); n_anchors [W]
     anchors among the kept rows; residual_rms [W] RMS of the kept rows' residuals [m];
-    converged [W] bool, the fix is good (see the module docstring); cost [W].
+    converged [W] bool, the fix is good (see the module docstring); cost [W];
+    has_altimeter [W] bool, an altimeter reading gave the window a height prior.
     """
 
     t: NDArray[np.float64]
@@ -120,6 +121,7 @@ class Fixes:
     row_weight: NDArray[np.float64]
     residual: NDArray[np.float64]
     row_index: NDArray[np.int64]
+    has_altimeter: NDArray[np.bool_]
 
 
 def window_rows(t: NDArray[np.float64], window: float, t0: float | None = None) -> tuple:
@@ -273,7 +275,13 @@ def snapshot_fixes(log: FlightLog, opt: FixOptions = FixOptions()) -> Fixes:
     err: dict[str, object] = {"pair_std": std}
     if log.rssi is not None and opt.selector is not None:
         h = kw.get("altitude", x0[:, 2])
-        chosen, node_std = _select_by_rssi(log, centre, opt, np.asarray(h), x0)
+        try:
+            chosen, node_std = _select_by_rssi(log, centre, opt, np.asarray(h), x0)
+        except ValueError as err:  # the RSSI model's own range (e.g. its heights)
+            raise LogError(
+                f"{log.folder}: rssi: the RSSI selection ({opt.selector}) cannot use this "
+                f"log: {err}; ignore the RSSI with --no-rssi (FixOptions(selector=None))"
+            ) from None
         used = used & chosen[np.arange(n_w)[:, None], pairs[..., 0]]
         used &= chosen[np.arange(n_w)[:, None], pairs[..., 1]]
         if opt.weights == "rssi":
@@ -335,4 +343,5 @@ def snapshot_fixes(log: FlightLog, opt: FixOptions = FixOptions()) -> Fixes:
         row_weight=sol.row_weight,
         residual=sol.residual,
         row_index=index,
+        has_altimeter=has_alt,
     )

@@ -1,11 +1,13 @@
 """Writing a located flight: row files, summary, report and figures.
 
-Every file is written to a temporary name beside its target and renamed into place, so an
-interrupted write leaves the previous file or none, never half of one.
+All files are drawn and encoded first, written to temporary names beside their targets,
+and renamed into place together (see :func:`write_result`): an interrupted or failed write
+leaves the folder's previous outputs, never half of one nor a mix of two runs.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 from pathlib import Path
@@ -14,18 +16,7 @@ import numpy as np
 
 from hexloc.locate.fixes import MAX_INIT_WINDOW
 
-__all__ = ["fixes_table", "track_table", "write_result"]
-
-
-def _atomic(path: Path, write) -> Path:
-    tmp = path.with_name(f".{path.name}.tmp")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
+__all__ = ["OUTPUTS", "fixes_table", "track_table", "write_result"]
 
 
 def fixes_table(result) -> "pandas.DataFrame":  # noqa: F821, UP037
@@ -85,7 +76,15 @@ def report_text(result, *, figures: bool = True) -> str:
     were drawn beside it)."""
     log, s = result.log, result.summary
     fo = result.options["fix"]
-    used = "used" if log.altimeter is not None and fo["use_altimeter"] else "not used"
+    if log.altimeter is None or not fo["use_altimeter"]:
+        used = "not used"
+    elif result.fixes.has_altimeter.all():
+        used = "used"
+    elif not result.fixes.has_altimeter.any():
+        used = "given, but no reading lies within a window of any fix: not used"
+    else:
+        n, w = int(result.fixes.has_altimeter.sum()), result.fixes.has_altimeter.size
+        used = f"used in {n} of the {w} windows (the others have no reading near)"
     lines = [
         f"# Located flight: {log.folder.name}",
         "",
@@ -122,15 +121,20 @@ def report_text(result, *, figures: bool = True) -> str:
         "Median, p90 and RMSE are over the estimates that have a position; the share counts "
         "one without a position (none) as over 1 m; n counts both.",
         "",
-        f"{s['fixes_flagged_share']:.1%} of the {s['airborne_windows']} airborne windows were "
-        "flagged as not supported by their data"
-        + (
-            f" ({s['flagged_over_1m_share']:.0%} of those were off by more than 1 m or had no "
-            "position)."
-            if s.get("flagged_over_1m_share") is not None
-            else "."
-        ),
     ]
+    if s["fixes_flagged_share"] is None:
+        lines.append(unscored_note(s))
+    else:
+        lines.append(
+            f"{s['fixes_flagged_share']:.1%} of the {s['airborne_windows']} airborne windows "
+            "were flagged as not supported by their data"
+            + (
+                f" ({s['flagged_over_1m_share']:.0%} of those were off by more than 1 m or had "
+                "no position)."
+                if s.get("flagged_over_1m_share") is not None
+                else "."
+            )
+        )
     if "track" in s:
         lines.append(
             f"The tracker accepted {s['track_accepted_share']:.1%} of the range differences "
@@ -142,22 +146,52 @@ def report_text(result, *, figures: bool = True) -> str:
     return "\n".join(lines) + "\n"
 
 
+def unscored_note(summary: dict) -> str:
+    """The sentence for a reference under which no window was scored."""
+    return (
+        f"No window was scored: none of the {summary['windows']} falls where the reference "
+        f"is above {summary['airborne_above']:g} m (does it overlap the log's times, and is "
+        "it in the anchors' frame?)."
+    )
+
+
+def warnings(result) -> list[str]:
+    """What the command warns of: a log too sparse for its windows, a reference under
+    which nothing was scored."""
+    out = sparse_notes(result)
+    if result.summary is not None and result.summary["fixes_flagged_share"] is None:
+        out.append(unscored_note(result.summary))
+    return out
+
+
 def sparse_notes(result) -> list[str]:
-    """Sentences on a log too sparse for the fixes' window: no good fix, and where the
-    track started from (or that there is no track)."""
+    """Sentences on a log whose windows gave no good fix: why it may be (too few rows, or
+    rows that fit no position), and where the track started from (or that there is none)."""
     f, tr, fo = result.fixes, result.track, result.options["fix"]
     if f.converged.any() or f.t.size == 0:
         return []
     rows = float(np.median(f.n_meas))
-    out = [
-        f"No window of {fo['window']:g} s gave a good fix (a median of {rows:g} range "
-        f"differences per window); a longer --window gives each fix more rows."
-    ]
+    need = 4 if f.has_altimeter.any() else 5  # the unknowns and two rows beyond them
+    if rows < need:
+        out = [
+            f"No window of {fo['window']:g} s gave a good fix: they hold a median of {rows:g} "
+            f"range differences, fewer than a fix needs ({need}); a longer --window gives "
+            "each fix more rows."
+        ]
+    else:
+        out = [
+            f"No window of {fo['window']:g} s gave a good fix, although they hold a median of "
+            f"{rows:g} range differences: the rows fit no position well enough (check the "
+            "anchors' positions and ids, the sign of tdoa = |p - a_j| - |p - a_i|, --tdoa-std "
+            "and the altimeter)."
+        ]
     if tr is not None and tr["start_window"] > fo["window"]:
         out.append(f"The track started from a fix over {tr['start_window']:g} s.")
     elif tr is None and result.options["track"]["enabled"]:
         out.append(
             f"No window up to {MAX_INIT_WINDOW:g} s gave a good fix either, so there is no track."
+            if fo["window"] < MAX_INIT_WINDOW
+            else "So there is no track."
         )
     return out
 
@@ -171,17 +205,21 @@ def figure_names(result) -> list[str]:
     return [*names, "residuals.png"]
 
 
-def _save_figure(fig, path: Path) -> None:
-    """Write ``fig`` as a PNG, atomically, and close it."""
+def _png(fig) -> bytes:
+    """``fig`` as PNG bytes; the figure is closed."""
+    import io
+
     import matplotlib.pyplot as plt
 
     try:
-        _atomic(path, lambda p: fig.savefig(p, dpi=120, format="png"))
+        buf = io.BytesIO()
+        fig.savefig(buf, dpi=120, format="png")
+        return buf.getvalue()
     finally:
         plt.close(fig)
 
 
-def _figures(result, out: Path) -> list[Path]:
+def _figures(result) -> list[tuple[str, bytes]]:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -190,7 +228,7 @@ def _figures(result, out: Path) -> list[Path]:
     from hexloc.locate.evaluate import errors, truth_at
 
     log, f, tr = result.log, result.fixes, result.track
-    paths = []
+    files: list[tuple[str, bytes]] = []
     good = f.converged
     # top view
     fig, ax = plt.subplots(figsize=(6.4, 5.6), layout="constrained")
@@ -204,8 +242,7 @@ def _figures(result, out: Path) -> list[Path]:
         ax.plot(tr["position"][:, 0], tr["position"][:, 1], "-", c="C1", lw=1, label="track")
     ax.set(xlabel="x [m]", ylabel="y [m]", title="Top view", aspect="equal")
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
-    paths.append(out / "top_view.png")
-    _save_figure(fig, paths[-1])
+    files.append(("top_view.png", _png(fig)))
     if log.truth is not None:
         ref, _ = truth_at(log, f.t)
         e_f = errors(f.position, ref)["3d"]
@@ -220,8 +257,7 @@ def _figures(result, out: Path) -> list[Path]:
             curves.append(("track", e_t[np.isfinite(e_t)]))
         ax.set(xlabel="t [s]", ylabel="3-D error [m]", title="Error against time", yscale="log")
         ax.legend(fontsize=8, loc="upper right")
-        paths.append(out / "error_time.png")
-        _save_figure(fig, paths[-1])
+        files.append(("error_time.png", _png(fig)))
         fig, ax = plt.subplots(figsize=(5.6, 4.0), layout="constrained")
         for label, e in curves:
             srt = np.sort(e)
@@ -229,8 +265,7 @@ def _figures(result, out: Path) -> list[Path]:
         ax.set(xlabel="3-D error [m]", ylabel="CDF", title="Error CDF (whole flight)", xscale="log")
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8, loc="lower right")
-        paths.append(out / "error_cdf.png")
-        _save_figure(fig, paths[-1])
+        files.append(("error_cdf.png", _png(fig)))
     # residuals per pair at the fixes
     rows = f.row_index >= 0
     kept = rows & (f.row_weight >= 0.5)
@@ -251,24 +286,86 @@ def _figures(result, out: Path) -> list[Path]:
     ticks = [-100, -10, -1, -0.5, 0, 0.5, 1, 10, 100]
     ax.set_yticks(ticks, [f"{v:g}" for v in ticks])
     ax.legend(fontsize=8, markerscale=4, loc="upper right")
-    paths.append(out / "residuals.png")
-    _save_figure(fig, paths[-1])
-    return paths
+    files.append(("residuals.png", _png(fig)))
+    return files
+
+
+#: Every file :func:`write_result` may write.
+OUTPUTS = (
+    "fixes.parquet",
+    "track.parquet",
+    "summary.json",
+    "report.md",
+    "top_view.png",
+    "error_time.png",
+    "error_cdf.png",
+    "residuals.png",
+)
+
+
+def _parquet(frame) -> bytes:
+    import io
+
+    buf = io.BytesIO()
+    frame.to_parquet(buf, index=False)
+    return buf.getvalue()
 
 
 def write_result(result, out: Path, *, figures: bool = True) -> list[Path]:
     """Write ``fixes.parquet``, ``track.parquet`` and, with truth, ``summary.json``,
-    ``report.md`` and the figures into ``out``."""
-    out.mkdir(parents=True, exist_ok=True)
-    written = [
-        _atomic(out / "fixes.parquet", lambda p: fixes_table(result).to_parquet(p, index=False)),
-        _atomic(out / "track.parquet", lambda p: track_table(result).to_parquet(p, index=False)),
+    ``report.md`` and the figures into ``out``; return their paths.
+
+    Everything is drawn and encoded first, then written to temporary names beside the
+    targets. Only when every file is on disk are the previous outputs moved aside and the
+    new ones renamed into place; a failure at any step (a full disk, a file that cannot be
+    moved) puts the previous outputs back and removes the temporary files. Outputs of an
+    earlier run that this one does not write (a report, figures) are removed with the
+    rest, so the folder never mixes two runs.
+    """
+    files = [
+        ("fixes.parquet", _parquet(fixes_table(result))),
+        ("track.parquet", _parquet(track_table(result))),
     ]
     if result.summary is not None:
-        text = json.dumps(result.summary, indent=2, default=float)
-        written.append(_atomic(out / "summary.json", lambda p: p.write_text(text)))
-        rep = report_text(result, figures=figures)
-        written.append(_atomic(out / "report.md", lambda p: p.write_text(rep)))
+        files.append(("summary.json", json.dumps(result.summary, indent=2, default=float)))
+        files.append(("report.md", report_text(result, figures=figures)))
         if figures:
-            written += _figures(result, out)
-    return written
+            files += _figures(result)
+    out.mkdir(parents=True, exist_ok=True)
+    tmps: list[Path] = []
+    moved: list[tuple[Path, Path]] = []  # (target, where its previous file waits)
+    placed: list[Path] = []
+    try:
+        for name, data in files:
+            tmps.append(out / f".{name}.tmp")
+            if isinstance(data, str):
+                tmps[-1].write_text(data)
+            else:
+                tmps[-1].write_bytes(data)
+        # every previous output out of the way first (a file that cannot be moved stops
+        # the write here, with nothing changed), then the new ones in
+        for name in OUTPUTS:
+            if (out / name).is_file():
+                moved.append((out / name, out / f".{name}.old"))
+                os.replace(*moved[-1])
+        for (name, _), tmp in zip(files, tmps, strict=True):
+            os.replace(tmp, out / name)
+            placed.append(out / name)
+    except BaseException:
+        kept = {target for target, _ in moved}
+        for target in placed:
+            if target not in kept:
+                with contextlib.suppress(OSError):
+                    target.unlink()
+        for target, old in reversed(moved):
+            with contextlib.suppress(OSError):
+                os.replace(old, target)
+        raise
+    finally:
+        for tmp in tmps:
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+    for _, old in moved:
+        with contextlib.suppress(OSError):
+            old.unlink()
+    return [out / name for name, _ in files]
