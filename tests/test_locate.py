@@ -381,6 +381,19 @@ def _thinned(log, keep: int):
     return dataclasses.replace(log, t=log.t[sl], i=log.i[sl], j=log.j[sl], tdoa=log.tdoa[sl])
 
 
+def test_fixes_that_disagree_with_the_altimeter_are_flagged(flight):
+    """An altimeter 1 m off for 4 s against clean rows: the rows pull the fixes more than
+    3.29 prior stds from it, and those windows are flagged; the others stay good."""
+    log = read_log(flight)
+    ta, ra = log.altimeter
+    span = (ta > 8.0) & (ta < 12.0)
+    off = dataclasses.replace(log, altimeter=(ta, ra + np.where(span, 1.0, 0.0)))
+    r = loc.locate(off, track_options=TrackOptions(enabled=False))
+    inside = (r.fixes.t > 8.2) & (r.fixes.t < 11.8)
+    assert r.fixes.converged[inside].mean() < 0.5
+    assert r.fixes.converged[~inside].mean() > 0.95
+
+
 def test_sparse_log_still_gets_a_track(flight, tmp_path):
     """Rows too sparse for any 0.1 s window's fix: the track starts from a wider window's
     fix, says so, and still follows the path; the report lists only figures drawn."""

@@ -12,8 +12,9 @@ A fix the data cannot support is flagged (``converged = False``), not reported a
 the solve did not converge or is not identifiable; fewer anchors remain among the rows it
 kept than the unknowns need (4, or 3 with the altimeter), or fewer than two rows beyond
 the unknowns (then a bad row cannot be told from a good one); the solve refused more than
-half of the window's rows (it may have locked onto the outliers); or its 1-sigma 3-D
-uncertainty exceeds ``max_fix_std``.
+half of the window's rows (it may have locked onto the outliers); its 1-sigma 3-D
+uncertainty exceeds ``max_fix_std``; or its height lies more than :data:`ALT_GATE` stds of
+the height prior from the altimeter's (the rows and the altimeter disagree).
 """
 
 from __future__ import annotations
@@ -31,6 +32,10 @@ __all__ = ["FixOptions", "Fixes", "altimeter_prior", "snapshot_fixes", "window_r
 
 #: The robust losses a fix can use (registered solver names).
 LOSSES = ("tukey", "huber", "fde", "gauss_newton")
+#: A good fix's height lies within this many of its height prior's stds of the prior: the
+#: 99.9 % point of a normal (beyond it the altimeter and the rows disagree). [-]
+ALT_GATE = 3.29
+
 #: Widest window tried for the fix a track starts from when no window of the fixes' own
 #: length holds a good one (a sparse log): the window is doubled up to this, the last step
 #: cut to it (see :func:`hexloc.locate.locate`). [s]
@@ -330,6 +335,10 @@ def snapshot_fixes(log: FlightLog, opt: FixOptions = FixOptions()) -> Fixes:
     ok &= n_used >= unknowns + 2
     ok &= n_used >= 0.5 * used.sum(axis=1)  # rows the selection left to the solve
     ok &= total <= opt.max_fix_std
+    if prior is not None:  # the fix must agree with its height prior
+        with np.errstate(invalid="ignore"):
+            off = np.abs(sol.position[:, 2] - prior[0]) > ALT_GATE * prior[1]
+        ok &= ~(has_alt & off)
     return Fixes(
         t=centre,
         position=sol.position,
