@@ -131,6 +131,17 @@ def test_reference_gap_rule_by_hand():
     np.testing.assert_array_equal(inside, [True, False])
 
 
+def test_a_table_that_is_not_a_file_is_refused(flight, tmp_path):
+    bad = _copy(flight, tmp_path / "bad")
+    (bad / "gnss.csv").symlink_to(tmp_path / "nowhere.csv")
+    with pytest.raises(LogError, match=r"gnss.csv: is not a readable file"):
+        read_log(bad)
+    (bad / "gnss.csv").unlink()
+    (bad / "rssi.csv").mkdir()
+    with pytest.raises(LogError, match=r"rssi.csv: is not a readable file"):
+        read_log(bad)
+
+
 def test_parquet_null_in_an_id_column_is_one_line(flight, tmp_path):
     bad = _copy(flight, tmp_path / "bad")
     rows = pd.read_csv(bad / "tdoa.csv")

@@ -22,6 +22,7 @@ which no sorting repairs, so it is not done silently.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -98,7 +99,11 @@ def _where(path: Path, row: int) -> str:
 
 
 def _find(folder: Path, name: str) -> Path | None:
-    found = [p for p in (folder / f"{name}.csv", folder / f"{name}.parquet") if p.is_file()]
+    names = (folder / f"{name}.csv", folder / f"{name}.parquet")
+    for p in names:  # there, but not a file: a folder, or a link to nothing
+        if os.path.lexists(p) and not p.is_file():
+            raise LogError(f"{p}: is not a readable file")
+    found = [p for p in names if p.is_file()]
     if len(found) > 1:
         raise LogError(f"{folder}: both {name}.csv and {name}.parquet; keep one")
     return found[0] if found else None
