@@ -460,6 +460,26 @@ def test_outputs_replace_a_folder_whole_or_not_at_all(flight, tmp_path, monkeypa
     assert len(pd.read_parquet(out / "fixes.parquet")) == len(second.fixes.t)
     loc.write(loc.locate(read_log(flight).without_truth()), out)
     assert sorted(p.name for p in out.iterdir()) == ["fixes.parquet", "track.parquet"]
+    # a write killed after moving an output aside: the next write puts it back first
+    kept = (out / "fixes.parquet").read_bytes()
+    os.replace(out / "fixes.parquet", out / ".fixes.parquet.old")
+    (out / ".track.parquet.tmp").write_bytes(b"half")
+    monkeypatch.setattr(output.os, "replace", failing)
+    with pytest.raises(OSError, match="No space left"):
+        loc.write(second, out, figures=False)
+    monkeypatch.undo()
+    assert sorted(p.name for p in out.iterdir()) == ["fixes.parquet", "track.parquet"]
+    assert (out / "fixes.parquet").read_bytes() == kept
+
+
+def test_an_output_path_that_is_a_dangling_link_is_refused(tmp_path):
+    from hexloc._cli_output import UserError
+    from hexloc.cli import _check_out_dir
+
+    (tmp_path / "d").symlink_to(tmp_path / "nowhere")
+    for out in (tmp_path / "d", tmp_path / "d" / "sub"):
+        with pytest.raises(UserError, match="is not a directory"):
+            _check_out_dir(out)
 
 
 def test_reference_that_scores_nothing_and_an_altimeter_that_rarely_reads(flight, tmp_path):

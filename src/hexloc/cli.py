@@ -120,10 +120,10 @@ class _Command(typer.core.TyperCommand):
 
 def _check_out_dir(out: Path, option: str = "--out") -> None:
     """Refuse an output folder that is a file (or lies under one) before any work."""
-    if out.exists() and not out.is_dir():
+    if os.path.lexists(out) and not out.is_dir():  # a file, or a link to nothing
         raise UserError(f"{option} {out}: exists and is not a directory")
     for parent in out.parents:
-        if parent.exists():
+        if os.path.lexists(parent):
             if not parent.is_dir():
                 raise UserError(f"{option} {out}: {parent} is not a directory")
             break

@@ -158,6 +158,7 @@ def _read_table(path: Path, name: str) -> dict[str, NDArray]:
         if bad.any():
             row = int(np.flatnonzero(bad)[0])
             got = raw.iloc[row]
+            got = float(got) if isinstance(got, np.floating) else got
             empty = got is None or got is pd.NA or (isinstance(got, str) and not got.strip())
             what = "is empty" if empty else "is not a finite number"
             raise LogError(f"{path}: {_where(path, row)}: {col}: {what} (got {got!r})")

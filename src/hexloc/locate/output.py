@@ -136,10 +136,14 @@ def report_text(result, *, figures: bool = True) -> str:
             )
         )
     if "track" in s:
-        lines.append(
-            f"The tracker accepted {s['track_accepted_share']:.1%} of the range differences "
-            f"and re-initialised {s['track_resets']} time{'' if s['track_resets'] == 1 else 's'}."
+        n = s["track_resets"]
+        acc = s["track_accepted_share"]
+        took = (
+            f"accepted {acc:.1%} of the range differences"
+            if np.isfinite(acc)
+            else "had no range difference after its start"
         )
+        lines.append(f"The tracker {took} and re-initialised {n} time{'' if n == 1 else 's'}.")
     lines += [f"{note}" for note in sparse_notes(result)]
     if figures:
         lines += ["", "Figures: " + ", ".join(f"`{n}`" for n in figure_names(result)) + "."]
@@ -244,15 +248,15 @@ def _figures(result) -> list[tuple[str, bytes]]:
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     files.append(("top_view.png", _png(fig)))
     if log.truth is not None:
-        ref, _ = truth_at(log, f.t)
-        e_f = errors(f.position, ref)["3d"]
+        ref, inside = truth_at(log, f.t)
+        e_f = np.where(inside, errors(f.position, ref)["3d"], np.nan)  # the scored times
         fig, ax = plt.subplots(figsize=(7.0, 3.6), layout="constrained")
         ax.plot(f.t[good], e_f[good], ".", ms=3, label="fixes (good)")
         ax.plot(f.t[~good], e_f[~good], "x", ms=4, c="C3", label="fixes (flagged)")
         curves = [("fixes (good)", e_f[good & np.isfinite(e_f)])]
         if tr is not None:
-            rt, _ = truth_at(log, tr["t"])
-            e_t = errors(tr["position"], rt)["3d"]
+            rt, inside_t = truth_at(log, tr["t"])
+            e_t = np.where(inside_t, errors(tr["position"], rt)["3d"], np.nan)
             ax.plot(tr["t"], e_t, "-", lw=1, c="C1", label="track")
             curves.append(("track", e_t[np.isfinite(e_t)]))
         ax.set(xlabel="t [s]", ylabel="3-D error [m]", title="Error against time", yscale="log")
@@ -311,6 +315,21 @@ def _parquet(frame) -> bytes:
     return buf.getvalue()
 
 
+def _recover(out: Path) -> None:
+    """Undo what a write killed part-way left in ``out``: an earlier output moved aside
+    whose replacement never came goes back; temporary files and outputs already replaced
+    are removed (the next write replaces the rest)."""
+    for name in OUTPUTS:
+        old, tmp = out / f".{name}.old", out / f".{name}.tmp"
+        with contextlib.suppress(OSError):
+            if old.is_file() and not (out / name).exists():
+                os.replace(old, out / name)
+            elif old.is_file():
+                old.unlink()
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+
+
 def write_result(result, out: Path, *, figures: bool = True) -> list[Path]:
     """Write ``fixes.parquet``, ``track.parquet`` and, with truth, ``summary.json``,
     ``report.md`` and the figures into ``out``; return their paths.
@@ -332,6 +351,7 @@ def write_result(result, out: Path, *, figures: bool = True) -> list[Path]:
         if figures:
             files += _figures(result)
     out.mkdir(parents=True, exist_ok=True)
+    _recover(out)
     tmps: list[Path] = []
     moved: list[tuple[Path, Path]] = []  # (target, where its previous file waits)
     placed: list[Path] = []
@@ -352,11 +372,9 @@ def write_result(result, out: Path, *, figures: bool = True) -> list[Path]:
             os.replace(tmp, out / name)
             placed.append(out / name)
     except BaseException:
-        kept = {target for target, _ in moved}
         for target in placed:
-            if target not in kept:
-                with contextlib.suppress(OSError):
-                    target.unlink()
+            with contextlib.suppress(OSError):
+                target.unlink()
         for target, old in reversed(moved):
             with contextlib.suppress(OSError):
                 os.replace(old, target)
