@@ -416,7 +416,8 @@ def test_sparse_log_still_gets_a_track(flight, tmp_path):
     assert r.summary["track"]["3d"]["median"] < 0.3
     loc.write(r, tmp_path / "a", figures=False)
     text = (tmp_path / "a" / "report.md").read_text()
-    assert "No window of 0.1 s gave a good fix" in text and "The track started from" in text
+    assert "No window of 0.1 s gave a good fix" in text
+    assert "the track started and restarts from fixes over" in text
     assert "Figures:" not in text and not list((tmp_path / "a").glob("*.png"))
     written = loc.write(r, tmp_path / "b", figures=True)
     listed = (tmp_path / "b" / "report.md").read_text().split("Figures: ")[1]
@@ -426,6 +427,14 @@ def test_sparse_log_still_gets_a_track(flight, tmp_path):
     dense = loc.locate(flight)
     assert "track_start_window" not in dense.summary
     assert dense.track["start_window"] == 0.1
+    # a tenth of the rows: some windows give a good fix, but fewer than half, so the track
+    # starts and restarts from doubled windows; with an eighth, more than half do, and it
+    # uses the fixes' own
+    few = loc.locate(_thinned(read_log(flight), 10))
+    assert 0.0 < few.fixes.converged.mean() < 0.5 and few.track["start_window"] == 0.2
+    assert few.summary["track"]["3d"]["p90"] < 0.2
+    most = loc.locate(_thinned(read_log(flight), 8))
+    assert most.fixes.converged.mean() >= 0.5 and most.track["start_window"] == 0.1
 
 
 def test_outputs_replace_a_folder_whole_or_not_at_all(flight, tmp_path, monkeypatch):

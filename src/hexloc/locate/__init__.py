@@ -99,16 +99,17 @@ class LocateResult:
     options: dict = field(default_factory=dict)
 
 
-def _events(log: FlightLog, fixes: Fixes, fix_opt: FixOptions):
-    """The time-sorted event stream of a log (TDoA rows, altimeter readings, outputs)."""
+def _events(log: FlightLog, outputs: np.ndarray, fix_opt: FixOptions):
+    """The time-sorted event stream of a log (TDoA rows, altimeter readings, outputs at
+    the times ``outputs``)."""
     from hexloc.flight.stream import EVENT_ALTITUDE, EVENT_OUTPUT, EVENT_TDOA
 
-    parts_t = [log.t, fixes.t]
-    parts_k = [np.full(log.t.size, EVENT_TDOA), np.full(fixes.t.size, EVENT_OUTPUT)]
-    parts_i = [log.i, np.zeros(fixes.t.size, dtype=np.int64)]
-    parts_j = [log.j, np.zeros(fixes.t.size, dtype=np.int64)]
-    parts_v = [log.tdoa, np.zeros(fixes.t.size)]
-    parts_s = [np.full(log.t.size, fix_opt.tdoa_std), np.ones(fixes.t.size)]
+    parts_t = [log.t, outputs]
+    parts_k = [np.full(log.t.size, EVENT_TDOA), np.full(outputs.size, EVENT_OUTPUT)]
+    parts_i = [log.i, np.zeros(outputs.size, dtype=np.int64)]
+    parts_j = [log.j, np.zeros(outputs.size, dtype=np.int64)]
+    parts_v = [log.tdoa, np.zeros(outputs.size)]
+    parts_s = [np.full(log.t.size, fix_opt.tdoa_std), np.ones(outputs.size)]
     if log.altimeter is not None and fix_opt.use_altimeter:
         ta, ra = log.altimeter
         th2 = np.deg2rad(fix_opt.altimeter_tilt) ** 2
@@ -126,28 +127,38 @@ def _events(log: FlightLog, fixes: Fixes, fix_opt: FixOptions):
     return kind[order], t[order], *cat
 
 
-def _start_fixes(log: FlightLog, fixes: Fixes, fix_opt: FixOptions) -> tuple[Fixes, float]:
-    """The fixes a track starts (and re-starts) from, and their window [s].
+#: The track starts and restarts from fixes of a window at which at least this share of
+#: the windows give a good fix (a filter far from every fix has no way back). [-]
+START_SHARE = 0.5
 
-    These are ``fixes`` when any of them is good. In a log too sparse for that (a window
-    holding fewer rows than a fix needs), the window is doubled until one is good, up to
-    :data:`hexloc.locate.fixes.MAX_INIT_WINDOW`; the filter then starts from a fix
-    averaged over the vehicle's motion in that window, with its std widened by the
-    distance covered at the filter's initial velocity std in half a window. Without a good
-    fix at any width the fixes are returned as they are (and no track is made)."""
-    if fixes.converged.any():
+
+def _start_fixes(log: FlightLog, fixes: Fixes, fix_opt: FixOptions) -> tuple[Fixes, float]:
+    """The fixes a track starts and restarts from, and their window [s].
+
+    These are ``fixes`` when at least :data:`START_SHARE` of them are good. In a log too
+    sparse for that (windows holding about as many rows as a fix needs, or fewer), the
+    window is doubled until that share of its fixes is good, up to
+    :data:`hexloc.locate.fixes.MAX_INIT_WINDOW` (failing that, the shortest window with
+    any good fix is used). Such a fix is averaged over the vehicle's motion in its
+    window, so its std is widened by the distance covered at the filter's initial
+    velocity std in half a window. Without a good fix at any width the fixes are returned
+    as they are (and no track is made)."""
+    if fixes.converged.mean() >= START_SHARE:
         return fixes, fix_opt.window
+    some = (fixes, fix_opt.window) if fixes.converged.any() else None
     w = fix_opt.window
     while w < MAX_INIT_WINDOW:
         w = min(2.0 * w, MAX_INIT_WINDOW)
         wide = snapshot_fixes(log, dataclasses.replace(fix_opt, window=w))
-        if wide.converged.any():
+        if wide.converged.mean() >= START_SHARE:
             return wide, w
-    return fixes, fix_opt.window
+        if some is None and wide.converged.any():
+            some = (wide, w)
+    return some if some is not None else (fixes, fix_opt.window)
 
 
 def _track(log: FlightLog, fixes: Fixes, fix_opt: FixOptions, opt: TrackOptions) -> dict | None:
-    from hexloc.flight.stream import EVENT_OUTPUT, EVENT_TDOA, track
+    from hexloc.flight.stream import EVENT_TDOA, track
 
     params = StreamParams(
         accel_psd=opt.accel_psd,
@@ -160,13 +171,18 @@ def _track(log: FlightLog, fixes: Fixes, fix_opt: FixOptions, opt: TrackOptions)
     if good.size == 0:
         return None
     first = good[0]
-    kind, t, i, j, v, s = _events(log, fixes, fix_opt)
+    wide = init_window > fix_opt.window
+    # with wide start fixes, the track is also checked against them at their own times
+    outputs = np.union1d(fixes.t, init.t[good]) if wide else fixes.t
+    kind, t, i, j, v, s = _events(log, outputs, fix_opt)
     start = np.searchsorted(t, init.t[first], side="left")
     sl = slice(start, None)
     init_std = np.maximum(init.std[first], 0.05)
-    if init_window > fix_opt.window:  # the vehicle's motion during the wide window
-        init_std = np.hypot(init_std, params.velocity_std * init_window / 2.0)
     var = init.std[good] ** 2
+    if wide:  # the vehicle's motion during the wide window
+        blur = params.velocity_std * init_window / 2.0
+        init_std = np.hypot(init_std, blur)
+        var = var + blur**2
     res = track(
         log.anchors,
         kind[sl],
@@ -181,17 +197,17 @@ def _track(log: FlightLog, fixes: Fixes, fix_opt: FixOptions, opt: TrackOptions)
         fixes=(init.t[good], init.position[good], var),
         smooth=opt.smooth,
     )
-    state = res.smoothed if opt.smooth else res.state
-    std = res.smoothed_std if opt.smooth else res.std
+    keep = np.isin(res.t, fixes.t) if wide else slice(None)  # the fixes' own times
+    state = (res.smoothed if opt.smooth else res.state)[keep]
+    std = (res.smoothed_std if opt.smooth else res.std)[keep]
     is_tdoa = kind[sl] == EVENT_TDOA
     acc = res.accepted[is_tdoa]
-    n_out = int(np.sum(kind[sl] == EVENT_OUTPUT))
     return {
-        "t": res.t[:n_out],
+        "t": res.t[keep],
         "position": state[:, :3],
         "velocity": state[:, 3:],
         "std": std[:, :3],
-        "filtered": res.state[:, :3],
+        "filtered": res.state[keep][:, :3],
         "resets": res.resets,
         "accepted_share": float(acc.mean()) if acc.size else float("nan"),
         "start_window": init_window,

@@ -169,29 +169,35 @@ def warnings(result) -> list[str]:
 
 
 def sparse_notes(result) -> list[str]:
-    """Sentences on a log whose windows gave no good fix: why it may be (too few rows, or
-    rows that fit no position), and where the track started from (or that there is none)."""
+    """Sentences on a log whose windows gave few good fixes: why none was good (too few
+    rows, or rows that fit no position), and where the track started from (or that there
+    is none)."""
     f, tr, fo = result.fixes, result.track, result.options["fix"]
-    if f.converged.any() or f.t.size == 0:
+    if f.t.size == 0:
         return []
+    out = []
     rows = float(np.median(f.n_meas))
-    need = 4 if f.has_altimeter.any() else 5  # the unknowns and two rows beyond them
-    if rows < need:
-        out = [
-            f"No window of {fo['window']:g} s gave a good fix: they hold a median of {rows:g} "
-            f"range differences, fewer than a fix needs ({need}); a longer --window gives "
-            "each fix more rows."
-        ]
-    else:
-        out = [
-            f"No window of {fo['window']:g} s gave a good fix, although they hold a median of "
-            f"{rows:g} range differences: the rows fit no position well enough (check the "
-            "anchors' positions and ids, the sign of tdoa = |p - a_j| - |p - a_i|, --tdoa-std "
-            "and the altimeter)."
-        ]
+    if not f.converged.any():
+        need = 4 if f.has_altimeter.any() else 5  # the unknowns and two rows beyond them
+        if rows < need:
+            out.append(
+                f"No window of {fo['window']:g} s gave a good fix: they hold a median of "
+                f"{rows:g} range differences, fewer than a fix needs ({need}); a longer "
+                "--window gives each fix more rows."
+            )
+        else:
+            out.append(
+                f"No window of {fo['window']:g} s gave a good fix, although they hold a median "
+                f"of {rows:g} range differences: the rows fit no position well enough (check "
+                "the anchors' positions and ids, the sign of tdoa = |p - a_j| - |p - a_i|, "
+                "--tdoa-std and the altimeter)."
+            )
     if tr is not None and tr["start_window"] > fo["window"]:
-        out.append(f"The track started from a fix over {tr['start_window']:g} s.")
-    elif tr is None and result.options["track"]["enabled"]:
+        out.append(
+            f"{f.converged.mean():.0%} of the {fo['window']:g} s windows gave a good fix, so "
+            f"the track started and restarts from fixes over {tr['start_window']:g} s."
+        )
+    elif tr is None and result.options["track"]["enabled"] and not f.converged.any():
         out.append(
             f"No window up to {MAX_INIT_WINDOW:g} s gave a good fix either, so there is no track."
             if fo["window"] < MAX_INIT_WINDOW
