@@ -237,6 +237,21 @@ def test_signal_to_the_process_group_gives_one_line(tmp_path, sig):
     _group_interrupt_gives_one_line(tmp_path, sig, ("--workers", "2"), timeout=60)
 
 
+def test_terminate_leaves_no_pool_manager_thread_for_exit_to_race():
+    """terminate() joins the pool's manager thread (shutdown() forgets it): at interpreter
+    exit no manager is still closing its pipes while exit wakes it (a rare "Exception
+    ignored ... Bad file descriptor" traceback after Ctrl-C or SIGTERM)."""
+    import threading
+    from concurrent.futures.process import _ExecutorManagerThread
+
+    ex = LocalExecutor(2)
+    it = ex.map_unordered(abs, range(-8, 0))
+    assert next(it) > 0
+    assert any(isinstance(t, _ExecutorManagerThread) for t in threading.enumerate())
+    ex.terminate()
+    assert not any(isinstance(t, _ExecutorManagerThread) for t in threading.enumerate())
+
+
 @pytest.mark.slow
 def test_a_dead_local_worker_ends_the_run_in_one_line_and_resume_completes(reference, tmp_path):
     out = tmp_path / "run"

@@ -173,8 +173,11 @@ class LocalExecutor(Executor):
                 self._pool._result_queue._writer.close()
             with contextlib.suppress(Exception):
                 self._pool._call_queue._reader.close()
-            self._pool.shutdown(wait=False, cancel_futures=True)
+            # taken before shutdown(), which forgets it even with wait=False: a manager
+            # thread still closing its pipes at interpreter exit races the exit's own wake-up
+            # of it (an "Exception ignored ... Bad file descriptor" traceback on stderr)
             manager = getattr(self._pool, "_executor_manager_thread", None)
+            self._pool.shutdown(wait=False, cancel_futures=True)
             if manager is not None:
                 manager.join(10)
             self._pool = None
