@@ -118,8 +118,9 @@ class _Command(typer.core.TyperCommand):
         ]
 
 
-def _check_out_dir(out: Path, option: str = "--out") -> None:
-    """Refuse an output folder that is a file (or lies under one) before any work."""
+def _check_out_dir(out: Path, option: str = "--out", *, writable: bool = False) -> None:
+    """Refuse an output folder that is a file (or lies under one), and with ``writable``
+    one that cannot take a new file (:func:`_check_writable`), before any work."""
     if os.path.lexists(out) and not out.is_dir():  # a file, or a link to nothing
         raise UserError(f"{option} {out}: exists and is not a directory")
     for parent in out.parents:
@@ -127,6 +128,8 @@ def _check_out_dir(out: Path, option: str = "--out") -> None:
             if not parent.is_dir():
                 raise UserError(f"{option} {out}: {parent} is not a directory")
             break
+    if writable:
+        _check_writable(out, option)
 
 
 def _check_writable(out: Path, option: str = "--out") -> None:
@@ -504,8 +507,7 @@ def locate(
     from hexloc.locate import locate as run_locate
 
     _verbosity(quiet, verbose)
-    _check_out_dir(out)
-    _check_writable(out)
+    _check_out_dir(out, writable=True)
     try:
         fix_opt = FixOptions(
             window=window,
