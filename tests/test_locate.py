@@ -494,14 +494,14 @@ def test_an_output_path_that_is_a_dangling_link_is_refused(tmp_path):
 def test_reference_that_scores_nothing_and_an_altimeter_that_rarely_reads(flight, tmp_path):
     """A reference outside the log's times scores nothing and says so (not "100 % of 0
     windows flagged"); an altimeter with one reading is reported as used in one window."""
-    from hexloc.locate.output import report_text, warnings
+    from hexloc.locate.output import report_text, warning_lines
 
     log = read_log(flight)
     tt, tp = log.truth
     late = dataclasses.replace(log, truth=(tt + 1000.0, tp))
     r = loc.locate(late, track_options=TrackOptions(enabled=False))
     assert r.summary["airborne_windows"] == 0 and r.summary["fixes_flagged_share"] is None
-    assert any("No window was scored" in w for w in warnings(r))
+    assert any("No window was scored" in w for w in warning_lines(r))
     assert "No window was scored" in report_text(r) and "% of the 0" not in report_text(r)
     ta, ra = log.altimeter
     once = dataclasses.replace(log, altimeter=(ta[100:101], ra[100:101]))

@@ -529,9 +529,9 @@ def locate(
         result = run_locate(log, fix_options=fix_opt, track_options=track_opt)
         _start(out)
         paths = write(result, out, figures=not no_figures)
-    from hexloc.locate.output import warnings
+    from hexloc.locate.output import warning_lines
 
-    for note in warnings(result):
+    for note in warning_lines(result):
         console.print(Text(f"hexloc: warning: {note}"), highlight=False, soft_wrap=True)
     s = result.summary
     good = int(result.fixes.converged.sum())

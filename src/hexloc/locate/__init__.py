@@ -85,8 +85,8 @@ class LocateResult:
     track : dict of arrays or None
         ``t`` [N], ``position`` [N, 3], ``velocity`` [N, 3], ``std`` [N, 3] and the causal
         ``filtered`` position [N, 3]; ``resets``, ``accepted_share``; ``start_window``,
-        the window of the fix the track started from [s] (wider than the fixes' own in a
-        log too sparse for any of those to be good).
+        the window of the fixes the track started and restarts from [s] (wider than the
+        fixes' own where fewer than half of those are good).
     summary : dict or None
         The evaluation against the truth (see :func:`hexloc.locate.evaluate.evaluate`).
     options : dict

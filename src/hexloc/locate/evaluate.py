@@ -7,9 +7,9 @@ times inside the reference's span, outside its gaps longer than
 height above ``airborne_above`` count. Fixes are scored over the ones reported good
 (``converged``), and the share of the airborne windows that were flagged is reported
 beside them, as is the error over every airborne window (one without a position counts
-as over 1 m). The track is
-scored at every output time. For each: the median, 90th percentile and RMSE of the 3-D,
-horizontal and vertical errors, and the share of errors above 1 m.
+as over 1 m). The track is scored at every output time. For each: the median, 90th
+percentile and RMSE of the 3-D, horizontal and vertical errors, and the share of errors
+above 1 m.
 """
 
 from __future__ import annotations

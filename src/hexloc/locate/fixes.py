@@ -36,9 +36,9 @@ LOSSES = ("tukey", "huber", "fde", "gauss_newton")
 #: 99.9 % point of a normal (beyond it the altimeter and the rows disagree). [-]
 ALT_GATE = 3.29
 
-#: Widest window tried for the fix a track starts from when no window of the fixes' own
-#: length holds a good one (a sparse log): the window is doubled up to this, the last step
-#: cut to it (see :func:`hexloc.locate.locate`). [s]
+#: Widest window tried for the fixes a track starts and restarts from when fewer than half
+#: of the fixes' own windows give a good one (a sparse log): the window is doubled up to
+#: this, the last step cut to it (see :func:`hexloc.locate.locate`). [s]
 MAX_INIT_WINDOW = 10.0
 
 

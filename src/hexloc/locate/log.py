@@ -115,8 +115,8 @@ _MAY_BE_EMPTY = {"truth": ("x", "y", "z")}
 
 
 def _read_table(path: Path, name: str) -> dict[str, NDArray]:
-    """The table's columns as float arrays, every value checked (rows of
-    :data:`_MAY_BE_EMPTY` dropped first)."""
+    """The table's columns as float arrays, every value checked; the rows
+    :data:`_MAY_BE_EMPTY` allows are dropped, their file positions under ``"_row"``."""
     import pandas as pd
 
     columns, _ = TABLES[name]

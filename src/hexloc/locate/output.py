@@ -144,7 +144,7 @@ def report_text(result, *, figures: bool = True) -> str:
             else "had no range difference after its start"
         )
         lines.append(f"The tracker {took} and re-initialised {n} time{'' if n == 1 else 's'}.")
-    lines += [f"{note}" for note in sparse_notes(result)]
+    lines += sparse_notes(result)
     if figures:
         lines += ["", "Figures: " + ", ".join(f"`{n}`" for n in figure_names(result)) + "."]
     return "\n".join(lines) + "\n"
@@ -159,7 +159,7 @@ def unscored_note(summary: dict) -> str:
     )
 
 
-def warnings(result) -> list[str]:
+def warning_lines(result) -> list[str]:
     """What the command warns of: a log too sparse for its windows, a reference under
     which nothing was scored."""
     out = sparse_notes(result)
