@@ -478,6 +478,9 @@ def locate(
     window: Annotated[float, typer.Option(help="Window of a snapshot fix [s].")] = 0.1,
     loss: Annotated[LossName, typer.Option(help="Robust loss of the fixes.")] = LossName.tukey,
     tdoa_std: Annotated[float, typer.Option(help="Std of one range difference [m].")] = 0.25,
+    bias_share: Annotated[
+        float, typer.Option(help="Share of its variance that the anchors' biases make up.")
+    ] = 0.72,
     no_altimeter: Annotated[
         bool, typer.Option("--no-altimeter", help="Ignore altimeter.csv.")
     ] = False,
@@ -513,6 +516,7 @@ def locate(
             window=window,
             loss=loss.value,
             tdoa_std=tdoa_std,
+            bias_share=bias_share,
             use_altimeter=not no_altimeter,
             selector=None if no_rssi else FixOptions.selector,
             altimeter_std=altimeter_std,

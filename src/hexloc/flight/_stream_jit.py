@@ -2,8 +2,9 @@
 
 The state is ``[x, y, z, vx, vy, vz]`` with a constant-velocity model driven by white
 acceleration, predicted by the flight filter's own prediction
-(:mod:`hexloc.flight._ekf_jit`, one motion model for both filters); each event is
-predicted to its own time and then
+(:mod:`hexloc.flight._ekf_jit`, one motion model for both filters), optionally followed by
+one bias per anchor (first-order Gauss-Markov; a range difference ``(i, j)`` carries
+``b_j - b_i``); each event is predicted to its own time and then
 
 * kind 0, a range difference ``|p - a_j| - |p - a_i|`` with its std;
 * kind 1, a height reading ``z`` with its std;
@@ -51,38 +52,79 @@ def _apply(x, p, ph, nu, s, n):
 
 
 @njit(cache=True, error_model="numpy", inline="always", helper=True)
-def _update(x, p, g, nu, r2, gate, ph):
-    """Scalar update with H = [g, 0]; returns (accepted, normalised innovation squared)."""
-    for i in range(6):
+def _update(x, p, g, nu, r2, gate, ph, n, bi, bj, huber):
+    """Scalar update of the first ``n`` states with H = [g, 0, ...] and, for ``bj >= 0``,
+    +1 at state ``bj`` and -1 at state ``bi`` (the two anchors' biases); returns (accepted,
+    normalised innovation squared). With ``huber > 0``, an accepted innovation beyond
+    ``huber`` predicted stds has its measurement variance scaled by ``|z| / huber``
+    (Huber's weight), so it pulls no more than one at the threshold would."""
+    for i in range(n):
         ph[i] = p[i, 0] * g[0] + p[i, 1] * g[1] + p[i, 2] * g[2]
+    if bj >= 0:
+        for i in range(n):
+            ph[i] += p[i, bj] - p[i, bi]
     s = g[0] * ph[0] + g[1] * ph[1] + g[2] * ph[2] + r2
+    if bj >= 0:
+        s += ph[bj] - ph[bi]
     if not (s > 0.0):
         return False, np.inf
     nis = nu * nu / s
     if nis > gate:
         return False, nis
-    _apply(x, p, ph, nu, s, 6)
+    if huber > 0.0 and nis > huber * huber:
+        s += r2 * (math.sqrt(nis) / huber - 1.0)
+    _apply(x, p, ph, nu, s, n)
     return True, nis
 
 
 @njit(cache=True, error_model="numpy", inline="always", helper=True)
-def _reset(x, p, pos, var, vel_var):
+def _reset(x, p, pos, var, vel_var, n, bias_var):
+    """Re-initialise at ``pos`` (variances ``var``) at rest, the biases (states 6 to
+    ``n``) back to their prior: zero, variance ``bias_var``, uncorrelated."""
     for i in range(3):
         x[i] = pos[i]
         x[i + 3] = 0.0
-    for i in range(6):
-        for j in range(6):
+    for i in range(6, n):
+        x[i] = 0.0
+    for i in range(n):
+        for j in range(n):
             p[i, j] = 0.0
     for i in range(3):
         p[i, i] = var[i]
         p[i + 3, i + 3] = vel_var
+    for i in range(6, n):
+        p[i, i] = bias_var
+
+
+@njit(cache=True, error_model="numpy", inline="always", helper=True)
+def _predict_all(x, p, dt, q, n, bias_tau, bias_var):
+    """The constant-velocity prediction of the first six states and, for ``n > 6``, the
+    anchors' biases as first-order Gauss-Markov processes (correlation time ``bias_tau``,
+    variance ``bias_var``): ``F = diag(F_cv, phi I)``, ``phi = exp(-dt / tau)``."""
+    _predict(x, p, dt, q)
+    if n == 6:
+        return
+    phi = math.exp(-dt / bias_tau)
+    for i in range(3):  # F P: position rows gain dt times the velocity rows
+        for j in range(6, n):
+            p[i, j] = p[i, j] + dt * p[i + 3, j]
+    for i in range(6):
+        for j in range(6, n):
+            v = phi * p[i, j]
+            p[i, j] = v
+            p[j, i] = v
+    for i in range(6, n):
+        x[i] = phi * x[i]
+        for j in range(6, n):
+            p[i, j] = phi * phi * p[i, j]
+        p[i, i] += bias_var * (1.0 - phi * phi)
 
 
 @njit(cache=True, error_model="numpy")
 def stream_kernel(
     kind, t, ii, jj, value, std, anchors, x_init, p_init, accel_psd, q_m, gate, recover_time,
     recover_rows, fix_t, fix_pos, fix_var, vel_var, inflate_var, store, out_fix, fix_gate,
-    recover_fixes,
+    recover_fixes, bias_tau, bias_var, lost_var, huber,
 ):  # fmt: skip
     """Run the filter over time-sorted events.
 
@@ -90,10 +132,10 @@ def stream_kernel(
     ----------
     kind, t, ii, jj, value, std : [E]
         Events (see the module docstring), times [s], anchor indices, measured value [m]
-        and its std [m].
+        and its std [m] (of a range difference: its white part, without the biases).
     anchors : [M, 3]
-    x_init : [6], p_init : [6, 6]
-        State at the first event.
+    x_init : [n], p_init : [n, n]
+        State at the first event: ``n = 6``, or ``6 + M`` with the anchors' biases.
     accel_psd : float
         White-acceleration PSD q. [m^2/s^3]
     q_m : float
@@ -109,7 +151,8 @@ def stream_kernel(
         Velocity variance after a re-initialisation; position variance added when no fix
         is near.
     store : bool
-        Keep what the smoother needs (per-event predicted and filtered moments).
+        Keep what the smoother needs (the filtered moments of every event and the PSD of
+        the prediction into it).
     out_fix : [E] int
         At an output event, the index of the good fix of that time (-1: none).
     fix_gate : float, recover_fixes : int
@@ -117,28 +160,36 @@ def stream_kernel(
         distance over the summed variances, per axis, above ``fix_gate`` in total) is
         re-initialised from the last of them: the filter has locked onto a wrong branch
         that its own rows cannot tell from the right one.
+    bias_tau, bias_var : float
+        With ``n > 6``: the correlation time [s] and variance [m^2] of each anchor's bias
+        (state ``6 + a``), which a range difference ``(i, j)`` carries as ``b_j - b_i``.
+    lost_var : float
+        A track whose position variance (the trace) exceeds this at a good fix whose own
+        is smaller has lost its lock and is re-initialised from the fix (``inf``: never).
+        [m^2]
 
     Returns
     -------
-    xf [E, 6], pf [E, 6, 6] or empty, xp, pp (the same before each update), accepted [E]
-    bool, nis [E], segment_start [E] bool, resets int.
+    xf [E, n], pdiag [E, 6], pf [E, n, n] (empty without ``store``), psd [E] (the PSD of
+    the prediction into each event, -1 where none), accepted [E] bool, nis [E],
+    segment_start [E] bool, resets int.
     """
     e_n = kind.shape[0]
+    n = x_init.shape[0]
     x = x_init.copy()
     p = p_init.copy()
     n_store = e_n if store else 0
-    xf = np.empty((e_n, 6))
+    xf = np.empty((e_n, n))
     pdiag = np.empty((e_n, 6))
-    pf = np.empty((n_store, 6, 6))
-    xp = np.empty((n_store, 6))
-    pp = np.empty((n_store, 6, 6))
+    pf = np.empty((n_store, n, n))
+    psd = np.empty(n_store)
     accepted = np.empty(e_n, dtype=np.bool_)  # False, NaN, False (see epoch_kernel)
     nis_out = np.empty(e_n)
     seg = np.empty(e_n, dtype=np.bool_)
     for k in range(e_n):
         accepted[k], nis_out[k], seg[k] = False, np.nan, False
     g = np.empty(3)
-    ph = np.empty(6)
+    ph = np.empty(n)
     t_prev = t[0] if e_n else 0.0
     last_ok = t_prev  # the last (re-)initialisation
     t_row = t_prev
@@ -150,14 +201,13 @@ def stream_kernel(
     disagree = 0
     for k in range(e_n):
         dt = t[k] - t_prev
+        q_k = -1.0
         if dt > 0.0:
-            _predict(x, p, dt, q_m if q_m > 0.0 and rate > MANOEUVRE_SHARE else accel_psd)
+            q_k = q_m if q_m > 0.0 and rate > MANOEUVRE_SHARE else accel_psd
+            _predict_all(x, p, dt, q_k, n, bias_tau, bias_var)
         t_prev = t[k]
         if store:
-            for i in range(6):
-                xp[k, i] = x[i]
-                for j in range(6):
-                    pp[k, i, j] = p[i, j]
+            psd[k] = q_k
         kd = kind[k]
         if kd == 0:
             a_i = anchors[ii[k]]
@@ -170,7 +220,12 @@ def stream_kernel(
                 g[0] = dj0 / rj - di0 / ri
                 g[1] = dj1 / rj - di1 / ri
                 g[2] = dj2 / rj - di2 / ri
-                ok, nis = _update(x, p, g, value[k] - (rj - ri), std[k] * std[k], gate, ph)
+                bi, bj, h = -1, -1, rj - ri
+                if n > 6:
+                    bi, bj = 6 + ii[k], 6 + jj[k]
+                    h += x[bj] - x[bi]
+                r2 = std[k] * std[k]
+                ok, nis = _update(x, p, g, value[k] - h, r2, gate, ph, n, bi, bj, huber)
                 accepted[k] = ok
                 nis_out[k] = nis
                 # share of refused rows, averaged over about recover_time
@@ -183,7 +238,7 @@ def stream_kernel(
                 while f_ptr + 1 < f_n and abs(fix_t[f_ptr + 1] - t[k]) <= abs(fix_t[f_ptr] - t[k]):
                     f_ptr += 1
                 if f_n > 0 and abs(fix_t[f_ptr] - t[k]) <= recover_time:
-                    _reset(x, p, fix_pos[f_ptr], fix_var[f_ptr], vel_var)
+                    _reset(x, p, fix_pos[f_ptr], fix_var[f_ptr], vel_var, n, bias_var)
                 else:
                     for i in range(3):
                         p[i, i] += inflate_var
@@ -191,133 +246,134 @@ def stream_kernel(
                 rate = 0.0
                 last_ok = t[k]
                 resets += 1
-                seg[k] = True
-                if store:  # the segment starts here, from the re-initialised state
-                    for i in range(6):
-                        xp[k, i] = x[i]
-                        for j in range(6):
-                            pp[k, i, j] = p[i, j]
+                seg[k] = True  # the smoother does not cross it
         elif kd == 2 and out_fix[k] >= 0:
             q = out_fix[k]
             dist = 0.0
             for i in range(3):
                 dist += (x[i] - fix_pos[q, i]) ** 2 / (p[i, i] + fix_var[q, i])
             disagree = disagree + 1 if dist > fix_gate else 0
-            if disagree >= recover_fixes:
-                _reset(x, p, fix_pos[q], fix_var[q], vel_var)
+            tv = p[0, 0] + p[1, 1] + p[2, 2]
+            lost = tv > lost_var and fix_var[q, 0] + fix_var[q, 1] + fix_var[q, 2] < tv
+            if disagree >= recover_fixes or lost:
+                _reset(x, p, fix_pos[q], fix_var[q], vel_var, n, bias_var)
                 disagree = 0
                 refused = 0
                 rate = 0.0
                 last_ok = t[k]
                 resets += 1
                 seg[k] = True
-                if store:
-                    for i in range(6):
-                        xp[k, i] = x[i]
-                        for j in range(6):
-                            pp[k, i, j] = p[i, j]
         elif kd == 1:
             g[0] = 0.0
             g[1] = 0.0
             g[2] = 1.0
-            ok, nis = _update(x, p, g, value[k] - x[2], std[k] * std[k], gate, ph)
+            ok, nis = _update(x, p, g, value[k] - x[2], std[k] * std[k], gate, ph, n, -1, -1, 0.0)
             accepted[k] = ok
             nis_out[k] = nis
-        for i in range(6):
+        for i in range(n):
             xf[k, i] = x[i]
+        for i in range(6):
             pdiag[k, i] = p[i, i]
         if store:
-            for i in range(6):
-                for j in range(6):
+            for i in range(n):
+                for j in range(n):
                     pf[k, i, j] = p[i, j]
-    return xf, pdiag, pf, xp, pp, accepted, nis_out, seg, resets
-
-
-@njit(cache=True, error_model="numpy", inline="always", helper=True)
-def _factor6(a, low):
-    """Cholesky factor of a symmetric positive definite 6 x 6 matrix; False if it is not."""
-    for i in range(6):
-        for j in range(i + 1):
-            low[i, j] = a[i, j]
-    return cholesky(low, 6)
+    return xf, pdiag, pf, psd, accepted, nis_out, seg, resets
 
 
 @njit(cache=True, error_model="numpy")
-def smooth_kernel(t, xf, pf, xp, pp, seg):
+def smooth_kernel(t, xf, pf, psd, seg, bias_tau, bias_var):
     """Rauch-Tung-Striebel pass over the stored moments; a segment start ends the pass
     backwards (the state there was re-initialised, not predicted). Returns the smoothed
-    states [E, 6] and covariance diagonals [E, 6].
+    states [E, n] and covariance diagonals [E, n].
 
-    The gain :math:`C_k = P_{f,k} F^T P_{p,k+1}^{-1}` is found from the Cholesky factor of
-    :math:`P_{p,k+1}` (no inverse), with :math:`P_{f,k} F^T` written out for the
-    constant-velocity :math:`F`."""
+    The predicted moments are formed again from the filtered ones of the event before, by
+    the same prediction (``psd``, the PSD the forward pass used), so only the filtered
+    ones are stored. The gain :math:`C_k = P_{f,k} F^T P_{p,k+1}^{-1}` is found from the
+    Cholesky factor of :math:`P_{p,k+1}` (no inverse), with :math:`P_{f,k} F^T` written
+    out for :math:`F = \\mathrm{diag}(F_{cv}, \\phi I)`."""
     e_n = t.shape[0]
-    xs = np.empty((e_n, 6))
-    dg = np.empty((e_n, 6))
+    n = xf.shape[1]
+    xs = np.empty((e_n, n))
+    dg = np.empty((e_n, n))
     if e_n == 0:
         return xs, dg
     ps_next = pf[e_n - 1].copy()
-    ps = np.empty((6, 6))
+    ps = np.empty((n, n))
     xs[e_n - 1] = xf[e_n - 1]
-    pft = np.empty((6, 6))
-    c = np.empty((6, 6))
-    low = np.empty((6, 6))
-    y = np.empty(6)
-    dlt = np.empty((6, 6))
-    tmp = np.empty((6, 6))
-    for i in range(6):
+    xp = np.empty(n)
+    pp = np.empty((n, n))
+    pft = np.empty((n, n))
+    c = np.empty((n, n))
+    low = np.empty((n, n))
+    y = np.empty(n)
+    dlt = np.empty((n, n))
+    tmp = np.empty((n, n))
+    for i in range(n):
         dg[e_n - 1, i] = ps_next[i, i]
     for k in range(e_n - 2, -1, -1):
-        if seg[k + 1] or not _factor6(pp[k + 1], low):
-            for i in range(6):
+        dt = t[k + 1] - t[k]
+        for i in range(n):
+            xp[i] = xf[k, i]
+            for j in range(n):
+                pp[i, j] = pf[k, i, j]
+        if psd[k + 1] >= 0.0:
+            _predict_all(xp, pp, dt, psd[k + 1], n, bias_tau, bias_var)
+        for i in range(n):
+            for j in range(i + 1):
+                low[i, j] = pp[i, j]
+        if seg[k + 1] or not cholesky(low, n):
+            for i in range(n):
                 xs[k, i] = xf[k, i]
-                for j in range(6):
+                for j in range(n):
                     ps_next[i, j] = pf[k, i, j]
                 dg[k, i] = pf[k, i, i]
             continue
-        dt = t[k + 1] - t[k]
-        # P_f F^T: column j of F^T is row j of F (F = [[I, dt I], [0, I]])
-        for i in range(6):
+        # P_f F^T: column j of F^T is row j of F
+        phi = math.exp(-dt / bias_tau) if n > 6 else 1.0
+        for i in range(n):
             for j in range(3):
                 pft[i, j] = pf[k, i, j] + dt * pf[k, i, j + 3]
                 pft[i, j + 3] = pf[k, i, j + 3]
+            for j in range(6, n):
+                pft[i, j] = phi * pf[k, i, j]
         # C = pft Pp^-1: solve Pp C^T = pft^T row by row of C
-        for i in range(6):
-            for j in range(6):
+        for i in range(n):
+            for j in range(n):
                 acc = pft[i, j]
                 for q in range(j):
                     acc -= low[j, q] * y[q]
                 y[j] = acc / low[j, j]
-            for j in range(5, -1, -1):
+            for j in range(n - 1, -1, -1):
                 acc = y[j]
-                for q in range(j + 1, 6):
+                for q in range(j + 1, n):
                     acc -= low[q, j] * c[i, q]
                 c[i, j] = acc / low[j, j]
-        for i in range(6):
+        for i in range(n):
             acc = 0.0
-            for j in range(6):
-                acc += c[i, j] * (xs[k + 1, j] - xp[k + 1, j])
+            for j in range(n):
+                acc += c[i, j] * (xs[k + 1, j] - xp[j])
             xs[k, i] = xf[k, i] + acc
-        for i in range(6):
-            for j in range(6):
-                dlt[i, j] = ps_next[i, j] - pp[k + 1, i, j]
-        for i in range(6):
-            for j in range(6):
+        for i in range(n):
+            for j in range(n):
+                dlt[i, j] = ps_next[i, j] - pp[i, j]
+        for i in range(n):
+            for j in range(n):
                 acc = 0.0
-                for q in range(6):
+                for q in range(n):
                     acc += c[i, q] * dlt[q, j]
                 tmp[i, j] = acc
-        for i in range(6):
-            for j in range(i, 6):
+        for i in range(n):
+            for j in range(i, n):
                 acc = 0.0
-                for q in range(6):
+                for q in range(n):
                     acc += tmp[i, q] * c[j, q]
                 v = pf[k, i, j] + acc
                 ps[i, j] = v
                 ps[j, i] = v
-        for i in range(6):
+        for i in range(n):
             dg[k, i] = ps[i, i]
-            for j in range(6):
+            for j in range(n):
                 ps_next[i, j] = ps[i, j]
     return xs, dg
 
@@ -438,14 +494,14 @@ def epoch_kernel(
             if n_rows > 0:
                 nis_out[t] = nis_sum / n_rows
         if math.isfinite(alt[t]) and alt_std[t] > 0.0:
-            _update(xt, pt, g, alt[t] - xt[2], alt_std[t] * alt_std[t], gate, ph6)
+            _update(xt, pt, g, alt[t] - xt[2], alt_std[t] * alt_std[t], gate, ph6, 6, -1, -1, 0.0)
         misses[t] = 0 if accepted[t] else misses[t] + 1
         if reset_after > 0 and misses[t] >= reset_after:
             ok = math.isfinite(fix[t, 0]) and math.isfinite(fix[t, 1]) and math.isfinite(fix[t, 2])
             if ok:
                 for i in range(3):
                     var[i] = fix_std * fix_std
-                _reset(xt, pt, fix[t], var, vel_std * vel_std)
+                _reset(xt, pt, fix[t], var, vel_std * vel_std, 6, 0.0)
                 misses[t] = 0
                 reset[t] = True
     return accepted, nis_out, reset, manoeuvre

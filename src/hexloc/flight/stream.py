@@ -13,6 +13,12 @@ for a range difference and :math:`h = z`, :math:`H = [\mathbf{e}_z^T, \mathbf{0}
 height reading. A scalar update needs no matrix inverse, so a stream of a million rows
 takes about a second.
 
+Rows that share an anchor share that anchor's antenna-delay error while the direction
+between tag and anchor stays about the same. With ``bias_std > 0`` (:func:`track`) the state
+also carries one bias per anchor, a Gauss-Markov process of that std and correlation time
+``bias_time``, and a range difference is :math:`h + b_j - b_i`: its rows then no longer
+count as independent draws, and the track's std includes what the biases leave unknown.
+
 Outliers (multipath, NLOS: metres off in a few percent of rows) are refused by a
 normalised-innovation gate, :math:`\nu^2 / S > \chi^2_{1}(P_g)`. A gate alone can lock a
 filter out: once the state has drifted (a burst of outliers that got through, a manoeuvre
@@ -109,6 +115,22 @@ class StreamParams:
         In the flight engine (epochs of star range differences): this many epochs in a row
         without an accepted row restart a trial from its snapshot fix; 0: never. One
         refused epoch (an outlier) does not. A stream uses the two rules above instead.
+    bias_time : float
+        A stream with anchor biases (:func:`track`'s ``bias_std``): their correlation
+        time. A bias is the antenna delays' dependence on the direction between the tag
+        and the anchor, which changes as the vehicle moves and turns: by tens of degrees,
+        the scale of the antenna pattern, in about 2 s at 1 m/s a few metres from the
+        anchor. [s]
+    huber_k : float
+        A stream's range difference whose innovation lies beyond this many predicted
+        stds (but inside the gate) is down-weighted by Huber's weight ``k / |z|``: its
+        variance is scaled by ``|z| / k``, so it pulls the state no more than one at the
+        threshold would: multipath puts some rows a few tenths of a metre off, which a
+        gate at 3.3 stds lets through. Huber's constant, 1.345 (95 % efficiency for
+        Gaussian errors, as in the fixes' Huber stage), is the usual choice. Default 0,
+        the plain Kalman update: the weight also slows the filter's answer to a manoeuvre
+        (a turn's rows are down-weighted before they are refused and switch on the
+        manoeuvre model). [-]
     """
 
     accel_psd: float = field(default=1.0, metadata=limits(gt=0.0, le=1e6, unit="m^2/s^3"))
@@ -120,6 +142,8 @@ class StreamParams:
     velocity_std: float = field(default=1.0, metadata=limits(gt=0.0, le=1e3, unit="m/s"))
     inflate_std: float = field(default=1.0, metadata=limits(gt=0.0, le=1e4, unit="m"))
     reset_after: int = field(default=2, metadata=limits(ge=0, le=1e6, integer=True))
+    bias_time: float = field(default=2.0, metadata=limits(gt=0.0, le=1e6, unit="s"))
+    huber_k: float = field(default=0.0, metadata=limits(ge=0.0, le=1e3))
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -169,6 +193,8 @@ def track(
     params: StreamParams = StreamParams(),
     fixes: tuple[ArrayLike, ArrayLike, ArrayLike] | None = None,
     smooth: bool = True,
+    bias_std: float = 0.0,
+    lost_std: float = np.inf,
 ) -> StreamTrack:
     """Track through a time-sorted stream of events.
 
@@ -183,7 +209,8 @@ def track(
     i, j : array_like of int, [E]
         Anchor indices of a range difference (ignored for other kinds).
     value, std : array_like, [E]
-        The measurement (range difference or height) and its std. [m]
+        The measurement (range difference or height) and its std; with ``bias_std``, the
+        std of a range difference is its white part. [m]
     x_init : array_like, [3] or [6]
         Initial position (and velocity). [m, m/s]
     position_std : array_like, [3]
@@ -194,6 +221,16 @@ def track(
         fix's, the track is also checked against that fix.
     smooth : bool
         Also run the backward (Rauch-Tung-Striebel) pass.
+    bias_std : float
+        Std of each anchor's bias, which its range differences share: ``(i, j)`` carries
+        ``b_j - b_i`` on top of its white error. With ``bias_std > 0`` the filter
+        estimates the biases as states, one per anchor, each a Gauss-Markov process of
+        that std and correlation time ``params.bias_time``: rows that share a bias then
+        count as one piece of information about it, not as independent ones, and the
+        track's std includes what the biases leave unknown. 0: independent rows. [m]
+    lost_std : float
+        At a good fix, a track whose 1-sigma 3-D position uncertainty exceeds this (and
+        the fix's) has lost its lock: it re-initialises from the fix. [m]
 
     Returns
     -------
@@ -207,12 +244,17 @@ def track(
     t = np.ascontiguousarray(t, dtype=float)
     if t.size and np.any(np.diff(t) < 0):
         raise ValueError("stream times must be non-decreasing")
-    x0 = np.zeros(6)
+    anchors = np.ascontiguousarray(anchors, dtype=float)
+    if not (np.isfinite(bias_std) and bias_std >= 0):
+        raise ValueError(f"bias_std = {bias_std!r} must be finite and >= 0 [m]")
+    n = 6 + (anchors.shape[0] if bias_std > 0 else 0)
+    x0 = np.zeros(n)
     xi = np.asarray(x_init, dtype=float)
     x0[: xi.size] = xi
-    p0 = np.zeros((6, 6))
+    p0 = np.zeros((n, n))
     p0[:3, :3] = np.diag(np.asarray(position_std, dtype=float) ** 2)
-    p0[3:, 3:] = np.eye(3) * params.velocity_std**2
+    p0[3:6, 3:6] = np.eye(3) * params.velocity_std**2
+    p0[6:, 6:] = np.eye(n - 6) * bias_std**2
     if fixes is None:
         fixes = (np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)))
     f_t, f_p, f_v = (np.ascontiguousarray(a, dtype=float) for a in fixes)
@@ -223,6 +265,7 @@ def track(
         q = np.clip(np.searchsorted(f_t, t[is_out]), 0, f_t.size - 1)
         hit = np.abs(f_t[q] - t[is_out]) <= 1e-9 * np.maximum(1.0, np.abs(t[is_out]))
         out_fix[is_out[hit]] = q[hit]
+    bias = (float(params.bias_time), float(bias_std) ** 2)
     out = stream_kernel(
         kind,
         t,
@@ -230,7 +273,7 @@ def track(
         c(j, dtype=np.int64),
         c(value, dtype=float),
         c(std, dtype=float),
-        c(anchors, dtype=float),
+        anchors,
         x0,
         p0,
         float(params.accel_psd),
@@ -247,16 +290,19 @@ def track(
         out_fix,
         float(2.0 * gammainccinv(1.5, 1.0 - 0.999)),
         int(params.recover_fixes),
+        *bias,
+        float(lost_std) ** 2,
+        float(params.huber_k),
     )
-    xf, pdiag, pf, xp, pp, accepted, nis, seg, resets = out
+    xf, pdiag, pf, psd, accepted, nis, seg, resets = out
     sel = kind == EVENT_OUTPUT
     xs = ps = None
     if smooth:
-        xs_all, ps_all = smooth_kernel(t, xf, pf, xp, pp, seg)
-        xs, ps = xs_all[sel], np.sqrt(np.maximum(ps_all[sel], 0.0))
+        xs_all, ps_all = smooth_kernel(t, xf, pf, psd, seg, *bias)
+        xs, ps = xs_all[sel, :6], np.sqrt(np.maximum(ps_all[sel, :6], 0.0))
     return StreamTrack(
         t=t[sel],
-        state=xf[sel],
+        state=xf[sel, :6],
         std=np.sqrt(np.maximum(pdiag[sel], 0.0)),
         smoothed=xs,
         smoothed_std=ps,

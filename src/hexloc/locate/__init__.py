@@ -56,10 +56,11 @@ class TrackOptions:
         Track at all.
     smooth : bool
         Report the smoothed (offline, forward-backward) track; ``False`` the causal one.
-    accel_psd, manoeuvre_psd, gate_probability, recover_time : float
+    accel_psd, manoeuvre_psd, gate_probability, recover_time, bias_time, huber_k : float
         The filter's cruise and manoeuvre white-acceleration PSDs [m^2/s^3], gate
-        probability [-] and lock-out recovery time [s]: the filter's own fields, with
-        their defaults and ranges.
+        probability [-], lock-out recovery time [s], the anchor biases' correlation time
+        [s] (their std is :attr:`FixOptions.anchor_bias_std`) and Huber's constant of its
+        update [-]: the filter's own fields, with their defaults and ranges.
     """
 
     enabled: bool = field(default=True, metadata=limits(boolean=True))
@@ -68,6 +69,8 @@ class TrackOptions:
     manoeuvre_psd: float = _filter_field("manoeuvre_psd")
     gate_probability: float = _filter_field("gate_probability")
     recover_time: float = _filter_field("recover_time")
+    bias_time: float = _filter_field("bias_time")
+    huber_k: float = _filter_field("huber_k")
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -109,7 +112,8 @@ def _events(log: FlightLog, outputs: np.ndarray, fix_opt: FixOptions):
     parts_i = [log.i, np.zeros(outputs.size, dtype=np.int64)]
     parts_j = [log.j, np.zeros(outputs.size, dtype=np.int64)]
     parts_v = [log.tdoa, np.zeros(outputs.size)]
-    parts_s = [np.full(log.t.size, fix_opt.tdoa_std), np.ones(outputs.size)]
+    # the filter carries the anchors' biases as states: a row's own error is the rest
+    parts_s = [np.full(log.t.size, fix_opt.white_std), np.ones(outputs.size)]
     if log.altimeter is not None and fix_opt.use_altimeter:
         ta, ra = log.altimeter
         th2 = np.deg2rad(fix_opt.altimeter_tilt) ** 2
@@ -165,6 +169,8 @@ def _track(log: FlightLog, fixes: Fixes, fix_opt: FixOptions, opt: TrackOptions)
         manoeuvre_psd=opt.manoeuvre_psd,
         gate_probability=opt.gate_probability,
         recover_time=opt.recover_time,
+        bias_time=opt.bias_time,
+        huber_k=opt.huber_k,
     )
     init, init_window = _start_fixes(log, fixes, fix_opt)
     good = np.flatnonzero(init.converged)
@@ -196,6 +202,8 @@ def _track(log: FlightLog, fixes: Fixes, fix_opt: FixOptions, opt: TrackOptions)
         params=params,
         fixes=(init.t[good], init.position[good], var),
         smooth=opt.smooth,
+        bias_std=fix_opt.anchor_bias_std,
+        lost_std=fix_opt.max_fix_std,
     )
     keep = np.isin(res.t, fixes.t) if wide else slice(None)  # the fixes' own times
     state = (res.smoothed if opt.smooth else res.state)[keep]

@@ -27,7 +27,14 @@ from numpy.typing import NDArray
 from hexloc._validate import check_fields, limits
 from hexloc.locate.log import FlightLog, LogError
 
-__all__ = ["FixOptions", "Fixes", "altimeter_prior", "snapshot_fixes", "window_rows"]
+__all__ = [
+    "FixOptions",
+    "Fixes",
+    "altimeter_prior",
+    "bias_covariance",
+    "snapshot_fixes",
+    "window_rows",
+]
 
 
 #: The robust losses a fix can use (registered solver names).
@@ -58,6 +65,16 @@ class FixOptions:
         Std of one range difference. Default 0.25 m: a UWB timestamp is good to about
         10 cm (DW1000-class transceivers) and the antenna delay moves with the direction of
         arrival by 10-20 cm; a difference of two arrivals carries both twice. [m]
+    bias_share : float
+        The share of that variance which each anchor's rows share: the antenna delay
+        towards the current direction, which changes only as the direction does (over
+        seconds), so the rows of one window do not average it away. A row ``(i, j)``
+        carries its anchors' biases as ``b_j - b_i``, each of std ``tdoa_std *
+        sqrt(bias_share / 2)``; the rest is the row's own white noise. Default 0.72: biases
+        of 0.15 m (the middle of 10-20 cm) against the 0.25 m of a row, which leaves 0.13 m
+        of white noise, about the two timestamps' 10 cm each. The solve weights every row
+        alike either way; the share sets the fix's covariance and the track's bias states
+        (:attr:`anchor_bias_std`). 0: independent rows. [-]
     use_altimeter : bool
         Use ``altimeter`` as a height prior when the log has it.
     altimeter_std : float
@@ -87,6 +104,7 @@ class FixOptions:
     window: float = field(default=0.1, metadata=limits(ge=1e-3, le=60.0, unit="s"))
     loss: str = field(default="tukey", metadata=limits(choices=LOSSES))
     tdoa_std: float = field(default=0.25, metadata=limits(ge=1e-4, le=100.0, unit="m"))
+    bias_share: float = field(default=0.72, metadata=limits(ge=0.0, lt=1.0))
     use_altimeter: bool = field(default=True, metadata=limits(boolean=True))
     altimeter_std: float = field(default=0.02, metadata=limits(ge=1e-4, le=10.0, unit="m"))
     altimeter_tilt: float = field(default=10.0, metadata=limits(ge=0.0, le=60.0, unit="deg"))
@@ -99,6 +117,16 @@ class FixOptions:
 
     def __post_init__(self) -> None:
         check_fields(self)
+
+    @property
+    def anchor_bias_std(self) -> float:
+        """Std of one anchor's bias, ``tdoa_std * sqrt(bias_share / 2)``. [m]"""
+        return self.tdoa_std * float(np.sqrt(self.bias_share / 2.0))
+
+    @property
+    def white_std(self) -> float:
+        """Std of a row's own (white) error, ``tdoa_std * sqrt(1 - bias_share)``. [m]"""
+        return self.tdoa_std * float(np.sqrt(1.0 - self.bias_share))
 
 
 @dataclass(frozen=True)
@@ -247,6 +275,57 @@ def _select_by_rssi(
     return chosen, node_std
 
 
+def bias_covariance(
+    position: NDArray[np.float64],
+    covariance: NDArray[np.float64],
+    anchors: NDArray[np.float64],
+    pairs: NDArray[np.int64],
+    weight: NDArray[np.float64],
+    bias_std: float,
+) -> NDArray[np.float64]:
+    r"""The covariance of weighted least-squares fixes whose rows share per-anchor biases.
+
+    A row ``(i, j)`` carries the biases of its two anchors, :math:`b_j - b_i` (each of std
+    ``bias_std``, the same for all rows of a window), on top of white noise; its total
+    variance is the one the solve weighted it with. With the rows' weights :math:`W`
+    (``weight``, 0 for refused rows), their gradients :math:`G` at ``position`` and the
+    anchor incidence :math:`B` (+1 at ``j``, -1 at ``i``), the rows' covariance is
+    :math:`\Sigma = \sigma^2 I + \sigma_b^2 (B B^T - 2 I)`, and the estimate's is the
+    sandwich :math:`C G^T W \Sigma W G C` with :math:`C` = ``covariance``, the solve's
+    :math:`(G^T W G)^{-1}` (which holds the altimeter's term as well):
+
+    .. math:: C + \sigma_b^2 C \Big(\sum_a m_a m_a^T - 2 \sum_k W_k^2 g_k g_k^T\Big) C,
+        \qquad m_a = \sum_k W_k B_{ka} g_k.
+
+    Parameters
+    ----------
+    position : [W, 3]; covariance : [W, 3, 3]; anchors : [M, 3]
+    pairs : [W, K, 2] anchor indices ``(i, j)`` of each row.
+    weight : [W, K] the rows' final weights over their variances, 0 where unused. [m^-2]
+    bias_std : float [m]
+
+    Returns
+    -------
+    [W, 3, 3] [m^2]
+    """
+    if bias_std == 0.0:
+        return covariance
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ui = position[:, None, :] - anchors[pairs[..., 0]]
+        uj = position[:, None, :] - anchors[pairs[..., 1]]
+        g = uj / np.linalg.norm(uj, axis=-1, keepdims=True)
+        g -= ui / np.linalg.norm(ui, axis=-1, keepdims=True)
+    w = np.where(weight > 0, weight, 0.0)
+    wg = np.where(w[..., None] > 0, w[..., None] * g, 0.0)
+    n_w = position.shape[0]
+    m = np.zeros((n_w, anchors.shape[0], 3))
+    rows = np.broadcast_to(np.arange(n_w)[:, None], w.shape)
+    np.add.at(m, (rows, pairs[..., 1]), wg)
+    np.add.at(m, (rows, pairs[..., 0]), -wg)
+    inner = np.einsum("wai,waj->wij", m, m) - 2.0 * np.einsum("wki,wkj->wij", wg, wg)
+    return covariance + bias_std**2 * (covariance @ inner @ covariance)
+
+
 def snapshot_fixes(log: FlightLog, opt: FixOptions = FixOptions()) -> Fixes:
     """Robust windowed fixes of a log (see the module docstring)."""
     from hexloc.solvers import solve_pairs
@@ -327,7 +406,13 @@ def snapshot_fixes(log: FlightLog, opt: FixOptions = FixOptions()) -> Fixes:
     unknowns = np.where(has_alt, 2, 3)  # the altimeter carries the height
     with np.errstate(invalid="ignore"):
         rms = np.sqrt(np.nansum(np.where(kept, sol.residual**2, 0.0), 1) / np.maximum(n_used, 1))
-    var = np.diagonal(sol.covariance, axis1=1, axis2=2)
+    cov = sol.covariance
+    if "pair_std" in err:  # per-anchor RSSI errors already tie the rows of an anchor
+        cov = bias_covariance(
+            sol.position, cov, log.anchors, pairs, sol.row_weight * used / std**2,
+            opt.anchor_bias_std,
+        )  # fmt: skip
+    var = np.diagonal(cov, axis1=1, axis2=2)
     sd = np.sqrt(np.where(var >= 0, var, np.nan))
     total = np.sqrt(np.nansum(var, axis=1))
     ok = sol.converged.copy()

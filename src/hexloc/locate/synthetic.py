@@ -3,7 +3,10 @@
 The tag flies a horizontal circle (optionally climbing) inside a room of anchors; range
 differences between random ordered anchor pairs arrive at ``rate`` per second with
 Gaussian errors of ``tdoa_std`` and, in a share ``outlier_share`` of the rows, an extra
-error of 1-5 m of either sign (multipath); a downward altimeter reads the height above the
+error of 1-5 m of either sign (multipath); optionally each anchor has a slowly varying
+bias (``anchor_bias_std``, a Gauss-Markov process of correlation time ``bias_time``) that a
+row ``(i, j)`` carries as ``b_j - b_i``, the antenna delays' dependence on direction; a
+downward altimeter reads the height above the
 floor at ``altimeter_rate``; ``truth.csv`` holds the path at 200 Hz.
 """
 
@@ -44,10 +47,14 @@ def simulate_log(
     altimeter_rate: float = 25.0,
     altimeter_std: float = 0.01,
     anchors: np.ndarray = ROOM_ANCHORS,
+    anchor_bias_std: float = 0.0,
+    bias_time: float = 2.0,
 ) -> Path:
     """Write ``anchors``, ``tdoa``, ``altimeter`` and ``truth`` CSV files into ``folder``.
 
     Returns the folder."""
+    from scipy.signal import lfilter
+
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     centre = anchors[:, :2].mean(axis=0)
@@ -73,13 +80,22 @@ def simulate_log(
     d += tdoa_std * rng.normal(size=n)
     bad = rng.random(n) < outlier_share
     d[bad] += rng.choice([-1.0, 1.0], bad.sum()) * rng.uniform(1.0, 5.0, bad.sum())
+    ta = np.arange(0.0, duration, 1.0 / altimeter_rate)
+    ra = path(ta)[:, 2] + altimeter_std * rng.normal(size=ta.size)
+    if anchor_bias_std > 0:  # drawn last: the other draws do not depend on it
+        step = min(0.01, bias_time / 10.0)
+        grid = np.arange(0.0, duration + step, step)
+        phi = np.exp(-step / bias_time)
+        w = anchor_bias_std * np.sqrt(1.0 - phi**2) * rng.normal(size=(m, grid.size))
+        w[:, 0] = anchor_bias_std * rng.normal(size=m)  # stationary from the start
+        b = lfilter([1.0], [1.0, -phi], w, axis=1)  # b_k = phi b_(k-1) + w_k
+        k = np.minimum(np.round(t / step).astype(np.int64), grid.size - 1)
+        d += b[j, k] - b[i, k]
     fmt_a = ["%d", "%.4f", "%.4f", "%.4f"]
     np.savetxt(folder / "anchors.csv", np.column_stack([np.arange(m), anchors]),
                delimiter=",", header="id,x,y,z", comments="", fmt=fmt_a)  # fmt: skip
     np.savetxt(folder / "tdoa.csv", np.column_stack([t, i, j, d]), delimiter=",",
                header="t,i,j,tdoa", comments="", fmt=["%.6f", "%d", "%d", "%.6f"])  # fmt: skip
-    ta = np.arange(0.0, duration, 1.0 / altimeter_rate)
-    ra = path(ta)[:, 2] + altimeter_std * rng.normal(size=ta.size)
     np.savetxt(folder / "altimeter.csv", np.column_stack([ta, ra]), delimiter=",",
                header="t,range", comments="", fmt="%.6f")  # fmt: skip
     tt = np.arange(0.0, duration, 1.0 / 200.0)
