@@ -3,7 +3,8 @@
     python benchmarks/bench_locate.py [--rows 1000000] [--windows 20000]
 
 Prints the asynchronous tracker's rate (filter only, and filter with the smoother's
-storage and backward pass) in measurements per second, the snapshot fixes' rate (windows
+storage and backward pass; without and with the eight anchors' bias states) in
+measurements per second, the snapshot fixes' rate (windows
 of 30 rows, Tukey loss, altimeter, two starts) in fixes per second, and the wall time of
 `hexloc locate` on a simulated 30,000-row flight against that flight's duration. Each rate
 is the best of three runs after a warm-up call (compilation excluded).
@@ -52,10 +53,15 @@ def main() -> None:
     kind = np.full(n, EVENT_TDOA)
     std = np.full(n, 0.1)
     kw = dict(x_init=p[0], position_std=[0.1] * 3)
-    for smooth in (False, True):
-        sec = best(lambda s=smooth: track(a, kind, t, i, j, d, std, **kw, smooth=s))
-        label = "tracker + smoother" if smooth else "tracker (filter)"
-        print(f"{label:22s} {n / sec / 1e6:6.2f} M measurements/s ({sec:.3f} s for {n})")
+    for bias in (0.0, 0.15):
+        for smooth in (False, True):
+            sec = best(
+                lambda s=smooth, b=bias: track(a, kind, t, i, j, d, std, **kw, smooth=s, bias_std=b)
+            )
+            label = ("tracker + smoother" if smooth else "tracker (filter)") + (
+                ", 8 biases" if bias else ""
+            )
+            print(f"{label:30s} {n / sec / 1e6:6.2f} M measurements/s ({sec:.3f} s for {n})")
 
     w, k = args.windows, 30
     pos = rng.uniform([-2, -3, 0.5], [3, 2.5, 2.2], (w, 3))
@@ -74,7 +80,7 @@ def main() -> None:
                     altitude_std=0.03)  # fmt: skip
 
     sec = best(fixes)
-    print(f"{'snapshot fixes':22s} {w / sec:8.0f} fixes/s (one start; {w} windows of {k} rows)")
+    print(f"{'snapshot fixes':30s} {w / sec:8.0f} fixes/s (one start; {w} windows of {k} rows)")
 
     with tempfile.TemporaryDirectory() as tmp:
         folder = simulate_log(Path(tmp) / "f", rng, duration=100.0, rate=300.0)
@@ -86,7 +92,7 @@ def main() -> None:
             subprocess.run(cmd + extra, check=True)
             sec = time.perf_counter() - t0
             print(
-                f"hexloc locate {' '.join(extra) or '(figures)':14s} {sec:5.2f} s for a 100 s, "
+                f"hexloc locate {' '.join(extra) or '(figures)':16s} {sec:5.2f} s for a 100 s, "
                 f"30,000-row flight ({sec / 100.0:.3f} of its duration, start-up included)"
             )
 
