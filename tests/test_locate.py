@@ -521,9 +521,7 @@ def test_real_flights_thinned_to_a_tenth_keep_track(name):
     r = loc.locate(_thinned(read_log(folder), 10))
     assert r.track is not None
     assert r.summary["track"]["3d"]["median"] < 0.25
-    # the TDoA3 tenth has one excursion of about 0.6 s (1.4 % of its windows over 1 m),
-    # which the lost-lock rule cuts short
-    assert r.summary["track"]["3d"]["over_1m"] < 0.02
+    assert r.summary["track"]["3d"]["over_1m"] < 0.01
 
 
 def test_round_trip_simulated_flight_of_the_paper_system(tmp_path):

@@ -145,12 +145,14 @@ def _filterpy_aug(x0, p0, dt, q, tau, sb2):
     return ekf
 
 
+@pytest.mark.parametrize("estimate", [True, False])
 @pytest.mark.parametrize("offset", [0.05, 0.9])
 @pytest.mark.slow
-def test_bias_state_update_matches_filterpy(offset):
+def test_bias_state_update_matches_filterpy(offset, estimate):
     """One predict and one range-difference update of the 14-state filter against
     filterpy's EKF; beyond Huber's constant (0.9 m off) the update equals filterpy's with
-    the measurement variance scaled by |z| / k."""
+    the measurement variance scaled by |z| / k. Considered biases (Schmidt): filterpy's
+    update with the biases and their covariance block put back as they were predicted."""
     a = ROOM_ANCHORS
     # the filter starts its biases at zero, with their prior variance
     x0 = np.concatenate([[0.3, -0.2, 1.1, 0.5, 0.1, 0.0], np.zeros(8)])
@@ -171,6 +173,7 @@ def test_bias_state_update_matches_filterpy(offset):
 
     ekf2 = _filterpy_aug(x0, p0, dt, 2.0, tau, sb**2)
     ekf2.predict()
+    xb, pb = ekf2.x[6:].copy(), ekf2.P[6:, 6:].copy()
     s2 = (jac(ekf2.x) @ ekf2.P @ jac(ekf2.x).T)[0, 0] + white**2
     z2 = hx(ekf2.x)[0] + offset
     from hexloc.solvers.robust import HUBER_K
@@ -180,7 +183,10 @@ def test_bias_state_update_matches_filterpy(offset):
     assert (zn > k) == (offset > 0.5)
     ekf2.R = np.array([[white**2 * max(1.0, zn / k)]])
     ekf2.update(np.array([z2]), jac, hx)
-    params = StreamParams(velocity_std=0.5, accel_psd=2.0, bias_time=tau, huber_k=k)
+    if not estimate:
+        ekf2.x[6:], ekf2.P[6:, 6:] = xb, pb
+    params = StreamParams(velocity_std=0.5, accel_psd=2.0, bias_time=tau, huber_k=k,
+                          estimate_biases=estimate)  # fmt: skip
     out = track(a, [EVENT_OUTPUT, EVENT_TDOA, EVENT_OUTPUT], [0.0, dt, dt], [0, 1, 0], [0, 4, 0],
                 [0, z2, 0], [1, white, 1], x_init=x0[:6], position_std=[0.2, 0.3, 0.1],
                 params=params, smooth=False, bias_std=sb)  # fmt: skip
@@ -188,10 +194,12 @@ def test_bias_state_update_matches_filterpy(offset):
     np.testing.assert_allclose(out.std[1], np.sqrt(np.diag(ekf2.P)[:6]), rtol=1e-9)
 
 
-@pytest.mark.parametrize("bias_std", [0.0, 0.15])
-def test_smoother_equals_the_textbook_rts_pass(bias_std):
+@pytest.mark.parametrize(("bias_std", "consider"), [(0.0, -1), (0.15, -1), (0.15, 6)])
+def test_smoother_equals_the_textbook_rts_pass(bias_std, consider):
     """The compiled backward pass against Rauch-Tung-Striebel written with numpy's inverse
-    and the predicted moments formed by numpy, with and without the bias states."""
+    and the predicted moments formed by numpy: without the bias states, with them
+    estimated, and with them considered (their rows of the gain zero, in the forward pass
+    and the backward one)."""
     from scipy.special import gammainccinv
 
     from hexloc.flight._stream_jit import smooth_kernel, stream_kernel
@@ -214,9 +222,13 @@ def test_smoother_equals_the_textbook_rts_pass(bias_std):
     xf, _, pf, psd, _, _, seg, _ = stream_kernel(
         np.zeros(n, dtype=np.int64), t, i, j, d, np.full(n, 0.1), a, x0, p0, q, 0.0, thr, 0.25,
         10, *none, 1.0, 1.0, True, np.full(n, -1), 16.27, 3, tau, bias_std**2, np.inf, 0.0,
+        consider,
     )  # fmt: skip
     assert np.all(psd[1:] == q) and not seg.any()
-    xs, dg = smooth_kernel(t, xf, pf, psd, seg, tau, bias_std**2)
+    if consider >= 0:  # never estimated: still zero, their block only predicted
+        assert np.all(xf[:, 6:] == 0.0)
+        np.testing.assert_allclose(np.diagonal(pf[:, 6:, 6:], axis1=1, axis2=2), bias_std**2)
+    xs, dg = smooth_kernel(t, xf, pf, psd, seg, tau, bias_std**2, consider)
     ref_x, ref_p = xf[-1].copy(), pf[-1].copy()
     out = [ref_x]
     for k in range(n - 2, -1, -1):
@@ -231,6 +243,8 @@ def test_smoother_equals_the_textbook_rts_pass(bias_std):
         qm[6:, 6:] = np.eye(m - 6) * bias_std**2 * (1 - phi**2)
         pp = f @ pf[k] @ f.T + qm
         c = pf[k] @ f.T @ np.linalg.inv(pp)
+        if consider >= 0:
+            c[consider:] = 0.0
         ref_x = xf[k] + c @ (ref_x - f @ xf[k])
         ref_p = pf[k] + c @ (ref_p - pp) @ c.T
         out.append(ref_x)

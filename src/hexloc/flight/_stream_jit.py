@@ -39,12 +39,15 @@ MANOEUVRE_SHARE = 0.5
 
 
 @njit(cache=True, error_model="numpy", inline="always", helper=True)
-def _apply(x, p, ph, nu, s, n):
+def _apply(x, p, ph, nu, s, n, m=-1):
     """The accepted scalar update of the first ``n`` states: ``x += ph nu / s`` and the
-    symmetric rank-one downdate ``P -= ph ph^T / s``, ``ph = P H^T``."""
-    for i in range(n):
+    symmetric rank-one downdate ``P -= ph ph^T / s``, ``ph = P H^T``. With ``0 <= m < n``,
+    states ``m`` to ``n`` are considered, not estimated (Schmidt): they keep their value
+    and their own covariance block, which is the exact covariance of that gain."""
+    e = n if m < 0 else m
+    for i in range(e):
         x[i] += ph[i] * nu / s
-    for i in range(n):
+    for i in range(e):  # the considered block (i, j >= e) is left as it is
         for j in range(i, n):
             v = p[i, j] - ph[i] * ph[j] / s
             p[i, j] = v
@@ -52,7 +55,7 @@ def _apply(x, p, ph, nu, s, n):
 
 
 @njit(cache=True, error_model="numpy", inline="always", helper=True)
-def _update(x, p, g, nu, r2, gate, ph, n, bi, bj, huber):
+def _update(x, p, g, nu, r2, gate, ph, n, bi, bj, huber, m=-1):
     """Scalar update of the first ``n`` states with H = [g, 0, ...] and, for ``bj >= 0``,
     +1 at state ``bj`` and -1 at state ``bi`` (the two anchors' biases); returns (accepted,
     normalised innovation squared). With ``huber > 0``, an accepted innovation beyond
@@ -73,7 +76,7 @@ def _update(x, p, g, nu, r2, gate, ph, n, bi, bj, huber):
         return False, nis
     if huber > 0.0 and nis > huber * huber:
         s += r2 * (math.sqrt(nis) / huber - 1.0)
-    _apply(x, p, ph, nu, s, n)
+    _apply(x, p, ph, nu, s, n, m)
     return True, nis
 
 
@@ -124,7 +127,7 @@ def _predict_all(x, p, dt, q, n, bias_tau, bias_var):
 def stream_kernel(
     kind, t, ii, jj, value, std, anchors, x_init, p_init, accel_psd, q_m, gate, recover_time,
     recover_rows, fix_t, fix_pos, fix_var, vel_var, inflate_var, store, out_fix, fix_gate,
-    recover_fixes, bias_tau, bias_var, lost_var, huber,
+    recover_fixes, bias_tau, bias_var, lost_var, huber, consider,
 ):  # fmt: skip
     """Run the filter over time-sorted events.
 
@@ -167,6 +170,12 @@ def stream_kernel(
         A track whose position variance (the trace) exceeds this at a good fix whose own
         is smaller has lost its lock and is re-initialised from the fix (``inf``: never).
         [m^2]
+    huber : float
+        Huber's constant of the range differences' update (0: the plain Kalman update).
+    consider : int
+        The first considered state (6: the biases are considered, a Schmidt filter, never
+        moved from zero nor their covariance block reduced by an update); -1: every state
+        is estimated.
 
     Returns
     -------
@@ -225,7 +234,7 @@ def stream_kernel(
                     bi, bj = 6 + ii[k], 6 + jj[k]
                     h += x[bj] - x[bi]
                 r2 = std[k] * std[k]
-                ok, nis = _update(x, p, g, value[k] - h, r2, gate, ph, n, bi, bj, huber)
+                ok, nis = _update(x, p, g, value[k] - h, r2, gate, ph, n, bi, bj, huber, consider)
                 accepted[k] = ok
                 nis_out[k] = nis
                 # share of refused rows, averaged over about recover_time
@@ -267,7 +276,9 @@ def stream_kernel(
             g[0] = 0.0
             g[1] = 0.0
             g[2] = 1.0
-            ok, nis = _update(x, p, g, value[k] - x[2], std[k] * std[k], gate, ph, n, -1, -1, 0.0)
+            ok, nis = _update(
+                x, p, g, value[k] - x[2], std[k] * std[k], gate, ph, n, -1, -1, 0.0, consider
+            )
             accepted[k] = ok
             nis_out[k] = nis
         for i in range(n):
@@ -282,10 +293,11 @@ def stream_kernel(
 
 
 @njit(cache=True, error_model="numpy")
-def smooth_kernel(t, xf, pf, psd, seg, bias_tau, bias_var):
+def smooth_kernel(t, xf, pf, psd, seg, bias_tau, bias_var, consider=-1):
     """Rauch-Tung-Striebel pass over the stored moments; a segment start ends the pass
     backwards (the state there was re-initialised, not predicted). Returns the smoothed
-    states [E, n] and covariance diagonals [E, n].
+    states [E, n] and covariance diagonals [E, n]. States from ``consider`` on (``>= 0``)
+    are considered here too: their rows of the gain are zero.
 
     The predicted moments are formed again from the filtered ones of the event before, by
     the same prediction (``psd``, the PSD the forward pass used), so only the filtered
@@ -337,8 +349,13 @@ def smooth_kernel(t, xf, pf, psd, seg, bias_tau, bias_var):
                 pft[i, j + 3] = pf[k, i, j + 3]
             for j in range(6, n):
                 pft[i, j] = phi * pf[k, i, j]
-        # C = pft Pp^-1: solve Pp C^T = pft^T row by row of C
+        # C = pft Pp^-1: solve Pp C^T = pft^T row by row of C (the considered states' rows
+        # are zero: they are not estimated backwards either)
         for i in range(n):
+            if 0 <= consider <= i:
+                for j in range(n):
+                    c[i, j] = 0.0
+                continue
             for j in range(n):
                 acc = pft[i, j]
                 for q in range(j):

@@ -18,6 +18,8 @@ between tag and anchor stays about the same. With ``bias_std > 0`` (:func:`track
 also carries one bias per anchor, a Gauss-Markov process of that std and correlation time
 ``bias_time``, and a range difference is :math:`h + b_j - b_i`: its rows then no longer
 count as independent draws, and the track's std includes what the biases leave unknown.
+By default the biases are considered, not estimated (a Schmidt filter, see
+``StreamParams.estimate_biases``).
 
 Outliers (multipath, NLOS: metres off in a few percent of rows) are refused by a
 normalised-innovation gate, :math:`\nu^2 / S > \chi^2_{1}(P_g)`. A gate alone can lock a
@@ -121,6 +123,16 @@ class StreamParams:
         and the anchor, which changes as the vehicle moves and turns: by tens of degrees,
         the scale of the antenna pattern, in about 2 s at 1 m/s a few metres from the
         anchor. [s]
+    estimate_biases : bool
+        A stream with anchor biases: estimate them as states (``True``), or, by default,
+        *consider* them (a Schmidt filter): the filter and the smoother carry their
+        covariance with the position's, so that rows sharing a bias count for what they
+        are worth and the track's std includes the biases, but never move the bias
+        estimates from zero. Estimated, they can follow a position error (a bias ``b_a =
+        u_a . dp`` mimics a shift ``dp`` while the geometry stands still) and soak up the
+        excess delay of an anchor out of sight; on the recorded flights and their variants
+        (anchors dropped, anchor positions perturbed, one anchor's rows delayed by 0.3-2 m,
+        the flight replayed faster) considering them gave p90 errors as small or smaller.
     huber_k : float
         A stream's range difference whose innovation lies beyond this many predicted
         stds (but inside the gate) is down-weighted by Huber's weight ``k / |z|``: its
@@ -143,6 +155,7 @@ class StreamParams:
     inflate_std: float = field(default=1.0, metadata=limits(gt=0.0, le=1e4, unit="m"))
     reset_after: int = field(default=2, metadata=limits(ge=0, le=1e6, integer=True))
     bias_time: float = field(default=2.0, metadata=limits(gt=0.0, le=1e6, unit="s"))
+    estimate_biases: bool = field(default=False, metadata=limits(boolean=True))
     huber_k: float = field(default=0.0, metadata=limits(ge=0.0, le=1e3))
 
     def __post_init__(self) -> None:
@@ -224,10 +237,11 @@ def track(
     bias_std : float
         Std of each anchor's bias, which its range differences share: ``(i, j)`` carries
         ``b_j - b_i`` on top of its white error. With ``bias_std > 0`` the filter
-        estimates the biases as states, one per anchor, each a Gauss-Markov process of
-        that std and correlation time ``params.bias_time``: rows that share a bias then
-        count as one piece of information about it, not as independent ones, and the
-        track's std includes what the biases leave unknown. 0: independent rows. [m]
+        carries the biases as states, one per anchor, each a Gauss-Markov process of
+        that std and correlation time ``params.bias_time``, considered or estimated
+        (``params.estimate_biases``): rows that share a bias then no longer count as
+        independent ones, and the track's std includes what the biases leave unknown.
+        0: independent rows. [m]
     lost_std : float
         At a good fix, a track whose 1-sigma 3-D position uncertainty exceeds this (and
         the fix's) has lost its lock: it re-initialises from the fix. [m]
@@ -266,6 +280,7 @@ def track(
         hit = np.abs(f_t[q] - t[is_out]) <= 1e-9 * np.maximum(1.0, np.abs(t[is_out]))
         out_fix[is_out[hit]] = q[hit]
     bias = (float(params.bias_time), float(bias_std) ** 2)
+    consider = 6 if n > 6 and not params.estimate_biases else -1  # the first bias state
     out = stream_kernel(
         kind,
         t,
@@ -293,12 +308,13 @@ def track(
         *bias,
         float(lost_std) ** 2,
         float(params.huber_k),
+        consider,
     )
     xf, pdiag, pf, psd, accepted, nis, seg, resets = out
     sel = kind == EVENT_OUTPUT
     xs = ps = None
     if smooth:
-        xs_all, ps_all = smooth_kernel(t, xf, pf, psd, seg, *bias)
+        xs_all, ps_all = smooth_kernel(t, xf, pf, psd, seg, *bias, consider)
         xs, ps = xs_all[sel, :6], np.sqrt(np.maximum(ps_all[sel, :6], 0.0))
     return StreamTrack(
         t=t[sel],

@@ -61,6 +61,8 @@ class TrackOptions:
         probability [-], lock-out recovery time [s], the anchor biases' correlation time
         [s] (their std is :attr:`FixOptions.anchor_bias_std`) and Huber's constant of its
         update [-]: the filter's own fields, with their defaults and ranges.
+    estimate_biases : bool
+        Estimate the anchors' biases instead of considering them (the filter's field).
     """
 
     enabled: bool = field(default=True, metadata=limits(boolean=True))
@@ -71,6 +73,7 @@ class TrackOptions:
     recover_time: float = _filter_field("recover_time")
     bias_time: float = _filter_field("bias_time")
     huber_k: float = _filter_field("huber_k")
+    estimate_biases: bool = _filter_field("estimate_biases")
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -171,6 +174,7 @@ def _track(log: FlightLog, fixes: Fixes, fix_opt: FixOptions, opt: TrackOptions)
         recover_time=opt.recover_time,
         bias_time=opt.bias_time,
         huber_k=opt.huber_k,
+        estimate_biases=opt.estimate_biases,
     )
     init, init_window = _start_fixes(log, fixes, fix_opt)
     good = np.flatnonzero(init.converged)
