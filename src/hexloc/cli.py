@@ -478,7 +478,7 @@ def locate(
     window: Annotated[float, typer.Option(help="Window of a snapshot fix [s].")] = 0.1,
     loss: Annotated[LossName, typer.Option(help="Robust loss of the fixes.")] = LossName.tukey,
     tdoa_std: Annotated[float, typer.Option(help="Std of one range difference [m].")] = 0.25,
-    bias_share: Annotated[float, typer.Option(help="Its share in anchor biases.")] = 0.72,
+    bias_share: Annotated[float, typer.Option(help="Its share in anchor biases [-].")] = 0.72,
     no_altimeter: Annotated[
         bool, typer.Option("--no-altimeter", help="Ignore altimeter.csv.")
     ] = False,

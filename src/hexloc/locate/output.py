@@ -90,7 +90,8 @@ def report_text(result, *, figures: bool = True) -> str:
         "",
         f"{log.t.size} range differences over {log.duration:.1f} s from {len(log.anchor_ids)} "
         f"anchors; altimeter {used}"
-        f"; windows of {fo['window']:g} s, loss {fo['loss']}, row std {fo['tdoa_std']:g} m.",
+        f"; windows of {fo['window']:g} s, loss {fo['loss']}, row std {fo['tdoa_std']:g} m "
+        f"(a share {fo.get('bias_share', 0.0):g} of its variance in the anchors' shared biases).",
         "",
     ]
     if s is None:
