@@ -279,3 +279,14 @@ def test_defaults_are_tied_to_their_sources():
     assert TrackOptions().bias_time == StreamParams().bias_time
     with pytest.raises(ValueError, match="bias_share"):
         FixOptions(bias_share=1.0)
+
+
+def test_bad_bias_settings_are_one_line_errors(tmp_path):
+    """A correlation time of zero and a negative lost-lock std are named, not tracebacks."""
+    with pytest.raises(ValueError, match=r"^bias_time = 0.0 must be > 0"):
+        simulate_log(tmp_path, np.random.default_rng(0), anchor_bias_std=0.1, bias_time=0.0)
+    with pytest.raises(ValueError, match=r"^lost_std = -1 must be > 0"):
+        track(ROOM_ANCHORS, [EVENT_OUTPUT], [0.0], [0], [0], [0.0], [1.0], x_init=[0, 0, 1],
+              position_std=[1, 1, 1], lost_std=-1)  # fmt: skip
+    with pytest.raises(ValueError, match="bias_time"):
+        TrackOptions(bias_time=0.0)

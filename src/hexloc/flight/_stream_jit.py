@@ -60,7 +60,8 @@ def _update(x, p, g, nu, r2, gate, ph, n, bi, bj, huber, m=-1):
     +1 at state ``bj`` and -1 at state ``bi`` (the two anchors' biases); returns (accepted,
     normalised innovation squared). With ``huber > 0``, an accepted innovation beyond
     ``huber`` predicted stds has its measurement variance scaled by ``|z| / huber``
-    (Huber's weight), so it pulls no more than one at the threshold would."""
+    (Huber's weight on the measurement's own part of the innovation variance), so it
+    pulls less than at full weight."""
     for i in range(n):
         ph[i] = p[i, 0] * g[0] + p[i, 1] * g[1] + p[i, 2] * g[2]
     if bj >= 0:

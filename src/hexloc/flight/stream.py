@@ -135,14 +135,14 @@ class StreamParams:
         the flight replayed faster) considering them gave p90 errors as small or smaller.
     huber_k : float
         A stream's range difference whose innovation lies beyond this many predicted
-        stds (but inside the gate) is down-weighted by Huber's weight ``k / |z|``: its
-        variance is scaled by ``|z| / k``, so it pulls the state no more than one at the
-        threshold would: multipath puts some rows a few tenths of a metre off, which a
-        gate at 3.3 stds lets through. Huber's constant, 1.345 (95 % efficiency for
-        Gaussian errors, as in the fixes' Huber stage), is the usual choice. Default 0,
-        the plain Kalman update: the weight also slows the filter's answer to a manoeuvre
-        (a turn's rows are down-weighted before they are refused and switch on the
-        manoeuvre model). [-]
+        stds (but inside the gate) is down-weighted: its measurement variance is scaled
+        by ``|z| / k`` (Huber's weight on the row's own part of the innovation variance,
+        not on the state's), so it pulls less than at full weight: multipath puts some
+        rows a few tenths of a metre off, which a gate at 3.3 stds lets through. Huber's
+        constant, 1.345 (95 % efficiency for Gaussian errors, as in the fixes' Huber
+        stage), is the usual choice. Default 0, the plain Kalman update: the weight also
+        slows the filter's answer to a manoeuvre (a turn's rows are down-weighted before
+        they are refused and switch on the manoeuvre model). [-]
     """
 
     accel_psd: float = field(default=1.0, metadata=limits(gt=0.0, le=1e6, unit="m^2/s^3"))
@@ -261,6 +261,8 @@ def track(
     anchors = np.ascontiguousarray(anchors, dtype=float)
     if not (np.isfinite(bias_std) and bias_std >= 0):
         raise ValueError(f"bias_std = {bias_std!r} must be finite and >= 0 [m]")
+    if not lost_std > 0:
+        raise ValueError(f"lost_std = {lost_std!r} must be > 0 (inf: never) [m]")
     n = 6 + (anchors.shape[0] if bias_std > 0 else 0)
     x0 = np.zeros(n)
     xi = np.asarray(x_init, dtype=float)

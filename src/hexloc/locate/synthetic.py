@@ -55,6 +55,11 @@ def simulate_log(
     Returns the folder."""
     from scipy.signal import lfilter
 
+    if not anchor_bias_std >= 0:
+        raise ValueError(f"anchor_bias_std = {anchor_bias_std!r} must be >= 0 [m]")
+    if not bias_time > 0:
+        raise ValueError(f"bias_time = {bias_time!r} must be > 0 [s]")
+
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     centre = anchors[:, :2].mean(axis=0)
