@@ -307,6 +307,7 @@ def smooth_kernel(t, xf, pf, psd, seg, bias_tau, bias_var, consider=-1):
     out for :math:`F = \\mathrm{diag}(F_{cv}, \\phi I)`."""
     e_n = t.shape[0]
     n = xf.shape[1]
+    e = n if consider < 0 else consider  # the states estimated backwards
     xs = np.empty((e_n, n))
     dg = np.empty((e_n, n))
     if e_n == 0:
@@ -342,21 +343,18 @@ def smooth_kernel(t, xf, pf, psd, seg, bias_tau, bias_var, consider=-1):
                     ps_next[i, j] = pf[k, i, j]
                 dg[k, i] = pf[k, i, i]
             continue
-        # P_f F^T: column j of F^T is row j of F
+        # P_f F^T: column j of F^T is row j of F (rows of the estimated states only: the
+        # considered states' rows of the gain are zero, they are not estimated backwards
+        # either, so their smoothed moments are the filtered ones)
         phi = math.exp(-dt / bias_tau) if n > 6 else 1.0
-        for i in range(n):
+        for i in range(e):
             for j in range(3):
                 pft[i, j] = pf[k, i, j] + dt * pf[k, i, j + 3]
                 pft[i, j + 3] = pf[k, i, j + 3]
             for j in range(6, n):
                 pft[i, j] = phi * pf[k, i, j]
-        # C = pft Pp^-1: solve Pp C^T = pft^T row by row of C (the considered states' rows
-        # are zero: they are not estimated backwards either)
-        for i in range(n):
-            if 0 <= consider <= i:
-                for j in range(n):
-                    c[i, j] = 0.0
-                continue
+        # C = pft Pp^-1: solve Pp C^T = pft^T row by row of C
+        for i in range(e):
             for j in range(n):
                 acc = pft[i, j]
                 for q in range(j):
@@ -367,15 +365,17 @@ def smooth_kernel(t, xf, pf, psd, seg, bias_tau, bias_var, consider=-1):
                 for q in range(j + 1, n):
                     acc -= low[q, j] * c[i, q]
                 c[i, j] = acc / low[j, j]
-        for i in range(n):
+        for i in range(e):
             acc = 0.0
             for j in range(n):
                 acc += c[i, j] * (xs[k + 1, j] - xp[j])
             xs[k, i] = xf[k, i] + acc
+        for i in range(e, n):
+            xs[k, i] = xf[k, i]
         for i in range(n):
             for j in range(n):
                 dlt[i, j] = ps_next[i, j] - pp[i, j]
-        for i in range(n):
+        for i in range(e):
             for j in range(n):
                 acc = 0.0
                 for q in range(n):
@@ -383,10 +383,12 @@ def smooth_kernel(t, xf, pf, psd, seg, bias_tau, bias_var, consider=-1):
                 tmp[i, j] = acc
         for i in range(n):
             for j in range(i, n):
-                acc = 0.0
-                for q in range(n):
-                    acc += tmp[i, q] * c[j, q]
-                v = pf[k, i, j] + acc
+                v = pf[k, i, j]
+                if j < e:  # then i < e too
+                    acc = 0.0
+                    for q in range(n):
+                        acc += tmp[i, q] * c[j, q]
+                    v += acc
                 ps[i, j] = v
                 ps[j, i] = v
         for i in range(n):
