@@ -290,3 +290,6 @@ def test_bad_bias_settings_are_one_line_errors(tmp_path):
               position_std=[1, 1, 1], lost_std=-1)  # fmt: skip
     with pytest.raises(ValueError, match="bias_time"):
         TrackOptions(bias_time=0.0)
+    with pytest.raises(ValueError, match=r"anchor indices i, j must lie in \[0, 8\)"):
+        track(ROOM_ANCHORS, [EVENT_TDOA], [0.0], [0], [8], [0.1], [0.1], x_init=[0, 0, 1],
+              position_std=[1, 1, 1])  # fmt: skip

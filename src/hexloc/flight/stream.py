@@ -259,6 +259,12 @@ def track(
     if t.size and np.any(np.diff(t) < 0):
         raise ValueError("stream times must be non-decreasing")
     anchors = np.ascontiguousarray(anchors, dtype=float)
+    ii, jj = np.asarray(i, dtype=np.int64), np.asarray(j, dtype=np.int64)
+    rows = kind == EVENT_TDOA
+    if np.any((ii[rows] < 0) | (ii[rows] >= anchors.shape[0])) or np.any(
+        (jj[rows] < 0) | (jj[rows] >= anchors.shape[0])
+    ):
+        raise ValueError(f"anchor indices i, j must lie in [0, {anchors.shape[0]})")
     if not (np.isfinite(bias_std) and bias_std >= 0):
         raise ValueError(f"bias_std = {bias_std!r} must be finite and >= 0 [m]")
     if not lost_std > 0:
