@@ -219,16 +219,24 @@ def test_smoother_equals_the_textbook_rts_pass(bias_std, consider):
     none = (np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)))
     thr = 2 * gammainccinv(0.5, 1e-3)
     q, tau = 2.0, 2.0
-    xf, _, pf, psd, _, _, seg, _ = stream_kernel(
+    xf, _, pf_rows, pdb, psd, _, _, seg, _ = stream_kernel(
         np.zeros(n, dtype=np.int64), t, i, j, d, np.full(n, 0.1), a, x0, p0, q, 0.0, thr, 0.25,
         10, *none, 1.0, 1.0, True, np.full(n, -1), 16.27, 3, tau, bias_std**2, np.inf, 0.0,
         consider,
     )  # fmt: skip
     assert np.all(psd[1:] == q) and not seg.any()
+    # the stored rows: all of them, or, with considered states, the estimated states' rows
+    # and the considered ones' diagonal (their block is never touched by an update)
+    k_st = m if consider < 0 else consider
+    assert pf_rows.shape == (n, k_st, m) and pdb.shape == (n, m - k_st)
+    pf = np.zeros((n, m, m))
+    pf[:, :k_st] = pf_rows
+    pf[:, k_st:, :k_st] = np.transpose(pf_rows[:, :, k_st:], (0, 2, 1))
+    pf[:, np.arange(k_st, m), np.arange(k_st, m)] = pdb
     if consider >= 0:  # never estimated: still zero, their block only predicted
         assert np.all(xf[:, 6:] == 0.0)
-        np.testing.assert_allclose(np.diagonal(pf[:, 6:, 6:], axis1=1, axis2=2), bias_std**2)
-    xs, dg = smooth_kernel(t, xf, pf, psd, seg, tau, bias_std**2, consider)
+        np.testing.assert_allclose(pdb, bias_std**2)
+    xs, dg = smooth_kernel(t, xf, pf_rows, pdb, psd, seg, tau, bias_std**2, consider)
     ref_x, ref_p = xf[-1].copy(), pf[-1].copy()
     out = [ref_x]
     for k in range(n - 2, -1, -1):

@@ -180,9 +180,10 @@ def stream_kernel(
 
     Returns
     -------
-    xf [E, n], pdiag [E, 6], pf [E, n, n] (empty without ``store``), psd [E] (the PSD of
-    the prediction into each event, -1 where none), accepted [E] bool, nis [E],
-    segment_start [E] bool, resets int.
+    xf [E, n], pdiag [E, 6], pf [E, m, n] (the filtered covariance's rows of the ``m``
+    estimated states; empty without ``store``), pdb [E, n - m] (the considered states'
+    variances: their block is diagonal), psd [E] (the PSD of the prediction into each
+    event, -1 where none), accepted [E] bool, nis [E], segment_start [E] bool, resets int.
     """
     e_n = kind.shape[0]
     n = x_init.shape[0]
@@ -191,7 +192,11 @@ def stream_kernel(
     n_store = e_n if store else 0
     xf = np.empty((e_n, n))
     pdiag = np.empty((e_n, 6))
-    pf = np.empty((n_store, n, n))
+    # considered states keep a diagonal block of their own (an update never touches it,
+    # their prior is uncorrelated): only the estimated states' rows and that diagonal
+    m_st = n if consider < 0 else consider
+    pf = np.empty((n_store, m_st, n))
+    pdb = np.empty((n_store, n - m_st))
     psd = np.empty(n_store)
     accepted = np.empty(e_n, dtype=np.bool_)  # False, NaN, False (see epoch_kernel)
     nis_out = np.empty(e_n)
@@ -287,14 +292,31 @@ def stream_kernel(
         for i in range(6):
             pdiag[k, i] = p[i, i]
         if store:
-            for i in range(n):
+            for i in range(m_st):
                 for j in range(n):
                     pf[k, i, j] = p[i, j]
-    return xf, pdiag, pf, psd, accepted, nis_out, seg, resets
+            for i in range(m_st, n):
+                pdb[k, i - m_st] = p[i, i]
+    return xf, pdiag, pf, pdb, psd, accepted, nis_out, seg, resets
+
+
+@njit(cache=True, error_model="numpy", inline="always", helper=True)
+def _filtered(pf, pdb, k, pk):
+    """Event ``k``'s filtered covariance [n, n] from its stored rows and diagonal."""
+    m, n = pf.shape[1], pf.shape[2]
+    for i in range(m):
+        for j in range(n):
+            pk[i, j] = pf[k, i, j]
+    for i in range(m, n):
+        for j in range(m):
+            pk[i, j] = pf[k, j, i]
+        for j in range(m, n):
+            pk[i, j] = 0.0
+        pk[i, i] = pdb[k, i - m]
 
 
 @njit(cache=True, error_model="numpy")
-def smooth_kernel(t, xf, pf, psd, seg, bias_tau, bias_var, consider=-1):
+def smooth_kernel(t, xf, pf, pdb, psd, seg, bias_tau, bias_var, consider=-1):
     """Rauch-Tung-Striebel pass over the stored moments; a segment start ends the pass
     backwards (the state there was re-initialised, not predicted). Returns the smoothed
     states [E, n] and covariance diagonals [E, n]. States from ``consider`` on (``>= 0``)
@@ -312,7 +334,9 @@ def smooth_kernel(t, xf, pf, psd, seg, bias_tau, bias_var, consider=-1):
     dg = np.empty((e_n, n))
     if e_n == 0:
         return xs, dg
-    ps_next = pf[e_n - 1].copy()
+    pk = np.empty((n, n))
+    ps_next = np.empty((n, n))
+    _filtered(pf, pdb, e_n - 1, ps_next)
     ps = np.empty((n, n))
     xs[e_n - 1] = xf[e_n - 1]
     xp = np.empty(n)
@@ -327,10 +351,11 @@ def smooth_kernel(t, xf, pf, psd, seg, bias_tau, bias_var, consider=-1):
         dg[e_n - 1, i] = ps_next[i, i]
     for k in range(e_n - 2, -1, -1):
         dt = t[k + 1] - t[k]
+        _filtered(pf, pdb, k, pk)
         for i in range(n):
             xp[i] = xf[k, i]
             for j in range(n):
-                pp[i, j] = pf[k, i, j]
+                pp[i, j] = pk[i, j]
         if psd[k + 1] >= 0.0:
             _predict_all(xp, pp, dt, psd[k + 1], n, bias_tau, bias_var)
         for i in range(n):
@@ -340,8 +365,8 @@ def smooth_kernel(t, xf, pf, psd, seg, bias_tau, bias_var, consider=-1):
             for i in range(n):
                 xs[k, i] = xf[k, i]
                 for j in range(n):
-                    ps_next[i, j] = pf[k, i, j]
-                dg[k, i] = pf[k, i, i]
+                    ps_next[i, j] = pk[i, j]
+                dg[k, i] = pk[i, i]
             continue
         # P_f F^T: column j of F^T is row j of F (rows of the estimated states only: the
         # considered states' rows of the gain are zero, they are not estimated backwards
@@ -349,10 +374,10 @@ def smooth_kernel(t, xf, pf, psd, seg, bias_tau, bias_var, consider=-1):
         phi = math.exp(-dt / bias_tau) if n > 6 else 1.0
         for i in range(e):
             for j in range(3):
-                pft[i, j] = pf[k, i, j] + dt * pf[k, i, j + 3]
-                pft[i, j + 3] = pf[k, i, j + 3]
+                pft[i, j] = pk[i, j] + dt * pk[i, j + 3]
+                pft[i, j + 3] = pk[i, j + 3]
             for j in range(6, n):
-                pft[i, j] = phi * pf[k, i, j]
+                pft[i, j] = phi * pk[i, j]
         # C = pft Pp^-1: solve Pp C^T = pft^T row by row of C
         for i in range(e):
             for j in range(n):
@@ -383,7 +408,7 @@ def smooth_kernel(t, xf, pf, psd, seg, bias_tau, bias_var, consider=-1):
                 tmp[i, j] = acc
         for i in range(n):
             for j in range(i, n):
-                v = pf[k, i, j]
+                v = pk[i, j]
                 if j < e:  # then i < e too
                     acc = 0.0
                     for q in range(n):

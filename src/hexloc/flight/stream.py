@@ -318,11 +318,11 @@ def track(
         float(params.huber_k),
         consider,
     )
-    xf, pdiag, pf, psd, accepted, nis, seg, resets = out
+    xf, pdiag, pf, pdb, psd, accepted, nis, seg, resets = out
     sel = kind == EVENT_OUTPUT
     xs = ps = None
     if smooth:
-        xs_all, ps_all = smooth_kernel(t, xf, pf, psd, seg, *bias, consider)
+        xs_all, ps_all = smooth_kernel(t, xf, pf, pdb, psd, seg, *bias, consider)
         xs, ps = xs_all[sel, :6], np.sqrt(np.maximum(ps_all[sel, :6], 0.0))
     return StreamTrack(
         t=t[sel],
