@@ -301,3 +301,25 @@ def test_bad_bias_settings_are_one_line_errors(tmp_path):
     with pytest.raises(ValueError, match=r"anchor indices i, j must lie in \[0, 8\)"):
         track(ROOM_ANCHORS, [EVENT_TDOA], [0.0], [0], [8], [0.1], [0.1], x_init=[0, 0, 1],
               position_std=[1, 1, 1])  # fmt: skip
+
+
+def test_std_check_by_hand_and_in_the_report(tmp_path):
+    """Median |error / std| per axis by hand (a zero or NaN std is left out), and the
+    summary's figure for a simulated log with biases, which the report prints."""
+    from hexloc.locate.evaluate import CALIBRATED_MEDIAN, std_check
+    from hexloc.locate.output import report_text
+
+    ref = np.zeros((4, 3))
+    std = np.array([[1.0, 2.0, 0.5], [1.0, 2.0, 0.0], [2.0, 1.0, np.nan], [1.0, 1.0, 1.0]])
+    est = np.array([[0.5, -2.0, 0.5], [-3.0, 1.0, 9.0], [1.0, 0.0, 9.0], [2.0, -4.0, 0.25]])
+    got = std_check(est, std, ref)
+    assert got == {"x": np.median([0.5, 3.0, 0.5, 2.0]), "y": np.median([1.0, 0.5, 0.0, 4.0]),
+                   "z": np.median([1.0, 0.25])}  # fmt: skip
+    assert CALIBRATED_MEDIAN == pytest.approx(0.67449, abs=1e-4)
+    f = _biased_log(tmp_path / "log", 1)
+    r = loc.locate(f, fix_options=FixOptions(altimeter_tilt=0.0))
+    ok = r.fixes.converged
+    mine = _median_z(r.fixes.position[ok], r.fixes.std[ok], r.fixes.t[ok], f)
+    # the evaluation also leaves out the few windows outside the reference's span
+    np.testing.assert_allclose([r.summary["fixes_std_check"][a] for a in "xy"], mine, rtol=0.01)
+    assert "median |error / std| in x / y / z" in report_text(r)

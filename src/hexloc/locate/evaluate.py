@@ -9,7 +9,8 @@ height above ``airborne_above`` count. Fixes are scored over the ones reported g
 beside them, as is the error over every airborne window (one without a position counts
 as over 1 m). The track is scored at every output time. For each: the median, 90th
 percentile and RMSE of the 3-D, horizontal and vertical errors, and the share of errors
-above 1 m.
+above 1 m; and, per axis, the median of ``|error / std|``, which is 0.674 where the reported
+stds are right (larger: they are too small).
 """
 
 from __future__ import annotations
@@ -20,7 +21,15 @@ from numpy.typing import NDArray
 from hexloc.locate.fixes import Fixes
 from hexloc.locate.log import FlightLog
 
-__all__ = ["MAX_REFERENCE_GAP", "errors", "evaluate", "statistics", "truth_at"]
+__all__ = [
+    "CALIBRATED_MEDIAN",
+    "MAX_REFERENCE_GAP",
+    "errors",
+    "evaluate",
+    "statistics",
+    "std_check",
+    "truth_at",
+]
 
 
 #: Gaps between two reference samples that an estimate's time may fall in: up to this, or
@@ -29,6 +38,10 @@ __all__ = ["MAX_REFERENCE_GAP", "errors", "evaluate", "statistics", "truth_at"]
 #: of length g is off by at most a g^2 / 8 for an acceleration a: 1.2 cm for a 1 g
 #: manoeuvre across 0.1 s. [s]
 MAX_REFERENCE_GAP = 0.1
+
+#: Median of ``|e / std|`` for Gaussian errors whose std is the reported one (the 75 % point
+#: of a standard normal). [-]
+CALIBRATED_MEDIAN = 0.6745
 
 
 def truth_at(log: FlightLog, t: NDArray[np.float64]) -> tuple[NDArray, NDArray[np.bool_]]:
@@ -72,6 +85,18 @@ def statistics(e: NDArray) -> dict[str, float | int]:
     }
 
 
+def std_check(est: NDArray, std: NDArray, ref: NDArray) -> dict[str, float | None]:
+    """Median of ``|error / std|`` per axis (``x``, ``y``, ``z``) over the rows with a finite,
+    positive std: :data:`CALIBRATED_MEDIAN` where the stds are right."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        z = np.abs((est - ref) / std)
+    out: dict[str, float | None] = {}
+    for k, name in enumerate("xyz"):
+        ok = np.isfinite(z[:, k]) & (std[:, k] > 0)
+        out[name] = float(np.median(z[ok, k])) if ok.any() else None
+    return out
+
+
 def evaluate(
     log: FlightLog, fixes: Fixes, track: dict | None, *, airborne_above: float = 0.3
 ) -> dict:
@@ -92,6 +117,7 @@ def evaluate(
         "fixes": {k: statistics(v[good]) for k, v in e_all.items()},
         "fixes_flagged_share": float(1.0 - good.sum() / air.sum()) if air.any() else None,
         "fixes_all": {k: statistics(v[air]) for k, v in e_all.items()},
+        "fixes_std_check": std_check(fixes.position[good], fixes.std[good], ref[good]),
         "flagged_over_1m_share": float(np.mean(~(e_all["3d"][air & ~fixes.converged] <= 1.0)))
         if (air & ~fixes.converged).any()
         else None,
@@ -101,6 +127,7 @@ def evaluate(
         air_t = ins & (rt[:, 2] > airborne_above)
         e_t = errors(track["position"], rt)
         out["track"] = {k: statistics(v[air_t]) for k, v in e_t.items()}
+        out["track_std_check"] = std_check(track["position"][air_t], track["std"][air_t], rt[air_t])
         e_f = errors(track["filtered"], rt)
         out["track_filtered"] = {k: statistics(v[air_t]) for k, v in e_f.items()}
         out["track_resets"] = int(track["resets"])

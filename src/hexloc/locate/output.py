@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hexloc.locate.evaluate import CALIBRATED_MEDIAN
 from hexloc.locate.fixes import MAX_INIT_WINDOW
 
 __all__ = ["OUTPUTS", "fixes_table", "track_table", "write_result"]
@@ -135,6 +136,20 @@ def report_text(result, *, figures: bool = True) -> str:
                 if s.get("flagged_over_1m_share") is not None
                 else "."
             )
+        )
+    checks = [
+        (label, s[key])
+        for key, label in (("fixes_std_check", "good fixes"), ("track_std_check", "track"))
+        if s.get(key) and s[key]["x"] is not None
+    ]
+    if checks:
+        lines.append(
+            "The reported stds against the errors, median |error / std| in x / y / z "
+            f"({CALIBRATED_MEDIAN:.3f} where they are right, more where they are too small): "
+            + "; ".join(
+                f"{label} " + " / ".join(_fmt(c[a], "{:.2f}") for a in "xyz") for label, c in checks
+            )
+            + "."
         )
     if "track" in s:
         n = s["track_resets"]
