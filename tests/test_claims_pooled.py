@@ -27,6 +27,8 @@ def _run() -> tuple[pd.DataFrame, pd.DataFrame]:
         VARIANTS, enumerate(points)
     ):
         base = rng.uniform(1.0, 4.0, 30)
+        where = {"experiment": exp, "point": k, "h_uav": h, "spacing": r, "delta_los": d,
+                 "measurement": meas}  # fmt: skip
         err = {}
         for sel, n in SELECTORS:
             if sel == ("fixed" if exp == "setup2" else "empirical"):
@@ -36,12 +38,7 @@ def _run() -> tuple[pd.DataFrame, pd.DataFrame]:
             err[sel, n] = e
             rows += [
                 {
-                    "experiment": exp,
-                    "point": k,
-                    "h_uav": h,
-                    "spacing": r,
-                    "delta_los": d,
-                    "measurement": meas,
+                    **where,
                     "selector": sel,
                     "n_fixed": float(n) if n > 0 else np.nan,
                     "solver": solver,
@@ -56,12 +53,7 @@ def _run() -> tuple[pd.DataFrame, pd.DataFrame]:
         for (a, ea), (b, eb) in itertools.combinations(err.items(), 2):
             pairs.append(
                 {
-                    "experiment": exp,
-                    "point": k,
-                    "h_uav": h,
-                    "spacing": r,
-                    "delta_los": d,
-                    "measurement": meas,
+                    **where,
                     "selector_a": a[0],
                     "n_fixed_a": a[1],
                     "solver_a": solver,

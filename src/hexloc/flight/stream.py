@@ -292,8 +292,8 @@ def track(
     out = stream_kernel(
         kind,
         t,
-        c(i, dtype=np.int64),
-        c(j, dtype=np.int64),
+        c(ii),
+        c(jj),
         c(value, dtype=float),
         c(std, dtype=float),
         anchors,

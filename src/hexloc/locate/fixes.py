@@ -315,11 +315,11 @@ def bias_covariance(
         uj = position[:, None, :] - anchors[pairs[..., 1]]
         g = uj / np.linalg.norm(uj, axis=-1, keepdims=True)
         g -= ui / np.linalg.norm(ui, axis=-1, keepdims=True)
-    w = np.where(weight > 0, weight, 0.0)
-    wg = np.where(w[..., None] > 0, w[..., None] * g, 0.0)
+    # rows without weight (unused, refused) may have no gradient (NaN padding): zero
+    wg = np.where(weight[..., None] > 0, weight[..., None] * g, 0.0)
     n_w = position.shape[0]
     m = np.zeros((n_w, anchors.shape[0], 3))
-    rows = np.broadcast_to(np.arange(n_w)[:, None], w.shape)
+    rows = np.broadcast_to(np.arange(n_w)[:, None], weight.shape)
     np.add.at(m, (rows, pairs[..., 1]), wg)
     np.add.at(m, (rows, pairs[..., 0]), -wg)
     inner = np.einsum("wai,waj->wij", m, m) - 2.0 * np.einsum("wki,wkj->wij", wg, wg)

@@ -92,7 +92,7 @@ def report_text(result, *, figures: bool = True) -> str:
         f"{log.t.size} range differences over {log.duration:.1f} s from {len(log.anchor_ids)} "
         f"anchors; altimeter {used}"
         f"; windows of {fo['window']:g} s, loss {fo['loss']}, row std {fo['tdoa_std']:g} m "
-        f"(a share {fo.get('bias_share', 0.0):g} of its variance in the anchors' shared biases).",
+        f"(a share {fo['bias_share']:g} of its variance in the anchors' shared biases).",
         "",
     ]
     if s is None:
